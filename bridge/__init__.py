@@ -1,0 +1,1 @@
+"""The companion-computer side: synthesis, control law, references, telemetry, outputs, logs."""

@@ -1,0 +1,62 @@
+"""``quadpayload``: one command line for both sides (vehicle and bridge).
+
+Each subcommand lives in its own module under :mod:`bridge.commands` exposing
+``add_arguments(parser)`` and ``run(args) -> int``. Those modules import their heavy
+dependencies inside ``run`` so that ``quadpayload --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import os
+import sys
+
+from firmware_params import QuadPayloadError
+
+#: name -> (module, one-line help)
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("bridge.commands.demo", "the main job: a demonstration on the simulated vehicle"),
+    "linearize": ("bridge.commands.linearize", "print the hover equilibrium and linearization"),
+    "params": ("bridge.commands.params", "check a .params file, or print the parameter table"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="quadpayload",
+        description="PX4/MAVLink bridge and simulated vehicle for a quadcopter carrying a "
+        "cable-suspended payload.",
+    )
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, (module_name, help_text) in SUBCOMMANDS.items():
+        module = importlib.import_module(module_name)
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        module.add_arguments(p)
+        p.set_defaults(_module=module)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    level = logging.WARNING - 10 * min(args.verbose, 2)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return int(args._module.run(args) or 0)
+    except QuadPayloadError as exc:
+        print(f"quadpayload {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:
+        # Output piped into a reader that stopped early (e.g. ``| head``): not an error.
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - keep interpreter shutdown quiet
+        return 0
+    except KeyboardInterrupt:
+        print(f"quadpayload {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""One module per ``quadpayload`` subcommand (``add_arguments`` and ``run``)."""
