@@ -156,20 +156,26 @@ def parse_params(text: str, path: str | Path | None = None, *, strict: bool = Tr
         if len(fields) != 5:
             raise ParamFileError(
                 f"expected 5 fields (Vehicle-Id Component-Id Name Value Type), got {len(fields)}",
-                path=path, line=lineno, name=fields[2] if len(fields) > 2 else None,
+                path=path,
+                line=lineno,
+                name=fields[2] if len(fields) > 2 else None,
             )
         sys_txt, comp_txt, name, value_txt, type_txt = fields
         try:
             sys_id, comp_id, type_code = int(sys_txt), int(comp_txt), int(type_txt)
         except ValueError:
             raise ParamFileError(
-                "vehicle id, component id and type must be integers", path=path, line=lineno,
+                "vehicle id, component id and type must be integers",
+                path=path,
+                line=lineno,
                 name=name,
             ) from None
         if len(name) > MAX_NAME_LENGTH:
             raise ParamFileError(
                 f"name is {len(name)} characters long; MAVLink allows at most 16",
-                path=path, line=lineno, name=name,
+                path=path,
+                line=lineno,
+                name=name,
             )
         spec = SCHEMA.get(name)
         if spec is None:
@@ -178,13 +184,18 @@ def parse_params(text: str, path: str | Path | None = None, *, strict: bool = Tr
             continue
         if name in seen_at:
             raise ParamFileError(
-                f"duplicate: already given on line {seen_at[name]}", path=path, line=lineno,
+                f"duplicate: already given on line {seen_at[name]}",
+                path=path,
+                line=lineno,
                 name=name,
             )
         if type_code != spec.type:
             raise ParamFileError(
-                f"type {type_code} does not match the schema's {spec.type.name} ({spec.type.value})",
-                path=path, line=lineno, name=name,
+                f"type {type_code} does not match the schema's "
+                f"{spec.type.name} ({spec.type.value})",
+                path=path,
+                line=lineno,
+                name=name,
             )
         try:
             value: float = int(value_txt) if spec.type is ParamType.INT32 else float(value_txt)
@@ -204,7 +215,8 @@ def parse_params(text: str, path: str | Path | None = None, *, strict: bool = Tr
     if missing:
         raise ParamFileError(
             f"missing required parameter{'s' if len(missing) > 1 else ''}: {', '.join(missing)}",
-            path=path, name=missing[0],
+            path=path,
+            name=missing[0],
         )
     for spec in SCHEMA.values():
         values.setdefault(spec.name, check_value(spec, spec.default))
@@ -274,5 +286,10 @@ def atomic_write_text(path: str | Path, text: str) -> None:
 
 def default_header() -> list[str]:
     """Comment lines written at the top of a new file."""
-    return ["# Onboard parameters for Vehicle 1", "#", "# Stack: quadpayload (PX4-compatible)",
-            "#", HEADER_LINE]
+    return [
+        "# Onboard parameters for Vehicle 1",
+        "#",
+        "# Stack: quadpayload (PX4-compatible)",
+        "#",
+        HEADER_LINE,
+    ]

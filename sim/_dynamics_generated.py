@@ -13,7 +13,8 @@ def mass_and_forces(x, wrench, ext, p, M11, M22, fq):
     alpha, dalpha, beta, dbeta = x[6], x[7], x[8], x[9]
     phi, dphi, theta, dtheta, psi, dpsi = x[10], x[11], x[12], x[13], x[14], x[15]
     mP, mQ, Lr, g, Ix, Iy, Iz = p[0], p[1], p[2], p[3], p[4], p[5], p[6]
-    Fx, Fy, Fz, tx, ty, tz = wrench[0], wrench[1], wrench[2], wrench[3], wrench[4], wrench[5]
+    Fx, Fy, Fz = wrench[0], wrench[1], wrench[2]
+    tx, ty, tz = wrench[3], wrench[4], wrench[5]
     Ex, Ey, Ez = ext[0], ext[1], ext[2]
     t0 = mP + mQ
     t1 = math.cos(beta)

@@ -67,11 +67,27 @@ class Integrator:
         """Hold ``omega_cmd`` (saturated to [0, omega_max]) for ``n_steps`` physics steps.
 
         Returns the new state (a view of the integrator's own array; copy to keep it).
+
+        Raises
+        ------
+        ModelError
+            For a non-finite command (nothing is applied), or if the state becomes singular
+            or non-finite.
         """
-        cmd = saturate_rotors(omega_cmd_rad_s, self.plant.omega_max_rad_s)
+        cmd = np.asarray(omega_cmd_rad_s, dtype=float)
+        if cmd.shape != (N_INPUTS,):
+            raise ModelError(f"rotor command must have shape (4,), got {cmd.shape}")
         status, done = kernels.rk4_steps(
-            self.x, cmd, self.omega, self.plant.mixer, self.ext_force_n, self.plant.params,
-            self.dt_s, int(n_steps), float(self.motor_lag_s),
+            self.x,
+            cmd,
+            self.omega,
+            self.plant.mixer,
+            self.ext_force_n,
+            self.plant.params,
+            self.dt_s,
+            int(n_steps),
+            float(self.motor_lag_s),
+            self.plant.omega_max_rad_s,
         )
         self.t_s += done * self.dt_s
         _raise_for(status, self.x)

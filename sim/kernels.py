@@ -5,7 +5,8 @@ take plain arrays only. numba was chosen over a hand-written C extension because
 the generated straight-line code of :mod:`sim._dynamics_generated` as it is, with no build
 step and no compiler at install time, and caches the machine code on disk (``cache=True``).
 
-Status codes: 0 ok, 1 singular M(q) (cos beta = 0 or cos theta = 0), 2 non-finite state.
+Status codes: 0 ok, 1 singular M(q) (cos beta = 0 or cos theta = 0), 2 non-finite state
+after a step, 3 non-finite input.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import numpy as np
 
 from . import _dynamics_generated as gen
 
-OK, SINGULAR, NONFINITE = 0, 1, 2
+OK, SINGULAR, NONFINITE, NONFINITE_INPUT = 0, 1, 2, 3
 SINGULAR_COS = 1e-9
 
 _njit = numba.njit(cache=True, nogil=True)
@@ -91,13 +92,27 @@ def derivative(x, omega, mixer, ext, p, dx, wrench, qdd, M11, M22):
 
 
 @_njit
-def rk4_steps(x, omega_cmd, omega, mixer, ext, p, dt, n_steps, lag_tau):
+def _all_finite(v):
+    for i in range(v.shape[0]):
+        if not math.isfinite(v[i]):
+            return False
+    return True
+
+
+@_njit
+def rk4_steps(x, omega_cmd, omega, mixer, ext, p, dt, n_steps, lag_tau, omega_max):
     """Advance x (in place) by n_steps fixed RK4 steps of dt seconds.
 
-    Rotor speeds ``omega`` (in place) follow ``omega_cmd`` through a first-order lag of time
-    constant ``lag_tau`` (exact discrete update once per step; 0 means no lag) and are held
-    constant within a step. Returns (status, steps_done).
+    ``omega_cmd`` is saturated to [0, omega_max]; a non-finite command or external force is
+    refused (status 3) before anything moves. Rotor speeds ``omega`` (in place) follow the
+    command through a first-order lag of time constant ``lag_tau`` (exact discrete update once
+    per step; 0 means no lag) and are held constant within a step. Returns (status, steps_done).
     """
+    if not (_all_finite(omega_cmd) and _all_finite(ext)):
+        return NONFINITE_INPUT, 0
+    cmd = np.empty(4)
+    for i in range(4):
+        cmd[i] = min(max(omega_cmd[i], 0.0), omega_max)
     n = 16
     k1 = np.empty(n)
     k2 = np.empty(n)
@@ -111,7 +126,7 @@ def rk4_steps(x, omega_cmd, omega, mixer, ext, p, dt, n_steps, lag_tau):
     decay = math.exp(-dt / lag_tau) if lag_tau > 0.0 else 0.0
     for step in range(n_steps):
         for i in range(4):
-            omega[i] = omega_cmd[i] + (omega[i] - omega_cmd[i]) * decay
+            omega[i] = cmd[i] + (omega[i] - cmd[i]) * decay
         s = derivative(x, omega, mixer, ext, p, k1, wrench, qdd, M11, M22)
         if s != OK:
             return s, step
@@ -138,3 +153,18 @@ def rk4_steps(x, omega_cmd, omega, mixer, ext, p, dt, n_steps, lag_tau):
         if not finite:
             return NONFINITE, step
     return OK, n_steps
+
+
+@_njit
+def checked_accelerations(x, omega, ext, mixer, p):
+    """q'' with input checks, allocating its own work space: returns (status, qdd).
+
+    Status 3 means a non-finite input (state, rotor speeds or external force).
+    """
+    qdd = np.zeros(8)
+    if not (_all_finite(x) and _all_finite(omega) and _all_finite(ext)):
+        return NONFINITE_INPUT, qdd
+    wrench = np.empty(6)
+    wrench_from_speeds(omega, mixer, wrench)
+    status = accelerations(x, wrench, ext, p, qdd, np.empty((5, 5)), np.empty((3, 3)))
+    return status, qdd

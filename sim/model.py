@@ -24,8 +24,22 @@ from firmware_params import Airframe, ModelError, SingularConfigurationError
 from . import kernels
 
 STATE_NAMES: tuple[str, ...] = (
-    "xP", "dxP", "yP", "dyP", "zP", "dzP", "alpha", "dalpha", "beta", "dbeta",
-    "phi", "dphi", "theta", "dtheta", "psi", "dpsi",
+    "xP",
+    "dxP",
+    "yP",
+    "dyP",
+    "zP",
+    "dzP",
+    "alpha",
+    "dalpha",
+    "beta",
+    "dbeta",
+    "phi",
+    "dphi",
+    "theta",
+    "dtheta",
+    "psi",
+    "dpsi",
 )
 N_STATES = 16
 N_INPUTS = 4
@@ -74,24 +88,24 @@ class Plant:
         return self.airframe.omega_max_rad_s
 
 
-def _as_state(x: np.ndarray) -> np.ndarray:
-    x = np.ascontiguousarray(x, dtype=float)
-    if x.shape != (N_STATES,):
-        raise ModelError(f"state must have shape (16,), got {x.shape}")
-    if not np.all(np.isfinite(x)):
-        raise ModelError("state contains NaN or inf")
-    return x
+_ZERO3 = np.zeros(3)
+_ZERO3.setflags(write=False)
 
 
 def _as_vector(v: np.ndarray | None, n: int, what: str) -> np.ndarray:
     if v is None:
-        return np.zeros(n)
-    v = np.ascontiguousarray(v, dtype=float)
+        return _ZERO3 if n == 3 else np.zeros(n)
+    v = np.asarray(v, dtype=float)
     if v.shape != (n,):
         raise ModelError(f"{what} must have shape ({n},), got {v.shape}")
-    if not np.all(np.isfinite(v)):
-        raise ModelError(f"{what} contains NaN or inf")
     return v
+
+
+def _as_state(x: np.ndarray) -> np.ndarray:
+    x = _as_vector(x, N_STATES, "state")
+    if not np.all(np.isfinite(x)):
+        raise ModelError("state contains NaN or inf")
+    return x
 
 
 def _raise_for(status: int, x: np.ndarray) -> None:
@@ -102,6 +116,8 @@ def _raise_for(status: int, x: np.ndarray) -> None:
         )
     if status == kernels.NONFINITE:
         raise ModelError("the state became non-finite during integration")
+    if status == kernels.NONFINITE_INPUT:
+        raise ModelError("state, rotor speeds or external force contain NaN or inf")
 
 
 def accelerations(
@@ -125,15 +141,10 @@ def accelerations(
     SingularConfigurationError
         Where M(q) is singular (cos beta = 0 or cos theta = 0).
     """
-    x = _as_state(x)
+    x = _as_vector(x, N_STATES, "state")
     omega = _as_vector(omega, N_INPUTS, "omega")
     ext = _as_vector(ext_force_n, 3, "ext_force_n")
-    wrench = np.empty(6)
-    kernels.wrench_from_speeds(omega, plant.mixer, wrench)
-    qdd = np.empty(8)
-    status = kernels.accelerations(
-        x, wrench, ext, plant.params, qdd, np.empty((5, 5)), np.empty((3, 3))
-    )
+    status, qdd = kernels.checked_accelerations(x, omega, ext, plant.mixer, plant.params)
     _raise_for(status, x)
     return qdd
 
