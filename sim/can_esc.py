@@ -446,6 +446,11 @@ class TransferReceiver:
         self._sessions: dict[int, _Session] = {}
         #: Transfers dropped because a new one started on their CAN id before they ended.
         self.abandoned = 0
+        # CAN id -> transfer id of a refused transfer whose remaining frames are dropped.
+        self._dead: dict[int, int] = {}
+
+    def _kill(self, can_id: int) -> None:
+        self._dead[can_id] = self._sessions.pop(can_id).transfer_id
 
     def feed(self, can_id: int, dtid: int, data: bytes, now_s: float) -> bytes | None:
         """Take one frame; return the payload when it completes a transfer.
@@ -460,6 +465,7 @@ class TransferReceiver:
         tail = data[-1]
         start, end, toggle, tid = tail & 0x80, tail & 0x40, tail & 0x20, tail & 0x1F
         if start:
+            self._dead.pop(can_id, None)
             if self._sessions.pop(can_id, None) is not None:
                 self.abandoned += 1  # the previous transfer on this id never ended
             if end:
@@ -476,22 +482,27 @@ class TransferReceiver:
             return None
         session = self._sessions.get(can_id)
         if session is None:
+            if self._dead.get(can_id) == tid:
+                # The rest of a transfer already refused (and counted): drop it quietly.
+                if end:
+                    del self._dead[can_id]
+                return None
             raise MalformedTransferError("bad_tail", "continuation frame without a first frame")
         if tid != session.transfer_id or toggle != session.toggle:
-            del self._sessions[can_id]
+            self._kill(can_id)
             raise MalformedTransferError("bad_tail", "transfer id or toggle out of sequence")
         if now_s - session.started_s > self.timeout_s:
-            del self._sessions[can_id]
+            self._kill(can_id)
             raise MalformedTransferError("truncated", "multi-frame transfer timed out")
         if not end and len(data) != 8:
-            del self._sessions[can_id]
+            self._kill(can_id)
             raise MalformedTransferError(
                 "wrong_length", f"middle frame of a multi-frame transfer has {len(data)} bytes"
             )
         session.buffer += data[:-1]
         data_type = self._types[dtid]
         if len(session.buffer) > data_type.max_payload_bytes + 2:
-            del self._sessions[can_id]
+            self._kill(can_id)
             raise MalformedTransferError(
                 "wrong_length", f"{data_type.name} longer than {data_type.max_payload_bytes} bytes"
             )
@@ -511,7 +522,7 @@ class TransferReceiver:
         """Drop transfers older than the timeout; return how many were dropped."""
         stale = [k for k, s in self._sessions.items() if now_s - s.started_s > self.timeout_s]
         for key in stale:
-            del self._sessions[key]
+            self._kill(key)
         return len(stale)
 
     @property
