@@ -19,6 +19,7 @@ from firmware_params import QuadPayloadError
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("bridge.commands.demo", "the main job: a demonstration on the simulated vehicle"),
     "linearize": ("bridge.commands.linearize", "print the hover equilibrium and linearization"),
+    "log": ("bridge.commands.log", "metrics table and figures of a flight's log directory"),
     "params": ("bridge.commands.params", "check a .params file, or print the parameter table"),
 }
 
