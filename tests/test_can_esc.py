@@ -306,17 +306,58 @@ class TestCommandsReachTheEscs:
     def test_each_side_sends_a_node_status_the_other_ignores(self, out, esc, raw):
         out.send([0.5] * 4)
         esc.poll()
-        ids = set()
-        deadline = time.monotonic() + 1.0
-        while time.monotonic() < deadline and len(ids) < 3:
+        seen = set()
+        wanted = {(NODE_STATUS.dtid, CONTROLLER_NODE), (NODE_STATUS.dtid, ESC_NODE)}
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline and not wanted <= seen:
             msg = raw.recv(timeout=0.05)
             if msg is not None:
-                ids.add(parse_can_id(msg.arbitration_id).dtid)
-        assert NODE_STATUS.dtid in ids
-        poll_until(esc, 0)
+                cid = parse_can_id(msg.arbitration_id)
+                seen.add((cid.dtid, cid.source_node_id))
+        assert wanted <= seen
         out.status()
         assert esc.errors == 0 and out.errors == 0
         assert out.ignored >= 1  # the ESC node's NodeStatus
+
+
+@pytest.mark.filterwarnings("ignore:The 'bustype' argument:DeprecationWarning")
+class TestWithADronecanNode:
+    """Both ends interoperate with dronecan's own node on the same virtual bus."""
+
+    @pytest.fixture
+    def node(self, channel):
+        from dronecan.driver.python_can import PythonCAN
+
+        driver = PythonCAN(channel, bustype="virtual", bitrate=1_000_000)
+        # dronecan 1.0.27 flushes after every frame; the virtual bus has no flush_tx_buffer.
+        driver._bus.flush_tx_buffer = lambda: None
+        n = dronecan.node.Node(driver, node_id=30)
+        yield n
+        n.close()
+
+    def test_dronecan_node_decodes_commands_and_status(self, node, out, esc):
+        esc_types = dronecan.uavcan.equipment.esc
+        commands, rpm = [], {}
+        node.add_handler(esc_types.RawCommand, lambda e: commands.append(list(e.message.cmd)))
+        node.add_handler(
+            esc_types.Status, lambda e: rpm.update({e.message.esc_index: e.message.rpm})
+        )
+        u = [0.1, 0.2, 0.3, 0.4]
+        omega = [100.0, 200.0, 300.0, 400.0]
+        out.send(u)
+        esc.publish_status(omega)
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline and not (commands and len(rpm) == 4):
+            node.spin(0)  # zero timeout: dronecan's millisecond timeout bug does not bite
+        assert commands == [[round(x * 8191) for x in u]]
+        assert [rpm[n] for n in range(4)] == [round(w * 60 / (2 * math.pi)) for w in omega]
+
+    def test_dronecan_node_drives_our_escs(self, node, esc):
+        for cmd in ([0, 8191, 4096, 1], [7, 7, 7, 7, 9, 9, 9, 9]):  # one frame, then three
+            node.broadcast(dronecan.uavcan.equipment.esc.RawCommand(cmd=cmd), priority=5)
+            (u,) = poll_until(esc, 1)
+            np.testing.assert_array_equal(u, np.array(cmd[:4]) / 8191)
+        assert esc.errors == 0
 
 
 # ---- malformed input: each case is frames to inject and the reason it must be counted under
