@@ -1,0 +1,187 @@
+"""Latency and per-call cost of the DroneCAN motor path on python-can's virtual bus.
+
+Prints, in microseconds:
+- command latency, ``CanMotorOutput.send`` -> ``EscBus.poll`` returns it, same thread;
+- the same with the two ends in two threads, the bridge at 250 Hz and the vehicle polling
+  at 1 kHz and publishing esc.Status at 50 Hz (what the GIL and scheduling add);
+- the cost of each call (median, p99, max), against the 1 ms per call limit;
+- for comparison, dronecan's own encoder/decoder on the same messages.
+
+Run: ``.venv/bin/python benchmarks/can_latency.py [--n 5000]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import threading
+import time
+
+import numpy as np
+
+from bridge.outputs_can import CanMotorOutput
+from sim.can_esc import EscBus
+
+
+def stats_us(samples_s: list[float]) -> str:
+    a = np.asarray(samples_s) * 1e6
+    return (
+        f"median {np.median(a):7.1f}  p99 {np.percentile(a, 99):7.1f}  max {a.max():7.1f}  "
+        f"(n={a.size})"
+    )
+
+
+def timed(fn, *args) -> float:
+    t0 = time.perf_counter()
+    fn(*args)
+    return time.perf_counter() - t0
+
+
+def synchronous(n: int) -> None:
+    rng = np.random.default_rng(0)
+    with (
+        EscBus("virtual", "bench-sync", node_id=20) as esc,
+        CanMotorOutput("virtual", "bench-sync", node_id=1) as out,
+    ):
+        latency, send_cost, poll_one, poll_empty, pub_cost, status_cost = [], [], [], [], [], []
+        for u in rng.uniform(0, 1, size=(n, 4)):
+            t0 = time.perf_counter()
+            out.send(u)
+            t1 = time.perf_counter()
+            got: list = []
+            deadline = t1 + 0.1
+            while not got and time.perf_counter() < deadline:
+                got = esc.poll()
+            t2 = time.perf_counter()
+            assert len(got) == 1 and np.max(np.abs(got[0] - u)) <= 0.5 / 8191 + 1e-12
+            latency.append(t2 - t0)
+            send_cost.append(t1 - t0)
+            poll_one.append(t2 - t1)
+            poll_empty.append(timed(esc.poll))
+            pub_cost.append(timed(esc.publish_status, u * 1000.0))
+            status_cost.append(timed(out.status))
+        print("same thread, virtual bus, us:")
+        print(f"  latency send -> poll    {stats_us(latency)}")
+        print(f"  send()                  {stats_us(send_cost)}")
+        print(f"  poll() with 1 command   {stats_us(poll_one)}")
+        print(f"  poll() empty            {stats_us(poll_empty)}")
+        print(f"  publish_status() 4 ESC  {stats_us(pub_cost)}")
+        print(f"  status() 12 frames in   {stats_us(status_cost)}")
+        tx_errors = esc.tx_errors + out.tx_errors
+        print(f"  errors: esc {esc.errors}, out {out.errors}; tx errors {tx_errors}")
+
+
+def threaded(duration_s: float) -> None:
+    stop = threading.Event()
+    sent: dict[int, float] = {}
+    latency: list[float] = []
+    poll_cost: list[float] = []
+    send_cost: list[float] = []
+    with (
+        EscBus("virtual", "bench-thr", node_id=20) as esc,
+        CanMotorOutput("virtual", "bench-thr", node_id=1) as out,
+    ):
+
+        def vehicle() -> None:
+            next_t = time.perf_counter()
+            k = 0
+            while not stop.is_set():
+                t0 = time.perf_counter()
+                for u in esc.poll():
+                    key = round(u[0] * 8191)
+                    if key in sent:
+                        latency.append(t0 - sent.pop(key))
+                poll_cost.append(time.perf_counter() - t0)
+                if k % 20 == 0:
+                    esc.publish_status(np.full(4, 700.0))
+                k += 1
+                next_t += 1e-3
+                time.sleep(max(0.0, next_t - time.perf_counter()))
+
+        th = threading.Thread(target=vehicle, daemon=True)
+        th.start()
+        rng = np.random.default_rng(1)
+        next_t = time.perf_counter()
+        end = next_t + duration_s
+        i = 0
+        while next_t < end:
+            u = rng.uniform(0, 1, 4)
+            u[0] = (i % 8000 + 1) / 8191  # a tag to match the command on arrival
+            t0 = time.perf_counter()
+            sent[i % 8000 + 1] = t0
+            out.send(u)
+            send_cost.append(time.perf_counter() - t0)
+            out.status()
+            i += 1
+            next_t += 4e-3
+            time.sleep(max(0.0, next_t - time.perf_counter()))
+        time.sleep(0.02)
+        stop.set()
+        th.join(timeout=1.0)
+        print(f"two threads, 250 Hz commands, 1 kHz polls, {duration_s:.0f} s, us:")
+        print(f"  latency send -> poll    {stats_us(latency)}  (bounded by the 1 ms poll period)")
+        print(f"  send()                  {stats_us(send_cost)}")
+        print(f"  poll()                  {stats_us(poll_cost)}")
+        print(f"  commands sent {i}, received {esc.commands_received}, errors {esc.errors}")
+
+
+def dronecan_reference(n: int) -> None:
+    try:
+        import dronecan
+        from dronecan.transport import Frame, Transfer
+    except ImportError:
+        print("dronecan not installed: no reference figures")
+        return
+    from sim.can_esc import (
+        ESC_STATUS,
+        RAW_COMMAND,
+        EscStatus,
+        decode_raw_command,
+        encode_esc_status,
+        encode_raw_command,
+        transfer_frames,
+    )
+
+    esc_t = dronecan.uavcan.equipment.esc
+
+    def theirs_raw() -> None:
+        Transfer(source_node_id=1, payload=esc_t.RawCommand(cmd=[1, 2, 3, 4])).to_frames()
+
+    enc_theirs = [timed(theirs_raw) for _ in range(n)]
+    enc_ours = [
+        timed(lambda: transfer_frames(encode_raw_command([1, 2, 3, 4]), RAW_COMMAND, 0))
+        for _ in range(n)
+    ]
+    frame = Frame(0x504060A, transfer_frames(encode_raw_command([1, 2, 3, 4]), RAW_COMMAND, 0)[0])
+    dec_theirs = [timed(lambda: Transfer().from_frames([frame])) for _ in range(n)]
+    dec_ours = [timed(lambda: decode_raw_command(bytes(frame.bytes[:-1]))) for _ in range(n)]
+    st = esc_t.Status(rpm=6685, esc_index=2, voltage=float("nan"))
+
+    def theirs_status() -> None:
+        Transfer(source_node_id=9, payload=st).to_frames()
+
+    st_theirs = [timed(theirs_status) for _ in range(n)]
+    st_ours = [
+        timed(lambda: transfer_frames(encode_esc_status(EscStatus(2, 6685)), ESC_STATUS, 0))
+        for _ in range(n)
+    ]
+    print("codec alone, us (ours vs dronecan 1.0.27):")
+    print(f"  RawCommand encode  ours {stats_us(enc_ours)}")
+    print(f"                     dronecan {stats_us(enc_theirs)}")
+    print(f"  RawCommand decode  ours {stats_us(dec_ours)}")
+    print(f"                     dronecan {stats_us(dec_theirs)}")
+    print(f"  esc.Status encode  ours {stats_us(st_ours)}")
+    print(f"                     dronecan {stats_us(st_theirs)}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n", type=int, default=5000, help="commands in the synchronous run")
+    parser.add_argument("--seconds", type=float, default=5.0, help="length of the threaded run")
+    args = parser.parse_args()
+    synchronous(args.n)
+    threaded(args.seconds)
+    dronecan_reference(min(args.n, 2000))
+
+
+if __name__ == "__main__":
+    main()
