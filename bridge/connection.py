@@ -16,6 +16,7 @@ import math
 import os
 import statistics
 import struct
+import sys
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -29,6 +30,8 @@ log = logging.getLogger(__name__)
 
 #: MAV_COMP_ID_ONBOARD_COMPUTER: the companion computer's component id.
 COMPANION_COMPONENT_ID = 191
+#: Name under which the project dialect is registered with pymavlink.
+DIALECT = "quadpayload"
 #: MAV_COMP_ID_AUTOPILOT1
 AUTOPILOT_COMPONENT_ID = 1
 
@@ -97,19 +100,22 @@ def open_link(
 
 
 def project_dialect() -> str:
-    """Name of the pymavlink dialect to use: the project's, if importable, else ``common``."""
-    try:
-        from sim import dialect as sim_dialect  # the vehicle side owns the dialect
+    """Make the project dialect (common + PAYLOAD_STATE) known to pymavlink; return its name.
 
-        name = getattr(sim_dialect, "DIALECT_NAME", None)
-        ensure = getattr(sim_dialect, "ensure_installed", None)
-        if callable(ensure):
-            ensure()
-        if name:
-            return str(name)
-    except ImportError:
-        pass
-    return "common"
+    The generated module ships as :mod:`sim.dialect.quadpayload`; pymavlink's ``mavutil``
+    looks dialects up under ``pymavlink.dialects.v20``, so it is registered there (the same
+    module object, nothing regenerated). Falls back to ``common`` if it cannot be imported.
+    """
+    try:
+        import pymavlink.dialects.v20 as v20
+
+        from sim.dialect import quadpayload
+    except ImportError:  # pragma: no cover - the dialect ships with the project
+        log.warning("project dialect not importable; PAYLOAD_STATE will not be decoded")
+        return "common"
+    sys.modules.setdefault(f"{v20.__name__}.{DIALECT}", quadpayload)
+    setattr(v20, DIALECT, quadpayload)
+    return DIALECT
 
 
 def recv_until(

@@ -6,17 +6,17 @@ import math
 
 import numpy as np
 import pytest
-from pymavlink.dialects.v20 import common as mavlink2
 from scipy.spatial.transform import Rotation
 
 from bridge import telemetry as tm
+from sim.dialect import quadpayload as mavlink2
 
 P = np.diag([1.0, -1.0, -1.0])
 
 
-def _wire(msg):
+def _wire(msg, src=1):
     """Encode with pymavlink and decode again, as the bridge would receive it."""
-    sender = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    sender = mavlink2.MAVLink(None, srcSystem=src, srcComponent=1)
     buf = msg.pack(sender)
     receiver = mavlink2.MAVLink(None)
     out = receiver.parse_buffer(buf)
@@ -108,7 +108,7 @@ class TestPayloadAndPosition:
         x = _random_states(1, seed=3)[0]
         fields = tm.payload_fields_from_state(x)
         assert fields["y"] == -x[2] and fields["vz"] == -x[5] and fields["alpha"] == x[6]
-        np.testing.assert_array_equal(tm.payload_to_paper(fields), x[:10])
+        np.testing.assert_allclose(tm.payload_to_paper(_payload(fields)), x[:10], atol=1e-6)
 
     def test_local_position_through_pymavlink(self):
         msg = _wire(mavlink2.MAVLink_local_position_ned_message(5, 1.0, 2.0, -3.0, 0.1, 0.2, -0.3))
@@ -122,24 +122,29 @@ class TestPayloadAndPosition:
         np.testing.assert_allclose(tm.quad_position_from_state(x, 0.5), [0, 0, 0.5], atol=1e-15)
 
 
-class _Msg(dict):
-    """A minimal stand-in carrying a type name for TelemetryState (fields as a mapping)."""
-
-    def __init__(self, name, src=1, **fields):
-        super().__init__(fields)
-        self._name, self._src = name, src
-
-    def get_type(self):
-        return self._name
-
-    def get_srcSystem(self):
-        return self._src
+def _payload(fields, src=1, time_usec=0):
+    msg = mavlink2.MAVLink_payload_state_message(
+        time_usec,
+        fields["x"],
+        fields["y"],
+        fields["z"],
+        fields["vx"],
+        fields["vy"],
+        fields["vz"],
+        fields["alpha"],
+        fields["beta"],
+        fields["alpha_rate"],
+        fields["beta_rate"],
+        1.0,
+        1,
+    )
+    return _wire(msg, src)
 
 
 class TestTelemetryState:
     def _inputs(self, x):
         att = _attitude(tm.attitude_fields_from_state(x))
-        pay = _Msg("PAYLOAD_STATE", **tm.payload_fields_from_state(x))
+        pay = _payload(tm.payload_fields_from_state(x))
         return att, pay
 
     def test_state_from_newest_inputs(self):
@@ -173,7 +178,7 @@ class TestTelemetryState:
         att, pay = self._inputs(x)
         ts.update(att, 0.0)
         ts.update(pay, 0.0)
-        bad = _Msg("PAYLOAD_STATE", **{**tm.payload_fields_from_state(x), "z": float("inf")})
+        bad = _payload({**tm.payload_fields_from_state(x), "z": float("inf")})
         assert not ts.update(bad, 0.09)
         assert ts.rejected == 1
         assert ts.ages(0.15)["PAYLOAD_STATE"] == pytest.approx(0.15)
@@ -182,6 +187,6 @@ class TestTelemetryState:
 
     def test_other_systems_and_other_messages_are_ignored(self):
         ts = tm.TelemetryState(system_id=1)
-        assert not ts.update(_Msg("PAYLOAD_STATE", src=2), 0.0)
+        assert not ts.update(_payload(tm.payload_fields_from_state(np.zeros(16)), src=2), 0.0)
         assert not ts.update(_wire(mavlink2.MAVLink_heartbeat_message(2, 12, 0, 0, 0, 3)), 0.0)
         assert ts.samples == {}
