@@ -51,7 +51,7 @@ class CanMotorOutput(DroneCanNode):
         If given, the motor count and the model-to-PX4 rotor order come from its CA_ROTOR
         parameters.
     n_motors
-        Motor count when no airframe is given.
+        Motor count when no airframe is given (default 4).
     esc_node_id
         If given, only esc.Status from this node is read; others are counted in ``ignored``.
     kwargs
@@ -74,12 +74,17 @@ class CanMotorOutput(DroneCanNode):
         node_id: int = 1,
         *,
         airframe: Airframe | None = None,
-        n_motors: int = 4,
+        n_motors: int | None = None,
         esc_node_id: int | None = None,
         **kwargs: Any,
     ) -> None:
         self.airframe = airframe
-        self.n_motors = len(airframe.rotors) if airframe is not None else n_motors
+        if airframe is not None and n_motors not in (None, len(airframe.rotors)):
+            raise CanBusConfigError(
+                f"n_motors={n_motors} contradicts the airframe's CA_ROTOR_COUNT "
+                f"{len(airframe.rotors)}; leave n_motors out"
+            )
+        self.n_motors = len(airframe.rotors) if airframe is not None else (n_motors or 4)
         if not 1 <= self.n_motors <= 20:
             raise CanBusConfigError(f"RawCommand drives 1..20 motors, got {self.n_motors}")
         self.esc_node_id = (

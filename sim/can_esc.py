@@ -264,6 +264,8 @@ def command_to_raw(u: Any, n_motors: int = 4) -> list[int]:
         converted then.
     """
     try:
+        if isinstance(u, str | bytes) or any(isinstance(x, str | bytes) for x in u):
+            raise TypeError("text is not a motor command")
         values = [float(x) for x in u]
     except (TypeError, ValueError) as exc:
         raise MotorCommandRefusedError(
@@ -593,6 +595,8 @@ class DroneCanNode:
         anonymous or 11-bit frames): a shared bus carries them normally.
     tx_errors
         Frames python-can could not send (bus full or down).
+    rx_errors
+        Receive calls python-can failed (interface down); logged as warnings.
     """
 
     def __init__(
@@ -627,6 +631,7 @@ class DroneCanNode:
         self.error_counts: Counter[str] = Counter()
         self.ignored = 0
         self.tx_errors = 0
+        self.rx_errors = 0
 
     # -- sending
 
@@ -664,13 +669,21 @@ class DroneCanNode:
 
     def _receive(self) -> list[tuple[CanId, bytes]]:
         """Drain the bus within the time budget; return complete transfers of accepted types."""
+        import can
+
         self._check_open()
         out: list[tuple[CanId, bytes]] = []
         recv = self._bus.recv
         t0 = time.monotonic()
         now = t0
         while now - t0 < self._rx_budget_s:
-            msg = recv(timeout=0.0)
+            try:
+                msg = recv(timeout=0.0)
+            except can.CanError as exc:
+                # A failing interface must not take the caller's loop down; say so and go on.
+                self.rx_errors += 1
+                logger.warning("CAN receive failed on %r: %s", self.channel, exc)
+                break
             if msg is None:
                 break
             now = time.monotonic()

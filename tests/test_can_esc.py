@@ -512,6 +512,8 @@ class TestRefusals:
             ["a", 0.5, 0.5, 0.5],
             None,
             0.5,
+            "1111",
+            ["0.5"] * 4,
         ],
     )
     def test_bad_vector_raises_and_sends_nothing(self, u, out, esc, raw):
@@ -564,3 +566,14 @@ class TestConfiguration:
         with CanMotorOutput("virtual", channel, node_id=4) as o:
             with pytest.raises(CanBusConfigError, match="airframe"):
                 o.send_model_order([0.5] * 4)
+
+    def test_motor_count_contradicting_the_airframe_is_refused(self, channel):
+        with pytest.raises(CanBusConfigError, match="CA_ROTOR_COUNT"):
+            CanMotorOutput("virtual", channel, node_id=4, airframe=Airframe.paper(), n_motors=6)
+
+    def test_a_failing_interface_is_counted_not_raised(self, channel):
+        bus = can.Bus(interface="virtual", channel=channel)
+        with EscBus(bus=bus, interface="virtual", channel=channel, node_id=ESC_NODE) as esc:
+            bus.shutdown()  # the interface goes away under the node
+            assert esc.poll() == []
+            assert esc.rx_errors == 1
