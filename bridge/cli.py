@@ -20,6 +20,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("bridge.commands.demo", "the main job: a demonstration on the simulated vehicle"),
     "linearize": ("bridge.commands.linearize", "print the hover equilibrium and linearization"),
     "log": ("bridge.commands.log", "metrics table and figures of a flight's log directory"),
+    "paper": ("bridge.commands.paper", "the paper's Section 4: step test, Figs. 3-7, star, report"),
     "params": ("bridge.commands.params", "check a .params file, or print the parameter table"),
 }
 
