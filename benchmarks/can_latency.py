@@ -36,36 +36,52 @@ def timed(fn, *args) -> float:
     return time.perf_counter() - t0
 
 
+class CallCost:
+    """Wall-clock and CPU (this thread) time of each call: CPU time excludes preemption."""
+
+    def __init__(self) -> None:
+        self.wall: list[float] = []
+        self.cpu: list[float] = []
+
+    def __call__(self, fn, *args):
+        c0, t0 = time.thread_time(), time.perf_counter()
+        result = fn(*args)
+        self.wall.append(time.perf_counter() - t0)
+        self.cpu.append(time.thread_time() - c0)
+        return result
+
+    def report(self, name: str) -> None:
+        print(f"  {name:24s}wall {stats_us(self.wall)}")
+        print(f"  {'':24s}cpu  {stats_us(self.cpu)}")
+
+
 def synchronous(n: int) -> None:
     rng = np.random.default_rng(0)
     with (
         EscBus("virtual", "bench-sync", node_id=20) as esc,
         CanMotorOutput("virtual", "bench-sync", node_id=1) as out,
     ):
-        latency, send_cost, poll_one, poll_empty, pub_cost, status_cost = [], [], [], [], [], []
+        latency: list[float] = []
+        send, poll_one, poll_empty, publish, status = (CallCost() for _ in range(5))
         for u in rng.uniform(0, 1, size=(n, 4)):
             t0 = time.perf_counter()
-            out.send(u)
-            t1 = time.perf_counter()
+            send(out.send, u)
             got: list = []
-            deadline = t1 + 0.1
+            deadline = time.perf_counter() + 0.1
             while not got and time.perf_counter() < deadline:
-                got = esc.poll()
-            t2 = time.perf_counter()
+                got = poll_one(esc.poll)
+            latency.append(time.perf_counter() - t0)
             assert len(got) == 1 and np.max(np.abs(got[0] - u)) <= 0.5 / 8191 + 1e-12
-            latency.append(t2 - t0)
-            send_cost.append(t1 - t0)
-            poll_one.append(t2 - t1)
-            poll_empty.append(timed(esc.poll))
-            pub_cost.append(timed(esc.publish_status, u * 1000.0))
-            status_cost.append(timed(out.status))
+            poll_empty(esc.poll)
+            publish(esc.publish_status, u * 1000.0)
+            status(out.status)
         print("same thread, virtual bus, us:")
-        print(f"  latency send -> poll    {stats_us(latency)}")
-        print(f"  send()                  {stats_us(send_cost)}")
-        print(f"  poll() with 1 command   {stats_us(poll_one)}")
-        print(f"  poll() empty            {stats_us(poll_empty)}")
-        print(f"  publish_status() 4 ESC  {stats_us(pub_cost)}")
-        print(f"  status() 12 frames in   {stats_us(status_cost)}")
+        print(f"  {'latency send -> poll':24s}wall {stats_us(latency)}")
+        send.report("send()")
+        poll_one.report("poll() until 1 command")
+        poll_empty.report("poll() empty")
+        publish.report("publish_status() 4 ESC")
+        status.report("status() 12 frames in")
         tx_errors = esc.tx_errors + out.tx_errors
         print(f"  errors: esc {esc.errors}, out {out.errors}; tx errors {tx_errors}")
 
