@@ -3,7 +3,8 @@
 Columns of ``internals.csv`` (SI units, paper frame and order)::
 
     t_s, x_<state> (16), xd_<state> (16), ebar_<state> (19), w<i>_rad_s (4, model rotor
-    order), latency_s, gains
+    order, the command after saturation), du<i>_rad_s (4, the feedback part K ebar),
+    sat (bit i set when rotor i+1 was clipped), latency_s, gains
 
 ``latency_s`` is the time from the arrival of the telemetry that triggered the step to the
 motor command leaving (NaN where the step was not triggered by telemetry). ``gains`` counts the
@@ -43,6 +44,8 @@ COLUMNS: tuple[str, ...] = (
     *(f"xd_{n}" for n in STATE_NAMES),
     *(f"ebar_{n}" for n in EXTENDED_NAMES),
     *(f"w{i}_rad_s" for i in range(1, 5)),
+    *(f"du{i}_rad_s" for i in range(1, 5)),
+    "sat",
     "latency_s",
     "gains",
 )
@@ -93,17 +96,22 @@ class InternalsLog:
         omega_rad_s: np.ndarray,
         latency_s: float = math.nan,
         gains: int = 0,
+        du_rad_s: np.ndarray | None = None,
+        saturated: np.ndarray | None = None,
     ) -> None:
-        """Append one control step (shapes 16, 16, 19, 4)."""
-        parts = (np.ravel(x), np.ravel(x_d), np.ravel(ebar), np.ravel(omega_rad_s))
-        if tuple(p.size for p in parts) != (16, 16, 19, 4):
+        """Append one control step (shapes 16, 16, 19, 4; du 4 and saturated 4 optional)."""
+        du = np.full(4, math.nan) if du_rad_s is None else du_rad_s
+        parts = (np.ravel(x), np.ravel(x_d), np.ravel(ebar), np.ravel(omega_rad_s), np.ravel(du))
+        if tuple(p.size for p in parts) != (16, 16, 19, 4, 4):
             raise InternalsLogError(
-                f"internals row needs x (16), x_d (16), ebar (19), omega (4); got "
+                f"internals row needs x (16), x_d (16), ebar (19), omega (4), du (4); got "
                 f"{tuple(p.size for p in parts)}"
             )
+        sat = 0 if saturated is None else sum(1 << i for i, s in enumerate(saturated) if s)
         row = [repr(float(t_s))]
         for p in parts:
             row.extend(repr(float(v)) for v in p)
+        row.append(str(sat))
         row.append(repr(float(latency_s)))
         row.append(str(int(gains)))
         self._csv.writerow(row)
@@ -160,7 +168,7 @@ def read_internals(path: str | Path) -> dict[str, np.ndarray]:
     """Read an ``internals.csv``: column name -> array (a row cut short by a crash is dropped).
 
     Returns also the stacked arrays ``t_s`` (n), ``x``, ``x_d`` (n x 16), ``ebar`` (n x 19),
-    ``omega`` (n x 4), ``latency_s`` (n), ``gains`` (n).
+    ``omega``, ``du`` (n x 4), ``saturated`` (n x 4, bool), ``latency_s`` (n), ``gains`` (n).
 
     Raises
     ------
@@ -196,6 +204,9 @@ def read_internals(path: str | Path) -> dict[str, np.ndarray]:
     out["x_d"] = data[:, 17:33]
     out["ebar"] = data[:, 33:52]
     out["omega"] = data[:, 52:56]
+    out["du"] = data[:, 56:60]
+    sat = data[:, 60].astype(int)
+    out["saturated"] = ((sat[:, None] >> np.arange(4)) & 1) == 1
     out["gains"] = data[:, -1].astype(int)
     return out
 

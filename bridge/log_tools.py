@@ -20,8 +20,6 @@ from .internals_log import EVENTS_FILE, INTERNALS_FILE, read_events, read_intern
 
 log = logging.getLogger(__name__)
 
-#: Payload within this distance of the reference counts as settled, m.
-SETTLE_TOLERANCE_M = 0.02
 _POS = [0, 2, 4]
 
 
@@ -39,97 +37,55 @@ def latency_metrics(latency_s: np.ndarray) -> dict[str, float]:
     }
 
 
-def tracking_metrics(
-    t_s: np.ndarray, x: np.ndarray, x_d: np.ndarray, tolerance_m: float = SETTLE_TOLERANCE_M
-) -> dict[str, float]:
-    """Payload tracking metrics of a trajectory (paper frame, SI).
+def mission_kind(data: Mapping[str, np.ndarray], events: list[dict[str, Any]]) -> str:
+    """``step`` or the mission named at engagement; else ``step`` if x_d never moves."""
+    for e in events:
+        if e.get("event") == "engaged" and e.get("mission"):
+            return str(e["mission"])
+    p_d = data["x_d"][:, _POS]
+    return "step" if np.all(p_d == p_d[-1]) else "trajectory"
 
-    Parameters
-    ----------
-    t_s
-        Times (n), s.
-    x, x_d
-        States and desired states (n x 16).
-    tolerance_m
-        Settling band around the reference, m.
 
-    Returns
-    -------
-    dict
-        ``final_error_m`` (at the last step), ``max_error_m``, ``rms_error_m``,
-        ``settling_time_s`` (from the first step until the error stays within the band;
-        NaN if it never does), ``rise_time_s`` (10 % -> 90 % of the initial error removed;
-        NaN if the initial error is within the band), ``overshoot_pct`` (largest excursion
-        past the final reference along the initial error, % of the initial error),
-        ``max_alpha_dev_rad``, ``max_beta_rad`` (cable swing from hanging),
-        ``rms_attitude_rate_rad_s``, ``max_tilt_rad``.
+def flight_metrics(data: Mapping[str, np.ndarray], kind: str) -> dict[str, Any]:
+    """The paper report's metrics of a logged flight (:mod:`bridge.metrics`).
+
+    A step is scored with :func:`bridge.metrics.step_metrics` (start: the payload's first
+    logged position; target: the last desired position); any other mission with
+    :func:`bridge.metrics.tracking_metrics`.
     """
-    t = np.asarray(t_s, dtype=float)
-    p, p_d = x[:, _POS], x_d[:, _POS]
-    err = np.linalg.norm(p - p_d, axis=1)
-    e0 = err[0]
-    outside = np.nonzero(err > tolerance_m)[0]
-    if outside.size == 0:
-        settling = 0.0
-    elif outside[-1] == len(err) - 1:
-        settling = math.nan
+    from . import metrics
+
+    t, x, x_d = data["t_s"], data["x"], data["x_d"]
+    du = np.nan_to_num(data["du"], nan=0.0)
+    if kind == "step":
+        m = metrics.step_metrics(t, x, data["omega"], data["saturated"], du, x[0, _POS],
+                                 x_d[-1, _POS])  # fmt: skip
     else:
-        settling = float(t[outside[-1] + 1] - t[0])
-    rise = overshoot = math.nan
-    if e0 > tolerance_m:
-        reached_10 = np.nonzero(err <= 0.9 * e0)[0]
-        reached_90 = np.nonzero(err <= 0.1 * e0)[0]
-        if reached_10.size and reached_90.size:
-            rise = float(t[reached_90[0]] - t[reached_10[0]])
-        direction = (p_d[-1] - p[0]) / np.linalg.norm(p_d[-1] - p[0])
-        beyond = (p - p_d[-1]) @ direction
-        overshoot = float(max(beyond.max(), 0.0) / e0 * 100.0)
-    rates = x[:, [11, 13, 15]]
-    return {
-        "final_error_m": float(err[-1]),
-        "max_error_m": float(err.max()),
-        "rms_error_m": float(np.sqrt(np.mean(err**2))),
-        "settling_time_s": settling,
-        "rise_time_s": rise,
-        "overshoot_pct": overshoot,
-        "max_alpha_dev_rad": float(np.max(np.abs(x[:, 6] - math.pi / 2))),
-        "max_beta_rad": float(np.max(np.abs(x[:, 8]))),
-        "rms_attitude_rate_rad_s": float(np.sqrt(np.mean(np.sum(rates**2, axis=1)))),
-        "max_tilt_rad": float(np.max(np.hypot(x[:, 10], x[:, 12]))),
-    }
-
-
-def input_metrics(omega_rad_s: np.ndarray) -> dict[str, float]:
-    """Rotor-speed extremes and the largest change between two control steps, rad/s."""
-    w = np.asarray(omega_rad_s, dtype=float)
-    jump = float(np.max(np.abs(np.diff(w, axis=0)))) if len(w) > 1 else 0.0
-    return {"max_rotor_rad_s": float(w.max()), "min_rotor_rad_s": float(w.min()),
-            "max_rotor_step_rad_s": jump}  # fmt: skip
+        m = metrics.tracking_metrics(t, x[:, _POS], x_d[:, _POS], data["omega"],
+                                     data["saturated"])  # fmt: skip
+    return {k: (math.nan if v is None else v) for k, v in m.to_dict().items()}
 
 
 def summarize(log_dir: str | Path) -> dict[str, Any]:
-    """Every metric of a log directory: tracking, inputs, latency, gain swaps, how it ended."""
+    """Every metric of a log directory: the paper report's, latency, gain swaps, the end."""
     log_dir = Path(log_dir)
     data = read_internals(log_dir / INTERNALS_FILE)
     events_path = log_dir / EVENTS_FILE
     events = read_events(events_path) if events_path.exists() else []
     t = data["t_s"]
+    kind = mission_kind(data, events)
     out: dict[str, Any] = {
+        "mission": kind,
         "steps": int(len(t)),
         "duration_s": float(t[-1] - t[0]),
         "rate_hz": float((len(t) - 1) / (t[-1] - t[0])) if len(t) > 1 and t[-1] > t[0] else 0.0,
     }
-    out.update(tracking_metrics(t, data["x"], data["x_d"]))
-    out.update(input_metrics(data["omega"]))
+    out.update(flight_metrics(data, kind))
     out.update(latency_metrics(data["latency_s"]))
     out["gain_swaps"] = int(sum(e.get("event") == "gains_swapped" for e in events))
     ends = [e for e in events if e.get("event") == "end"]
     out["end_reason"] = ends[-1].get("reason", "") if ends else ""
     return out
-
-
-_UNITS = {"_m": "m", "_s": "s", "_pct": "%", "_rad": "rad", "_rad_s": "rad/s", "_ms": "ms",
-          "_hz": "Hz"}  # fmt: skip
 
 
 def format_table(summary: Mapping[str, Any]) -> str:

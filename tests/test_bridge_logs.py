@@ -53,6 +53,8 @@ def _write_log(directory, t, x, x_d, latency=None, gains=None, events=()):
                 omega[k],
                 math.nan if latency is None else latency[k],
                 0 if gains is None else gains[k],
+                du_rad_s=np.zeros(4),
+                saturated=np.array([False, k % 2 == 1, False, False]),
             )
     with EventLog(directory / EVENTS_FILE) as ev:
         for e in events:
@@ -69,6 +71,8 @@ class TestInternalsLog:
         np.testing.assert_array_equal(d["x"], x)
         np.testing.assert_array_equal(d["omega"], omega)
         np.testing.assert_array_equal(d["ebar"][:, :16], x_d - x)
+        np.testing.assert_array_equal(d["saturated"][:, 1], np.arange(len(t)) % 2 == 1)
+        assert not d["saturated"][:, [0, 2, 3]].any()
         assert (tmp_path / INTERNALS_FILE).read_text().splitlines()[0].split(",") == list(COLUMNS)
 
     def test_rows_reach_the_file_within_the_flush_interval(self, tmp_path):
@@ -110,17 +114,30 @@ class TestInternalsLog:
         }
 
 
+def _data(t, x, x_d, omega=None, sat=None):
+    n = len(t)
+    return {
+        "t_s": t,
+        "x": x,
+        "x_d": x_d,
+        "omega": np.full((n, 4), 700.0) if omega is None else omega,
+        "du": np.zeros((n, 4)),
+        "saturated": np.zeros((n, 4), bool) if sat is None else sat,
+    }
+
+
 class TestMetrics:
+    """The log is scored with the paper report's metrics (bridge.metrics)."""
+
     def test_second_order_step_matches_its_closed_form(self):
         zeta, wn = 0.5, 4.0
         t, x, x_d = _second_order_step(zeta, wn, rate=2000.0, t_end=8.0)
-        m = log_tools.tracking_metrics(t, x, x_d)
-        expected_overshoot = 100 * math.exp(-zeta * math.pi / math.sqrt(1 - zeta**2))
-        assert m["overshoot_pct"] == pytest.approx(expected_overshoot, rel=1e-3)
+        m = log_tools.flight_metrics(_data(t, x, x_d), "step")
+        expected_overshoot = math.exp(-zeta * math.pi / math.sqrt(1 - zeta**2))
+        assert m["overshoot"] == pytest.approx(expected_overshoot, rel=1e-3)
         assert m["final_error_m"] < 1e-4
-        assert m["max_error_m"] == pytest.approx(math.sqrt(3))
-        # the envelope bounds the settling time: exp(-zeta wn t) sqrt(3)/sqrt(1-zeta^2) <= tol
-        bound = math.log(math.sqrt(3) / math.sqrt(1 - zeta**2) / 0.02) / (zeta * wn)
+        # the envelope bounds the settling time into 5 % of the step
+        bound = math.log(1 / math.sqrt(1 - zeta**2) / 0.05) / (zeta * wn)
         assert 0.5 * bound < m["settling_time_s"] <= bound
 
     def test_first_order_rise_time_is_tau_ln9(self):
@@ -130,14 +147,42 @@ class TestMetrics:
         x[:, 4] = 1 - np.exp(-t / tau)
         x_d = np.zeros_like(x)
         x_d[:, 4] = 1.0
-        m = log_tools.tracking_metrics(t, x, x_d)
+        m = log_tools.flight_metrics(_data(t, x, x_d), "step")
         assert m["rise_time_s"] == pytest.approx(tau * math.log(9), abs=2e-3)
-        assert m["overshoot_pct"] == 0.0
-        assert m["settling_time_s"] == pytest.approx(tau * math.log(1 / 0.02), abs=2e-3)
+        assert m["overshoot"] == 0.0
+
+    def test_saturation_time_comes_from_the_logged_flags(self, tmp_path):
+        t, x, x_d = _second_order_step(t_end=1.0)
+        sat = np.zeros((len(t), 4), bool)
+        sat[10:35, 2] = True  # 25 steps at 250 Hz
+        with InternalsLog(tmp_path / INTERNALS_FILE) as log:
+            for k in range(len(t)):
+                log.write(
+                    t[k],
+                    x[k],
+                    x_d[k],
+                    np.zeros(19),
+                    np.full(4, 700.0),
+                    saturated=sat[k],
+                    du_rad_s=np.zeros(4),
+                )
+        s = log_tools.summarize(tmp_path)
+        assert s["saturation_time_s"] == pytest.approx(0.1)
+        assert s["mission"] == "step"
+
+    def test_a_moving_reference_is_scored_as_tracking(self):
+        t = np.linspace(0, 2, 101)
+        x = np.zeros((101, 16))
+        x_d = np.zeros_like(x)
+        x_d[:, 0] = t
+        x[:, 0] = t - 0.1
+        m = log_tools.flight_metrics(_data(t, x, x_d), "star")
+        assert m["rms_error_m"] == pytest.approx(0.1) and m["peak_error_m"] == pytest.approx(0.1)
 
     def test_never_settling_is_nan_not_a_number_of_seconds(self):
         t, x, x_d = _second_order_step(t_end=0.3)
-        assert math.isnan(log_tools.tracking_metrics(t, x, x_d)["settling_time_s"])
+        m = log_tools.flight_metrics(_data(t, x, x_d), "step")
+        assert math.isnan(m["settling_time_s"])
 
     def test_latency_percentiles(self):
         lat = np.r_[np.full(990, 1e-4), np.full(10, 4e-3), [math.nan]]
@@ -181,7 +226,10 @@ class TestLogCommand:
         assert s["steps"] == 1500 and s["gain_swaps"] == 1
         assert s["end_reason"] == "mission complete"
         assert s["latency_median_ms"] == pytest.approx(0.2)
-        assert s["overshoot_pct"] == pytest.approx(16.3, abs=0.1)
+        assert s["overshoot"] == pytest.approx(0.163, abs=1e-3)
+        from bridge.metrics import StepMetrics
+
+        assert set(StepMetrics.__dataclass_fields__) <= set(s)
         assert s == json.loads(json.dumps(log_tools.summarize(log_dir)))
 
     def test_summary_table(self, log_dir):
