@@ -538,6 +538,10 @@ class TransferReceiver:
 
 
 def check_node_id(node_id: int, what: str) -> int:
+    """Return ``node_id`` as an int if it is a valid DroneCAN node id (1..127), else raise.
+
+    ``what`` names the argument in the message (e.g. ``"esc_node_id"``).
+    """
     if isinstance(node_id, bool) or not isinstance(node_id, int | np.integer):
         raise CanBusConfigError(f"{what} must be an integer 1..127, got {node_id!r}")
     if not 1 <= node_id <= 127:

@@ -240,6 +240,17 @@ class TestCommandsReachTheEscs:
         assert esc.errors == 0 and out.tx_errors == 0
         assert esc.commands_received == len(sent)
 
+    def test_a_backlog_is_drained_over_several_polls_in_order(self, esc, raw):
+        """poll() stops after its time budget; what is left comes with the next calls."""
+        backlog = [[k, k, k, k] for k in range(2000)]
+        for k, cmd in enumerate(backlog):
+            inject(raw, command_frames(cmd, tid=k))
+        first = esc.poll()
+        assert 0 < len(first) < len(backlog)
+        rest = poll_until(esc, len(backlog) - len(first))
+        got = [list((u * 8191).round().astype(int)) for u in first + rest]
+        assert got == backlog and esc.errors == 0
+
     def test_command_of_an_eight_output_controller_is_reassembled(self, esc, raw):
         cmd = [8191, 0, 4096, 100, 1, 2, 3, 4]
         frames = command_frames(cmd, tid=9)
