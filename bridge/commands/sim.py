@@ -1,0 +1,124 @@
+"""``quadpayload sim``: the simulated PX4-like vehicle (MAVLink flight controller + physics).
+
+With no arguments: the shipped airframe, an onboard link sending to UDP 127.0.0.1:14540, a
+ground-station link sending to 127.0.0.1:14550, real-time clock. See docs/vehicle.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--params", metavar="FILE", help=".params file (default: shipped airframe)")
+    parser.add_argument(
+        "--link",
+        metavar="URL",
+        action="append",
+        help="link URL, repeatable: udpout:HOST:PORT, udpin:HOST:PORT, tcpin:HOST:PORT, "
+        "tcp:HOST:PORT, serial:DEVICE[:BAUD]; append ?mode=normal for PX4's GCS stream rates "
+        "(default: udpout:127.0.0.1:14540 and udpout:127.0.0.1:14550?mode=normal)",
+    )
+    parser.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="advance the physics one control period per motor command",
+    )
+    parser.add_argument(
+        "--lockstep-period",
+        type=float,
+        default=0.004,
+        metavar="S",
+        help="vehicle time per motor command in lockstep, s (default 0.004)",
+    )
+    parser.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        help="MAVLink 2 signing key: 32 bytes, 64 hex digits or a passphrase",
+    )
+    parser.add_argument("--log", metavar="FILE.tlog", help="write every packet to a .tlog")
+    parser.add_argument(
+        "--write-params",
+        action="store_true",
+        help="write accepted PARAM_SETs back to the --params file (atomically)",
+    )
+    parser.add_argument(
+        "--spawn-altitude",
+        type=float,
+        default=2.0,
+        metavar="M",
+        help="payload altitude above the ground at spawn, m (default 2)",
+    )
+    parser.add_argument(
+        "--imu-noise",
+        nargs=2,
+        type=float,
+        metavar=("ACC", "GYRO"),
+        help="HIGHRES_IMU noise standard deviations (m/s^2, rad/s)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    parser.add_argument(
+        "--duration", type=float, metavar="S", help="stop after this much vehicle time, s"
+    )
+    parser.add_argument(
+        "--stats-json",
+        metavar="FILE",
+        help="write run statistics (ticks late, counters) here at exit",
+    )
+    parser.add_argument(
+        "--can-interface",
+        metavar="NAME",
+        help="take motor commands from a CAN bus (python-can interface, e.g. socketcan, virtual)",
+    )
+    parser.add_argument("--can-channel", metavar="NAME", help="CAN channel (e.g. can0)")
+    parser.add_argument("--can-node-id", type=int, default=20, help="DroneCAN node id")
+
+
+def run(args: argparse.Namespace) -> int:
+    import logging
+
+    from firmware_params import QuadPayloadError
+    from sim.mavlink_link import load_signing_key
+    from sim.runtime import DEFAULT_LINKS, VehicleConfig, VehicleRuntime
+    from sim.vehicle import Spawn
+
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise QuadPayloadError("--duration must be a positive number of seconds")
+    if args.write_params and not args.params:
+        raise QuadPayloadError("--write-params needs --params FILE (the shipped file stays as is)")
+    if not math.isfinite(args.spawn_altitude) or args.spawn_altitude < 0:
+        raise QuadPayloadError("--spawn-altitude must be >= 0 m")
+    config = VehicleConfig(
+        params_path=Path(args.params) if args.params else None,
+        links=tuple(args.link) if args.link else DEFAULT_LINKS,
+        lockstep=args.lockstep,
+        lockstep_period_s=args.lockstep_period,
+        signing_key=load_signing_key(args.signing_key) if args.signing_key else None,
+        tlog_path=Path(args.log) if args.log else None,
+        write_back=args.write_params,
+        spawn=Spawn(payload_position_nwu_m=(0.0, 0.0, args.spawn_altitude)),
+        imu_noise_std=tuple(args.imu_noise) if args.imu_noise else None,
+        seed=args.seed,
+        duration_s=args.duration,
+        can_interface=args.can_interface,
+        can_channel=args.can_channel,
+        can_node_id=args.can_node_id,
+    )
+    try:
+        vehicle = VehicleRuntime(config)
+    except ValueError as exc:
+        raise QuadPayloadError(str(exc)) from None
+    logging.getLogger("sim").info("vehicle up: links %s", ", ".join(config.links))
+    stats: dict = {}
+    try:
+        stats = vehicle.run()
+    except KeyboardInterrupt:
+        vehicle.close()
+        stats = vehicle.stats()
+    finally:
+        if args.stats_json:
+            Path(args.stats_json).write_text(json.dumps(stats, indent=2, default=float))
+    return 0

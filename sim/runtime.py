@@ -1,0 +1,753 @@
+"""The simulated vehicle's loop: links -> flight controller -> physics -> telemetry.
+
+:class:`VehicleRuntime` ties together the links (:mod:`sim.mavlink_link`), the parameter
+server, the flight-controller logic (:mod:`sim.vehicle`), the physics behind one seam
+(:class:`Physics`, around :class:`sim.integrate.Integrator`) and the telemetry streams, and
+runs them on a real-time or a lockstep clock (:mod:`sim.clock`).
+
+Real time: the physics runs at 1 kHz paced by the wall clock; input is served while waiting
+for the next tick; the onboard Hold/Land controller runs every ``HOLD_DIVIDER`` ticks.
+
+Lockstep: the telemetry of step k (all streams due at its vehicle time, PAYLOAD_STATE last)
+is sent, then the vehicle waits for motor command k (SET_ACTUATOR_CONTROL_TARGET or
+HIL_ACTUATOR_CONTROLS on any link, whether applied or not), then advances the physics by one
+control period. Everything depends only on the messages received, so two runs of the same
+command sequence give identical telemetry.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from firmware_params import (
+    DEFAULT_PARAMS_PATH,
+    Airframe,
+    ParamFile,
+    ParamSet,
+    QuadPayloadError,
+    read_params,
+)
+
+from . import telemetry as tm
+from .clock import LockstepClock, RealTimeClock
+from .dialect import mavlink as mav
+from .hold import HoldGain, design_hold_gain
+from .integrate import Integrator
+from .mavlink_link import (
+    Channel,
+    Link,
+    LinkSet,
+    Signing,
+    TlogWriter,
+    open_link,
+    parse_link_url,
+)
+from .model import Plant, accelerations, hover
+from .param_server import ParamRefused, ParamServer, param_id_text
+from .vehicle import (
+    FORCE_DISARM_MAGIC,
+    GROUND_ALTITUDE_M,
+    Event,
+    FlightController,
+    Mode,
+    Spawn,
+)
+
+log = logging.getLogger(__name__)
+
+#: The onboard (companion) link and the GCS link PX4 SITL opens.
+DEFAULT_LINKS: tuple[str, ...] = ("udpout:127.0.0.1:14540", "udpout:127.0.0.1:14550?mode=normal")
+#: Physics ticks per onboard Hold/Land controller update (250 Hz at 1 kHz physics).
+HOLD_DIVIDER = 4
+#: PX4 v1.14.0 release, as AUTOPILOT_VERSION encodes it (major, minor, patch, type).
+FLIGHT_SW_VERSION = (1 << 24) | (14 << 16) | (0 << 8) | 255
+CAPABILITIES = (
+    mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | mav.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
+)
+#: Messages that carry motor commands (lockstep advances one period per message).
+MOTOR_MESSAGES = ("SET_ACTUATOR_CONTROL_TARGET", "HIL_ACTUATOR_CONTROLS")
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """Everything ``quadpayload sim`` can set.
+
+    Attributes
+    ----------
+    params_path
+        ``.params`` file (the shipped airframe if None).
+    links
+        Link URLs (see :mod:`sim.mavlink_link`).
+    lockstep
+        Lockstep clock instead of real time.
+    lockstep_period_s
+        Vehicle time advanced per motor command in lockstep, s.
+    signing_key
+        32-byte MAVLink 2 signing key, or None.
+    tlog_path
+        Write every packet both ways to this ``.tlog``.
+    write_back
+        Write accepted PARAM_SETs back to ``params_path`` atomically.
+    spawn
+        Start condition.
+    imu_noise_std
+        (accel m/s^2, gyro rad/s) standard deviations of HIGHRES_IMU noise, or None.
+    seed
+        Seed of the noise generator.
+    dt_s
+        Physics step, s.
+    duration_s
+        Stop after this much vehicle time (None: run until stopped).
+    """
+
+    params_path: Path | None = None
+    links: tuple[str, ...] = DEFAULT_LINKS
+    lockstep: bool = False
+    lockstep_period_s: float = 0.004
+    signing_key: bytes | None = None
+    tlog_path: Path | None = None
+    write_back: bool = False
+    spawn: Spawn = field(default_factory=Spawn)
+    imu_noise_std: tuple[float, float] | None = None
+    seed: int = 0
+    dt_s: float = 1e-3
+    duration_s: float | None = None
+    can_interface: str | None = None
+    can_channel: str | None = None
+    can_node_id: int = 20
+
+
+class Physics:
+    """The seam around the integrator: state, rotor speeds, time, and the ground plane.
+
+    Anything with the :class:`sim.integrate.Integrator` interface (``x``, ``omega``,
+    ``t_s``, ``plant``, ``ext_force_n``, ``step(omega_cmd, n_steps)``) can replace it,
+    e.g. the hybrid slack/taut cable + ground-contact integrator.
+
+    Until that exists the ground is a plane at payload altitude 0: a payload that reaches it
+    stops (``frozen``) until the rotors carry more than the vehicle's weight again.
+    """
+
+    def __init__(self, plant: Plant, x: np.ndarray, dt_s: float) -> None:
+        self.integrator = Integrator(plant, x, dt_s=dt_s)
+        self.dt_s = dt_s
+        self.frozen = False
+        self.t_s = 0.0
+
+    @property
+    def plant(self) -> Plant:
+        return self.integrator.plant
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.integrator.x
+
+    @property
+    def omega(self) -> np.ndarray:
+        return self.integrator.omega
+
+    def set_plant(self, plant: Plant) -> None:
+        """A physics parameter changed: same state, new masses/geometry from now on."""
+        self.integrator.plant = plant
+        self.integrator.omega = np.clip(self.integrator.omega, 0.0, plant.omega_max_rad_s)
+
+    def step(self, omega_cmd: np.ndarray, n_steps: int = 1) -> bool:
+        """Advance ``n_steps``; True if the payload touched the ground on the way."""
+        touched = False
+        if self.frozen:
+            self.integrator.omega = np.clip(omega_cmd, 0.0, self.plant.omega_max_rad_s)
+            af = self.plant.airframe
+            thrust = float(np.sum(af.kf * self.integrator.omega**2))
+            if thrust > 1.02 * af.total_mass_kg * af.gravity_m_s2:
+                self.frozen = False
+            else:
+                self.t_s += n_steps * self.dt_s
+                return False
+        self.integrator.step(omega_cmd, n_steps)
+        self.t_s += n_steps * self.dt_s
+        x = self.integrator.x
+        if x[4] < GROUND_ALTITUDE_M and x[5] < 0:
+            touched = True
+            self.frozen = True
+            x[4] = GROUND_ALTITUDE_M
+            x[1::2] = 0.0
+        return touched
+
+    def accelerations(self) -> np.ndarray:
+        if self.frozen:
+            return np.zeros(8)
+        return accelerations(self.plant, self.x, self.omega, self.integrator.ext_force_n)
+
+
+class VehicleRuntime:
+    """The simulated PX4-like vehicle (see the module docstring).
+
+    Raises
+    ------
+    QuadPayloadError
+        From construction, for a broken ``.params`` file, a bad link URL, a port in use.
+    """
+
+    def __init__(self, config: VehicleConfig = VehicleConfig()) -> None:
+        self.config = config
+        path = config.params_path or DEFAULT_PARAMS_PATH
+        pfile: ParamFile = read_params(path)
+        self.sys_id = int(pfile.params["MAV_SYS_ID"])
+        self.comp_id = int(pfile.params["MAV_COMP_ID"])
+        self.airframe = Airframe.from_params(pfile.params)
+        plant = Plant.from_airframe(self.airframe)
+        self.gain: HoldGain = design_hold_gain(plant)
+        x0 = hover(plant, config.spawn.payload_position_nwu_m).x0.copy()
+        x0[14] = config.spawn.yaw_rad
+        self.physics = Physics(plant, x0, config.dt_s)
+        self.physics.integrator.omega = hover(plant).u0.copy()
+        self.params = ParamServer(
+            pfile,
+            path if config.write_back else None,
+            validate=self._validate_params,
+            on_change=self._params_changed,
+        )
+        self.fc = FlightController(
+            self.gain,
+            self.airframe.omega_max_rad_s,
+            self.airframe.model_order,
+            pfile.params,
+            x0,
+            config.spawn,
+        )
+        self.origin = _origin(pfile.params)
+        self._rng = np.random.default_rng(config.seed)
+        self.tlog = TlogWriter(config.tlog_path) if config.tlog_path else None
+        signing = None
+        self.links = LinkSet()
+        try:
+            for i, url in enumerate(config.links):
+                spec = parse_link_url(url)
+                if config.signing_key is not None:
+                    signing = Signing(config.signing_key, link_id=i)
+                self.links.links.append(
+                    open_link(spec, self.sys_id, self.comp_id, signing=signing, tlog=self.tlog)
+                )
+        except QuadPayloadError:
+            self.links.close()
+            raise
+        every_tick = ("ATTITUDE", "PAYLOAD_STATE") if config.lockstep else ()
+        self.schedules: dict[Link, tm.StreamSchedule] = {
+            link: tm.StreamSchedule(tm.RATE_TABLES[link.spec.mode], every_tick)
+            for link in self.links.links
+        }
+        self.can = None
+        if config.can_interface:
+            self.can = _open_can(config)
+        self._rotor_cmd = self.fc.rotor_command(self.physics.x, config.dt_s * HOLD_DIVIDER)
+        self._tick = 0
+        self._pending: deque = deque()
+        self._unix_start_us = int(time.time() * 1e6)
+        self._cpu_mark = (time.process_time(), time.monotonic())
+        self._load_permille = 0
+        self.rt_clock: RealTimeClock | None = None
+        self.counters = {"motor_messages": 0, "steps": 0, "unhandled": 0}
+        self._stop = threading.Event()
+
+    # ------------------------------------------------------------------ parameters
+    def _validate_params(self, candidate: ParamSet) -> None:
+        af = Airframe.from_params(candidate)
+        plant = Plant.from_airframe(af)
+        hover(plant)
+        design_hold_gain(plant)
+
+    def _params_changed(self, params: ParamSet, name: str) -> None:
+        self.fc.params = params
+        if name.startswith(("QP_", "CA_")):
+            self.airframe = Airframe.from_params(params)
+            plant = Plant.from_airframe(self.airframe)
+            self.gain = design_hold_gain(plant)
+            self.physics.set_plant(plant)
+            self.fc.set_gain(self.gain, self.airframe.omega_max_rad_s, self.physics.x)
+            self._say(mav.MAV_SEVERITY_INFO, f"{name} changed: physics updated")
+        elif name.startswith("SIH_LOC"):
+            self.origin = _origin(params)
+        elif name in ("MAV_SYS_ID", "MAV_COMP_ID"):
+            self._say(mav.MAV_SEVERITY_INFO, f"{name} takes effect after a restart")
+
+    # ------------------------------------------------------------------ time
+    @property
+    def now_s(self) -> float:
+        return self._tick * self.config.dt_s
+
+    # ------------------------------------------------------------------ run
+    def stop(self) -> None:
+        """Ask the loop to end (thread-safe)."""
+        self._stop.set()
+
+    def run(self, stop: threading.Event | None = None) -> dict[str, Any]:
+        """Run until stopped or ``duration_s``; return :meth:`stats`. Closes the links."""
+        if stop is not None:
+            self._stop = stop
+        try:
+            if self.config.lockstep:
+                self._run_lockstep()
+            else:
+                self._run_realtime()
+        finally:
+            self.close()
+        return self.stats()
+
+    def close(self) -> None:
+        self.links.close()
+        if self.tlog is not None:
+            self.tlog.close()
+        if self.can is not None:
+            self.can.close()
+
+    def _run_realtime(self) -> None:
+        clock = RealTimeClock(self.config.dt_s)
+        self.rt_clock = clock
+        self._emit_telemetry()
+        while not self._stop.is_set():
+            if self.config.duration_s is not None and self.now_s >= self.config.duration_s:
+                break
+            clock.wait_for_tick(self.links.wait, self._service)
+            self._service()
+            self._advance(1)
+            self._emit_telemetry()
+
+    def _run_lockstep(self) -> None:
+        clock = LockstepClock(self.config.dt_s, self.config.lockstep_period_s)
+        self._emit_telemetry()
+        last_keepalive = time.monotonic()
+        while not self._stop.is_set():
+            if self.config.duration_s is not None and self.now_s >= self.config.duration_s - 1e-12:
+                break
+            got = self._service(until_motor=True)
+            if not got:
+                self.links.wait(0.2)
+                if time.monotonic() - last_keepalive > 1.0:
+                    # Paused on the client: keep clients' link timeouts from firing.
+                    last_keepalive = time.monotonic()
+                    self._broadcast(tm.heartbeat(self._snapshot(with_accel=False)))
+                continue
+            self._advance(clock.steps_per_period)
+            self._emit_telemetry()
+
+    # ------------------------------------------------------------------ physics
+    def _advance(self, n_ticks: int) -> None:
+        dt = self.config.dt_s
+        for _ in range(n_ticks):
+            x = self.physics.x
+            self.fc.update(self.now_s, x)
+            if self._tick % HOLD_DIVIDER == 0 or self.fc.mode is Mode.OFFBOARD:
+                self._rotor_cmd = self.fc.rotor_command(x, dt * HOLD_DIVIDER)
+            elif not self.fc.armed or self.fc.terminated:
+                self._rotor_cmd = np.zeros(4)
+            was_frozen = self.physics.frozen
+            touched = self.physics.step(self._rotor_cmd, 1)
+            self._tick += 1
+            if touched:
+                self.fc.touch_down(self.now_s, 0.0 if self.fc.mode is Mode.LAND else 1.0)
+            elif was_frozen and not self.physics.frozen:
+                self.fc.lift_off()
+        self.counters["steps"] += 1
+        if self.can is not None:
+            self.can.publish_status(self._omega_px4())
+        self._flush_events()
+
+    def _omega_px4(self) -> np.ndarray:
+        out = np.zeros(4)
+        for i, n in enumerate(self.airframe.model_order):
+            out[n] = self.physics.omega[i]
+        return out
+
+    # ------------------------------------------------------------------ telemetry
+    def _snapshot(self, with_accel: bool = True) -> tm.Snapshot:
+        af = self.airframe
+        noise = None
+        if self.config.imu_noise_std is not None:
+            sa, sg = self.config.imu_noise_std
+            noise = np.concatenate([self._rng.normal(0, sa, 3), self._rng.normal(0, sg, 3)])
+        status = tm.VehicleStatus(
+            armed=self.fc.armed,
+            custom_mode=self.fc.custom_mode,
+            system_status=self.fc.system_status,
+            landed_state=self.fc.landed_state,
+            errors_comm=self.links.errors,
+            load_permille=self._load_permille,
+        )
+        return tm.Snapshot(
+            time_s=self.now_s,
+            x=self.physics.x.copy(),
+            qdd=self.physics.accelerations() if with_accel else np.zeros(8),
+            u_px4=self._omega_px4() / af.omega_max_rad_s,
+            cable_length_m=af.cable_length_m,
+            payload_mass_kg=af.payload_mass_kg,
+            gravity_m_s2=af.gravity_m_s2,
+            origin=self.origin,
+            ext_force_n=self.physics.integrator.ext_force_n.copy(),
+            unix_time_us=0 if self.config.lockstep else self._unix_start_us + self.now_s_us,
+            status=status,
+            imu_noise=noise,
+        )
+
+    @property
+    def now_s_us(self) -> int:
+        return int(round(self.now_s * 1e6))
+
+    def _emit_telemetry(self) -> None:
+        now = self.now_s
+        due = {link: sched.due(now) for link, sched in self.schedules.items()}
+        if not any(due.values()):
+            return
+        if self._tick % 1000 == 0:
+            self._update_load()
+        snap = self._snapshot()
+        built: dict[str, mav.MAVLink_message] = {}
+        for link, names in due.items():
+            for name in names:
+                msg = built.get(name)
+                if msg is None:
+                    msg = built[name] = tm.BUILDERS[name](snap)
+                link.broadcast(msg)
+
+    def _update_load(self) -> None:
+        cpu, wall = time.process_time(), time.monotonic()
+        c0, w0 = self._cpu_mark
+        if wall > w0:
+            self._load_permille = int(min(1000, 1000 * (cpu - c0) / (wall - w0)))
+        self._cpu_mark = (cpu, wall)
+
+    def _say(self, severity: int, text: str) -> None:
+        self.fc.events.append(_event(severity, text))
+
+    def _flush_events(self) -> None:
+        if not self.fc.events:
+            return
+        for ev in self.fc.drain_events():
+            self._broadcast(mav.MAVLink_statustext_message(ev.severity, ev.text.encode()))
+
+    def _broadcast(self, msg: mav.MAVLink_message) -> None:
+        self.links.broadcast(msg)
+
+    # ------------------------------------------------------------------ input
+    def _service(self, until_motor: bool = False) -> bool:
+        """Handle waiting input. With ``until_motor``, stop after the first motor command
+        (the rest waits for the next lockstep step) and say whether one came."""
+        if not self._pending:
+            self._pending.extend(self.links.poll())
+            if self.can is not None:
+                for u in self.can.poll():
+                    self._pending.append((_CanCommand(u), None))
+        got = False
+        while self._pending:
+            msg, ch = self._pending.popleft()
+            is_motor = self._handle(msg, ch)
+            self._flush_events()
+            if is_motor and until_motor:
+                got = True
+                break
+        return got
+
+    def _handle(self, msg: Any, ch: Channel | None) -> bool:
+        """Dispatch one message; True if it was a motor command."""
+        mtype = msg.get_type()
+        if mtype in MOTOR_MESSAGES or mtype == "CAN_ESC_RAW":
+            if mtype == "SET_ACTUATOR_CONTROL_TARGET" and not self._for_me(
+                msg.target_system, msg.target_component
+            ):
+                return False
+            self.counters["motor_messages"] += 1
+            applied = self.fc.motor_command(np.asarray(msg.controls[:4], dtype=float), self.now_s)
+            if applied and not self.config.lockstep:
+                self._rotor_cmd = self.fc.rotor_command(self.physics.x, self.config.dt_s)
+            return True
+        handler = self._HANDLERS.get(mtype)
+        if handler is not None:
+            handler(self, msg, ch)
+        return False
+
+    def _for_me(self, target_system: int, target_component: int) -> bool:
+        return target_system in (0, self.sys_id) and target_component in (0, self.comp_id)
+
+    # -- parameters
+    def _on_param_request_list(self, msg: Any, ch: Channel) -> None:
+        if not self._for_me(msg.target_system, msg.target_component):
+            return
+        for r in self.params.all_replies():
+            ch.send(_param_value(r))
+
+    def _on_param_request_read(self, msg: Any, ch: Channel) -> None:
+        if not self._for_me(msg.target_system, msg.target_component):
+            return
+        r = self.params.read(param_id_text(msg.param_id), int(msg.param_index))
+        if r is not None:
+            ch.send(_param_value(r))
+
+    def _on_param_set(self, msg: Any, ch: Channel) -> None:
+        if not self._for_me(msg.target_system, msg.target_component):
+            return
+        name = param_id_text(msg.param_id)
+        try:
+            reply = self.params.set(name, float(msg.param_value), int(msg.param_type))
+        except ParamRefused as exc:
+            self._say(mav.MAV_SEVERITY_WARNING, f"Param refused: {exc}")
+            self._flush_events()
+            if name in self.params.names:
+                ch.send(_param_value(self.params.reply_for(name)))
+            return
+        out = _param_value(reply)
+        for link in self.links.links:  # PX4 announces a change on every link
+            link.broadcast(out)
+
+    # -- commands
+    def _on_command_long(self, msg: Any, ch: Channel) -> None:
+        params = (
+            msg.param1,
+            msg.param2,
+            msg.param3,
+            msg.param4,
+            msg.param5,
+            msg.param6,
+            msg.param7,
+        )
+        self._command(msg, ch, int(msg.command), params)
+
+    def _on_command_int(self, msg: Any, ch: Channel) -> None:
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
+        self._command(msg, ch, int(msg.command), params)
+
+    def _command(self, msg: Any, ch: Channel, command: int, p: Sequence[float]) -> None:
+        if not self._for_me(msg.target_system, msg.target_component):
+            return
+        after: list[mav.MAVLink_message] = []
+        try:
+            result = self._run_command(command, p, after, ch)
+        except (ValueError, OverflowError):  # NaN/inf where an integer is needed
+            result = mav.MAV_RESULT_DENIED
+        hdr = msg.get_header()
+        ch.send(
+            mav.MAVLink_command_ack_message(command, result, 0, 0, hdr.srcSystem, hdr.srcComponent)
+        )
+        for m in after:
+            ch.send(m)
+        self._flush_events()
+
+    def _run_command(self, command: int, p: Sequence[float], after: list, ch: Channel) -> int:
+        fc, x, now = self.fc, self.physics.x, self.now_s
+        if command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
+            if p[0] not in (0.0, 1.0):
+                return mav.MAV_RESULT_DENIED
+            return fc.arm_disarm(p[0] == 1.0, int(p[1]) == FORCE_DISARM_MAGIC, now)
+        if command == mav.MAV_CMD_DO_SET_MODE:
+            if not int(p[0]) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                return mav.MAV_RESULT_UNSUPPORTED
+            mode = _mode_for(int(p[1]), int(p[2]))
+            if mode is None:
+                return mav.MAV_RESULT_UNSUPPORTED
+            return fc.set_mode(mode, x, now)
+        if command == mav.MAV_CMD_NAV_LAND:
+            return fc.set_mode(Mode.LAND, x, now)
+        if command == mav.MAV_CMD_NAV_LOITER_UNLIM:
+            return fc.set_mode(Mode.HOLD, x, now)
+        if command == mav.MAV_CMD_DO_FLIGHTTERMINATION:
+            if p[0] > 0.5:
+                fc.terminated = True
+                fc.events.append(_event(mav.MAV_SEVERITY_EMERGENCY, "Flight termination active"))
+            return mav.MAV_RESULT_ACCEPTED
+        if command == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self._set_interval(ch.link, int(p[0]), float(p[1]))
+        if command == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
+            name = tm.STREAM_NAMES.get(int(p[0]))
+            if name is None:
+                return mav.MAV_RESULT_UNSUPPORTED
+            sched = self.schedules[ch.link]
+            after.append(mav.MAVLink_message_interval_message(int(p[0]), sched.interval_us(name)))
+            return mav.MAV_RESULT_ACCEPTED
+        if command == mav.MAV_CMD_REQUEST_MESSAGE:
+            m = self._one_message(int(p[0]))
+            if m is None:
+                return mav.MAV_RESULT_UNSUPPORTED
+            after.append(m)
+            return mav.MAV_RESULT_ACCEPTED
+        if command == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            after.append(self._autopilot_version())
+            return mav.MAV_RESULT_ACCEPTED
+        self.counters["unhandled"] += 1
+        return mav.MAV_RESULT_UNSUPPORTED
+
+    def _set_interval(self, link: Link, msg_id: int, interval_us: float) -> int:
+        name = tm.STREAM_NAMES.get(msg_id)
+        if name is None or not math.isfinite(interval_us) or interval_us < -1:
+            return mav.MAV_RESULT_DENIED if name is not None else mav.MAV_RESULT_UNSUPPORTED
+        # PX4 keeps rates per link; this sets them on the link the command came in on.
+        sched = self.schedules[link]
+        if interval_us == 0:
+            sched.reset(name, self.now_s)
+        elif interval_us == -1:
+            sched.set_interval(name, None, self.now_s)
+        else:
+            sched.set_interval(name, interval_us * 1e-6, self.now_s)
+        return mav.MAV_RESULT_ACCEPTED
+
+    def _one_message(self, msg_id: int) -> mav.MAVLink_message | None:
+        if msg_id == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return self._autopilot_version()
+        name = tm.STREAM_NAMES.get(msg_id)
+        if name is None:
+            return None
+        return tm.BUILDERS[name](self._snapshot())
+
+    def _autopilot_version(self) -> mav.MAVLink_message:
+        import hashlib
+
+        digest = hashlib.sha256(f"quadpayload-sim-{self.sys_id}".encode()).digest()
+        uid = int.from_bytes(digest[:8], "little") & 0x7FFFFFFFFFFFFFFF
+        return mav.MAVLink_autopilot_version_message(
+            CAPABILITIES,
+            FLIGHT_SW_VERSION,
+            0,
+            0,
+            0,
+            [0] * 8,
+            [0] * 8,
+            [0] * 8,
+            0,
+            0,
+            uid,
+            list(digest[8:26]),
+        )
+
+    # -- the rest
+    def _on_timesync(self, msg: Any, ch: Channel) -> None:
+        if msg.tc1 == 0:
+            ch.send(mav.MAVLink_timesync_message(int(self.now_s * 1e9), msg.ts1))
+
+    def _on_set_mode(self, msg: Any, ch: Channel) -> None:
+        if msg.target_system not in (0, self.sys_id):
+            return
+        mode = None
+        if msg.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            mode = _mode_for((msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF)
+        result = (
+            mav.MAV_RESULT_UNSUPPORTED
+            if mode is None
+            else self.fc.set_mode(mode, self.physics.x, self.now_s)
+        )
+        hdr = msg.get_header()
+        ch.send(
+            mav.MAVLink_command_ack_message(
+                mav.MAV_CMD_DO_SET_MODE, result, 0, 0, hdr.srcSystem, hdr.srcComponent
+            )
+        )
+        self._flush_events()
+
+    def _on_file_transfer_protocol(self, msg: Any, ch: Channel) -> None:
+        """MAVFTP is not offered: NAK every request at once so clients fall back quickly."""
+        if msg.target_system not in (0, self.sys_id) or msg.target_component not in (
+            0,
+            self.comp_id,
+        ):
+            return
+        req = bytes(msg.payload)
+        seq = int.from_bytes(req[0:2], "little")
+        session, opcode = req[2], req[3]
+        nak = bytearray(251)
+        nak[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
+        nak[2] = session
+        nak[3] = 129  # NAK
+        nak[4] = 1  # data size
+        nak[5] = opcode  # the request being answered
+        nak[12] = 9  # kErrUnknownCommand
+        hdr = msg.get_header()
+        ch.send(
+            mav.MAVLink_file_transfer_protocol_message(
+                0, hdr.srcSystem, hdr.srcComponent, list(nak)
+            )
+        )
+
+    _HANDLERS: dict[str, Callable[[VehicleRuntime, Any, Channel], None]] = {}
+
+    # ------------------------------------------------------------------ report
+    def stats(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "vehicle_time_s": self.now_s,
+            "mode": self.fc.mode.name,
+            "armed": self.fc.armed,
+            "refused_motor_commands": self.fc.refused_motor_commands,
+            "applied_motor_commands": self.fc.applied_motor_commands,
+            **self.counters,
+            "links": {link.spec.url: vars(link.stats).copy() for link in self.links.links},
+        }
+        if self.rt_clock is not None:
+            out["ticks"] = self.rt_clock.stats.as_dict()
+        return out
+
+
+VehicleRuntime._HANDLERS = {
+    "PARAM_REQUEST_LIST": VehicleRuntime._on_param_request_list,
+    "PARAM_REQUEST_READ": VehicleRuntime._on_param_request_read,
+    "PARAM_SET": VehicleRuntime._on_param_set,
+    "COMMAND_LONG": VehicleRuntime._on_command_long,
+    "COMMAND_INT": VehicleRuntime._on_command_int,
+    "TIMESYNC": VehicleRuntime._on_timesync,
+    "SET_MODE": VehicleRuntime._on_set_mode,
+    "FILE_TRANSFER_PROTOCOL": VehicleRuntime._on_file_transfer_protocol,
+}
+
+
+def _mode_for(main: int, sub: int) -> Mode | None:
+    for mode in Mode:
+        m, s = mode.value
+        if main == m and (sub == s or mode is Mode.OFFBOARD):
+            return mode
+    return None
+
+
+def _param_value(r: Any) -> mav.MAVLink_message:
+    return mav.MAVLink_param_value_message(r.name.encode(), r.wire_value, r.ptype, r.count, r.index)
+
+
+def _event(severity: int, text: str) -> Event:
+    return Event(severity, text[:50])
+
+
+def _origin(params: ParamSet) -> tm.Origin:
+    return tm.Origin(
+        int(params["SIH_LOC_LAT0"]), int(params["SIH_LOC_LON0"]), float(params["SIH_LOC_H0"])
+    )
+
+
+class _CanCommand:
+    """A motor command from the CAN bus, shaped like the MAVLink ones for the dispatcher."""
+
+    def __init__(self, u: np.ndarray) -> None:
+        self.controls = list(np.asarray(u, dtype=float))
+
+    @staticmethod
+    def get_type() -> str:
+        return "CAN_ESC_RAW"
+
+
+def _open_can(config: VehicleConfig) -> Any:
+    try:
+        from .can_esc import EscBus
+    except ImportError as exc:
+        raise QuadPayloadError(
+            f"the CAN ESC side is not available ({exc}); run without --can-interface"
+        ) from None
+    return EscBus(
+        interface=config.can_interface,
+        channel=config.can_channel or "qp0",
+        node_id=config.can_node_id,
+    )

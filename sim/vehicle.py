@@ -1,0 +1,369 @@
+"""The flight-controller logic of the simulated vehicle: arming, modes, failsafe, commands.
+
+No I/O here: :class:`FlightController` takes decoded commands and motor commands with the
+vehicle time, and says what the rotors do, what the status messages show and which events a
+user should see (STATUSTEXT). The runtime (:mod:`sim.runtime`) feeds it from the links and
+the physics.
+
+PX4 behaviour kept (DESIGN.md; PX4 wins where they differ):
+
+- custom_mode = main << 16 | sub << 24: HOLD = AUTO (4) / LOITER (3), LAND = AUTO / LAND (6),
+  OFFBOARD = 6; flight termination reports MANUAL (1) as PX4 does.
+- Disarming in the air is refused unless forced (param2 = 21196).
+- OFFBOARD is refused unless motor commands have been arriving at more than 2 Hz for 1 s.
+- Offboard loss: after COM_OF_LOSS_T without a valid motor command, the COM_OBL_RC_ACT action
+  (4 Land, 5 Hold, 6 Terminate, 7 Disarm); system_status becomes CRITICAL (or
+  FLIGHT_TERMINATION) until a mode is commanded again.
+- Motor commands are normalized [0, 1] per PX4 motor; one non-finite or out-of-range value
+  refuses the whole command (counted, never applied).
+
+Without a ground model yet, the ground is the plane where the payload's altitude is 0 (the
+local origin): a falling vehicle stops there, and LAND ends when the payload reaches it.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from .dialect import mavlink as mav
+from .hold import LAND_SPEED_M_S, HoldController, HoldGain
+
+log = logging.getLogger(__name__)
+
+FORCE_DISARM_MAGIC = 21196
+#: Motor commands must arrive at more than this rate before OFFBOARD is accepted, Hz.
+OFFBOARD_MIN_RATE_HZ = 2.0
+#: ... for at least this long, s.
+OFFBOARD_MIN_STREAK_S = 1.0
+#: Payload altitude of the ground plane (NWU z), m.
+GROUND_ALTITUDE_M = 0.0
+#: Land detection: payload within this height of the ground and slower than the speed below.
+LAND_DETECT_HEIGHT_M = 0.05
+LAND_DETECT_SPEED_M_S = 0.2
+
+PX4_MAIN_MANUAL = 1
+PX4_MAIN_AUTO = 4
+PX4_MAIN_OFFBOARD = 6
+PX4_SUB_AUTO_LOITER = 3
+PX4_SUB_AUTO_LAND = 6
+
+
+class Mode(enum.Enum):
+    """Flight modes the simulated vehicle implements."""
+
+    HOLD = (PX4_MAIN_AUTO, PX4_SUB_AUTO_LOITER)
+    LAND = (PX4_MAIN_AUTO, PX4_SUB_AUTO_LAND)
+    OFFBOARD = (PX4_MAIN_OFFBOARD, 0)
+
+    @property
+    def custom_mode(self) -> int:
+        main, sub = self.value
+        return (main << 16) | (sub << 24)
+
+
+class OffboardLossAction(enum.IntEnum):
+    """COM_OBL_RC_ACT values (PX4 numbering)."""
+
+    LAND = 4
+    HOLD = 5
+    TERMINATE = 6
+    DISARM = 7
+
+
+def decode_custom_mode(main: int, sub: int) -> Mode | None:
+    """The mode for PX4 main/sub mode numbers, None if not implemented."""
+    for mode in Mode:
+        m, s = mode.value
+        if main == m and (sub == s or (mode is Mode.OFFBOARD)):
+            return mode
+    if main == PX4_MAIN_AUTO and sub == 0:
+        return None
+    return None
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something a user should see: STATUSTEXT severity (MAV_SEVERITY) and text."""
+
+    severity: int
+    text: str
+
+
+@dataclass(frozen=True)
+class Spawn:
+    """How the vehicle starts. Only ``hover`` (armed, HOLD) exists until the ground model does.
+
+    Attributes
+    ----------
+    kind
+        ``"hover"``.
+    payload_position_nwu_m
+        Where the payload hangs, m (paper frame; z up, the ground at z = 0).
+    yaw_rad
+        Heading psi (paper frame).
+    """
+
+    kind: str = "hover"
+    payload_position_nwu_m: tuple[float, float, float] = (0.0, 0.0, 2.0)
+    yaw_rad: float = 0.0
+
+
+class FlightController:
+    """Arming, modes, failsafe and command handling (see the module docstring).
+
+    Parameters
+    ----------
+    gain
+        Hold controller gain for the current plant.
+    omega_max_rad_s
+        QP_OMEGA_MAX.
+    model_order
+        ``Airframe.model_order``: PX4 motor index of each model rotor.
+    params
+        Current parameters (COM_OF_LOSS_T, COM_OBL_RC_ACT, COM_DISARM_LAND, ...).
+    x
+        Initial plant state (paper frame).
+    spawn
+        The spawn description (armed in HOLD for ``hover``).
+    """
+
+    def __init__(
+        self,
+        gain: HoldGain,
+        omega_max_rad_s: float,
+        model_order: tuple[int, ...],
+        params: Mapping[str, float],
+        x: np.ndarray,
+        spawn: Spawn = Spawn(),
+    ) -> None:
+        if spawn.kind != "hover":
+            raise ValueError(f"unknown spawn kind {spawn.kind!r}; only 'hover' exists yet")
+        self.gain = gain
+        self.omega_max = omega_max_rad_s
+        self.model_order = tuple(model_order)
+        self.params = params
+        self.armed = True
+        self.mode = Mode.HOLD
+        self.failsafe = False
+        self.terminated = False
+        self.on_ground = False
+        self.landed_at_s: float | None = None
+        self.events: list[Event] = []
+        self.refused_motor_commands = 0
+        self.applied_motor_commands = 0
+        self.last_valid_u: np.ndarray | None = None
+        self.last_valid_s = -math.inf
+        self._streak_start_s = -math.inf
+        self._last_refusal_text_s = -math.inf
+        self.hold = self._new_hold(x)
+
+    # ------------------------------------------------------------------ status
+    @property
+    def custom_mode(self) -> int:
+        if self.terminated:
+            return PX4_MAIN_MANUAL << 16
+        return self.mode.custom_mode
+
+    @property
+    def system_status(self) -> int:
+        if self.terminated:
+            return mav.MAV_STATE_FLIGHT_TERMINATION
+        if self.failsafe:
+            return mav.MAV_STATE_CRITICAL
+        return mav.MAV_STATE_ACTIVE if self.armed else mav.MAV_STATE_STANDBY
+
+    @property
+    def landed_state(self) -> int:
+        if self.on_ground:
+            return mav.MAV_LANDED_STATE_ON_GROUND
+        if self.mode is Mode.LAND and self.armed and not self.terminated:
+            return mav.MAV_LANDED_STATE_LANDING
+        return mav.MAV_LANDED_STATE_IN_AIR
+
+    def _say(self, severity: int, text: str) -> None:
+        log.info("%s", text)
+        self.events.append(Event(severity, text[:50]))
+
+    def drain_events(self) -> list[Event]:
+        out, self.events = self.events, []
+        return out
+
+    # ------------------------------------------------------------------ plant changes
+    def set_gain(self, gain: HoldGain, omega_max_rad_s: float, x: np.ndarray) -> None:
+        """New plant (a physics parameter changed): keep the hold setpoint, new gain."""
+        self.gain = gain
+        self.omega_max = omega_max_rad_s
+        old = self.hold
+        self.hold = HoldController(gain, omega_max_rad_s, old.setpoint, old.yaw_rad)
+        self.hold.integral = old.integral.copy()
+        if old.descent_m_s > 0:
+            self.hold.start_descent(old.descent_m_s, old.floor_m)
+
+    def _new_hold(self, x: np.ndarray) -> HoldController:
+        return HoldController(self.gain, self.omega_max, np.array([x[0], x[2], x[4]]), float(x[14]))
+
+    # ------------------------------------------------------------------ motor commands
+    def motor_command(self, controls: np.ndarray, now_s: float) -> bool:
+        """A motor command (normalized, PX4 motor order, the first 4 used).
+
+        Returns
+        -------
+        bool
+            True if it drives the rotors now (armed, OFFBOARD, valid).
+        """
+        u = np.asarray(controls, dtype=float)[:4]
+        if u.shape != (4,) or not np.all(np.isfinite(u)) or u.min() < 0.0 or u.max() > 1.0:
+            self.refused_motor_commands += 1
+            if now_s - self._last_refusal_text_s >= 1.0:
+                self._last_refusal_text_s = now_s
+                self._say(
+                    mav.MAV_SEVERITY_WARNING, "Motor command refused: non-finite or outside [0,1]"
+                )
+            return False
+        if now_s - self.last_valid_s > 1.0 / OFFBOARD_MIN_RATE_HZ:
+            self._streak_start_s = now_s
+        self.last_valid_s = now_s
+        self.last_valid_u = u.copy()
+        applied = self.armed and self.mode is Mode.OFFBOARD and not self.terminated
+        if applied:
+            self.applied_motor_commands += 1
+        return applied
+
+    def offboard_available(self, now_s: float) -> bool:
+        """Motor commands arriving at > 2 Hz for at least 1 s (PX4's offboard condition)."""
+        return (
+            now_s - self.last_valid_s <= 1.0 / OFFBOARD_MIN_RATE_HZ
+            and now_s - self._streak_start_s >= OFFBOARD_MIN_STREAK_S - 1e-9
+        )
+
+    # ------------------------------------------------------------------ commands
+    def arm_disarm(self, arm: bool, force: bool, now_s: float) -> int:
+        """COMPONENT_ARM_DISARM. Returns a MAV_RESULT."""
+        if arm:
+            if self.armed:
+                return mav.MAV_RESULT_ACCEPTED
+            if self.terminated:
+                self._say(mav.MAV_SEVERITY_CRITICAL, "Arming denied: flight terminated")
+                return mav.MAV_RESULT_DENIED
+            if not self.on_ground and not force:
+                self._say(mav.MAV_SEVERITY_CRITICAL, "Arming denied: vehicle is not landed")
+                return mav.MAV_RESULT_TEMPORARILY_REJECTED
+            self.armed = True
+            self._say(mav.MAV_SEVERITY_INFO, "Armed by external command")
+            return mav.MAV_RESULT_ACCEPTED
+        if not self.armed:
+            return mav.MAV_RESULT_ACCEPTED
+        if not self.on_ground and not force:
+            self._say(mav.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
+            return mav.MAV_RESULT_TEMPORARILY_REJECTED
+        self._disarm("Disarmed by external command" + (" (forced)" if force else ""))
+        return mav.MAV_RESULT_ACCEPTED
+
+    def _disarm(self, text: str) -> None:
+        self.armed = False
+        self._say(mav.MAV_SEVERITY_INFO, text)
+
+    def set_mode(self, mode: Mode, x: np.ndarray, now_s: float) -> int:
+        """DO_SET_MODE / SET_MODE / NAV_LAND. Returns a MAV_RESULT."""
+        if self.terminated:
+            self._say(mav.MAV_SEVERITY_CRITICAL, "Mode change denied: flight terminated")
+            return mav.MAV_RESULT_DENIED
+        if mode is Mode.OFFBOARD and self.mode is not Mode.OFFBOARD:
+            if not self.offboard_available(now_s):
+                self._say(
+                    mav.MAV_SEVERITY_CRITICAL, "Switching to Offboard is currently not available"
+                )
+                return mav.MAV_RESULT_TEMPORARILY_REJECTED
+        self.failsafe = False
+        self._enter(mode, x)
+        return mav.MAV_RESULT_ACCEPTED
+
+    def _enter(self, mode: Mode, x: np.ndarray) -> None:
+        previous = self.mode
+        self.mode = mode
+        if mode is Mode.HOLD and (previous is not Mode.HOLD):
+            self.hold = self._new_hold(x)
+        elif mode is Mode.LAND and previous is not Mode.LAND:
+            if previous is not Mode.HOLD:
+                self.hold = self._new_hold(x)
+            self.hold.start_descent(LAND_SPEED_M_S, GROUND_ALTITUDE_M)
+        if mode is not previous:
+            self._say(mav.MAV_SEVERITY_INFO, f"Mode: {mode.name}")
+
+    # ------------------------------------------------------------------ per tick
+    def update(self, now_s: float, x: np.ndarray) -> None:
+        """Failsafe and land detection; call at every physics tick."""
+        if (
+            self.mode is Mode.OFFBOARD
+            and self.armed
+            and not self.terminated
+            and not self.on_ground
+            and now_s - self.last_valid_s > float(self.params["COM_OF_LOSS_T"])
+        ):
+            self._offboard_lost(now_s, x)
+        if self.on_ground and self.armed and self.landed_at_s is not None:
+            delay = float(self.params["COM_DISARM_LAND"])
+            if delay > 0 and now_s - self.landed_at_s >= delay:
+                self._disarm("Disarmed by landing")
+                self.landed_at_s = None
+        if (
+            self.mode is Mode.LAND
+            and not self.on_ground
+            and not self.hold.descending
+            and x[4] - GROUND_ALTITUDE_M <= LAND_DETECT_HEIGHT_M
+            and abs(x[5]) < LAND_DETECT_SPEED_M_S
+        ):
+            self.touch_down(now_s, abs(x[5]))
+
+    def touch_down(self, now_s: float, speed_m_s: float) -> None:
+        """The payload reached the ground (landing, or a fall the runtime stopped)."""
+        self.on_ground = True
+        self.landed_at_s = now_s
+        if self.armed and self.mode is Mode.LAND:
+            self._say(mav.MAV_SEVERITY_INFO, "Landing detected")
+        else:
+            self._say(mav.MAV_SEVERITY_CRITICAL, f"Ground impact at {speed_m_s:.1f} m/s")
+
+    def lift_off(self) -> None:
+        """The runtime let the vehicle leave the ground (thrust above weight)."""
+        self.on_ground = False
+        self.landed_at_s = None
+
+    def _offboard_lost(self, now_s: float, x: np.ndarray) -> None:
+        try:
+            action = OffboardLossAction(int(self.params["COM_OBL_RC_ACT"]))
+        except ValueError:
+            action = OffboardLossAction.HOLD
+        self.failsafe = True
+        loss = float(self.params["COM_OF_LOSS_T"])
+        self._say(
+            mav.MAV_SEVERITY_CRITICAL,
+            f"Failsafe: no offboard for {loss:g} s: {action.name.lower()}",
+        )
+        if action is OffboardLossAction.HOLD:
+            self._enter(Mode.HOLD, x)
+        elif action is OffboardLossAction.LAND:
+            self._enter(Mode.LAND, x)
+        elif action is OffboardLossAction.TERMINATE:
+            self.terminated = True
+            self._say(mav.MAV_SEVERITY_EMERGENCY, "Flight termination active")
+        else:
+            self._disarm("Disarmed by failsafe")
+
+    def rotor_command(self, x: np.ndarray, dt_s: float) -> np.ndarray:
+        """Rotor speeds (rad/s, model order) for the next control period ``dt_s``."""
+        if not self.armed or self.terminated:
+            return np.zeros(4)
+        if self.mode is Mode.OFFBOARD:
+            if self.last_valid_u is None:
+                return np.zeros(4)
+            return self.last_valid_u[list(self.model_order)] * self.omega_max
+        if self.on_ground:
+            return np.zeros(4)
+        return self.hold.command(x, dt_s)
