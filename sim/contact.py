@@ -75,16 +75,19 @@ def cable_jerk(
     quad_velocity_m_s: np.ndarray,
     payload_position_m: np.ndarray,
     payload_velocity_m_s: np.ndarray,
-    quad_fixed: bool = False,
+    quad_on_ground: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Inelastic jerk of a cable that has just reached its length.
 
-    The impulse acts along the cable n = (xi_Q - xi_P) / |xi_Q - xi_P| and brings the
+    The impulse J acts along the cable n = (xi_Q - xi_P) / |xi_Q - xi_P| and brings the
     relative velocity along n to zero if the bodies were separating (otherwise nothing
     happens). With both bodies free the total linear momentum is conserved and the kinetic
-    energy lost is mu c^2 / 2, mu = mQ mP / (mQ + mP), c the separating speed. With
-    ``quad_fixed`` (the quad resting on the ground, which takes the impulse) only the payload
-    moves and mP c^2 / 2 is lost.
+    energy lost is mu c^2 / 2, mu = mQ mP / (mQ + mP), c the separating speed.
+
+    With ``quad_on_ground`` and the cable pulling the quad down (n_z > 0), the ground takes
+    the vertical part of the quad's impulse: the quad moves only horizontally, the horizontal
+    momentum is conserved, and c^2 / (2 w) is lost, w = |n_h|^2 / mQ + 1 / mP. (Friction
+    during the jerk is neglected.) If the cable pulls the quad up, both bodies are free.
 
     Returns
     -------
@@ -100,9 +103,10 @@ def cable_jerk(
     c = float(n @ (vq - vp))
     if c <= 0.0:
         return vq, vp, 0.0
-    if quad_fixed:
-        impulse = payload_mass_kg * c
-        return vq, vp + c * n, impulse
+    if quad_on_ground and n[2] > 0.0:
+        n_h = np.array([n[0], n[1], 0.0])
+        impulse = c / (float(n_h @ n_h) / quad_mass_kg + 1.0 / payload_mass_kg)
+        return vq - (impulse / quad_mass_kg) * n_h, vp + (impulse / payload_mass_kg) * n, impulse
     impulse = c * quad_mass_kg * payload_mass_kg / (quad_mass_kg + payload_mass_kg)
     return vq - (impulse / quad_mass_kg) * n, vp + (impulse / payload_mass_kg) * n, impulse
 

@@ -561,7 +561,13 @@ class HybridIntegrator:
         dist = float(slack.cable_distance(y))
         if viol != _V_TENSION and dist >= lr * (1.0 - LENGTH_TOL):
             vq, vp, impulse = cable_jerk(
-                mQ, mP, y[0:3], y[3:6], y[12:15], y[15:18], quad_fixed=bool(flags[slack.F_QG])
+                mQ,
+                mP,
+                y[0:3],
+                y[3:6],
+                y[12:15],
+                y[15:18],
+                quad_on_ground=bool(flags[slack.F_QG]),
             )
             if impulse > 0.0:
                 y[3:6], y[15:18] = vq, vp
@@ -569,6 +575,10 @@ class HybridIntegrator:
                 if flags[slack.F_PG] and vp[2] > 0.0:
                     flags[slack.F_PG] = 0
                     kinds.append("payload_liftoff")
+                if flags[slack.F_QG] and vq[2] > 0.0:
+                    flags[slack.F_QG] = 0
+                    self._st[slack.S_SINCE] = 0.0
+                    kinds.append("quad_liftoff")
             separating = impulse > 0.0 or bool(viol & _V_CABLE)
             go_taut = separating and not flags[slack.F_QG] and not flags[slack.F_PG]
         if go_taut:
