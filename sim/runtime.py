@@ -77,6 +77,8 @@ CAPABILITIES = (
     | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
     | mav.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
 )
+#: esc.Status period on the CAN bus, s (vehicle time).
+ESC_STATUS_PERIOD_S = 0.02
 #: Messages that carry motor commands (lockstep advances one period per message).
 MOTOR_MESSAGES = ("SET_ACTUATOR_CONTROL_TARGET", "HIL_ACTUATOR_CONTROLS")
 
@@ -254,6 +256,8 @@ class VehicleRuntime:
             self.can = _open_can(config)
         self._rotor_cmd = self.fc.rotor_command(self.physics.x, config.dt_s * HOLD_DIVIDER)
         self._tick = 0
+        self._text_id = 0
+        self._next_esc_status_s = 0.0
         self._pending: deque = deque()
         self._unix_start_us = int(time.time() * 1e6)
         self._cpu_mark = (time.process_time(), time.monotonic())
@@ -361,7 +365,8 @@ class VehicleRuntime:
             elif was_frozen and not self.physics.frozen:
                 self.fc.lift_off()
         self.counters["steps"] += 1
-        if self.can is not None:
+        if self.can is not None and self.now_s + 1e-9 >= self._next_esc_status_s:
+            self._next_esc_status_s = self.now_s + ESC_STATUS_PERIOD_S
             self.can.publish_status(self._omega_px4())
         self._flush_events()
 
@@ -383,7 +388,7 @@ class VehicleRuntime:
             custom_mode=self.fc.custom_mode,
             system_status=self.fc.system_status,
             landed_state=self.fc.landed_state,
-            errors_comm=self.links.errors,
+            errors_comm=self.links.errors + (self.can.errors if self.can is not None else 0),
             load_permille=self._load_permille,
         )
         return tm.Snapshot(
@@ -435,7 +440,12 @@ class VehicleRuntime:
         if not self.fc.events:
             return
         for ev in self.fc.drain_events():
-            self._broadcast(mav.MAVLink_statustext_message(ev.severity, ev.text.encode()))
+            for msg in statustext_messages(ev.severity, ev.text, self._next_text_id()):
+                self._broadcast(msg)
+
+    def _next_text_id(self) -> int:
+        self._text_id = self._text_id % 65535 + 1
+        return self._text_id
 
     def _broadcast(self, msg: mav.MAVLink_message) -> None:
         self.links.broadcast(msg)
@@ -501,10 +511,10 @@ class VehicleRuntime:
         try:
             reply = self.params.set(name, float(msg.param_value), int(msg.param_type))
         except ParamRefused as exc:
-            self._say(mav.MAV_SEVERITY_WARNING, f"Param refused: {exc}")
-            self._flush_events()
             if name in self.params.names:
                 ch.send(_param_value(self.params.reply_for(name)))
+            self._say(mav.MAV_SEVERITY_WARNING, f"Param refused: {exc}")
+            self._flush_events()
             return
         out = _param_value(reply)
         for link in self.links.links:  # PX4 announces a change on every link
@@ -719,7 +729,21 @@ def _param_value(r: Any) -> mav.MAVLink_message:
 
 
 def _event(severity: int, text: str) -> Event:
-    return Event(severity, text[:50])
+    return Event(severity, text)
+
+
+def statustext_messages(severity: int, text: str, text_id: int) -> list[mav.MAVLink_message]:
+    """STATUSTEXT for ``text``: one message up to 50 characters, else 50-character chunks
+    sharing ``text_id`` (MAVLink 2 chunking; the last chunk is NUL-terminated)."""
+    raw = text.encode("ascii", errors="replace")
+    if len(raw) <= 50:
+        return [mav.MAVLink_statustext_message(severity, raw)]
+    chunks = [raw[i : i + 50] for i in range(0, len(raw), 50)]
+    if len(chunks[-1]) == 50:
+        chunks.append(b"")
+    return [
+        mav.MAVLink_statustext_message(severity, c, text_id, seq) for seq, c in enumerate(chunks)
+    ]
 
 
 def _origin(params: ParamSet) -> tm.Origin:

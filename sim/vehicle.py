@@ -188,7 +188,7 @@ class FlightController:
 
     def _say(self, severity: int, text: str) -> None:
         log.info("%s", text)
-        self.events.append(Event(severity, text[:50]))
+        self.events.append(Event(severity, text))
 
     def drain_events(self) -> list[Event]:
         out, self.events = self.events, []
