@@ -1,0 +1,249 @@
+"""Ground contact of the hybrid model: no penetration, resting, Coulomb friction, the landed
+detector, bad input, and the takeoff / lift / set-down flow a vehicle flies."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from firmware_params import ModelError
+from sim.contact import ContactError, GroundParams
+from sim.hybrid import BodyState, HybridIntegrator
+from sim.model import hover
+
+GEAR = GroundParams().gear_height_m
+
+
+def collective(plant, thrust_n: float) -> np.ndarray:
+    """Equal rotor speeds giving a total thrust, rad/s (a level quad gets no torque)."""
+    return np.full(4, math.sqrt(max(thrust_n, 0.0) / float(np.sum(plant.airframe.kf))))
+
+
+class TestPayloadOnTheGround:
+    def test_dropped_payload_lands_at_the_free_fall_time_and_rests_without_bouncing(self, plant):
+        mp, g = plant.params[0], plant.params[3]
+        drop_m = 0.3
+        bodies = BodyState((0.0, 0.0, GEAR), payload_position_m=(0.1, 0.0, drop_m))
+        s = HybridIntegrator.from_bodies(plant, bodies)
+        assert s.quad_on_ground and not s.payload_on_ground
+        e0 = s.energy_j
+        for _ in range(500):
+            s.step(np.zeros(4), 1)
+            assert s.payload_position_m[2] >= 0.0
+        (event,) = s.events
+        assert event.kind == "payload_touchdown"
+        assert event.t_s == pytest.approx(math.sqrt(2 * drop_m / g), abs=1e-9)
+        assert event.energy_lost_j == pytest.approx(mp * g * drop_m, rel=1e-9)
+        assert s.payload_on_ground and s.payload_position_m[2] == 0.0
+        assert np.array_equal(s.payload_velocity_m_s, np.zeros(3))
+        assert s.energy_j == pytest.approx(e0 - mp * g * drop_m, rel=1e-9)
+
+    def test_sliding_payload_stops_after_the_coulomb_distance(self, plant):
+        g, mu, v0 = plant.params[3], GroundParams().friction_payload, 0.8
+        bodies = BodyState(
+            (0.0, 0.0, GEAR),
+            payload_position_m=(-0.3, 0.0, 0.0),
+            payload_velocity_m_s=(v0, 0.0, 0.0),
+        )
+        s = HybridIntegrator.from_bodies(plant, bodies)
+        s.step(np.zeros(4), 1000)
+        expected = -0.3 + v0**2 / (2 * mu * g)
+        assert s.payload_position_m[0] == pytest.approx(expected, abs=v0 * s.dt_s)
+        assert np.array_equal(s.payload_velocity_m_s, np.zeros(3))
+        assert not s.events  # it never left the ground
+
+    @pytest.mark.parametrize("ratio", [0.9, 1.2])
+    def test_horizontal_force_below_static_friction_holds_above_it_slides(self, plant, ratio):
+        mp, g, mu = plant.params[0], plant.params[3], GroundParams().friction_payload
+        s = HybridIntegrator.on_ground(plant)
+        s.ext_force_n = np.array([ratio * mu * mp * g, 0.0, 0.0])
+        s.step(np.zeros(4), 400)
+        x, v = s.payload_position_m[0], s.payload_velocity_m_s[0]
+        if ratio < 1.0:
+            assert x == 0.0 and v == 0.0
+        else:
+            a = (ratio - 1.0) * mu * g
+            assert v == pytest.approx(a * s.t_s, rel=1e-9)
+            assert x == pytest.approx(0.5 * a * s.t_s**2, rel=5e-3)
+        assert s.payload_on_ground and s.payload_position_m[2] == 0.0
+
+
+class TestQuadOnTheGround:
+    def test_touchdown_is_plastic_then_friction_stops_the_quad(self, plant):
+        g, mu = plant.params[3], 0.2
+        ground = GroundParams(friction_quad=mu)
+        h0, vx = 0.3, 1.0
+        bodies = BodyState(
+            (0.0, 0.0, h0), quad_velocity_m_s=(vx, 0.0, 0.0), euler_rate_rad_s=(0.5, 0.0, 0.2)
+        )
+        s = HybridIntegrator.from_bodies(plant, bodies, ground=ground)
+        assert s.payload_on_ground and not s.quad_on_ground and not s.landed
+        for _ in range(1000):
+            s.step(np.zeros(4), 1)
+            assert s.quad_position_m[2] >= GEAR
+        touch = next(e for e in s.events if e.kind == "quad_touchdown")
+        t_fall = math.sqrt(2 * (h0 - GEAR) / g)
+        assert touch.t_s == pytest.approx(t_fall, abs=1e-9)
+        v_after = vx - mu * g * t_fall  # friction impulse: mu times the normal impulse
+        expected = vx * t_fall + v_after**2 / (2 * mu * g)
+        assert s.quad_position_m[0] == pytest.approx(expected, abs=2 * vx * s.dt_s)
+        assert s.quad_position_m[2] == GEAR and s.quad_on_ground and s.landed
+        assert np.array_equal(s.quad_velocity_m_s, np.zeros(3))
+        assert np.array_equal(s.euler_rate_rad_s, np.zeros(3))
+
+    def test_gear_holds_the_attitude_against_rotor_torques_below_lift_off(self, plant):
+        s = HybridIntegrator.on_ground(plant, yaw_rad=0.3)
+        mq, g = plant.params[1], plant.params[3]
+        u = collective(plant, 0.8 * mq * g) * np.array([1.1, 0.9, 1.0, 1.05])
+        s.step(u, 500)
+        assert np.array_equal(s.euler_rad, [0.0, 0.0, 0.3])
+        assert s.quad_on_ground and s.landed and not s.events
+
+    def test_landed_detector_has_hysteresis_both_ways(self, plant):
+        mq, mp, g = plant.params[1], plant.params[0], plant.params[3]
+        s = HybridIntegrator.on_ground(plant)
+        assert s.landed
+        s.step(collective(plant, 1.5 * mq * g), 1)
+        assert not s.quad_on_ground and s.landed  # just lifted off: not yet cleared
+        s.step(collective(plant, 1.5 * mq * g), 30)
+        assert s.landed
+        s.step(collective(plant, 1.5 * mq * g), 30)
+        assert not s.landed
+        while not s.quad_on_ground and s.t_s < 3.0:
+            s.step(collective(plant, 0.5 * (mq + mp) * g), 1)
+        assert s.quad_on_ground and not s.landed
+        s.step(np.zeros(4), 150)
+        assert not s.landed
+        s.step(np.zeros(4), 60)
+        assert s.landed
+
+
+class TestBadInput:
+    def test_non_finite_command_is_refused_and_nothing_moves(self, plant):
+        h = hover(plant, position_m=(0.0, 0.0, 2.0))
+        for s in (HybridIntegrator(plant, h.x0), HybridIntegrator.on_ground(plant)):
+            x, omega = s.x.copy(), s.omega.copy()
+            with pytest.raises(ModelError, match="NaN or inf"):
+                s.step(np.array([np.nan, 700.0, 700.0, 700.0]), 10)
+            s.ext_force_n = np.array([0.0, np.inf, 0.0])
+            with pytest.raises(ModelError, match="NaN or inf"):
+                s.step(h.u0, 10)
+            assert np.array_equal(s.x, x) and np.array_equal(s.omega, omega) and s.t_s == 0.0
+
+    def test_states_that_break_the_ground_or_the_cable_are_refused(self, plant):
+        h = hover(plant, position_m=(0.0, 0.0, -0.1))
+        with pytest.raises(ContactError, match="below the ground"):
+            HybridIntegrator(plant, h.x0)
+        HybridIntegrator(plant, h.x0, ground=None)  # without ground it is a valid state
+        with pytest.raises(ContactError, match="QP_CABLE_LEN"):
+            HybridIntegrator.from_bodies(
+                plant, BodyState((0.0, 0.0, 2.0), payload_position_m=(0.0, 0.0, 1.4))
+            )
+        with pytest.raises(ContactError, match="gear height"):
+            HybridIntegrator.from_bodies(
+                plant, BodyState((0.0, 0.0, 0.01), payload_position_m=(0.0, 0.0, 0.0))
+            )
+        with pytest.raises(ContactError, match="friction_quad"):
+            GroundParams(friction_quad=-0.1)
+        with pytest.raises(ModelError, match="shape"):
+            HybridIntegrator.on_ground(plant).step(np.zeros(3))
+
+
+def fly_takeoff_and_landing(plant, payload_offset_m: float, climb_m_s: float, hold_m: float):
+    """Collective-only flight from the ground: spin up, climb, hold, descend, land, idle.
+
+    Returns the integrator and per-control-period records (t, dissipated energy, lowest
+    clearance, cable stretch, swing angle, flags).
+    """
+    mq, mp, g = plant.params[1], plant.params[0], plant.params[3]
+    s = HybridIntegrator.on_ground(plant, payload_offset_m=(payload_offset_m, 0.0), track_work=True)
+    e0 = s.energy_j
+    z_ref = s.quad_position_m[2]
+    rows = []
+    period, n = 0.004, 4  # 250 Hz control
+    phase = "spin-up"
+    while s.t_s < 30.0:
+        q, v = s.quad_position_m, s.quad_velocity_m_s
+        if phase == "spin-up" and s.t_s >= 0.5:
+            phase = "climb"
+        if phase == "climb" and z_ref >= hold_m:
+            phase, t_hold = "hold", s.t_s
+        if phase == "hold" and s.t_s >= t_hold + 2.0:
+            phase = "descend"
+        if phase == "descend" and s.landed:
+            phase, t_idle = "idle", s.t_s
+        if phase == "idle" and s.t_s >= t_idle + 0.5:
+            break
+        v_ref = {"climb": climb_m_s, "descend": -climb_m_s}.get(phase, 0.0)
+        z_ref += v_ref * period
+        if phase in ("spin-up", "idle"):
+            thrust = 0.0
+        else:
+            thrust = (mq + mp) * (g + 4.0 * (z_ref - q[2]) + 3.0 * (v_ref - v[2]))
+        s.step(collective(plant, thrust), n)
+        rows.append(
+            (
+                s.t_s,
+                e0 + s.input_work_j - s.energy_j,
+                min(s.payload_position_m[2], s.quad_position_m[2] - GEAR),
+                s.cable_distance_m - plant.params[2],
+                s.swing_angle_rad,
+                s.payload_on_ground,
+                s.quad_on_ground,
+            )
+        )
+    return s, rows
+
+
+class TestTakeoffLiftAndSetDown:
+    def test_vehicle_flow_lifts_the_payload_sets_it_down_and_lands_beside_it(self, plant):
+        offset, climb = 0.1, 0.3
+        s, rows = fly_takeoff_and_landing(plant, offset, climb, hold_m=1.2)
+        t, dissipated, clearance, stretch, swing, p_ground, _ = np.array(rows).T
+        assert clearance.min() >= 0.0, "something went below the ground"
+        assert stretch.max() <= 1e-3
+        assert np.all(np.diff(dissipated) >= -1e-9), "energy increased beyond the rotor work"
+        assert dissipated[-1] > 0.0
+        kinds = [e.kind for e in s.events]
+        assert kinds == [
+            "quad_liftoff",
+            "jerk+payload_liftoff+taut",
+            "slack+payload_touchdown",
+            "quad_touchdown",
+        ]
+        assert all(e.energy_lost_j >= 0.0 for e in s.events)
+        assert s.landed and s.quad_on_ground and s.payload_on_ground and not s.cable_taut
+        # The payload was carried (off the ground for a while) and set down again.
+        airborne = t[p_ground == 0]
+        assert airborne.size and airborne[-1] - airborne[0] > 4.0
+        # Peak swing after lift-off: the documented bound for a gentle climb (docs/ground.md).
+        lift_t = next(e.t_s for e in s.events if "payload_liftoff" in e.kind)
+        window = (t >= lift_t) & (t <= lift_t + 3.0)
+        peak_deg = math.degrees(swing[window].max())
+        bound_deg = math.degrees(math.asin(offset / plant.params[2])) + 0.5
+        assert peak_deg <= bound_deg
+        assert peak_deg >= bound_deg - 1.0  # the offset does make it swing
+
+    def test_payload_straight_below_lifts_off_without_swing(self, plant):
+        s, rows = fly_takeoff_and_landing(plant, 0.0, 0.5, hold_m=0.8)
+        swing = np.array([r[4] for r in rows])
+        assert swing.max() < 1e-9
+        assert s.landed and s.payload_on_ground
+
+
+class TestReadOuts:
+    @pytest.mark.parametrize("offset", [(0.0, 0.0), (0.1, 0.0), (-0.2, 0.3)])
+    def test_best_effort_paper_state_when_slack_points_the_cable_at_the_quad(self, plant, offset):
+        s = HybridIntegrator.on_ground(plant, payload_offset_m=offset)
+        x = s.x
+        a, b = x[6], x[8]
+        rho = np.array([-math.sin(b), -math.cos(a) * math.cos(b), math.sin(a) * math.cos(b)])
+        np.testing.assert_allclose(x[0:5:2], s.payload_position_m, atol=0)
+        np.testing.assert_allclose(
+            s.payload_position_m + s.cable_distance_m * rho, s.quad_position_m, atol=1e-12
+        )
+        if offset == (0.0, 0.0):
+            assert (a, b) == (math.pi / 2, 0.0)
+        assert not s.cable_taut and s.tension_n == 0.0
