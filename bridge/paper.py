@@ -333,19 +333,29 @@ def _figures(exp: Experiment, out_dir: Path) -> dict[str, str]:
 
     files: dict[str, str] = {}
 
-    def save(fig: Any, name: str) -> None:
-        fig.tight_layout()
-        fig.savefig(out_dir / name, dpi=110)
+    def save(fig: Any, name: str, **margins: float) -> None:
+        # Fixed margins: tight_layout would draw every figure twice (half the plotting time).
+        fig.subplots_adjust(**{"left": 0.12, "right": 0.97, "bottom": 0.09, "top": 0.92, **margins})
+        fig.savefig(out_dir / name, dpi=100)
         plt.close(fig)
         files[name] = name
 
     runs = exp.runs
     target = exp.config.target_m
 
+    def thin(a: np.ndarray) -> np.ndarray:
+        # About 1000 points per line: finer than the figure's pixels, a third of the time.
+        return a[:: max(1, len(a) // 1000)]
+
     fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
     for i, (ax, name) in enumerate(zip(axes, ("$x_P$", "$y_P$", "$z_P$"), strict=True)):
         for d, r in runs.items():
-            ax.plot(r.trajectory.t_s, r.trajectory.x[:, 2 * i], color=COLORS[d], label=LABELS[d])
+            ax.plot(
+                thin(r.trajectory.t_s),
+                thin(r.trajectory.x[:, 2 * i]),
+                color=COLORS[d],
+                label=LABELS[d],
+            )
         ax.axhline(target[i], color="k", lw=0.8, ls=":")
         ax.set_ylabel(f"{name} [m]")
         ax.grid(alpha=0.3)
@@ -388,14 +398,14 @@ def _figures(exp: Experiment, out_dir: Path) -> dict[str, str]:
 
     fig, ax = plt.subplots(figsize=(7, 3.8))
     for d, r in runs.items():
-        ax.plot(r.trajectory.t_s, r.z2_norm, color=COLORS[d], label=LABELS[d])
+        ax.plot(thin(r.trajectory.t_s), thin(r.z2_norm), color=COLORS[d], label=LABELS[d])
     ax.set_xlabel("t [s]")
     ax.set_ylabel("$\\|z_2(t)\\|$")
     ax.set_yscale("log")
     ax.grid(alpha=0.3, which="both")
     ax.legend(loc="best")
     ax.set_title("Fig. 6: H$_2$ performance output (same weights for all designs)")
-    save(fig, "fig6_h2_performance.png")
+    save(fig, "fig6_h2_performance.png", bottom=0.14, top=0.9)
 
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for d, r in runs.items():
@@ -413,20 +423,20 @@ def _figures(exp: Experiment, out_dir: Path) -> dict[str, str]:
     ax.grid(alpha=0.3, which="both")
     ax.legend(loc="best", title="solid: largest, dashed: the others")
     ax.set_title("Fig. 7: singular values from w to $z_\\infty$")
-    save(fig, "fig7_singular_values.png")
+    save(fig, "fig7_singular_values.png", bottom=0.13, top=0.91)
 
     s = exp.star
     tr = s.trajectory
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4.3))
-    ax1.plot(tr.x_d[:, 0], tr.x_d[:, 2], "k:", label="reference")
-    ax1.plot(tr.x[:, 0], tr.x[:, 2], color=COLORS.get(s.design, "k"), label="payload")
+    ax1.plot(thin(tr.x_d[:, 0]), thin(tr.x_d[:, 2]), "k:", label="reference")
+    ax1.plot(thin(tr.x[:, 0]), thin(tr.x[:, 2]), color=COLORS.get(s.design, "k"), label="payload")
     ax1.set_aspect("equal")
     ax1.set_xlabel("$x_P$ [m] (north)")
     ax1.set_ylabel("$y_P$ [m] (west)")
     ax1.legend(loc="best")
     ax1.grid(alpha=0.3)
     err = np.linalg.norm(tr.position_m - tr.desired_position_m, axis=1)
-    ax2.plot(tr.t_s, err * 100, color=COLORS.get(s.design, "k"))
+    ax2.plot(thin(tr.t_s), thin(err * 100), color=COLORS.get(s.design, "k"))
     ax2.set_xlabel("t [s]")
     ax2.set_ylabel("payload position error [cm]")
     ax2.grid(alpha=0.3)
@@ -434,7 +444,7 @@ def _figures(exp: Experiment, out_dir: Path) -> dict[str, str]:
         f"Star trajectory, {PLAIN_LABELS.get(s.design)} design, mean speed "
         f"{s.reference.mean_speed_m_s:.2f} m/s (peak {s.reference.peak_speed_m_s:.2f} m/s)"
     )
-    save(fig, "star.png")
+    save(fig, "star.png", left=0.08, bottom=0.12, top=0.88, wspace=0.3)
     return files
 
 
