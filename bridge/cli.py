@@ -18,6 +18,7 @@ from firmware_params import QuadPayloadError
 #: name -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("bridge.commands.demo", "the main job: a demonstration on the simulated vehicle"),
+    "fly": ("bridge.commands.fly", "the companion bridge: fly a mission on a PX4/MAVLink vehicle"),
     "linearize": ("bridge.commands.linearize", "print the hover equilibrium and linearization"),
     "log": ("bridge.commands.log", "metrics table and figures of a flight's log directory"),
     "paper": ("bridge.commands.paper", "the paper's Section 4: step test, Figs. 3-7, star, report"),

@@ -339,7 +339,12 @@ def set_message_interval(
 
 
 def set_mode(
-    conn: Any, mode: str, *, armed: bool = True, on_message: Callable[[Any], None] | None = None
+    conn: Any,
+    mode: str,
+    *,
+    armed: bool = True,
+    on_message: Callable[[Any], None] | None = None,
+    timeout_s: float = 3.0,
 ) -> None:
     """Switch the PX4 flight mode (``offboard``, ``hold`` or ``land``) with DO_SET_MODE.
 
@@ -350,15 +355,22 @@ def set_mode(
     """
     main, sub = MODES[mode]
     base = _MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (_MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
-    result = command_long(conn, _MAV_CMD_DO_SET_MODE, (base, main, sub), on_message=on_message)
+    result = command_long(
+        conn, _MAV_CMD_DO_SET_MODE, (base, main, sub), timeout_s, on_message=on_message
+    )
     if result != _MAV_RESULT_ACCEPTED:
         raise CommandRefusedError(f"vehicle refused mode {mode.upper()} (MAV_RESULT {result})")
 
 
-def arm(conn: Any, arm: bool = True, on_message: Callable[[Any], None] | None = None) -> None:
+def arm(
+    conn: Any,
+    arm: bool = True,
+    on_message: Callable[[Any], None] | None = None,
+    timeout_s: float = 3.0,
+) -> None:
     """Arm (or disarm) with COMPONENT_ARM_DISARM."""
     result = command_long(conn, _MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0,),
-                          on_message=on_message)  # fmt: skip
+                          timeout_s, on_message=on_message)  # fmt: skip
     if result != _MAV_RESULT_ACCEPTED:
         what = "arming" if arm else "disarming"
         raise CommandRefusedError(f"vehicle refused {what} (MAV_RESULT {result})")
@@ -424,7 +436,9 @@ def estimate_timesync(
         conn.mav.timesync_send(0, ts1)
         reply = recv_until(
             conn,
-            lambda m, ts1=ts1: m.get_type() == "TIMESYNC" and m.tc1 != 0 and m.ts1 == ts1,
+            # tc1 is the vehicle's time; it may be 0 (a lockstep vehicle before its first
+            # step), so the reply is recognised by our echoed ts1 alone.
+            lambda m, ts1=ts1: m.get_type() == "TIMESYNC" and m.ts1 == ts1,
             timeout_s,
             on_message,
         )

@@ -17,6 +17,7 @@ import hashlib
 import logging
 import time
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -103,6 +104,21 @@ def signing_key(text: str) -> bytes:
         except ValueError:
             pass
     return hashlib.sha256(text.encode()).digest()
+
+
+def load_signing_key_file(path: str | Path) -> bytes:
+    """A signing key from a file: 32 raw bytes, 64 hex digits, or a passphrase (SHA-256),
+    the same rules as the simulated vehicle's ``--signing-key``."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise SigningKeyError(f"cannot read the signing key {path}: {exc.strerror}") from None
+    if len(data) == 32:
+        return data
+    try:
+        return signing_key(data.decode())
+    except UnicodeDecodeError:
+        raise SigningKeyError(f"signing key {path}: neither 32 bytes nor text") from None
 
 
 def setup_signing(connection: Any, key: bytes, *, link_id: int = 0) -> None:

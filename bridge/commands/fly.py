@@ -1,0 +1,140 @@
+"""``quadpayload fly``: the companion bridge — connect, get gains, engage, fly, hand back."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--connect",
+        metavar="URL",
+        default="udpin:0.0.0.0:14540",
+        help="pymavlink connection string (default udpin:0.0.0.0:14540)",
+    )
+    parser.add_argument(
+        "--design",
+        choices=("mixed", "hinf", "h2", "lqr"),
+        default="mixed",
+        help="synthesis design (default mixed)",
+    )
+    parser.add_argument(
+        "--mission",
+        default="step",
+        metavar="step|star|FILE",
+        help="the paper's step, the star, or a JSON mission file",
+    )
+    parser.add_argument(
+        "--rate", type=float, default=250.0, metavar="HZ", help="control rate, Hz (default 250)"
+    )
+    parser.add_argument(
+        "--output",
+        choices=("mavlink", "can"),
+        default="mavlink",
+        help="motor commands over MAVLink or DroneCAN (default mavlink)",
+    )
+    parser.add_argument(
+        "--can-interface",
+        metavar="I",
+        default="socketcan",
+        help="python-can interface for --output can (default socketcan)",
+    )
+    parser.add_argument(
+        "--can-channel",
+        metavar="C",
+        default="vcan0",
+        help="python-can channel for --output can (default vcan0)",
+    )
+    parser.add_argument(
+        "--can-node-id", type=int, default=1, metavar="N", help="our DroneCAN node id (default 1)"
+    )
+    parser.add_argument("--log", metavar="DIR", help="write flight.tlog, internals.csv, "
+                        "events.jsonl and the gains here")  # fmt: skip
+    parser.add_argument(
+        "--max-age",
+        type=float,
+        default=0.25,
+        metavar="S",
+        help="hand back to Hold when an input is older than this, s (0.25)",
+    )
+    parser.add_argument(
+        "--end",
+        choices=("hold", "land"),
+        default="hold",
+        help="mode at the end of the mission (default hold)",
+    )
+    parser.add_argument("--signing-key", metavar="FILE",
+                        help="sign every packet: key file with 32 bytes, 64 hex digits or a "
+                        "passphrase")  # fmt: skip
+    parser.add_argument(
+        "--gains-cache",
+        metavar="DIR",
+        help="gains cache directory (default ~/.cache/quadpayload/gains)",
+    )
+    parser.add_argument(
+        "--heartbeat-timeout",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="give up without a vehicle heartbeat after this long (10 s)",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import sys
+    from pathlib import Path
+
+    from bridge import runner
+    from bridge.outputs import MavlinkMotorOutput, load_signing_key_file
+
+    def say(line: str) -> None:
+        print(f"quadpayload fly: {line}", file=sys.stderr, flush=True)
+
+    # A background re-synthesis holds the GIL in pure-Python stretches; switching threads
+    # more often than every 5 ms (the default) keeps the control loop's latency low meanwhile.
+    sys.setswitchinterval(5e-4)
+    config = runner.FlightConfig(design=args.design, rate_hz=args.rate, max_age_s=args.max_age,
+                                 end_action=args.end)  # fmt: skip
+    mission = runner.MissionSpec.from_arg(args.mission)
+    key = load_signing_key_file(args.signing_key) if args.signing_key else None
+    log_dir = Path(args.log) if args.log else None
+    if log_dir is not None:
+        log_dir.mkdir(parents=True, exist_ok=True)
+    session = runner.connect(args.connect, config.rate_hz, args.heartbeat_timeout, log_dir,
+                             key, say)  # fmt: skip
+    cache = runner.GainsCache(args.gains_cache)
+    say(f"gains: {args.design} design for airframe {session.airframe.params_hash()[:16]} ...")
+    gains, cached = cache.get(args.design, session.airframe)
+    say(
+        "gains loaded from the cache"
+        if cached
+        else f"gains synthesized and cached in {cache.path(args.design, session.airframe)}"
+    )
+    if log_dir is not None:
+        gains.save(log_dir / runner.GAINS_FILE)
+    if args.output == "can":
+        from bridge.outputs_can import CanMotorOutput
+
+        output = CanMotorOutput(args.can_interface, args.can_channel, args.can_node_id,
+                                airframe=session.airframe)  # fmt: skip
+    else:
+        output = MavlinkMotorOutput(session.conn, session.conn.target_system,
+                                    session.conn.target_component)  # fmt: skip
+    try:
+        flight = runner.Flight(session.conn, session.params, gains, mission, output, config,
+                               log_dir, cache, say)  # fmt: skip
+        outcome = flight.run()
+    finally:
+        output.close()
+        if session.tlog is not None:
+            session.tlog.close()
+        session.conn.close()
+    if log_dir is not None:
+        (log_dir / "outcome.json").write_text(json.dumps({
+            "reason": outcome.reason, "message": outcome.message,
+            "handed_back": outcome.handed_back, "steps": outcome.steps,
+            "gain_swaps": outcome.gain_swaps}, indent=2) + "\n")  # fmt: skip
+    if outcome.reason == "interrupted":
+        return 130
+    return 0 if outcome.ok else 1

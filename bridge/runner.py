@@ -1,0 +1,713 @@
+"""The flight: telemetry -> state -> law -> motor commands, from engagement to hand-back.
+
+One thread runs the loop; every control step is triggered by the telemetry that closes a
+vehicle tick (PAYLOAD_STATE, sent after ATTITUDE of the same instant), so the law always runs
+on the newest state and the loop latency is measured from that message's arrival to the
+command leaving. The law's time is the vehicle's (PAYLOAD_STATE ``time_usec``), which makes
+the loop deterministic in lockstep and correct in real time.
+
+Phases:
+
+1. **pre-stream**: hover commands (the airframe's hover speeds, PX4 order) on every tick, for
+   ``pre_stream_s`` of vehicle time (PX4 accepts OFFBOARD only after > 2 Hz for 1 s);
+2. **OFFBOARD** (and arm, if the vehicle is not armed);
+3. **engaged**: the law takes over bumplessly (its first command equals the hover command
+   being applied) and flies the mission, with feed-forward from the mission reference;
+4. **hand-back**: at mission end, on Ctrl-C, on an error or on a stale input the commands
+   stop and the vehicle is switched to Hold (or Land); the outcome says which and why. If the
+   vehicle does not confirm, its own offboard-loss failsafe (COM_OF_LOSS_T) takes over: the
+   rotors are never left on the last command.
+
+A PARAM_VALUE that changes a physics parameter starts a re-synthesis in a background thread;
+its gains are swapped in bumplessly (:meth:`bridge.law.TrackingLaw.set_gains`) and the swap is
+logged. Gains are cached on disk, keyed by design and airframe hash.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import json
+import logging
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from firmware_params import PHYSICS_PARAMS, Airframe, QuadPayloadError
+
+from . import connection as link
+from .internals_log import EVENTS_FILE, INTERNALS_FILE, EventLog, InternalsLog
+from .outputs import MotorCommandError, MotorOutput, px4_command_from_model
+from .telemetry import TelemetryError, TelemetryState
+from .tlog import TlogWriter
+
+log = logging.getLogger(__name__)
+
+TLOG_FILE = "flight.tlog"
+GAINS_FILE = "gains.json"
+END_ACTIONS = ("hold", "land")
+_MAV_MODE_FLAG_SAFETY_ARMED = 128
+
+
+class FlightError(QuadPayloadError, RuntimeError):
+    """The flight could not start or had to stop (says why and what to check)."""
+
+
+@dataclass(frozen=True)
+class FlightConfig:
+    """How the bridge flies.
+
+    Attributes
+    ----------
+    design
+        Synthesis design: ``mixed``, ``hinf``, ``h2`` or ``lqr``.
+    rate_hz
+        Control rate, Hz; the vehicle is asked to stream ATTITUDE and PAYLOAD_STATE at it.
+    max_age_s
+        An input older than this (wall clock) ends the flight: hand-back to Hold.
+    end_action
+        ``hold`` or ``land``: the mode the vehicle is switched to at the end.
+    pre_stream_s
+        Vehicle time of hover commands before OFFBOARD is requested, s (PX4: >= 1 s).
+    start_timeout_s
+        Wall-clock limit for telemetry to arrive and for the pre-stream to complete, s.
+    mode_timeout_s
+        Wall-clock limit for a mode change to be acknowledged, s.
+    """
+
+    design: str = "mixed"
+    rate_hz: float = 250.0
+    max_age_s: float = 0.25
+    end_action: str = "hold"
+    pre_stream_s: float = 1.2
+    start_timeout_s: float = 20.0
+    mode_timeout_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 2000.0):
+            raise FlightError(f"--rate must be within 1 .. 2000 Hz, got {self.rate_hz:g}")
+        if not (math.isfinite(self.max_age_s) and self.max_age_s > 0):
+            raise FlightError(f"--max-age must be positive, got {self.max_age_s:g}")
+        if self.end_action not in END_ACTIONS:
+            raise FlightError(f"end action must be one of {', '.join(END_ACTIONS)}")
+        if self.pre_stream_s < 1.0:
+            raise FlightError("pre_stream_s must be >= 1 s: PX4 refuses OFFBOARD before that")
+
+
+# ------------------------------------------------------------------------------ missions
+@dataclass(frozen=True)
+class MissionSpec:
+    """A mission, relative to the payload's position at engagement (paper frame, m, s).
+
+    Attributes
+    ----------
+    kind
+        ``step`` (the paper's step by ``offset_m``) or ``star`` (a pentagram through the start
+        point, radius ``radius_m``, ``segment_s`` per edge).
+    offset_m
+        Step displacement (default the paper's (-1, 1, 1)).
+    step_at_s
+        Hover at the start this long before the step, s (so the engagement itself, which is
+        bumpless, is not confused with the step, which is a jump by design).
+    duration_s
+        Mission length for a step, s (a star lasts as long as its reference).
+    radius_m, segment_s, hold_s
+        Star geometry and timing.
+    """
+
+    kind: str = "step"
+    offset_m: tuple[float, float, float] = (-1.0, 1.0, 1.0)
+    step_at_s: float = 0.5
+    duration_s: float = 10.5
+    radius_m: float = 1.0
+    segment_s: float = 4.0
+    hold_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("step", "star"):
+            raise FlightError(f"mission kind must be 'step' or 'star', got {self.kind!r}")
+        if not (math.isfinite(self.duration_s) and self.duration_s > 0):
+            raise FlightError(f"mission duration_s must be positive, got {self.duration_s}")
+
+    @classmethod
+    def from_arg(cls, text: str) -> MissionSpec:
+        """``step``, ``star`` or a JSON file ``{"kind": ..., ...}`` with the fields above."""
+        if text in ("step", "star"):
+            return cls(kind=text)
+        path = Path(text)
+        try:
+            data = json.loads(path.read_text())
+        except OSError as exc:
+            raise FlightError(f"mission file {path}: {exc.strerror}") from None
+        except json.JSONDecodeError as exc:
+            raise FlightError(f"mission file {path}: not JSON ({exc})") from None
+        if not isinstance(data, dict):
+            raise FlightError(f"mission file {path}: expected a JSON object")
+        allowed = set(cls.__dataclass_fields__)
+        unknown = set(data) - allowed
+        if unknown:
+            raise FlightError(f"mission file {path}: unknown key(s) {', '.join(sorted(unknown))}"
+                              f"; allowed: {', '.join(sorted(allowed))}")  # fmt: skip
+        if "offset_m" in data:
+            data["offset_m"] = tuple(float(v) for v in data["offset_m"])
+        try:
+            return cls(**data)
+        except TypeError as exc:
+            raise FlightError(f"mission file {path}: {exc}") from None
+
+    def build(self, plant: Any, start_m: np.ndarray) -> tuple[Any, float]:
+        """(reference, duration in s) starting at the payload position ``start_m``."""
+        from .reference import StarReference, StepReference
+
+        start = tuple(float(v) for v in start_m)
+        if self.kind == "step":
+            target = tuple(s + o for s, o in zip(start, self.offset_m, strict=True))
+            ref = StepReference(plant, target_m=target, start_m=start, t_step_s=self.step_at_s,
+                                duration_s=self.duration_s)  # fmt: skip
+            return ref, self.duration_s
+        probe = StarReference(plant, (0.0, 0.0, 0.0), self.radius_m, self.segment_s, self.hold_s)
+        first = probe.vertices_m[0]
+        center = tuple(s - f for s, f in zip(start, first, strict=True))
+        ref = StarReference(plant, center, self.radius_m, self.segment_s, self.hold_s)
+        return ref, float(ref.duration_s)
+
+
+@dataclass(frozen=True)
+class HoverSample:
+    """A reference sample holding hover at one point (what the vehicle does when engaged)."""
+
+    x_d: np.ndarray
+    u_d: np.ndarray
+
+
+# -------------------------------------------------------------------------------- gains
+def default_cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "quadpayload" / "gains"
+
+
+class GainsCache:
+    """Synthesized gains on disk, one JSON file per (design, airframe hash).
+
+    Parameters
+    ----------
+    directory
+        Where the files live (created on the first store).
+    synthesize
+        ``synthesize(design, airframe) -> DesignResult``; by default
+        :func:`bridge.synthesis.synthesize`.
+    """
+
+    def __init__(
+        self, directory: str | Path | None = None, synthesize: Callable[..., Any] | None = None
+    ) -> None:
+        self.directory = Path(directory) if directory else default_cache_dir()
+        self._synthesize = synthesize
+
+    def path(self, design: str, airframe: Airframe) -> Path:
+        return self.directory / f"{design}-{airframe.params_hash()[:16]}.json"
+
+    def load(self, design: str, airframe: Airframe) -> Any | None:
+        """The cached result, or None (absent, unreadable, or for another airframe/design)."""
+        from .synthesis import DesignResult
+
+        path = self.path(design, airframe)
+        if not path.exists():
+            return None
+        try:
+            result = DesignResult.load(path)
+        except QuadPayloadError as exc:
+            log.warning("ignoring unreadable gains cache %s: %s", path, exc)
+            return None
+        if result.airframe_hash != airframe.params_hash() or result.design != design:
+            log.warning("gains cache %s is for another airframe or design; ignored", path)
+            return None
+        return result
+
+    def get(self, design: str, airframe: Airframe) -> tuple[Any, bool]:
+        """(result, came_from_cache): load, or synthesize and store."""
+        cached = self.load(design, airframe)
+        if cached is not None:
+            return cached, True
+        synth = self._synthesize
+        if synth is None:
+            from .synthesis import synthesize as synth
+        result = synth(design, airframe)
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+            result.save(self.path(design, airframe))
+        except OSError as exc:
+            log.warning("cannot store gains in %s: %s", self.directory, exc)
+        return result, False
+
+
+# ------------------------------------------------------------------------------- outcome
+@dataclass
+class FlightOutcome:
+    """How a flight ended.
+
+    Attributes
+    ----------
+    reason
+        ``mission complete``, ``interrupted``, ``stale telemetry``, ``vehicle left OFFBOARD``
+        or ``error``.
+    message
+        One line for the user.
+    handed_back
+        Whether the vehicle acknowledged the end mode (Hold / Land).
+    steps
+        Control steps flown.
+    gain_swaps
+        Live re-synthesis swaps.
+    """
+
+    reason: str
+    message: str
+    handed_back: bool
+    steps: int
+    gain_swaps: int = 0
+    latency_s: list[float] = field(default_factory=list, repr=False)
+
+    @property
+    def ok(self) -> bool:
+        return self.reason == "mission complete" and self.handed_back
+
+
+class _Stop(Exception):
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+        self.message = message
+
+
+# -------------------------------------------------------------------------------- flight
+class Flight:
+    """One flight over an open, target-set connection.
+
+    Parameters
+    ----------
+    conn
+        pymavlink connection (:func:`bridge.connection.open_link` + ``wait_heartbeat``).
+    params
+        The vehicle's parameters (:func:`bridge.connection.fetch_params`).
+    gains
+        DesignResult for the vehicle's airframe.
+    mission
+        What to fly.
+    output
+        Motor-command sink (MAVLink or CAN).
+    config
+        Rates, limits, end action.
+    log_dir
+        Where ``internals.csv`` and ``events.jsonl`` go (None: no logs).
+    cache
+        Gains cache for live re-synthesis (None: re-synthesis without a cache).
+    say
+        Where user-facing lines go (the CLI prints them; default: the logger).
+    clock
+        Monotonic wall clock, s.
+    """
+
+    def __init__(
+        self,
+        conn: Any,
+        params: link.VehicleParams,
+        gains: Any,
+        mission: MissionSpec,
+        output: MotorOutput,
+        config: FlightConfig,
+        log_dir: str | Path | None = None,
+        cache: GainsCache | None = None,
+        say: Callable[[str], None] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        from sim.model import Plant, hover
+
+        from .law import LawConfig, TrackingLaw
+
+        self.conn = conn
+        self.params = params
+        self.airframe = params.airframe()
+        if gains.airframe_hash != self.airframe.params_hash():
+            raise FlightError("the gains were synthesized for another airframe; re-synthesize")
+        self.gains = gains
+        self.mission = mission
+        self.output = output
+        self.config = config
+        self.cache = cache or GainsCache(synthesize=None)
+        self.say = say or log.warning
+        self.clock = clock
+        self.plant = Plant.from_airframe(self.airframe)
+        self.hover_rad_s = hover(self.plant).u0
+        self.hover_px4 = px4_command_from_model(self.hover_rad_s, self.airframe)
+        self.law = TrackingLaw(gains.K, LawConfig(omega_max_rad_s=self.airframe.omega_max_rad_s))
+        self.telemetry = TelemetryState(max_age_s=config.max_age_s,
+                                        system_id=conn.target_system)  # fmt: skip
+        self.internals: InternalsLog | None = None
+        self.events: EventLog | None = None
+        if log_dir is not None:
+            self.internals = InternalsLog(Path(log_dir) / INTERNALS_FILE)
+            self.events = EventLog(Path(log_dir) / EVENTS_FILE)
+        self.phase = "idle"
+        self.steps = 0
+        self.gain_version = 0
+        self.latency_s: list[float] = []
+        self.vehicle_t_s: float | None = None
+        self.mode = ""
+        self.armed = False
+        self._t0: float | None = None
+        self._ref: Any = None
+        self._duration_s = 0.0
+        self._pre_start_t: float | None = None
+        self._last_heartbeat_sent = -math.inf
+        self._last_cmd_px4 = self.hover_px4
+        self._last_send_s = -math.inf
+        self._executor = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="resynth")
+        self._pending: concurrent.futures.Future | None = None
+        self._pending_started = 0.0
+        self._stop: _Stop | None = None
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Run the mission and law code once, off the clock: the first real step must not pay
+        for imports and JIT compilation (it would arrive hundreds of ms late)."""
+        from sim.model import hover
+
+        from .law import LawConfig, TrackingLaw
+
+        h = hover(self.plant, (0.0, 0.0, 1.0))
+        ref, duration = self.mission.build(self.plant, h.x0[[0, 2, 4]])
+        law = TrackingLaw(self.gains.K, LawConfig(omega_max_rad_s=self.airframe.omega_max_rad_s))
+        law.engage(0.0, h.x0, HoverSample(h.x0, h.u0), h.u0)
+        for t in (0.0, 0.5 * duration, duration):
+            px4_command_from_model(law.update(t, h.x0, ref.sample(t)), self.airframe)
+
+    # -- events -------------------------------------------------------------------------
+    def _event(self, event: str, **fields: Any) -> None:
+        t = self.mission_time_s if self._t0 is not None else (self.vehicle_t_s or 0.0)
+        if self.events is not None:
+            self.events.write(t, event, **fields)
+        log.info("%s %s", event, fields)
+
+    @property
+    def mission_time_s(self) -> float:
+        if self._t0 is None or self.vehicle_t_s is None:
+            return 0.0
+        return self.vehicle_t_s - self._t0
+
+    # -- message handling ---------------------------------------------------------------
+    def handle(self, msg: Any) -> None:
+        """Take one received message: telemetry, heartbeat, parameters, timesync; step."""
+        now = self.clock()
+        kind = msg.get_type()
+        if kind == "BAD_DATA" or msg.get_srcSystem() != self.conn.target_system:
+            return
+        if kind == "HEARTBEAT":
+            if msg.get_srcComponent() == self.conn.target_component:
+                self.mode = link.mode_name(msg)
+                self.armed = bool(msg.base_mode & _MAV_MODE_FLAG_SAFETY_ARMED)
+                if self.phase == "engaged" and self.mode != "offboard":
+                    self._stop = _Stop(
+                        "vehicle left OFFBOARD",
+                        f"the vehicle left OFFBOARD (now {self.mode.upper()})",
+                    )
+            return
+        if kind == "TIMESYNC":
+            link.answer_timesync(self.conn, msg)
+            return
+        if kind == "PARAM_VALUE":
+            self._on_param(msg)
+            return
+        if not self.telemetry.update(msg, now):
+            return
+        if kind == "PAYLOAD_STATE":
+            self.vehicle_t_s = msg.time_usec * 1e-6
+            self._on_tick(now)
+
+    def _on_tick(self, arrived: float) -> None:
+        if self.phase == "prestream":
+            if self._pre_start_t is None:
+                self._pre_start_t = self.vehicle_t_s
+            self._send(self.hover_px4)
+        elif self.phase == "offboard":
+            self._send(self.hover_px4)
+        elif self.phase == "engage":
+            self._engage()
+            self._control_step(arrived)
+        elif self.phase == "engaged":
+            self._control_step(arrived)
+
+    def _send(self, u_px4: np.ndarray) -> None:
+        self.output.send(u_px4)
+        self._last_cmd_px4 = u_px4
+        self._last_send_s = self.clock()
+
+    def _engage(self) -> None:
+        x = self.telemetry.state(self.clock())
+        start = x[[0, 2, 4]]
+        self._ref, self._duration_s = self.mission.build(self.plant, start)
+        self._t0 = self.vehicle_t_s
+        from sim.model import hover
+
+        h = hover(self.plant, tuple(float(v) for v in start))
+        from .outputs import model_speeds_from_px4
+
+        omega_now = model_speeds_from_px4(self._last_cmd_px4, self.airframe)
+        self.law.engage(0.0, x, HoverSample(h.x0, h.u0), omega_now)
+        self.phase = "engaged"
+        self._event("engaged", start_m=start, mission=self.mission.kind,
+                    duration_s=self._duration_s, design=self.gains.design,
+                    airframe_hash=self.gains.airframe_hash)  # fmt: skip
+        self.say(f"engaged: flying the {self.mission.kind} mission ({self._duration_s:g} s) "
+                 f"with the {self.gains.design} design")  # fmt: skip
+
+    def _control_step(self, arrived: float) -> None:
+        now = self.clock()
+        try:
+            x = self.telemetry.state(now)
+        except TelemetryError as exc:
+            raise _Stop("stale telemetry", str(exc)) from None
+        t_m = self.mission_time_s
+        sample = self._ref.sample(t_m)
+        omega = self.law.update(t_m, x, sample)
+        u = px4_command_from_model(omega, self.airframe)
+        self._send(u)
+        sent = self.clock()
+        latency = sent - arrived
+        self.latency_s.append(latency)
+        self.steps += 1
+        if self.internals is not None:
+            self.internals.write(t_m, x, sample.x_d, self.law.last_ebar, omega, latency,
+                                 self.gain_version, self.law.last_du,
+                                 self.law.saturated)  # fmt: skip
+        if t_m >= self._duration_s:
+            raise _Stop("mission complete", f"mission complete after {t_m:.2f} s")
+
+    # -- live re-synthesis --------------------------------------------------------------
+    def _on_param(self, msg: Any) -> None:
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+        name = name.rstrip("\x00")
+        if name not in PHYSICS_PARAMS:
+            return
+        value = link.decode_param_value(msg)
+        old = self.params.values.get(name)
+        if old is not None and old[0] == value:
+            return
+        values = dict(self.params.values)
+        values[name] = (value, int(msg.param_type))
+        try:
+            new_params = link.VehicleParams(values)
+            airframe = new_params.airframe()
+        except QuadPayloadError as exc:
+            self._event("param_rejected", name=name, value=value, error=str(exc))
+            return
+        self.params = new_params
+        self._event("param_changed", name=name, old=None if old is None else old[0],
+                    value=value, airframe_hash=airframe.params_hash())  # fmt: skip
+        self.say(f"{name} changed to {value:g}: re-synthesizing the {self.gains.design} gains")
+        self._start_resynthesis(airframe)
+
+    def _start_resynthesis(self, airframe: Airframe) -> None:
+        # A newer change supersedes a running one: its result is checked against the airframe.
+        self._pending = self._executor.submit(self.cache.get, self.gains.design, airframe)
+        self._pending_started = self.clock()
+        self._pending_airframe = airframe
+
+    def _poll_resynthesis(self) -> None:
+        if self._pending is None or not self._pending.done():
+            return
+        future, self._pending = self._pending, None
+        took = self.clock() - self._pending_started
+        try:
+            result, cached = future.result()
+        except Exception as exc:  # noqa: BLE001 - any failure keeps the old, valid gains
+            self._event("resynthesis_failed", error=str(exc), took_s=took)
+            self.say(f"re-synthesis failed, keeping the current gains: {exc}")
+            return
+        if result.airframe_hash != self.params.airframe().params_hash():
+            return  # superseded by a later parameter change (its own synthesis is running)
+        self.law.set_gains(result.K, self.mission_time_s if self._t0 is not None else None)
+        self.gains = result
+        self.airframe = self._pending_airframe
+        self.gain_version += 1
+        self._event("gains_swapped", airframe_hash=result.airframe_hash, took_s=took,
+                    from_cache=cached, version=self.gain_version)  # fmt: skip
+        self.say(f"gains swapped (re-synthesis took {took:.2f} s)")
+
+    # -- the loop -----------------------------------------------------------------------
+    def _pump(self, until: Callable[[], bool], timeout_s: float, what: str) -> None:
+        """Receive and handle messages until ``until()`` holds; bounded by ``timeout_s``."""
+        deadline = self.clock() + timeout_s
+        while True:
+            if self._stop is not None:
+                stop, self._stop = self._stop, None
+                raise stop
+            if until():
+                return
+            now = self.clock()
+            if now > deadline:
+                raise FlightError(f"{what}: nothing after {timeout_s:g} s")
+            self._housekeeping(now)
+            msg = self.conn.recv_match(blocking=True, timeout=0.005)
+            if msg is not None:
+                self.handle(msg)
+
+    def _housekeeping(self, now: float) -> None:
+        if now - self._last_heartbeat_sent >= 1.0:
+            # MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, state ACTIVE
+            self.conn.mav.heartbeat_send(18, 8, 0, 0, 4)
+            self._last_heartbeat_sent = now
+        self._poll_resynthesis()
+        if self.phase in ("prestream", "offboard") and now - self._last_send_s > 0.1:
+            # No tick for 100 ms: a lockstep vehicle waits for a command before its next
+            # tick, and a real-time one must see > 2 Hz; either way, hover is what to send.
+            self._send(self.hover_px4)
+        if self.phase in ("engaged", "engage", "prestream", "offboard"):
+            # Inputs not received yet are the start timeout's business, not staleness.
+            try:
+                self.telemetry.check(now, required=tuple(self.telemetry.samples))
+            except TelemetryError as exc:
+                raise _Stop("stale telemetry", str(exc)) from None
+
+    def _command(self, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> None:
+        fn(self.conn, *args, on_message=self.handle, **kwargs)
+        if self._stop is not None:
+            stop, self._stop = self._stop, None
+            raise stop
+
+    def run(self) -> FlightOutcome:
+        """Fly: pre-stream, OFFBOARD, engage, mission, hand-back. Never raises for a stop;
+        returns the outcome (a :class:`FlightError` before engagement is raised)."""
+        cfg = self.config
+        try:
+            self.phase = "prestream"
+            self._pump(lambda: bool(self.telemetry.samples.get("PAYLOAD_STATE")),
+                       cfg.start_timeout_s, "waiting for telemetry")  # fmt: skip
+            self._pump(
+                lambda: self._pre_start_t is not None and self.vehicle_t_s is not None
+                and self.vehicle_t_s - self._pre_start_t >= cfg.pre_stream_s,
+                cfg.start_timeout_s, "streaming hover commands before OFFBOARD",
+            )  # fmt: skip
+            self._event("prestream_done", hover_u=self.hover_px4)
+            self.phase = "offboard"
+            self._command(link.set_mode, "offboard", armed=True)
+            self._event("mode", mode="offboard")
+            if not self.armed:
+                self._command(link.arm, True)
+                self._event("armed")
+            self.phase = "engage"
+            self._pump(lambda: self._stop is not None, math.inf, "flying")
+        except _Stop as stop:
+            return self._finish(stop.reason, stop.message)
+        except KeyboardInterrupt:
+            return self._finish("interrupted", "interrupted (Ctrl-C)")
+        except (TelemetryError, MotorCommandError) as exc:
+            return self._finish("error", str(exc))
+        except FlightError as exc:
+            if self.phase in ("engaged", "engage"):
+                return self._finish("error", str(exc))
+            self._finish("error", str(exc))
+            raise
+        except QuadPayloadError as exc:
+            return self._finish("error", str(exc))
+        return self._finish("error", "flight loop ended unexpectedly")
+
+    def _finish(self, reason: str, message: str) -> FlightOutcome:
+        was = self.phase
+        self.phase = "done"
+        handed_back = False
+        action = self.config.end_action
+        if was in ("offboard", "engage", "engaged"):
+            try:
+                link.set_mode(self.conn, action, armed=True, on_message=self._handle_quiet,
+                              timeout_s=self.config.mode_timeout_s)  # fmt: skip
+                handed_back = True
+                tail = f"vehicle switched to {action.upper()}"
+            except QuadPayloadError as exc:
+                tail = (f"the vehicle did not confirm {action.upper()} ({exc}); its offboard-"
+                        "loss failsafe (COM_OF_LOSS_T, COM_OBL_RC_ACT) takes over as the "
+                        "commands have stopped")  # fmt: skip
+        else:
+            tail = "the vehicle was never in OFFBOARD"
+            handed_back = True
+        self._event("end", reason=reason, message=message, handed_back=handed_back,
+                    end_action=action, steps=self.steps)  # fmt: skip
+        self.say(f"{message}; {tail}")
+        self._executor.shutdown(wait=False, cancel_futures=True)
+        for f in (self.internals, self.events):
+            if f is not None:
+                f.close()
+        return FlightOutcome(reason, f"{message}; {tail}", handed_back, self.steps,
+                             self.gain_version, self.latency_s)  # fmt: skip
+
+    def _handle_quiet(self, msg: Any) -> None:
+        """During hand-back: keep telemetry and heartbeats, send no motor commands."""
+        if msg.get_type() == "HEARTBEAT" and msg.get_srcSystem() == self.conn.target_system:
+            self.mode = link.mode_name(msg)
+
+
+# ------------------------------------------------------------------------------ connect
+@dataclass
+class Session:
+    """An open link to a vehicle, with its parameters and airframe."""
+
+    conn: Any
+    params: link.VehicleParams
+    airframe: Airframe
+    heartbeat: Any
+    timesync: link.TimesyncEstimate | None
+    tlog: TlogWriter | None
+
+
+def connect(
+    url: str,
+    rate_hz: float,
+    heartbeat_timeout_s: float = 10.0,
+    log_dir: str | Path | None = None,
+    signing_key: bytes | None = None,
+    say: Callable[[str], None] | None = None,
+) -> Session:
+    """Open the link, wait for the heartbeat, fetch parameters, set stream rates, TIMESYNC.
+
+    Raises
+    ------
+    LinkError
+        No heartbeat, incomplete parameters.
+    ParamFileError
+        The vehicle's parameters do not describe a valid airframe (names the parameter).
+    """
+    say = say or log.info
+    conn = link.open_link(url)
+    tlog = None
+    if log_dir is not None:
+        tlog = TlogWriter(Path(log_dir) / TLOG_FILE)
+        tlog.attach(conn)
+    if signing_key is not None:
+        from .outputs import setup_signing
+
+        setup_signing(conn, signing_key)
+    say(f"waiting for a vehicle heartbeat on {url} ...")
+    hb = link.wait_heartbeat(conn, heartbeat_timeout_s)
+    say(f"vehicle {conn.target_system}/{conn.target_component}: mode "
+        f"{link.mode_name(hb).upper()}; fetching parameters ...")  # fmt: skip
+    params = link.fetch_params(conn)
+    airframe = params.airframe()
+    say(f"{len(params.values)} parameters; airframe hash {airframe.params_hash()[:16]}")
+    from sim.dialect import mavlink as dialect
+
+    for name, hz in (("ATTITUDE", rate_hz), ("PAYLOAD_STATE", rate_hz),
+                     ("LOCAL_POSITION_NED", min(rate_hz, 50.0))):  # fmt: skip
+        link.set_message_interval(conn, getattr(dialect, f"MAVLINK_MSG_ID_{name}"), hz)
+    try:
+        ts = link.estimate_timesync(conn, n=5)
+        say(f"link round trip {ts.rtt_s * 1e3:.2f} ms (median {ts.rtt_median_s * 1e3:.2f} ms), "
+            f"clock offset {ts.offset_s * 1e3:+.1f} ms")  # fmt: skip
+    except link.LinkError as exc:
+        log.warning("%s", exc)
+        ts = None
+    return Session(conn, params, airframe, hb, ts, tlog)
