@@ -1,7 +1,8 @@
 """Cost per physics step of the hybrid cable model against the taut-only integrator.
 
-Prints ns per step, best of several interleaved repetitions (the machine is shared; the best
-run is the least disturbed one), for the taut phase at hover (the speed goal: at most 30 %
+Prints CPU time (process time, ns) per physics step, best of several interleaved repetitions
+(the machine is shared: process time and the best run are the least disturbed), for the taut
+phase at hover (the speed goal: at most 30 %
 more than :class:`sim.integrate.Integrator`), with ``n_steps`` per call of 1000 (bulk) and
 1 (a 1 kHz lockstep caller, Python call overhead included), with energy bookkeeping, and for
 the slack phase (landed; payload falling). Then the peak swing angle at lift-off for a
@@ -27,10 +28,10 @@ from sim.model import Plant, hover
 def per_step_ns(make, omega, n_steps: int, calls: int) -> float:
     integ = make()
     integ.step(omega, 1)  # compile / warm up
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for _ in range(calls):
         integ.step(omega, n_steps)
-    return (time.perf_counter() - t0) / (n_steps * calls) * 1e9
+    return (time.process_time() - t0) / (n_steps * calls) * 1e9
 
 
 def compare(cases: dict, omega, n_steps: int, calls: int, repeats: int) -> dict:

@@ -168,7 +168,8 @@ def bodies_to_taut(y: np.ndarray, plant: Plant, alpha_ref: float) -> np.ndarray:
     """Paper state of two free bodies whose distance has just reached Lr.
 
     The bodies are moved apart along the cable to exactly Lr about their centre of mass
-    (potential energy unchanged; the move is below 1e-9 Lr) and the relative velocity along
+    (potential energy unchanged; the move is below 1e-9 Lr; the quad alone if that would put
+    the payload below the ground) and the relative velocity along
     the cable is removed by a momentum-conserving impulse (it is already zero after a jerk).
     """
     mP, mQ, Lr = plant.params[0], plant.params[1], plant.params[2]
@@ -182,6 +183,10 @@ def bodies_to_taut(y: np.ndarray, plant: Plant, alpha_ref: float) -> np.ndarray:
     r_cm = (mQ * y[0:3] + mP * y[12:15]) / m
     z[0:3] = r_cm + (mP / m) * Lr * n
     z[12:15] = r_cm - (mQ / m) * Lr * n
+    if z[14] < 0.0 <= y[14]:
+        # Never below the ground: leave the payload where it is and move the quad alone.
+        z[12:15] = y[12:15]
+        z[0:3] = y[12:15] + Lr * n
     z[3:6] = v_cm + (mP / m) * v_rel
     z[15:18] = v_cm - (mQ / m) * v_rel
     return bodies_to_paper(z, alpha_ref)
@@ -336,7 +341,9 @@ class HybridIntegrator:
         self.ground = ground
         self.track_work = bool(track_work)
         g = ground if ground is not None else GroundParams()
-        self._gp = np.array(
+        self._ws = np.zeros(slack.N_WS)
+        self._gp = self._ws[slack.W_GP : slack.W_FLAGS]
+        self._gp[:] = np.array(
             [
                 g.gear_height_m,
                 g.friction_quad,
@@ -347,11 +354,13 @@ class HybridIntegrator:
                 1.0 if ground is not None else 0.0,
             ]
         )
-        self._flags = np.zeros(3, dtype=np.int64)
-        self._st = np.zeros(slack.N_ST)
-        self._cache = np.zeros(slack.N_CACHE)
-        self._xprev = np.zeros(N_STATES)
-        self._ynew = np.zeros(slack.N_SLACK)
+        ws = self._ws
+        self._flags = ws[slack.W_FLAGS : slack.W_ST]
+        self._st = ws[slack.W_ST : slack.W_CACHE]
+        self._cache = ws[slack.W_CACHE : slack.W_PREV]
+        self._xprev = ws[slack.W_PREV : slack.W_PREV + N_STATES]
+        self._p, self._mixer = plant.params, plant.mixer
+        self._omax = float(plant.omega_max_rad_s)
         self._events: deque[Event] = deque(maxlen=1000)
 
     def _check_above_ground(self, y: np.ndarray, tol_m: float = 0.0) -> None:
@@ -390,47 +399,18 @@ class HybridIntegrator:
         n = int(n_steps)
         if n < 0:
             raise ModelError(f"n_steps must be >= 0, got {n_steps}")
-        p, mixer, dt, st = self.plant.params, self.plant.mixer, self.dt_s, self._st
-        omax = self.plant.omega_max_rad_s
+        p, mixer, dt, st, ws = self._p, self._mixer, self.dt_s, self._st, self._ws
+        lag, omax, track = self.motor_lag_s, self._omax, self.track_work
         done = 0
         while done < n:
             if self._taut:
                 status, k = slack.taut_steps(
-                    self._x,
-                    cmd,
-                    self.omega,
-                    mixer,
-                    ext,
-                    p,
-                    dt,
-                    n - done,
-                    self.motor_lag_s,
-                    omax,
-                    self._gp,
-                    self._flags,
-                    st,
-                    self._cache,
-                    self._xprev,
-                    self.track_work,
+                    self._x, cmd, self.omega, mixer, ext, p, dt, n - done, lag, omax, ws, track
                 )
             else:
                 st[slack.S_QLIFT] = st[slack.S_PLIFT] = -1.0
                 status, k = slack.slack_steps(
-                    self._y,
-                    cmd,
-                    self.omega,
-                    mixer,
-                    ext,
-                    p,
-                    dt,
-                    n - done,
-                    self.motor_lag_s,
-                    omax,
-                    self._gp,
-                    self._flags,
-                    st,
-                    self._ynew,
-                    self.track_work,
+                    self._y, cmd, self.omega, mixer, ext, p, dt, n - done, lag, omax, ws, track
                 )
                 for idx, kind in (
                     (slack.S_QLIFT, "quad_liftoff"),

@@ -48,6 +48,10 @@ N_ST = 5
 #: Layout of the taut first-stage cache: valid, omega (4), ext (3), x (16), k1 (16).
 C_VALID, C_OMEGA, C_EXT, C_X, C_K1 = 0, 1, 5, 8, 24
 N_CACHE = 40
+#: One float work array per integrator (fewer kernel arguments, less call overhead):
+#: ground parameters, flags (as 0.0 / 1.0), status, first-stage cache, previous/next state.
+W_GP, W_FLAGS, W_ST, W_CACHE, W_PREV = 0, 7, 10, 15, 55
+N_WS = W_PREV + 18
 
 _njit = numba.njit(cache=True, nogil=True)
 
@@ -122,31 +126,15 @@ def update_landed(flags, st, dt, gp):
 
 
 @_njit
-def taut_steps(
-    x,
-    omega_cmd,
-    omega,
-    mixer,
-    ext,
-    p,
-    dt,
-    n_steps,
-    lag_tau,
-    omega_max,
-    gp,
-    flags,
-    st,
-    cache,
-    x_prev,
-    track,
-):
+def taut_steps(x, omega_cmd, omega, mixer, ext, p, dt, n_steps, lag_tau, omega_max, ws, track):
     """Advance the taut state x in place by up to n_steps RK4 steps; stop before an event.
 
     The state update is the arithmetic of :func:`sim.kernels.rk4_steps`. After each step the
     derivative at the new state is evaluated once: it is the next step's first stage (kept in
     ``cache`` with the inputs it belongs to) and gives the tension. If the tension fell below
     -gp[G_EPS], or payload or quad went below the ground, the step is not taken: x is left at
-    the step's end, x_prev holds its start, omega the speeds used, and EVENT is returned with
+    the step's end, the work array's previous state holds its start, omega the speeds used,
+    and EVENT is returned with
     the number of steps taken before it. A non-finite command or external force is refused
     (NONFINITE_INPUT) before anything moves; the command is saturated to [0, omega_max].
     Returns (status, steps_done).
@@ -156,6 +144,11 @@ def taut_steps(
     cmd = np.empty(4)
     for i in range(4):
         cmd[i] = min(max(omega_cmd[i], 0.0), omega_max)
+    gp = ws[W_GP:W_FLAGS]
+    flags = ws[W_FLAGS:W_ST]
+    st = ws[W_ST:W_CACHE]
+    cache = ws[W_CACHE:W_PREV]
+    x_prev = ws[W_PREV : W_PREV + 16]
     n = 16
     k1 = cache[C_K1 : C_K1 + n]
     k2 = np.empty(n)
@@ -493,9 +486,7 @@ def lift_off(y, omega, mixer, ext, p, flags, st, step):
 
 
 @_njit
-def slack_steps(
-    y, omega_cmd, omega, mixer, ext, p, dt, n_steps, lag_tau, omega_max, gp, flags, st, y_new, track
-):
+def slack_steps(y, omega_cmd, omega, mixer, ext, p, dt, n_steps, lag_tau, omega_max, ws, track):
     """Advance the slack state y in place by up to n_steps steps; stop before an event.
 
     At each step's start, resting contacts are released where the rotors (quad) or the external
@@ -509,6 +500,10 @@ def slack_steps(
     cmd = np.empty(4)
     for i in range(4):
         cmd[i] = min(max(omega_cmd[i], 0.0), omega_max)
+    gp = ws[W_GP:W_FLAGS]
+    flags = ws[W_FLAGS:W_ST]
+    st = ws[W_ST:W_CACHE]
+    y_new = ws[W_PREV : W_PREV + N_SLACK]
     decay = math.exp(-dt / lag_tau) if lag_tau > 0.0 else 0.0
     for step in range(n_steps):
         for i in range(4):
