@@ -243,7 +243,7 @@ def paper_claims(metrics: dict[str, dict[str, Any]]) -> list[Claim]:
         Claim(
             "H-inf and mixed rise within 25 % of each other",
             abs(ri - rm) <= 0.25 * min(ri, rm),
-            f"|{ri:.2f} - {rm:.2f}| = {abs(ri - rm):.2f} s vs 25 % = {0.25 * min(ri, rm):.2f} s",
+            f"difference {abs(ri - rm):.2f} s vs 25 % = {0.25 * min(ri, rm):.2f} s",
         ),
         Claim(
             "RMS tilt rate: H2 lowest, H-inf highest, mixed between",
