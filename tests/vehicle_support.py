@@ -48,6 +48,8 @@ def client(url: str, **kwargs: Any) -> Any:
         **kwargs,
     )
     conn.mav.robust_parsing = True
+    with contextlib.suppress(AttributeError, OSError):
+        conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
     return conn
 
 
@@ -113,8 +115,20 @@ def stream_motors(conn: Any, u: list[float], duration_s: float, rate_hz: float =
     while time.monotonic() < end:
         send_motor(conn, u)
         last = time.monotonic()
-        time.sleep(period)
+        drain(conn, last + period)
     return last
+
+
+def drain(conn: Any, until: float) -> int:
+    """Read and drop input until the monotonic time ``until`` (a client that stops reading
+    lets its socket buffer overflow, and then loses the replies it waits for)."""
+    n = 0
+    while True:
+        left = until - time.monotonic()
+        if left <= 0:
+            return n
+        if conn.recv_match(blocking=True, timeout=min(left, 0.05)) is not None:
+            n += 1
 
 
 def set_mode(conn: Any, main: int, sub: int = 0) -> Any:
