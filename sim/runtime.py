@@ -389,7 +389,7 @@ class VehicleRuntime:
             system_status=self.fc.system_status,
             landed_state=self.fc.landed_state,
             errors_comm=self.links.errors + (self.can.errors if self.can is not None else 0),
-            load_permille=self._load_permille,
+            load_permille=0 if self.config.lockstep else self._load_permille,
         )
         return tm.Snapshot(
             time_s=self.now_s,
