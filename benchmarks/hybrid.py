@@ -25,21 +25,31 @@ from sim.integrate import Integrator
 from sim.model import Plant, hover
 
 
-def per_step_ns(make, omega, n_steps: int, calls: int) -> float:
+def per_step_ns(make, omegas, n_steps: int, calls: int) -> float:
+    """CPU ns per physics step; the command cycles through ``omegas`` call by call."""
     integ = make()
-    integ.step(omega, 1)  # compile / warm up
+    integ.step(omegas[0], 1)  # compile / warm up
     t0 = time.process_time()
-    for _ in range(calls):
-        integ.step(omega, n_steps)
+    for k in range(calls):
+        integ.step(omegas[k % len(omegas)], n_steps)
     return (time.process_time() - t0) / (n_steps * calls) * 1e9
 
 
-def compare(cases: dict, omega, n_steps: int, calls: int, repeats: int) -> dict:
+def compare(cases: dict, omegas, n_steps: int, calls: int, repeats: int) -> dict:
     best = dict.fromkeys(cases, math.inf)
     for _ in range(repeats):
         for name, make in cases.items():
-            best[name] = min(best[name], per_step_ns(make, omega, n_steps, calls))
+            best[name] = min(best[name], per_step_ns(make, omegas, n_steps, calls))
     return best
+
+
+def print_relative(best: dict) -> None:
+    """Each hybrid case against the taut-only case listed just before it."""
+    ref = None
+    for name, ns in best.items():
+        if name.startswith("taut-only"):
+            ref = ns
+        print(f"  {name:36s} {ns:8.0f}  ({ns / ref - 1.0:+6.1%})")
 
 
 def climb_swing_deg(plant: Plant, offset_m: float, climb_m_s: float) -> float:
@@ -67,28 +77,30 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repetitions")
     args = ap.parse_args()
-    repeats = 3 if args.quick else 9
+    repeats = 3 if args.quick else 15
     plant = Plant.from_airframe(Airframe.paper())
     h = hover(plant, position_m=(0.0, 0.0, 2.0))
 
+    lag = 0.02
     taut = {
         "taut-only Integrator": lambda: Integrator(plant, h.x0),
         "HybridIntegrator": lambda: HybridIntegrator(plant, h.x0),
         "HybridIntegrator track_work": lambda: HybridIntegrator(plant, h.x0, track_work=True),
-        "taut-only, motor lag 20 ms": lambda: Integrator(plant, h.x0, motor_lag_s=0.02),
-        "Hybrid, motor lag 20 ms": lambda: HybridIntegrator(plant, h.x0, motor_lag_s=0.02),
+        "taut-only, motor lag 20 ms": lambda: Integrator(plant, h.x0, motor_lag_s=lag),
+        "HybridIntegrator, motor lag 20 ms": lambda: HybridIntegrator(plant, h.x0, motor_lag_s=lag),
     }
-    for n_steps, calls in ((1000, 20), (1, 5000)):
-        best = compare(taut, h.u0, n_steps, calls, repeats)
+    steady = [h.u0]
+    changing = [h.u0 * 1.001, h.u0 * 0.999]  # a new command every call, as a controller does
+    for label, omegas, n_steps, calls in (
+        ("steady hover command", steady, 1000, 50),
+        ("steady hover command", steady, 1, 20000),
+        ("new command every call (250 Hz control)", changing, 4, 5000),
+    ):
         print(
-            f"taut phase at hover, n_steps={n_steps} per call (ns per physics step, best of "
-            f"{repeats}):"
+            f"taut phase, {label}, n_steps={n_steps} per call "
+            f"(CPU ns per physics step, best of {repeats}):"
         )
-        base = best["taut-only Integrator"]
-        base_lag = best["taut-only, motor lag 20 ms"]
-        for name, ns in best.items():
-            ref = base_lag if "lag" in name else base
-            print(f"  {name:30s} {ns:9.0f}  ({ns / ref - 1.0:+6.1%})")
+        print_relative(compare(taut, omegas, n_steps, calls, repeats))
 
     print("slack phase, n_steps=100 per call (ns per physics step):")
     landed = {"slack, landed, rotors idle": lambda: HybridIntegrator.on_ground(plant)}
@@ -99,8 +111,8 @@ def main() -> None:
         )
     }
     for cases, omega in ((landed, np.full(4, 100.0)), (falling, np.zeros(4))):
-        for name, ns in compare(cases, omega, 100, 20, repeats).items():
-            print(f"  {name:30s} {ns:9.0f}")
+        for name, ns in compare(cases, [omega], 100, 20, repeats).items():
+            print(f"  {name:36s} {ns:8.0f}")
 
     print("peak swing within 3 s of lift-off, collective-only climb from the ground (deg):")
     speeds = "".join(f"{v:>8.1f} m/s" for v in (0.2, 0.5, 1.0))
