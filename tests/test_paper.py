@@ -183,3 +183,37 @@ def test_cli_refuses_a_bad_design_file_with_one_line(tmp_path, capsys):
     assert main(["paper", "--out", str(tmp_path / "o"), "--design", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "bad.toml" in err and "Traceback" not in err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "design",
+    [
+        "h2",
+        "mixed",
+        pytest.param(
+            "hinf",
+            marks=pytest.mark.xfail(
+                reason="the default H-inf gain is linearly unstable with a first-order motor "
+                "lag above about 15 ms (eigenvalues of the lag-augmented closed loop); see "
+                "docs/paper.md",
+                strict=True,
+            ),
+        ),
+    ],
+)
+def test_step_with_30_ms_motor_lag_and_input_noise_still_reaches_the_target(airframe, design):
+    from bridge.closed_loop import SimConfig, simulate
+    from bridge.law import LawConfig, TrackingLaw
+    from bridge.reference import StepReference
+    from bridge.synthesis import synthesize
+    from sim.model import Plant
+
+    plant = Plant.from_airframe(airframe)
+    K = synthesize(design, airframe).K
+    cfg = SimConfig(duration_s=20.0, motor_lag_s=0.03, noise_std_rad_s=5.0, seed=3)
+    tr = simulate(
+        plant, TrackingLaw(K, LawConfig(plant.omega_max_rad_s)), StepReference(plant), cfg
+    )
+    assert np.linalg.norm(tr.position_m[-1] - np.array([-1.0, 1.0, 1.0])) < 0.02
+    assert not tr.saturated.any()
