@@ -77,7 +77,7 @@ class FlightConfig:
     start_timeout_s
         Wall-clock limit for telemetry to arrive and for the pre-stream to complete, s.
     mode_timeout_s
-        Wall-clock limit for a mode change to be acknowledged, s.
+        Wall-clock limit for the hand-back mode change to be acknowledged, s.
     """
 
     design: str = "mixed"
@@ -86,7 +86,7 @@ class FlightConfig:
     end_action: str = "hold"
     pre_stream_s: float = 1.2
     start_timeout_s: float = 20.0
-    mode_timeout_s: float = 2.0
+    mode_timeout_s: float = 1.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 2000.0):
@@ -246,6 +246,19 @@ class GainsCache:
         return result, False
 
 
+def prepare_resynthesis(design: str, airframe: Airframe) -> float:
+    """Synthesize once so that :mod:`bridge.synthesis` holds the built LMI problem; return s.
+
+    A live re-synthesis then only re-solves it with new numbers (about 2 s for ``mixed``
+    instead of about 5 s with the problem construction).
+    """
+    from .synthesis import synthesize
+
+    t0 = time.monotonic()
+    synthesize(design, airframe)
+    return time.monotonic() - t0
+
+
 # ------------------------------------------------------------------------------- outcome
 @dataclass
 class FlightOutcome:
@@ -311,6 +324,8 @@ class Flight:
         Where user-facing lines go (the CLI prints them; default: the logger).
     clock
         Monotonic wall clock, s.
+    resynthesize
+        Re-synthesize and swap the gains when a physics parameter changes (default).
     """
 
     def __init__(
@@ -325,6 +340,7 @@ class Flight:
         cache: GainsCache | None = None,
         say: Callable[[str], None] | None = None,
         clock: Callable[[], float] = time.monotonic,
+        resynthesize: bool = True,
     ) -> None:
         from sim.model import Plant, hover
 
@@ -342,6 +358,7 @@ class Flight:
         self.cache = cache or GainsCache(synthesize=None)
         self.say = say or log.warning
         self.clock = clock
+        self.resynthesize = resynthesize
         self.plant = Plant.from_airframe(self.airframe)
         self.hover_rad_s = hover(self.plant).u0
         self.hover_px4 = px4_command_from_model(self.hover_rad_s, self.airframe)
@@ -391,7 +408,7 @@ class Flight:
     def _event(self, event: str, **fields: Any) -> None:
         t = self.mission_time_s if self._t0 is not None else (self.vehicle_t_s or 0.0)
         if self.events is not None:
-            self.events.write(t, event, **fields)
+            self.events.write(t, event, wall_time_s=time.time(), **fields)
         log.info("%s %s", event, fields)
 
     @property
@@ -509,6 +526,9 @@ class Flight:
         self.params = new_params
         self._event("param_changed", name=name, old=None if old is None else old[0],
                     value=value, airframe_hash=airframe.params_hash())  # fmt: skip
+        if not self.resynthesize:
+            self.say(f"{name} changed to {value:g}; live re-synthesis is off: gains kept")
+            return
         self.say(f"{name} changed to {value:g}: re-synthesizing the {self.gains.design} gains")
         self._start_resynthesis(airframe)
 
@@ -574,6 +594,13 @@ class Flight:
             except TelemetryError as exc:
                 raise _Stop("stale telemetry", str(exc)) from None
 
+    def _drain(self, max_messages: int = 100_000) -> None:
+        """Drop what queued up before the flight (e.g. during the synthesis): old telemetry
+        would otherwise look fresh, as its age counts from when it is read."""
+        for _ in range(max_messages):
+            if self.conn.recv_match(blocking=False) is None:
+                return
+
     def _command(self, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> None:
         fn(self.conn, *args, on_message=self.handle, **kwargs)
         if self._stop is not None:
@@ -584,6 +611,7 @@ class Flight:
         """Fly: pre-stream, OFFBOARD, engage, mission, hand-back. Never raises for a stop;
         returns the outcome (a :class:`FlightError` before engagement is raised)."""
         cfg = self.config
+        self._drain()
         try:
             self.phase = "prestream"
             self._pump(lambda: bool(self.telemetry.samples.get("PAYLOAD_STATE")),

@@ -72,6 +72,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="gains cache directory (default ~/.cache/quadpayload/gains)",
     )
     parser.add_argument(
+        "--no-resynthesis",
+        action="store_true",
+        help="keep the gains when a physics parameter changes in flight",
+    )
+    parser.add_argument(
         "--heartbeat-timeout",
         type=float,
         default=10.0,
@@ -113,6 +118,9 @@ def run(args: argparse.Namespace) -> int:
     )
     if log_dir is not None:
         gains.save(log_dir / runner.GAINS_FILE)
+    if cached and not args.no_resynthesis and args.design != "lqr":
+        say("preparing live re-synthesis (building the LMI problem once) ...")
+        say(f"ready in {runner.prepare_resynthesis(args.design, session.airframe):.1f} s")
     if args.output == "can":
         from bridge.outputs_can import CanMotorOutput
 
@@ -123,7 +131,8 @@ def run(args: argparse.Namespace) -> int:
                                     session.conn.target_component)  # fmt: skip
     try:
         flight = runner.Flight(session.conn, session.params, gains, mission, output, config,
-                               log_dir, cache, say)  # fmt: skip
+                               log_dir, cache, say,
+                               resynthesize=not args.no_resynthesis)  # fmt: skip
         outcome = flight.run()
     finally:
         output.close()
