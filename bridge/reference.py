@@ -207,6 +207,7 @@ class StarReference:
     yaw_rad: float = 0.0
     _points: np.ndarray = field(init=False, repr=False, compare=False)
     _s: tuple[Polynomial, ...] = field(init=False, repr=False, compare=False)
+    _coef: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         center = _position_vector(self.center_m, "center_m")
@@ -226,6 +227,13 @@ class StarReference:
             derivs.append(derivs[-1].deriv())
         object.__setattr__(self, "_points", pts)
         object.__setattr__(self, "_s", tuple(derivs))
+        # Coefficients of s and its first four derivatives as columns (increasing powers):
+        # all five values are one product with the powers of tau (cheaper than five calls).
+        coef = np.zeros((len(derivs[0].coef), len(derivs)))
+        for k, d in enumerate(derivs):
+            coef[: len(d.coef), k] = d.coef
+        coef.setflags(write=False)
+        object.__setattr__(self, "_coef", coef)
         peak_acc = self.peak_acceleration_m_s2
         if peak_acc > 0.5 * self.plant.airframe.gravity_m_s2:
             raise ReferenceError(
@@ -284,12 +292,12 @@ class StarReference:
         p0 = self._points[seg]
         d = self._points[seg + 1] - p0
         out = np.zeros((5, t.size, 3))
-        out[0] = p0 + d * self._s[0](tau)[:, None]
+        s_k = np.vander(tau, self._coef.shape[0], increasing=True) @ self._coef  # (n, 5)
+        out[0] = p0 + d * s_k[:, 0:1]
         moving = ~(before | after)
         for k in range(1, 5):
-            out[k] = np.where(
-                moving[:, None], d * (self._s[k](tau) / self.segment_s**k)[:, None], 0.0
-            )
+            scale = np.where(moving, s_k[:, k] / self.segment_s**k, 0.0)
+            out[k] = d * scale[:, None]
         return out
 
     def _angles(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -318,9 +326,11 @@ class StarReference:
         """Desired states (n, 16) and generalized accelerations q'' (n, 8) at times t_s."""
         t = np.atleast_1d(np.asarray(t_s, dtype=float))
         h = _FD_STEP_S
-        p, ang = self._angles(t)
-        stencil = [self._angles(t + k * h)[1] for k in (-2, -1, 1, 2)]
-        am2, am1, ap1, ap2 = stencil
+        n = t.size
+        # One evaluation of the flat map on all five stencil points (cheaper per call).
+        p_all, ang_all = self._angles(np.concatenate([t + k * h for k in (0, -2, -1, 1, 2)]))
+        p = p_all[:, :n]
+        ang, am2, am1, ap1, ap2 = (ang_all[i * n : (i + 1) * n] for i in range(5))
         d1 = (am2 - 8.0 * am1 + 8.0 * ap1 - ap2) / (12.0 * h)
         d2 = (-am2 + 16.0 * am1 - 30.0 * ang + 16.0 * ap1 - ap2) / (12.0 * h**2)
         x = np.zeros((t.size, N_STATES))
@@ -348,6 +358,66 @@ class StarReference:
         """Largest inverse-dynamics residual |q''_model(u_d) - q''_d| over the run (SI)."""
         x, qdd = self.states(np.linspace(0.0, self.duration_s, n_samples))
         return float(np.max(inverse_dynamics(self.plant, x, qdd)[1]))
+
+
+@dataclass(frozen=True)
+class TabulatedReference:
+    """Any reference sampled once on a uniform grid and interpolated linearly after.
+
+    For real-time use (the bridge's control loop): :meth:`sample` costs a few microseconds
+    whatever the reference, at an interpolation error of about dt^2/8 times the second
+    derivative (1e-7 of it at 1 kHz). Before the grid the first sample holds, after it the
+    last.
+
+    Parameters
+    ----------
+    t_s
+        Grid times, s (uniform, increasing).
+    x_d, u_d
+        Samples (n, 16) and (n, 4).
+    start_state
+        State to start a simulation from (default: the first sample).
+    """
+
+    t_s: np.ndarray
+    x_d: np.ndarray
+    u_d: np.ndarray
+    start_state: np.ndarray | None = None
+
+    @classmethod
+    def of(cls, reference: Reference, rate_hz: float = 1000.0) -> TabulatedReference:
+        """Tabulate ``reference`` at ``rate_hz`` over ``[0, reference.duration_s]``."""
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise ReferenceError(f"rate_hz must be positive, got {rate_hz}")
+        n = int(math.ceil(reference.duration_s * rate_hz)) + 1
+        t = np.arange(n) / rate_hz
+        x, u = tabulate(reference, t)
+        for a in (t, x, u):
+            a.setflags(write=False)
+        start = getattr(reference, "initial_state", None)
+        return cls(t, x, u, None if start is None else np.array(start))
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t_s[-1])
+
+    @property
+    def initial_state(self) -> np.ndarray:
+        return np.array(self.x_d[0] if self.start_state is None else self.start_state)
+
+    def sample(self, t_s: float) -> ReferenceSample:
+        t = self.t_s
+        if t_s <= t[0]:
+            return ReferenceSample(self.x_d[0].copy(), self.u_d[0].copy())
+        if t_s >= t[-1]:
+            return ReferenceSample(self.x_d[-1].copy(), self.u_d[-1].copy())
+        dt = t[1] - t[0]
+        i = min(int((t_s - t[0]) / dt), len(t) - 2)
+        w = (t_s - t[i]) / dt
+        return ReferenceSample(
+            (1.0 - w) * self.x_d[i] + w * self.x_d[i + 1],
+            (1.0 - w) * self.u_d[i] + w * self.u_d[i + 1],
+        )
 
 
 def tabulate(reference: Reference, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

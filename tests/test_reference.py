@@ -11,6 +11,7 @@ from bridge.reference import (
     ReferenceError,
     StarReference,
     StepReference,
+    TabulatedReference,
     pentagram_vertices,
     smoothstep,
     tabulate,
@@ -119,3 +120,17 @@ class TestStarFeasibility:
             s = ref.sample(float(tk))
             np.testing.assert_allclose(s.x_d, x[k], atol=1e-12)
             np.testing.assert_allclose(s.u_d, u[k], atol=1e-9)
+
+
+def test_tabulated_star_interpolates_the_exact_reference(plant):
+    ref = StarReference(plant, segment_s=3.0)
+    table = TabulatedReference.of(ref, rate_hz=1000.0)
+    t = np.array([0.3, 2.2345, 5.0007, 9.9991, table.duration_s + 1.0])
+    x, u = ref.sample_many(t)
+    for k, tk in enumerate(t):
+        s = table.sample(float(tk))
+        np.testing.assert_allclose(s.x_d, x[k], atol=2e-5)
+        # u_d carries the angular accelerations (sixth derivative of the path): its second
+        # derivative reaches ~6e4 rad/s^3 at the tips, so lerp at 1 ms is good to ~0.01.
+        np.testing.assert_allclose(s.u_d, u[k], atol=0.02)
+    np.testing.assert_array_equal(table.initial_state, ref.initial_state)
