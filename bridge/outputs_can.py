@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from bridge.outputs import MotorCommandError
 from firmware_params import Airframe
 from sim.can_esc import (
     ESC_STATUS,
@@ -35,7 +36,11 @@ from sim.can_esc import (
     encode_raw_command,
 )
 
-__all__ = ["CanMotorOutput", "MotorCommandRefusedError"]
+__all__ = ["CanMotorCommandError", "CanMotorOutput"]
+
+
+class CanMotorCommandError(MotorCommandError, MotorCommandRefusedError):
+    """A refused motor command: both the bridge's sink error and the CAN path's refusal."""
 
 
 class CanMotorOutput(DroneCanNode):
@@ -107,12 +112,16 @@ class CanMotorOutput(DroneCanNode):
 
         Raises
         ------
-        MotorCommandRefusedError
-            If the vector has the wrong length or any value is non-finite or outside [0, 1];
-            nothing is sent then.
+        CanMotorCommandError
+            (a :class:`bridge.outputs.MotorCommandError`, as every sink raises, and a
+            :class:`sim.can_esc.MotorCommandRefusedError`) if the vector has the wrong length
+            or any value is non-finite or outside [0, 1]; nothing is sent then.
         """
         self._check_open()
-        raw = command_to_raw(u_px4_order, self.n_motors)
+        try:
+            raw = command_to_raw(u_px4_order, self.n_motors)
+        except MotorCommandRefusedError as exc:
+            raise CanMotorCommandError(str(exc)) from None
         ok = self.broadcast(RAW_COMMAND, encode_raw_command(raw), PRIORITY_COMMAND)
         if ok:
             self.commands_sent += 1
@@ -122,9 +131,12 @@ class CanMotorOutput(DroneCanNode):
     def send_model_order(self, u_model_order: Any) -> bool:
         """Like :meth:`send`, in the plant model's rotor order (needs the airframe)."""
         order = self._model_order()
-        u = np.asarray(u_model_order, dtype=float)
-        if u.shape != (self.n_motors,):
-            raise MotorCommandRefusedError(
+        try:
+            u = np.asarray(u_model_order, dtype=float)
+        except (TypeError, ValueError):
+            u = None
+        if u is None or u.shape != (self.n_motors,):
+            raise CanMotorCommandError(
                 f"motor command must have {self.n_motors} values (one per rotor), got {u!r}"
             )
         u_px4 = np.empty(self.n_motors)

@@ -16,6 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from bridge.outputs import MotorCommandError, MotorOutput
 from bridge.outputs_can import CanMotorOutput
 from firmware_params import DEFAULT_PARAMS_PATH, Airframe, QuadPayloadError, read_params
 from sim.can_esc import (
@@ -530,6 +531,8 @@ class TestRefusals:
     def test_bad_vector_raises_and_sends_nothing(self, u, out, esc, raw):
         with pytest.raises(MotorCommandRefusedError) as err:
             out.send(u)
+        # what every bridge sink raises, so the runner treats CAN like MAVLink
+        assert isinstance(err.value, MotorCommandError)
         assert isinstance(err.value, QuadPayloadError)
         assert raw.recv(timeout=0.05) is None
         assert esc.poll() == [] and out.commands_sent == 0
@@ -572,6 +575,9 @@ class TestConfiguration:
             msg = raw.recv(timeout=1.0)
             assert parse_can_id(msg.arbitration_id).source_node_id == 3
             mine.send(can.Message(arbitration_id=1, data=b"", is_extended_id=True))  # still open
+
+    def test_the_can_sink_satisfies_the_bridge_output_protocol(self, out):
+        assert isinstance(out, MotorOutput)
 
     def test_model_order_without_airframe_is_a_clear_error(self, channel):
         with CanMotorOutput("virtual", channel, node_id=4) as o:
