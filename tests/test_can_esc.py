@@ -594,3 +594,63 @@ class TestConfiguration:
             bus.shutdown()  # the interface goes away under the node
             assert esc.poll() == []
             assert esc.rx_errors == 1
+
+
+class TestWithTheSimulatedVehicle:
+    """End to end: the vehicle runtime's ESC bus against the bridge's CAN sink, in OFFBOARD."""
+
+    @staticmethod
+    def _keep_sending(out, conn, u, duration_s):
+        end = time.monotonic() + duration_s
+        while time.monotonic() < end:
+            out.send(u)
+            conn.recv_match(blocking=True, timeout=0.01)  # keep the MAVLink socket drained
+
+    def test_can_commands_fly_the_vehicle_and_its_escs_report_back(self, channel):
+        from tests.vehicle_support import qp, running_vehicle
+
+        airframe = Airframe.paper()
+        with (
+            running_vehicle(can_interface="virtual", can_channel=channel) as (vehicle, conn),
+            CanMotorOutput("virtual", channel, node_id=CONTROLLER_NODE, airframe=airframe) as out,
+        ):
+            deadline = time.monotonic() + 3.0
+            omega = None
+            while omega is None and time.monotonic() < deadline:
+                omega = out.status()
+                conn.recv_match(blocking=True, timeout=0.01)
+            assert omega is not None, "no esc.Status from the vehicle"
+            # spawned in HOLD, hovering: every rotor near the hover speed
+            np.testing.assert_allclose(omega, airframe.hover_speed_rad_s, rtol=0.05)
+
+            hover = np.full(4, airframe.hover_speed_rad_s / airframe.omega_max_rad_s)
+            self._keep_sending(out, conn, hover, 1.5)  # > 2 Hz for > 1 s, as PX4 wants
+            offboard = 6  # PX4 main mode
+            flags = qp.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            set_mode = qp.MAV_CMD_DO_SET_MODE
+            conn.mav.command_long_send(1, 1, set_mode, 0, flags, offboard, 0, 0, 0, 0, 0)
+            ack = None
+            deadline = time.monotonic() + 3.0
+            while ack is None and time.monotonic() < deadline:
+                out.send(hover)
+                m = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.01)
+                if m is not None and m.command == qp.MAV_CMD_DO_SET_MODE:
+                    ack = m
+            assert ack is not None and ack.result == qp.MAV_RESULT_ACCEPTED
+
+            u = np.array([0.75, 0.70, 0.72, 0.74])  # PX4 motor order
+            self._keep_sending(out, conn, u, 0.3)
+            deadline = time.monotonic() + 2.0
+            while time.monotonic() < deadline:
+                omega = out.status()
+                if np.allclose(omega, u * airframe.omega_max_rad_s, atol=1.0):
+                    break
+                conn.recv_match(blocking=True, timeout=0.01)
+            np.testing.assert_allclose(omega, u * airframe.omega_max_rad_s, atol=1.0)
+            deadline = time.monotonic() + 1.0  # the vehicle polls at 1 kHz: let it catch up
+            while vehicle.can.commands_received < out.commands_sent:
+                if time.monotonic() > deadline:
+                    break
+                time.sleep(0.01)
+            assert vehicle.can.commands_received == out.commands_sent  # none lost
+            assert vehicle.can.errors == 0 and out.errors == 0
