@@ -171,11 +171,14 @@ def hinf_riccati_feasible(
     n = A.shape[0]
     G = B1 @ B1.T / gamma**2 - B2 @ np.linalg.solve(R, B2.T)
     H = np.block([[A, G], [-C.T @ C, -A.T]])
-    T, Z, sdim = sla.schur(H, output="real", sort="lhp")
-    if sdim != n:
-        return False
     ev = np.linalg.eigvals(H)
     if np.any(np.abs(ev.real) <= 1e-9 * (1.0 + np.abs(ev))):
+        return False  # imaginary-axis eigenvalue: no stabilizing solution
+    try:
+        _, Z, sdim = sla.schur(H, output="real", sort="lhp")
+    except np.linalg.LinAlgError:  # eigenvalues too close to the axis to be ordered
+        return False
+    if sdim != n:
         return False
     X1, X2 = Z[:n, :n], Z[n:, :n]
     if np.linalg.cond(X1) > 1e12:

@@ -31,6 +31,7 @@ import json
 import logging
 import math
 import time
+import warnings
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -663,10 +664,15 @@ def _solve(built: _Built, solver_name: str) -> tuple[str, float, float]:
 
     opts: dict[str, Any] = {}
     if solver_name == "SCS":
-        opts = {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iters": 200_000}
+        # A first-order method: tight tolerances cost minutes here, and its answer is
+        # certified (or refused) afterwards anyway.
+        opts = {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iters": 50_000, "time_limit_secs": 10.0}
     t0 = time.perf_counter()
     try:
-        built.problem.solve(solver=solver_name, warm_start=True, **opts)
+        with warnings.catch_warnings():
+            # "Solution may be inaccurate": the status says so, and the certificate decides.
+            warnings.simplefilter("ignore", UserWarning)
+            built.problem.solve(solver=solver_name, warm_start=True, **opts)
     except cp.error.SolverError as exc:
         return f"solver_error: {exc}", built.problem.compilation_time or 0.0, 0.0
     wall = time.perf_counter() - t0
@@ -875,4 +881,42 @@ def _lqr(model: ExtendedModel, airframe: Airframe, cfg: DesignConfig) -> DesignR
     }
     return _certify(
         "lqr", model, airframe, cfg, K, X, {"h2": None, "hinf": None}, info, None, False
+    )
+
+
+def check_result(result: DesignResult, airframe: Airframe) -> DesignResult:
+    """Re-check a result (e.g. one loaded from a gains file) against an airframe.
+
+    Recomputes the closed loop, the achieved norms and the constraint bounds from K and X
+    alone and compares them with the stored LMI bounds.
+
+    Raises
+    ------
+    SynthesisError
+        If the result was made for another airframe (hash mismatch).
+    CertificateFailedError
+        If the gain does not stabilize, exceeds a stored bound, or breaks a constraint.
+    """
+    if result.airframe_hash != airframe.params_hash():
+        raise SynthesisError(
+            "the gains were made for another airframe (airframe_hash differs); run "
+            "`quadpayload synth` for this .params file"
+        )
+    cfg = result.design_config()
+    info = dict(result.solver) or {"name": "stored", "status": "unknown"}
+    info.setdefault("name", "stored")
+    info.setdefault("status", "unknown")
+    info.setdefault("cond_X", float(np.linalg.cond(result.X)))
+    constrained = result.design in cfg.constraints.apply_to and result.design != "lqr"
+    return _certify(
+        result.design,
+        extended_model(airframe),
+        airframe,
+        cfg,
+        result.K,
+        result.X,
+        result.bounds,
+        info,
+        result.gamma,
+        constrained,
     )

@@ -1,0 +1,308 @@
+"""Specification of the LMI synthesis: stability, bounds vs independent norms, Riccati optima,
+constraint certificates, Lemma 3's ordering, errors, and the gains file."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from bridge import certificates as cert
+from bridge.design import Constraints, DecayRates, DesignConfig, Weights
+from bridge.synthesis import (
+    CertificateFailedError,
+    DesignResult,
+    GainsFileError,
+    InfeasibleDesignError,
+    SynthesisError,
+    check_result,
+    synthesize,
+)
+from bridge.tracking import extended_model, weighted_output
+from firmware_params import QuadPayloadError
+
+DESIGNS = ("h2", "hinf", "mixed", "lqr")
+
+
+@pytest.fixture(scope="module")
+def model(airframe):
+    return extended_model(airframe)
+
+
+@pytest.fixture(scope="module")
+def results(airframe):
+    return {d: synthesize(d, airframe) for d in DESIGNS}
+
+
+def _riccati_data(model, weights):
+    out = weighted_output(weights)
+    return model.Abar, model.Bw, -model.Bu, out.C, out.D
+
+
+# -- every design --------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("design", DESIGNS)
+def test_closed_loop_is_hurwitz_and_matches_the_reported_poles(results, model, design):
+    res = results[design]
+    assert res.K.shape == (4, 19) and np.all(np.isfinite(res.K))
+    acl = model.Abar - model.Bu @ res.K
+    assert cert.spectral_abscissa(acl) < 0
+    np.testing.assert_allclose(
+        np.sort_complex(res.poles), np.sort_complex(np.linalg.eigvals(acl)), atol=1e-8
+    )
+
+
+@pytest.mark.parametrize("design", DESIGNS)
+def test_achieved_norms_are_within_the_lmi_bounds(results, model, design):
+    res = results[design]
+    cfg = DesignConfig()
+    acl = model.Abar - model.Bu @ res.K
+    z2, zi = weighted_output(cfg.h2), weighted_output(cfg.hinf)
+    h2 = cert.h2_norm(acl, model.Bw, z2.C + z2.D @ res.K)
+    hinf = cert.hinf_norm(acl, model.Bw, zi.C + zi.D @ res.K)
+    assert res.achieved["h2"] == pytest.approx(h2, rel=1e-9)
+    assert res.achieved["hinf"] == pytest.approx(hinf, rel=1e-6)
+    for norm in ("h2", "hinf"):
+        if res.bounds[norm] is not None:
+            assert res.achieved[norm] <= res.bounds[norm] * (1 + 1e-6)
+    expected = {"h2": ("h2",), "hinf": ("hinf",), "mixed": ("h2", "hinf"), "lqr": ()}[design]
+    assert {k for k, v in res.bounds.items() if v is not None} == set(expected)
+
+
+def test_hinf_norm_by_bisection_agrees_with_a_dense_frequency_sweep(results, model):
+    cfg = DesignConfig()
+    zi = weighted_output(cfg.hinf)
+    for design in ("h2", "mixed"):
+        K = results[design].K
+        acl = model.Abar - model.Bu @ K
+        c = zi.C + zi.D @ K
+        sweep = max(cert.sigma_max(acl, model.Bw, c, w) for w in np.logspace(-4, 3, 3000))
+        norm = cert.hinf_norm(acl, model.Bw, c)
+        assert sweep <= norm * (1 + 1e-7)
+        assert norm <= sweep * 1.01
+
+
+# -- Riccati comparisons -------------------------------------------------------------
+
+
+def test_h2_design_reaches_the_riccati_optimum(results, model):
+    _, optimum = cert.h2_riccati_optimum(*_riccati_data(model, DesignConfig().h2))
+    assert results["h2"].achieved["h2"] == pytest.approx(optimum, rel=0.01)
+    assert results["h2"].achieved["h2"] >= optimum * (1 - 1e-6)
+
+
+@pytest.mark.parametrize("payload_force", [False, True])
+def test_unconstrained_hinf_lmi_agrees_with_riccati_gamma(airframe, model, payload_force):
+    cfg = DesignConfig(
+        hinf=Weights(position=1.0, integral=1.0, tilt=0.3, yaw=0.3, input=0.02),
+        constraints=Constraints(apply_to=()),
+        decay_rate_1_s=DecayRates(hinf=0.0),
+    )
+    if payload_force:
+        # With w entering only with the inputs, gamma* is exactly the input weight (at low
+        # frequency du = -w); a force on the payload makes the comparison a real one.
+        force = np.zeros((19, 3))
+        force[[1, 3, 5], range(3)] = 1.0 / airframe.total_mass_kg
+        model = replace(model, Bw=np.hstack([model.Bw, force]))
+    g_star = cert.hinf_riccati_gamma(*_riccati_data(model, cfg.hinf))
+    if payload_force:
+        assert g_star > 1.5 * cfg.hinf.input
+    res = synthesize("hinf", airframe, cfg, gamma=1.05 * g_star, model=model)
+    assert res.achieved["hinf"] <= 1.05 * g_star * (1 + 1e-6)
+    assert res.achieved["hinf"] >= g_star * (1 - 1e-3)  # no gain beats the Riccati infimum
+    with pytest.raises(InfeasibleDesignError, match="gamma"):
+        synthesize("hinf", airframe, cfg, gamma=0.95 * g_star, model=model)
+    assert cert.hinf_riccati_feasible(*_riccati_data(model, cfg.hinf), 1.05 * g_star)
+    assert not cert.hinf_riccati_feasible(*_riccati_data(model, cfg.hinf), 0.95 * g_star)
+
+
+def test_lqr_is_the_riccati_gain(results, model):
+    out = weighted_output(DesignConfig().lqr)
+    F, _ = cert.h2_riccati_optimum(model.Abar, model.Bw, -model.Bu, out.C, out.D)
+    np.testing.assert_allclose(results["lqr"].K, F, rtol=1e-6, atol=1e-6)
+
+
+# -- constraints ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("design", ("hinf", "mixed"))
+def test_input_constraint_holds_over_the_whole_ellipsoid(results, design):
+    res = results[design]
+    cfg = DesignConfig()
+    umax, alpha = cfg.constraints.input_max_rad_s, res.constraint_bounds["alpha"]
+    X = res.X
+    support = np.array([cert.ellipsoid_support(k, X, alpha) for k in res.K])
+    assert np.all(support <= umax * (1 + 1e-6))
+    np.testing.assert_allclose(support, res.constraint_bounds["inputs_rad_s"], rtol=1e-9)
+    # Sampling the boundary: never above the support function, and its maximizer attains it.
+    rng = np.random.default_rng(3)
+    L = np.linalg.cholesky(X)
+    dirs = rng.standard_normal((20000, 19))
+    pts = np.sqrt(alpha) * (dirs / np.linalg.norm(dirs, axis=1, keepdims=True)) @ L.T
+    du = pts @ res.K.T
+    assert np.all(np.abs(du) <= support * (1 + 1e-9))
+    for i, k in enumerate(res.K):
+        x_star = np.sqrt(alpha) * X @ k / np.sqrt(k @ X @ k)
+        assert cert.ellipsoid_level(x_star, X) == pytest.approx(alpha, rel=1e-9)
+        assert abs(k @ x_star) == pytest.approx(support[i], rel=1e-9)
+
+
+@pytest.mark.parametrize("design", ("hinf", "mixed"))
+def test_the_step_starts_inside_the_invariant_ellipsoid(results, model, design):
+    res = results[design]
+    e0 = np.asarray(DesignConfig().constraints.initial_error)
+    alpha = res.constraint_bounds["alpha"]
+    assert cert.ellipsoid_level(e0, res.X) <= alpha * (1 + 1e-6)
+    acl = model.Abar - model.Bu @ res.K
+    assert cert.lyapunov_decrease(acl, res.X) < 0
+    # so the noise-free step never leaves it, and its inputs stay within the limit
+    from scipy.linalg import expm
+
+    phi = expm(acl * 0.05)
+    e = e0.copy()
+    for _ in range(400):
+        e = phi @ e
+        assert cert.ellipsoid_level(e, res.X) <= alpha * (1 + 1e-6)
+        assert np.all(np.abs(res.K @ e) <= DesignConfig().constraints.input_max_rad_s)
+
+
+def test_output_constraints_bound_the_tilt(results):
+    for design in ("hinf", "mixed"):
+        for name, bound in DesignConfig().constraints.outputs.items():
+            assert results[design].constraint_bounds["outputs"][name] <= bound * (1 + 1e-6)
+
+
+# -- Lemma 3 -------------------------------------------------------------------------
+
+
+def test_mixed_design_lies_between_the_pure_designs(results, model):
+    mixed = results["mixed"]
+    _, h2_opt = cert.h2_riccati_optimum(*_riccati_data(model, DesignConfig().h2))
+    assert mixed.achieved["hinf"] <= DesignConfig().mixed_gamma * (1 + 1e-6)
+    assert mixed.achieved["h2"] >= h2_opt * (1 - 1e-6)
+    assert mixed.achieved["h2"] >= results["h2"].achieved["h2"] * (1 - 1e-6)
+    assert mixed.achieved["hinf"] < results["h2"].achieved["hinf"]
+
+
+# -- bad input -----------------------------------------------------------------------
+
+
+def test_gamma_too_small_names_the_lmi_and_the_bound(airframe):
+    with pytest.raises(InfeasibleDesignError, match=r"gamma = 0\.02.*relax gamma") as info:
+        synthesize("mixed", airframe, gamma=0.02)
+    assert "H-infinity LMI" in str(info.value)
+
+
+def test_constraints_too_tight_name_the_constraint_to_relax(airframe):
+    cfg = DesignConfig(constraints=Constraints(input_max_rad_s=2.0))
+    with pytest.raises(InfeasibleDesignError, match="constraint LMIs.*input_max_rad_s"):
+        synthesize("hinf", airframe, cfg)
+
+
+def test_unknown_solver_and_design_are_refused(airframe):
+    with pytest.raises(SynthesisError, match="unknown solver"):
+        synthesize("h2", airframe, solver="MOSEK-NOT-HERE")
+    with pytest.raises(SynthesisError, match="unknown design"):
+        synthesize("h3", airframe)
+    with pytest.raises(SynthesisError, match="gamma must be"):
+        synthesize("mixed", airframe, gamma=float("nan"))
+
+
+def test_weights_that_leave_a_mode_unobserved_are_refused(airframe):
+    cfg = DesignConfig(h2=replace(DesignConfig().h2, integral=0.0, position=0.0))
+    with pytest.raises(SynthesisError, match="unobserved.*integral"):
+        synthesize("h2", airframe, cfg)
+    cfg = DesignConfig(lqr=replace(DesignConfig().lqr, input=0.0))
+    with pytest.raises(SynthesisError, match=r"\[lqr\] input"):
+        synthesize("lqr", airframe, cfg)
+    cfg = DesignConfig(constraints=Constraints(apply_to=()))
+    with pytest.raises(SynthesisError, match=r"\[hinf\] input"):
+        synthesize("hinf", airframe, cfg)
+
+
+def test_errors_are_project_errors(airframe):
+    with pytest.raises(QuadPayloadError):
+        synthesize("h2", airframe, solver="CVXOPT")
+
+
+# -- SCS ------------------------------------------------------------------------------
+
+
+def test_scs_result_is_either_certified_or_refused(airframe, model):
+    try:
+        res = synthesize("h2", airframe, solver="SCS")
+    except CertificateFailedError as exc:
+        assert "SCS" in str(exc)
+        return
+    acl = model.Abar - model.Bu @ res.K
+    assert cert.spectral_abscissa(acl) < 0
+    assert res.achieved["h2"] <= res.bounds["h2"] * (1 + 1e-6)
+    assert res.solver["name"] == "SCS"
+
+
+def test_a_tampered_result_fails_its_certificate(results, airframe):
+    res = results["mixed"]
+    assert check_result(res, airframe).achieved["h2"] == pytest.approx(res.achieved["h2"])
+    bad = replace(res, K=0.2 * res.K)  # still stabilizing? in any case not within the bounds
+    with pytest.raises(CertificateFailedError):
+        check_result(bad, airframe)
+    with pytest.raises(CertificateFailedError, match="not Hurwitz"):
+        check_result(replace(res, K=np.zeros((4, 19))), airframe)
+
+
+def test_gains_for_another_airframe_are_refused(results, airframe):
+    with pytest.raises(SynthesisError, match="another airframe"):
+        check_result(replace(results["h2"], airframe_hash="0" * 64), airframe)
+
+
+# -- gains file ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("design", DESIGNS)
+def test_gains_file_round_trip(results, tmp_path, design):
+    res = results[design]
+    path = tmp_path / f"{design}.json"
+    res.save(path)
+    data = json.loads(path.read_text())
+    for key in ("design", "K", "bounds", "achieved", "poles", "airframe_hash", "times_s"):
+        assert key in data
+    assert len(data["K"]) == 4 and all(len(row) == 19 for row in data["K"])
+    back = DesignResult.load(path)
+    np.testing.assert_array_equal(back.K, res.K)
+    np.testing.assert_array_equal(back.poles, res.poles)
+    np.testing.assert_array_equal(back.X, res.X)
+    assert back.bounds == res.bounds and back.achieved == res.achieved
+    assert back.airframe_hash == res.airframe_hash
+    assert back.design_config() == DesignConfig()
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda d: d.update(K=d["K"][:3]), "K must have shape 4x19"),
+        (lambda d: d["K"][0].__setitem__(0, float("nan")), "K contains NaN"),
+        (lambda d: d.update(design="pid"), "unknown design"),
+        (lambda d: d.pop("airframe_hash"), "missing key"),
+        (lambda d: d.update(bounds={"h2": 1.0}), "bounds must be"),
+        (lambda d: d.update(X=[[1.0]]), "X must have shape"),
+    ],
+)
+def test_malformed_gains_files_are_refused(results, tmp_path, change, message):
+    data = json.loads(results["h2"].to_json())
+    change(data)
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(GainsFileError, match=message):
+        DesignResult.load(path)
+
+
+def test_a_gains_file_that_is_not_json_is_refused(tmp_path):
+    path = tmp_path / "gains.json"
+    path.write_text("{ not json")
+    with pytest.raises(GainsFileError, match="not a JSON gains file"):
+        DesignResult.load(path)
+    with pytest.raises(GainsFileError, match="cannot read"):
+        DesignResult.load(tmp_path / "missing.json")
