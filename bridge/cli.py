@@ -23,6 +23,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "log": ("bridge.commands.log", "metrics table and figures of a flight's log directory"),
     "paper": ("bridge.commands.paper", "the paper's Section 4: step test, Figs. 3-7, star, report"),
     "params": ("bridge.commands.params", "check a .params file, or print the parameter table"),
+    "synth": ("bridge.commands.synth", "synthesize H2 / H-infinity / mixed / LQR gains"),
     "sim": ("bridge.commands.sim", "run the simulated PX4-like vehicle (MAVLink + physics)"),
 }
 
