@@ -40,6 +40,8 @@ from .dialect import mavlink as mav
 
 log = logging.getLogger(__name__)
 
+#: Largest write (one UDP datagram) a channel gathers packets into, bytes.
+MAX_DATAGRAM_BYTES = 1400
 #: Peers a UDP-in link keeps (oldest forgotten first).
 MAX_UDP_PEERS = 8
 #: Seconds between 2015-01-01 and the UNIX epoch (MAVLink signing timestamps start there).
@@ -197,6 +199,7 @@ class Channel:
         self.link = link
         self.peer = peer
         self._write = write
+        self._out = bytearray()
         self.mav = mav.MAVLink(None, src_system, src_component)
         self.mav.robust_parsing = True
         self.last_rx_s = time.monotonic()
@@ -208,16 +211,29 @@ class Channel:
             s.timestamp = signing_timestamp_now()
 
     def send(self, msg: mav.MAVLink_message) -> None:
-        """Encode (and sign) ``msg`` for this peer and send it."""
+        """Encode (and sign) ``msg`` for this peer; it leaves at the next :meth:`flush`.
+
+        Packets are gathered into one write per flush (up to ``MAX_DATAGRAM_BYTES``), as PX4
+        does on UDP: fewer datagrams, fewer wake-ups of the receiver.
+        """
         buf = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
-        try:
-            self._write(buf)
-            self.link.stats.packets_tx += 1
-        except OSError:
-            self.link.stats.tx_errors += 1
+        if len(self._out) + len(buf) > MAX_DATAGRAM_BYTES:
+            self.flush()
+        self._out += buf
+        self.link.stats.packets_tx += 1
         if self.link.tlog is not None:
             self.link.tlog.write(buf)
+
+    def flush(self) -> None:
+        """Write what :meth:`send` gathered."""
+        if not self._out:
+            return
+        data, self._out = bytes(self._out), bytearray()
+        try:
+            self._write(data)
+        except OSError:
+            self.link.stats.tx_errors += 1
 
     def feed(self, data: bytes) -> list[mav.MAVLink_message]:
         """Parse received bytes; return the good messages, count and drop the rest."""
@@ -289,6 +305,10 @@ class Link:
         """Send a stream message to every channel of this link."""
         for ch in self.channels:
             ch.send(msg)
+
+    def flush(self) -> None:
+        for ch in self.channels:
+            ch.flush()
 
     def close(self) -> None:
         raise NotImplementedError
@@ -562,10 +582,16 @@ class LinkSet:
         for link in self.links:
             link.broadcast(msg)
 
+    def flush(self) -> None:
+        for link in self.links:
+            link.flush()
+
     @property
     def errors(self) -> int:
         return sum(link.stats.errors for link in self.links)
 
     def close(self) -> None:
         for link in self.links:
+            with contextlib.suppress(OSError):
+                link.flush()
             link.close()

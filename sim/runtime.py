@@ -251,6 +251,7 @@ class VehicleRuntime:
             link: tm.StreamSchedule(tm.RATE_TABLES[link.spec.mode], every_tick)
             for link in self.links.links
         }
+        self._warm_up(plant, x0)
         self.can = None
         if config.can_interface:
             self.can = _open_can(config)
@@ -263,8 +264,14 @@ class VehicleRuntime:
         self._cpu_mark = (time.process_time(), time.monotonic())
         self._load_permille = 0
         self.rt_clock: RealTimeClock | None = None
-        self.counters = {"motor_messages": 0, "steps": 0, "unhandled": 0}
+        self.counters: dict[str, float] = {"motor_messages": 0, "steps": 0, "unhandled": 0}
         self._stop = threading.Event()
+
+    def _warm_up(self, plant: Plant, x0: np.ndarray) -> None:
+        """Load the compiled kernels now, not on the first real-time tick."""
+        scratch = Integrator(plant, x0.copy(), dt_s=self.config.dt_s)
+        scratch.step(hover(plant).u0, 1)
+        accelerations(plant, x0, hover(plant).u0)
 
     # ------------------------------------------------------------------ parameters
     def _validate_params(self, candidate: ParamSet) -> None:
@@ -301,6 +308,7 @@ class VehicleRuntime:
         """Run until stopped or ``duration_s``; return :meth:`stats`. Closes the links."""
         if stop is not None:
             self._stop = stop
+        cpu0, wall0 = time.process_time(), time.monotonic()
         try:
             if self.config.lockstep:
                 self._run_lockstep()
@@ -308,6 +316,8 @@ class VehicleRuntime:
                 self._run_realtime()
         finally:
             self.close()
+            self.counters["run_cpu_s"] = time.process_time() - cpu0
+            self.counters["run_wall_s"] = time.monotonic() - wall0
         return self.stats()
 
     def close(self) -> None:
@@ -328,10 +338,12 @@ class VehicleRuntime:
             self._service()
             self._advance(1)
             self._emit_telemetry()
+            self.links.flush()
 
     def _run_lockstep(self) -> None:
         clock = LockstepClock(self.config.dt_s, self.config.lockstep_period_s)
         self._emit_telemetry()
+        self.links.flush()
         last_keepalive = time.monotonic()
         while not self._stop.is_set():
             if self.config.duration_s is not None and self.now_s >= self.config.duration_s - 1e-12:
@@ -343,27 +355,44 @@ class VehicleRuntime:
                     # Paused on the client: keep clients' link timeouts from firing.
                     last_keepalive = time.monotonic()
                     self._broadcast(tm.heartbeat(self._snapshot(with_accel=False)))
+                    self.links.flush()
                 continue
             self._advance(clock.steps_per_period)
             self._emit_telemetry()
+            self.links.flush()
 
     # ------------------------------------------------------------------ physics
     def _advance(self, n_ticks: int) -> None:
+        """Advance the physics ``n_ticks`` steps (1 in real time, a period in lockstep).
+
+        Rotor commands are held over chunks: one tick in real time (the hold controller
+        updating every ``HOLD_DIVIDER`` ticks), the whole period in lockstep under OFFBOARD
+        (the command is constant over it), ``HOLD_DIVIDER`` ticks otherwise.
+        """
         dt = self.config.dt_s
-        for _ in range(n_ticks):
+        done = 0
+        while done < n_ticks:
+            fc = self.fc
+            if n_ticks == 1:
+                m = 1
+            elif fc.mode is Mode.OFFBOARD or not fc.armed or fc.terminated:
+                m = n_ticks - done
+            else:
+                m = min(HOLD_DIVIDER, n_ticks - done)
             x = self.physics.x
-            self.fc.update(self.now_s, x)
-            if self._tick % HOLD_DIVIDER == 0 or self.fc.mode is Mode.OFFBOARD:
-                self._rotor_cmd = self.fc.rotor_command(x, dt * HOLD_DIVIDER)
-            elif not self.fc.armed or self.fc.terminated:
+            fc.update(self.now_s, x)
+            if m > 1 or self._tick % HOLD_DIVIDER == 0 or fc.mode is Mode.OFFBOARD:
+                self._rotor_cmd = fc.rotor_command(x, dt * (m if m > 1 else HOLD_DIVIDER))
+            elif not fc.armed or fc.terminated:
                 self._rotor_cmd = np.zeros(4)
             was_frozen = self.physics.frozen
-            touched = self.physics.step(self._rotor_cmd, 1)
-            self._tick += 1
+            touched = self.physics.step(self._rotor_cmd, m)
+            self._tick += m
+            done += m
             if touched:
-                self.fc.touch_down(self.now_s, 0.0 if self.fc.mode is Mode.LAND else 1.0)
+                fc.touch_down(self.now_s, 0.0 if fc.mode is Mode.LAND else 1.0)
             elif was_frozen and not self.physics.frozen:
-                self.fc.lift_off()
+                fc.lift_off()
         self.counters["steps"] += 1
         if self.can is not None and self.now_s + 1e-9 >= self._next_esc_status_s:
             self._next_esc_status_s = self.now_s + ESC_STATUS_PERIOD_S
@@ -467,6 +496,7 @@ class VehicleRuntime:
             if is_motor and until_motor:
                 got = True
                 break
+        self.links.flush()  # replies leave at once
         return got
 
     def _handle(self, msg: Any, ch: Channel | None) -> bool:

@@ -510,11 +510,13 @@ class StreamSchedule:
             self._defaults[name] = 0.0
         self.interval_s: dict[str, float | None] = dict(self._defaults)
         self._next_s: dict[str, float] = {name: 0.0 for name in BUILDERS}
+        self._earliest_s = 0.0
 
     def set_interval(self, name: str, interval_s: float | None, now_s: float) -> None:
         """Set a stream's interval (None = off); the next sample goes out at once."""
         self.interval_s[name] = interval_s
         self._next_s[name] = now_s
+        self._earliest_s = min(self._earliest_s, now_s)
 
     def reset(self, name: str, now_s: float) -> None:
         """Back to the default interval."""
@@ -527,6 +529,8 @@ class StreamSchedule:
 
     def due(self, now_s: float, eps_s: float = 1e-9) -> list[str]:
         """Streams due at ``now_s`` (in batch order); advances their next due time."""
+        if now_s + eps_s < self._earliest_s:
+            return []  # the common case at 1 kHz: nothing due this tick
         out = []
         for name, iv in self.interval_s.items():
             if iv is None:
@@ -537,4 +541,6 @@ class StreamSchedule:
                 nxt += iv
                 # After a pause (or an interval change) do not send a burst to catch up.
                 self._next_s[name] = nxt if nxt > now_s + eps_s - iv else now_s + iv
+        active = [t for n, t in self._next_s.items() if self.interval_s[n] is not None]
+        self._earliest_s = min(active) if active else math.inf
         return out

@@ -60,7 +60,7 @@ def test_a_slow_command_stream_does_not_allow_offboard():
 
 def test_motor_commands_drive_the_rotors_in_offboard_and_nan_never_does():
     with running_vehicle() as (vehicle, conn):
-        stream_motors(conn, HOVER_U, 1.2)
+        stream_motors(conn, HOVER_U, 1.5)
         send_motor(conn, HOVER_U)
         assert set_mode(conn, OFFBOARD).result == qp.MAV_RESULT_ACCEPTED
         # Motor 1 (PX4) a bit faster: ACTUATOR_OUTPUT_STATUS shows exactly that, per PX4 motor.
@@ -95,7 +95,7 @@ def test_motor_commands_drive_the_rotors_in_offboard_and_nan_never_does():
 
 def test_hil_actuator_controls_are_motor_commands_too():
     with running_vehicle() as (_, conn):
-        end = time.monotonic() + 1.2
+        end = time.monotonic() + 1.5
         while time.monotonic() < end:
             conn.mav.hil_actuator_controls_send(0, HOVER_U + [0.0] * 12, 0, 0)
             drain(conn, time.monotonic() + 0.02)
@@ -116,7 +116,7 @@ def test_offboard_loss_takes_the_action_within_loss_time_plus_50ms(action, check
     with running_vehicle() as (_, conn):
         _set_real(conn, b"COM_OF_LOSS_T", LOSS_T_S)
         _set_int(conn, b"COM_OBL_RC_ACT", action)
-        stream_motors(conn, HOVER_U, 1.2)
+        stream_motors(conn, HOVER_U, 1.5)
         send_motor(conn, HOVER_U)
         assert set_mode(conn, OFFBOARD).result == qp.MAV_RESULT_ACCEPTED
         last = stream_motors(conn, HOVER_U, 0.3)

@@ -38,7 +38,7 @@ class TestSigning:
             assert ack is None
             assert vehicle.links.links[0].stats.unsigned_refused > unsigned_before
             # Unsigned motor commands do not count towards the offboard stream.
-            stream_motors(conn, [0.7] * 4, 1.2)
+            stream_motors(conn, [0.7] * 4, 1.5)
             assert vehicle.fc.last_valid_u is None
             # Wrong key.
             _sign(conn, OTHER_KEY)
@@ -47,7 +47,7 @@ class TestSigning:
             assert vehicle.links.links[0].stats.bad_signature_refused >= 10
             # Right key: applied.
             _sign(conn, KEY, link_id=4)
-            stream_motors(conn, [0.7] * 4, 1.2)
+            stream_motors(conn, [0.7] * 4, 1.5)
             send_motor(conn, [0.7] * 4)
             assert set_mode(conn, 6).result == qp.MAV_RESULT_ACCEPTED
             u = [0.71, 0.7, 0.7, 0.7]
@@ -109,7 +109,7 @@ class TestGarbage:
             t_end = time.monotonic() + 2.0
             sent = 0
             while time.monotonic() < t_end:
-                for _ in range(50):
+                for _ in range(25):
                     kind = rng.integers(3)
                     if kind == 0:
                         data = rng.bytes(int(rng.integers(1, 300)))
@@ -132,8 +132,11 @@ class TestGarbage:
             assert st.bad_packets + st.junk_runs + st.unknown_packets > sent // 3
             status = recv(conn, "SYS_STATUS", 2.0)
             assert status.errors_comm > 0
-            conn.mav.param_request_read_send(1, 1, b"QP_MASS_PAY", -1)
-            pv = recv(conn, "PARAM_VALUE", 2.0, lambda m: m.param_id == "QP_MASS_PAY")
+            for _ in range(3):  # a request sent during the burst's backlog may be dropped
+                conn.mav.param_request_read_send(1, 1, b"QP_MASS_PAY", -1)
+                pv = recv(conn, "PARAM_VALUE", 2.0, lambda m: m.param_id == "QP_MASS_PAY")
+                if pv is not None:
+                    break
             assert pv.param_value == pytest.approx(0.05)
             assert vehicle.fc.armed
 

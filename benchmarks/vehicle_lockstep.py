@@ -1,0 +1,113 @@
+"""Lockstep vehicle driven by a 250 Hz pymavlink command loop over loopback UDP.
+
+Runs ``quadpayload sim --lockstep`` in a subprocess; this script is the companion: for each
+step it reads the step's telemetry up to its PAYLOAD_STATE, then sends the next motor command
+(hover, then OFFBOARD). Prints vehicle time / wall time (goal: >= 10x real time).
+
+Usage: ``.venv/bin/python benchmarks/vehicle_lockstep.py [VEHICLE_SECONDS]`` (default 20).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from pymavlink import mavutil  # noqa: E402
+
+from sim.dialect import register_with_mavutil  # noqa: E402
+
+
+def main() -> int:
+    vehicle_s = float(sys.argv[1]) if len(sys.argv) > 1 else 20.0
+    period = 0.004
+    register_with_mavutil()
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    conn = mavutil.mavlink_connection(
+        f"udpin:127.0.0.1:{port}", dialect="quadpayload", source_system=255, source_component=190
+    )
+    import json
+    import os
+    import tempfile
+
+    stats_path = Path(tempfile.mkdtemp()) / "stats.json"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            *(
+                ["-m", "cProfile", "-o", os.environ["QP_PROFILE"]]
+                if os.environ.get("QP_PROFILE")
+                else []
+            ),
+            "-m",
+            "bridge.cli",
+            "sim",
+            "--lockstep",
+            "--link",
+            f"udpout:127.0.0.1:{port}",
+            "--duration",
+            str(vehicle_s),
+            "--stats-json",
+            str(stats_path),
+        ],
+        cwd=Path(__file__).resolve().parents[1],
+    )
+    try:
+        steps = int(round(vehicle_s / period))
+        u = [0.7, 0.7, 0.7, 0.7]
+        received = 0
+        t_start = None
+        for k in range(steps):
+            deadline = time.monotonic() + 30.0
+            while True:
+                m = conn.recv_match(blocking=True, timeout=1.0)
+                if m is None:
+                    if time.monotonic() > deadline or proc.poll() is not None:
+                        print(f"no telemetry for step {k}", file=sys.stderr)
+                        return 1
+                    continue
+                received += 1
+                if m.get_type() == "PAYLOAD_STATE":
+                    break
+            if k == 0:
+                t_start = time.monotonic()  # start-up (imports, JIT) excluded
+                c_start = time.process_time()
+            if k == 300:
+                conn.mav.command_long_send(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0)
+            conn.mav.set_actuator_control_target_send(0, 0, 1, 1, u + [0.0] * 4)
+        wall = time.monotonic() - t_start
+        client_cpu = time.process_time() - c_start
+        sim_s = (steps - 1) * period
+        proc.wait(30)
+        stats = json.loads(stats_path.read_text())
+        print(f"control steps            : {steps} at {1 / period:.0f} Hz")
+        print(f"vehicle time             : {sim_s:.2f} s")
+        print(f"wall time                : {wall:.2f} s")
+        print(f"speed-up                 : {sim_s / wall:.1f}x real time (goal >= 10x)")
+        print(f"messages per step        : {received / steps:.2f}")
+        print(
+            f"vehicle CPU per step     : {stats['run_cpu_s'] / steps * 1e6:.0f} us "
+            "(start-up included)"
+        )
+        print(f"client CPU per step      : {client_cpu / steps * 1e6:.0f} us")
+        cpu_bound = period / ((stats["run_cpu_s"] + client_cpu) / steps)
+        print(f"CPU-bound speed-up       : {cpu_bound:.1f}x (if neither process waited for a core)")
+        print(f"machine load average     : {os.getloadavg()[0]:.2f} (2 cores shared)")
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,96 @@
+"""Real-time vehicle: CPU share and tick lateness at 1 kHz physics with PX4's default streams.
+
+Runs ``quadpayload sim`` in a subprocess with its two default-rate links (an onboard one and a
+GCS one) sending to sockets this script drains, for DURATION seconds, and prints:
+
+- CPU time of the vehicle process / wall time (goal: at most 0.5 of one core),
+- the fraction of physics ticks that started more than 1 ms late (goal: < 1 %),
+- the messages received per second.
+
+Usage: ``.venv/bin/python benchmarks/vehicle_realtime.py [DURATION_S]`` (default 20).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def main() -> int:
+    duration = float(sys.argv[1]) if len(sys.argv) > 1 else 20.0
+    socks = []
+    for _ in range(2):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        s.setblocking(False)
+        socks.append(s)
+    onboard, gcs = (s.getsockname()[1] for s in socks)
+    stats_path = Path(tempfile.mkdtemp()) / "stats.json"
+    cmd = [
+        sys.executable,
+        "-m",
+        "bridge.cli",
+        "sim",
+        "--link",
+        f"udpout:127.0.0.1:{onboard}",
+        "--link",
+        f"udpout:127.0.0.1:{gcs}?mode=normal",
+        "--duration",
+        str(duration),
+        "--stats-json",
+        str(stats_path),
+    ]
+    t0 = time.monotonic()
+    proc = subprocess.Popen(cmd, cwd=Path(__file__).resolve().parents[1])
+    received = 0
+    deadline = t0 + duration + 60
+    import select
+
+    while proc.poll() is None and time.monotonic() < deadline:
+        r, _, _ = select.select(socks, [], [], 0.1)
+        for s in r:
+            while True:
+                try:
+                    s.recv(65536)
+                    received += 1
+                except BlockingIOError:
+                    break
+    if proc.poll() is None:
+        proc.kill()
+        print("vehicle did not finish in time", file=sys.stderr)
+        return 1
+    wall = time.monotonic() - t0
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    stats = json.loads(stats_path.read_text())
+    ticks = stats["ticks"]
+    print(f"duration (vehicle time)   : {stats['vehicle_time_s']:.1f} s")
+    print(f"process wall time         : {wall:.1f} s (includes ~1-2 s start-up)")
+    cpu = usage.ru_utime + usage.ru_stime
+    run_cpu, run_wall = stats["run_cpu_s"], stats["run_wall_s"]
+    print(f"vehicle CPU, whole process: {cpu:.2f} s (start-up included)")
+    print(
+        f"vehicle CPU, loop only    : {run_cpu:.2f} s in {run_wall:.2f} s = "
+        f"{run_cpu / run_wall:.3f} of one core (goal <= 0.5)"
+    )
+    print(f"physics ticks             : {ticks['ticks']}")
+    print(
+        f"ticks late by > 1 ms      : {ticks['late_1ms']} = {100 * ticks['late_fraction']:.2f} % "
+        "(goal < 1 %)"
+    )
+    print(
+        f"max / mean lateness       : {ticks['max_late_ms']:.2f} / {ticks['mean_late_ms']:.3f} ms"
+    )
+    print(f"messages received         : {received} = {received / stats['vehicle_time_s']:.0f}/s")
+    print(f"machine load average      : {os.getloadavg()[0]:.2f} (2 cores shared)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
