@@ -76,6 +76,9 @@ def cable_jerk(
     payload_position_m: np.ndarray,
     payload_velocity_m_s: np.ndarray,
     quad_on_ground: bool = False,
+    payload_on_ground: bool = False,
+    quad_hold_ns: float = 0.0,
+    payload_hold_ns: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Inelastic jerk of a cable that has just reached its length.
 
@@ -84,10 +87,14 @@ def cable_jerk(
     happens). With both bodies free the total linear momentum is conserved and the kinetic
     energy lost is mu c^2 / 2, mu = mQ mP / (mQ + mP), c the separating speed.
 
-    With ``quad_on_ground`` and the cable pulling the quad down (n_z > 0), the ground takes
-    the vertical part of the quad's impulse: the quad moves only horizontally, the horizontal
-    momentum is conserved, and c^2 / (2 w) is lost, w = |n_h|^2 / mQ + 1 / mP. (Friction
-    during the jerk is neglected.) If the cable pulls the quad up, both bodies are free.
+    A body resting on the ground (``quad_on_ground``, ``payload_on_ground``) moves only
+    horizontally if the cable presses it into the ground (the ground takes the vertical part
+    of its impulse), or if the cable pulls it up by no more than its hold impulse
+    (``*_hold_ns``: the net downward force on it times the physics step, what gravity takes
+    back within the step, so that a body dragged at a shallow angle slides instead of
+    hopping every step). Otherwise it is lifted off. The energy lost is c^2 / (2 w), w the
+    inverse mass along n of the bodies as constrained, never negative. Friction during the
+    jerk is neglected.
 
     Returns
     -------
@@ -103,12 +110,23 @@ def cable_jerk(
     c = float(n @ (vq - vp))
     if c <= 0.0:
         return vq, vp, 0.0
-    if quad_on_ground and n[2] > 0.0:
-        n_h = np.array([n[0], n[1], 0.0])
-        impulse = c / (float(n_h @ n_h) / quad_mass_kg + 1.0 / payload_mass_kg)
-        return vq - (impulse / quad_mass_kg) * n_h, vp + (impulse / payload_mass_kg) * n, impulse
-    impulse = c * quad_mass_kg * payload_mass_kg / (quad_mass_kg + payload_mass_kg)
-    return vq - (impulse / quad_mass_kg) * n, vp + (impulse / payload_mass_kg) * n, impulse
+    n_h = np.array([n[0], n[1], 0.0])
+    # The impulse moves the quad along -n and the payload along +n; -n_z and +n_z are the
+    # vertical pulls on each per unit impulse.
+    blocked_q, blocked_p = quad_on_ground, payload_on_ground
+    for _ in range(3):
+        dq = n_h if blocked_q else n
+        dp = n_h if blocked_p else n
+        w = float(n @ dq) / quad_mass_kg + float(n @ dp) / payload_mass_kg
+        if w <= 0.0:
+            return vq, vp, 0.0
+        impulse = c / w
+        lift_q = blocked_q and impulse * -n[2] > quad_hold_ns
+        lift_p = blocked_p and impulse * n[2] > payload_hold_ns
+        if not (lift_q or lift_p):
+            break
+        blocked_q, blocked_p = blocked_q and not lift_q, blocked_p and not lift_p
+    return vq - (impulse / quad_mass_kg) * dq, vp + (impulse / payload_mass_kg) * dp, impulse
 
 
 def ground_impact(velocity_m_s: np.ndarray, friction: float) -> np.ndarray:

@@ -362,6 +362,7 @@ class HybridIntegrator:
         self._p, self._mixer = plant.params, plant.mixer
         self._omax = float(plant.omega_max_rad_s)
         self._events: deque[Event] = deque(maxlen=1000)
+        self._warned = False
 
     def _check_above_ground(self, y: np.ndarray, tol_m: float = 0.0) -> None:
         if self.ground is None:
@@ -473,9 +474,18 @@ class HybridIntegrator:
         remaining = dt
         work = 0.0
         for _ in range(MAX_EVENTS_PER_STEP):
+            # A body on the ground held at the cable's length (a payload dragged, a quad
+            # pulled) keeps meeting the cable constraint: locating it again and again would
+            # never end. Then only the ground events are located; the cable is restored at the
+            # end of each segment, horizontally (potential energy unchanged), with a jerk.
+            persistent = not taut and self._resting_at_length(state)
+            mask = ~_V_CABLE if persistent else -1
             end, w, viol = self._try(taut, state, ext, remaining)
-            if not viol:
+            if not viol & mask:
                 state, work = end, work + w
+                if viol:
+                    state = self._shorten_horizontally(state)
+                    taut, state = self._apply_events(False, state, _V_CABLE, t_start + dt)
                 break
             lo, hi, hi_viol = 0.0, remaining, viol
             for _ in range(BISECTION_ITERATIONS):
@@ -483,22 +493,25 @@ class HybridIntegrator:
                 if not lo < mid < hi:
                     break
                 _, _, v = self._try(taut, state, ext, mid)
-                if v:
+                if v & mask:
                     hi, hi_viol = mid, v
                 else:
                     lo = mid
             if lo > 0.0:
-                state, w, _ = self._try(taut, state, ext, lo)
+                state, w, v = self._try(taut, state, ext, lo)
                 work += w
+                if persistent and v & _V_CABLE:
+                    state = self._shorten_horizontally(state)
             remaining -= lo
             taut, state = self._apply_events(taut, state, hi_viol, t_start + (dt - remaining))
         else:
-            log.warning(
+            (log.debug if self._warned else log.warning)(
                 "more than %d contact/cable events in one step at t = %.6f s; the step "
                 "is finished by projection",
                 MAX_EVENTS_PER_STEP,
                 t_start,
             )
+            self._warned = True
             if taut:
                 taut, state = False, taut_to_bodies(state, self.plant.params[2])
             end, w, _ = self._try(False, state, ext, remaining)
@@ -548,6 +561,9 @@ class HybridIntegrator:
                 y[12:15],
                 y[15:18],
                 quad_on_ground=bool(flags[slack.F_QG]),
+                payload_on_ground=bool(flags[slack.F_PG]),
+                quad_hold_ns=self._quad_net_weight_n(y) * self.dt_s,
+                payload_hold_ns=(mP * p[3] - float(self.ext_force_n[2])) * self.dt_s,
             )
             if impulse > 0.0:
                 y[3:6], y[15:18] = vq, vp
@@ -571,22 +587,47 @@ class HybridIntegrator:
                 kinds.append("taut")
                 self._log(t_s, "+".join(kinds), e_before - self._energy_of(True, x))
                 return True, x
-        self._log(t_s, "+".join(kinds) or "contact", e_before - self._energy_of(False, y))
+        if kinds:
+            self._log(t_s, "+".join(kinds), e_before - self._energy_of(False, y))
         return False, y
+
+    def _quad_net_weight_n(self, y: np.ndarray) -> float:
+        """Weight of the quad minus the vertical rotor thrust at body state y, N."""
+        phi, theta = y[6], y[7]
+        f_body = self.plant.mixer[0:3] @ (self.omega**2)
+        row = np.array(
+            [-math.sin(theta), math.cos(theta) * math.sin(phi), math.cos(theta) * math.cos(phi)]
+        )
+        return float(self.plant.params[1] * self.plant.params[3] - row @ f_body)
+
+    def _resting_at_length(self, y: np.ndarray) -> bool:
+        on_ground = self._flags[slack.F_QG] != 0 or self._flags[slack.F_PG] != 0
+        lr = self.plant.params[2]
+        return on_ground and float(slack.cable_distance(y)) >= lr * (1.0 - LENGTH_TOL)
+
+    def _shorten_horizontally(self, y: np.ndarray) -> np.ndarray:
+        """Bring the bodies to distance Lr by moving them horizontally about their common
+        horizontal centre of mass (heights, hence potential energy, unchanged)."""
+        mP, mQ, lr = self.plant.params[0], self.plant.params[1], self.plant.params[2]
+        d = y[0:3] - y[12:15]
+        r = math.hypot(d[0], d[1])
+        target = math.sqrt(max(lr * lr - d[2] * d[2], 0.0))
+        if r <= target or r == 0.0:
+            return y
+        shift = (r - target) / r * np.array([d[0], d[1]])
+        z = y.copy()
+        z[0:2] -= shift * (mP / (mP + mQ))
+        z[12:14] += shift * (mQ / (mP + mQ))
+        return z
 
     def _project(self, y: np.ndarray) -> np.ndarray:
         """Last resort after too many events in one step: put bodies back within limits."""
-        y = y.copy()
+        y = self._shorten_horizontally(y)
         if self.ground is not None:
             if y[14] < 0.0:
                 y[14], y[17] = 0.0, max(y[17], 0.0)
             if y[2] < self.ground.gear_height_m:
                 y[2], y[5] = self.ground.gear_height_m, max(y[5], 0.0)
-        d = y[0:3] - y[12:15]
-        dist = float(np.linalg.norm(d))
-        lr = self.plant.params[2]
-        if dist > lr:
-            y[0:3] = y[12:15] + d * (lr / dist)
         return y
 
     def _log(self, t_s: float, kind: str, lost_j: float) -> None:
