@@ -22,6 +22,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "linearize": ("bridge.commands.linearize", "print the hover equilibrium and linearization"),
     "log": ("bridge.commands.log", "metrics table and figures of a flight's log directory"),
     "paper": ("bridge.commands.paper", "the paper's Section 4: step test, Figs. 3-7, star, report"),
+    "proxy": ("bridge.commands.proxy", "fault-injection UDP proxy: loss, delay, jitter, cut"),
     "params": ("bridge.commands.params", "check a .params file, or print the parameter table"),
     "synth": ("bridge.commands.synth", "synthesize H2 / H-infinity / mixed / LQR gains"),
     "sim": ("bridge.commands.sim", "run the simulated PX4-like vehicle (MAVLink + physics)"),
