@@ -43,7 +43,7 @@ from firmware_params import PHYSICS_PARAMS, Airframe, QuadPayloadError
 from . import connection as link
 from .internals_log import EVENTS_FILE, INTERNALS_FILE, EventLog, InternalsLog
 from .outputs import MotorCommandError, MotorOutput, px4_command_from_model
-from .telemetry import TelemetryError, TelemetryState
+from .telemetry import REQUIRED_INPUTS, TelemetryError, TelemetryState
 from .tlog import TlogWriter
 
 log = logging.getLogger(__name__)
@@ -97,6 +97,30 @@ class FlightConfig:
             raise FlightError(f"end action must be one of {', '.join(END_ACTIONS)}")
         if self.pre_stream_s < 1.0:
             raise FlightError("pre_stream_s must be >= 1 s: PX4 refuses OFFBOARD before that")
+
+
+def set_realtime_priority(priority: int) -> bool:
+    """Run the calling thread (the control loop) under SCHED_FIFO at ``priority`` (1..99).
+
+    On a loaded machine the scheduler otherwise preempts the loop for tens of ms between a
+    telemetry packet and its command (measured: p99 40 ms at a load of 6 on 2 cores, 0.9 ms
+    with SCHED_FIFO). The loop blocks in ``select`` between packets, so it cannot starve the
+    machine. Returns False (and logs why) where the OS does not permit it.
+    """
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, PermissionError, OSError) as exc:
+        log.warning("real-time priority not available (%s); running at normal priority", exc)
+        return False
+    return True
+
+
+def normal_priority() -> None:
+    """Put the calling thread back under SCHED_OTHER (for CPU-heavy helpers like synthesis)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (AttributeError, PermissionError, OSError):
+        pass
 
 
 # ------------------------------------------------------------------------------ missions
@@ -259,6 +283,36 @@ def prepare_resynthesis(design: str, airframe: Airframe) -> float:
     return time.monotonic() - t0
 
 
+def resynthesis_worker(
+    design: str, airframe: Airframe, timeout_s: float = 300.0
+) -> concurrent.futures.ProcessPoolExecutor:
+    """A one-process pool for live re-synthesis, with the LMI problem already built.
+
+    A re-synthesis in a thread of the bridge shares the GIL with the 250 Hz loop (measured
+    in lockstep: 6.3 s instead of 2.7 s); in its own process it only shares the CPU. The
+    worker is spawned (not forked: the parent may hold sockets and threads) at normal
+    priority and prepared with :func:`prepare_resynthesis` before this returns.
+
+    Raises
+    ------
+    FlightError
+        If the preparation fails or takes longer than ``timeout_s``.
+    """
+    import multiprocessing
+
+    pool = concurrent.futures.ProcessPoolExecutor(
+        1, mp_context=multiprocessing.get_context("spawn"), initializer=normal_priority
+    )
+    try:
+        pool.submit(prepare_resynthesis, design, airframe).result(timeout=timeout_s)
+    except Exception as exc:  # noqa: BLE001 - the reason goes into the message
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise FlightError(
+            f"could not prepare live re-synthesis: {exc}; use --no-resynthesis"
+        ) from None
+    return pool
+
+
 # ------------------------------------------------------------------------------- outcome
 @dataclass
 class FlightOutcome:
@@ -326,6 +380,9 @@ class Flight:
         Monotonic wall clock, s.
     resynthesize
         Re-synthesize and swap the gains when a physics parameter changes (default).
+    executor
+        Where re-synthesis runs: by default a thread; :func:`resynthesis_worker` gives a
+        separate process, which does not compete with the loop for the GIL.
     """
 
     def __init__(
@@ -341,6 +398,7 @@ class Flight:
         say: Callable[[str], None] | None = None,
         clock: Callable[[], float] = time.monotonic,
         resynthesize: bool = True,
+        executor: concurrent.futures.Executor | None = None,
     ) -> None:
         from sim.model import Plant, hover
 
@@ -384,7 +442,10 @@ class Flight:
         self._last_heartbeat_sent = -math.inf
         self._last_cmd_px4 = self.hover_px4
         self._last_send_s = -math.inf
-        self._executor = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="resynth")
+        self._own_executor = executor is None
+        self._executor = executor or concurrent.futures.ThreadPoolExecutor(
+            1, thread_name_prefix="resynth", initializer=normal_priority
+        )
         self._pending: concurrent.futures.Future | None = None
         self._pending_started = 0.0
         self._stop: _Stop | None = None
@@ -589,8 +650,9 @@ class Flight:
             self._send(self.hover_px4)
         if self.phase in ("engaged", "engage", "prestream", "offboard"):
             # Inputs not received yet are the start timeout's business, not staleness.
+            present = tuple(n for n in REQUIRED_INPUTS if n in self.telemetry.samples)
             try:
-                self.telemetry.check(now, required=tuple(self.telemetry.samples))
+                self.telemetry.check(now, required=present)
             except TelemetryError as exc:
                 raise _Stop("stale telemetry", str(exc)) from None
 
@@ -666,7 +728,8 @@ class Flight:
         self._event("end", reason=reason, message=message, handed_back=handed_back,
                     end_action=action, steps=self.steps)  # fmt: skip
         self.say(f"{message}; {tail}")
-        self._executor.shutdown(wait=False, cancel_futures=True)
+        if self._own_executor:
+            self._executor.shutdown(wait=False, cancel_futures=True)
         for f in (self.internals, self.events):
             if f is not None:
                 f.close()

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
 import time
 
 import numpy as np
@@ -15,7 +16,7 @@ import pytest
 
 from bridge.internals_log import read_events, read_internals
 from bridge.runner import GainsCache
-from tests.bridge_harness import fly, free_udp_port, mavlogdump, start_fly, vehicle
+from tests.bridge_harness import cli, fly, free_udp_port, mavlogdump, start_fly, vehicle
 
 STEP = np.array([-1.0, 1.0, 1.0])
 
@@ -50,7 +51,7 @@ def test_lockstep_step_matches_the_in_process_simulation(tmp_path, gains_cache, 
     port = free_udp_port()
     log_dir = tmp_path / "log"
     with vehicle([port], "--lockstep", log_path=tmp_path / "sim.log"):
-        res = fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis")
+        res = fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis", "--max-age", "2")
     assert res.returncode == 0, res.stderr
     assert "mission complete" in res.stderr and "vehicle switched to HOLD" in res.stderr
     d = read_internals(log_dir / "internals.csv")
@@ -109,3 +110,76 @@ def test_vehicle_killed_mid_flight(tmp_path, gains_cache):
     assert last_t["timestamp"] >= t_kill - 0.1
     d = read_internals(log_dir / "internals.csv")
     assert len(d["t_s"]) > 200 and math.isfinite(d["t_s"][-1])
+
+
+def test_real_time_step_at_250_hz_completes_with_latency_logged(tmp_path, gains_cache):
+    """Completes in real time; latency is measured per step and logged. Its figures against
+    the 1 ms / 5 ms goals are printed by benchmarks/bridge_latency.py (speed goals live in
+    benchmarks, not in timed tests: they depend on the machine's load)."""
+    cache, _ = gains_cache
+    port = free_udp_port()
+    log_dir = tmp_path / "log"
+    with vehicle([port], log_path=tmp_path / "sim.log"):
+        res = fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis", "--rate", "250",
+                  "--rt-priority", "20")  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    d = read_internals(log_dir / "internals.csv")
+    assert d["t_s"][-1] >= 10.5
+    # real time: the vehicle clock advances 4 ms per step on average (ticks may be late)
+    assert np.median(np.diff(d["t_s"])) == pytest.approx(0.004, abs=1e-6)
+    lat = d["latency_s"]
+    assert np.all(np.isfinite(lat)) and np.all(lat > 0)
+    summary = subprocess.run(cli("log", "summary", str(log_dir), "--json"), capture_output=True,
+                             text=True, timeout=60, check=True)  # fmt: skip
+    s = json.loads(summary.stdout)
+    assert s["latency_median_ms"] == pytest.approx(np.median(lat) * 1e3)
+    assert s["end_reason"] == "mission complete"
+
+
+def test_payload_mass_change_mid_flight_swaps_gains_bumplessly(tmp_path, gains_cache):
+    from bridge.connection import encode_param_value, open_link, wait_heartbeat
+
+    cache, _ = gains_cache
+    port, gcs_port = free_udp_port(), free_udp_port()
+    log_dir = tmp_path / "log"
+    gcs = open_link(f"udpin:127.0.0.1:{gcs_port}", source_system=250, source_component=190)
+    try:
+        mission = tmp_path / "long_step.json"
+        mission.write_text(json.dumps({"kind": "step", "duration_s": 20.0}))
+        with vehicle([port, gcs_port], "--lockstep", log_path=tmp_path / "sim.log"):
+            # lockstep: the loop and the re-synthesis share the CPU, not the vehicle's clock;
+            # a generous --max-age keeps a loaded test machine from ending the flight early
+            bridge = start_fly(port, log_dir, cache, "--design", "mixed", "--mission",
+                               str(mission), "--max-age", "2.0")  # fmt: skip
+            try:
+                wait_heartbeat(gcs, 30)
+                deadline = time.monotonic() + 90
+                engaged = []
+                while not engaged and time.monotonic() < deadline and bridge.poll() is None:
+                    time.sleep(0.1)
+                    if (log_dir / "events.jsonl").exists():
+                        engaged = _events(log_dir, "engaged")
+                assert engaged, "the bridge never engaged"
+                time.sleep(2.0)
+                gcs.mav.param_set_send(1, 1, b"QP_MASS_PAY", encode_param_value(0.08, 9), 9)
+                out, err = bridge.communicate(timeout=120)
+            finally:
+                if bridge.poll() is None:
+                    bridge.kill()
+                    bridge.communicate(timeout=10)
+    finally:
+        gcs.close()
+    assert bridge.returncode == 0, err
+    (changed,) = _events(log_dir, "param_changed")
+    assert changed["name"] == "QP_MASS_PAY" and changed["value"] == pytest.approx(0.08)
+    (swap,) = _events(log_dir, "gains_swapped")
+    # the time it took is logged; the 2 s goal is checked by benchmarks/bridge_latency.py
+    assert 0 < swap["took_s"] <= swap["wall_time_s"] - changed["wall_time_s"] + 0.05
+    assert swap["t_s"] > changed["t_s"] and not swap["from_cache"]
+    d = read_internals(log_dir / "internals.csv")
+    k = int(np.argmax(d["gains"] == 1))
+    assert k > 25, "the swap must happen mid-flight"
+    steps = np.abs(np.diff(d["omega"], axis=0))  # steps[i] = |omega[i+1] - omega[i]|
+    jump = steps[k - 1].max()
+    normal = steps[k - 26 : k - 1].max()  # the 100 ms (25 steps) before the swap
+    assert jump <= normal, f"swap jump {jump:.2f} rad/s > recent variation {normal:.2f} rad/s"

@@ -72,6 +72,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="gains cache directory (default ~/.cache/quadpayload/gains)",
     )
     parser.add_argument(
+        "--rt-priority",
+        type=int,
+        default=0,
+        metavar="N",
+        help="run the control loop under SCHED_FIFO priority N (1..99; needs the permission; "
+        "default 0: normal priority)",
+    )
+    parser.add_argument(
         "--no-resynthesis",
         action="store_true",
         help="keep the gains when a physics parameter changes in flight",
@@ -88,6 +96,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import json
     import sys
+    import time
     from pathlib import Path
 
     from bridge import runner
@@ -118,9 +127,18 @@ def run(args: argparse.Namespace) -> int:
     )
     if log_dir is not None:
         gains.save(log_dir / runner.GAINS_FILE)
-    if cached and not args.no_resynthesis and args.design != "lqr":
-        say("preparing live re-synthesis (building the LMI problem once) ...")
-        say(f"ready in {runner.prepare_resynthesis(args.design, session.airframe):.1f} s")
+    executor = None
+    if not args.no_resynthesis:
+        say("preparing live re-synthesis in a worker process (builds the LMI problem once) ...")
+        t0 = time.monotonic()
+        executor = runner.resynthesis_worker(args.design, session.airframe)
+        say(f"re-synthesis worker ready in {time.monotonic() - t0:.1f} s")
+    # After the synthesis: a CPU-bound solve must not run at real-time priority.
+    if args.rt_priority:
+        if not 1 <= args.rt_priority <= 99:
+            raise runner.FlightError("--rt-priority must be within 1 .. 99")
+        if runner.set_realtime_priority(args.rt_priority):
+            say(f"control loop at SCHED_FIFO priority {args.rt_priority}")
     if args.output == "can":
         from bridge.outputs_can import CanMotorOutput
 
@@ -132,9 +150,12 @@ def run(args: argparse.Namespace) -> int:
     try:
         flight = runner.Flight(session.conn, session.params, gains, mission, output, config,
                                log_dir, cache, say,
-                               resynthesize=not args.no_resynthesis)  # fmt: skip
+                               resynthesize=not args.no_resynthesis,
+                               executor=executor)  # fmt: skip
         outcome = flight.run()
     finally:
+        if executor is not None:
+            executor.shutdown(wait=False, cancel_futures=True)
         output.close()
         if session.tlog is not None:
             session.tlog.close()
