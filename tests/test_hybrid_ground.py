@@ -247,3 +247,56 @@ class TestReadOuts:
         if offset == (0.0, 0.0):
             assert (a, b) == (math.pi / 2, 0.0)
         assert not s.cable_taut and s.tension_n == 0.0
+
+
+class TestDraggingAndRandomFlight:
+    def test_quad_dragging_the_payload_along_the_ground_slides_it_without_hopping(self, plant):
+        mq, lr, g = plant.params[1], plant.params[2], plant.params[3]
+        bodies = BodyState((0.0, 0.0, 0.3), (0.5, 0.0, 0.0), payload_position_m=(0.0, 0.0, 0.0))
+        s = HybridIntegrator.from_bodies(plant, bodies, track_work=True)
+        e0, dissipated, grounded = s.energy_j, 0.0, 0
+        for _ in range(1500):
+            q, v = s.quad_position_m, s.quad_velocity_m_s
+            s.step(collective(plant, mq * (g + 4.0 * (0.3 - q[2]) - 3.0 * v[2])), 1)
+            grounded += s.payload_on_ground
+            assert s.payload_position_m[2] >= 0.0
+            assert s.cable_distance_m <= lr + 1e-3
+            d = e0 + s.input_work_j - s.energy_j
+            assert d >= dissipated - 1e-9
+            dissipated = max(dissipated, d)
+        drag_jerks = sum(e.kind == "jerk" for e in s.events)
+        hops = sum("payload_liftoff" in e.kind for e in s.events)
+        assert drag_jerks > 300  # held taut along the ground step after step
+        assert hops <= 3 and grounded > 0.9 * 1500  # it slides; it does not hop every step
+        assert s.payload_position_m[0] > 0.15  # it was dragged
+
+    @pytest.mark.parametrize("seed", range(6))
+    def test_random_flight_near_the_ground_keeps_the_invariants(self, plant, seed, caplog):
+        mq, mp, lr, g = plant.params[1], plant.params[0], plant.params[2], plant.params[3]
+        rng = np.random.default_rng(seed)
+        z_q = GEAR + rng.uniform(0.0, 0.6)
+        d = rng.normal(size=3)
+        d *= rng.uniform(0.05, 0.45) / np.linalg.norm(d)
+        xp = np.array([0.0, 0.0, z_q]) - d
+        xp[2] = abs(xp[2])
+        bodies = BodyState(
+            (0.0, 0.0, z_q),
+            tuple(rng.normal(0.0, 0.5, 3)),
+            tuple(rng.normal(0.0, 0.05, 3)),
+            tuple(rng.normal(0.0, 0.3, 3)),
+            tuple(xp),
+            tuple(rng.normal(0.0, 0.5, 3)),
+        )
+        s = HybridIntegrator.from_bodies(plant, bodies, track_work=True)
+        e0, dissipated = s.energy_j, 0.0
+        for _ in range(300):
+            thrust = rng.uniform(0.3, 1.3) * (mq + mp) * g
+            s.ext_force_n = rng.normal(0.0, 0.2, 3) if rng.uniform() < 0.2 else np.zeros(3)
+            s.step(collective(plant, thrust) * (1.0 + rng.normal(0.0, 0.002, 4)), 4)
+            assert s.payload_position_m[2] >= 0.0 and s.quad_position_m[2] >= GEAR
+            assert s.cable_distance_m <= lr + 1e-3
+            d = e0 + s.input_work_j - s.energy_j
+            assert d >= dissipated - 1e-6, "energy increased beyond the rotor and wind work"
+            dissipated = max(dissipated, d)
+        assert len(s.events) > 0
+        assert "finished by projection" not in caplog.text
