@@ -98,7 +98,9 @@ def parse_link_url(url: str, default_mode: str = "onboard") -> LinkSpec:
     try:
         port_no = int(port)
     except ValueError:
-        raise LinkError(f"link {url!r}: port {port!r} is not an integer") from None
+        raise LinkError(
+            f"link {url!r}: expected {kind}:HOST:PORT; port {port!r} is not an integer"
+        ) from None
     if not host or not 0 <= port_no <= 65535:
         raise LinkError(f"link {url!r}: expected {kind}:HOST:PORT with a port in 0..65535")
     return LinkSpec("udpin" if kind == "udp" else kind, host, port_no, mode=mode, url=url)
