@@ -130,8 +130,11 @@ def taut_steps(x, omega_cmd, omega, mixer, ext, p, dt, n_steps, lag_tau, omega_m
     """Advance the taut state x in place by up to n_steps RK4 steps; stop before an event.
 
     The state update is the arithmetic of :func:`sim.kernels.rk4_steps`. After each step the
-    derivative at the new state is evaluated once: it is the next step's first stage (kept in
-    ``cache`` with the inputs it belongs to) and gives the tension. If the tension fell below
+    derivative at the new state is evaluated once, with the rotor speeds the next step will
+    have if the command stays: it is the next step's first stage (kept in ``cache`` with the
+    inputs it belongs to) and gives the tension. (With a motor lag those speeds differ from
+    the ones held in the step by one lag decrement; a tension turned negative by the speeds
+    alone is located by the next step's bisection at that step's start.) If the tension fell below
     -gp[G_EPS], or payload or quad went below the ground, the step is not taken: x is left at
     the step's end, the work array's previous state holds its start, omega the speeds used,
     and EVENT is returned with
@@ -160,6 +163,7 @@ def taut_steps(x, omega_cmd, omega, mixer, ext, p, dt, n_steps, lag_tau, omega_m
     qdd = np.empty(8)
     M11 = np.empty((5, 5))
     M22 = np.empty((3, 3))
+    omega_next = np.empty(4)
     decay = math.exp(-dt / lag_tau) if lag_tau > 0.0 else 0.0
     ground = gp[G_ENABLED] != 0.0
     for step in range(n_steps):
@@ -219,13 +223,17 @@ def taut_steps(x, omega_cmd, omega, mixer, ext, p, dt, n_steps, lag_tau, omega_m
         if not finite:
             cache[C_VALID] = 0.0
             return NONFINITE, step
-        s = kernels.derivative(x, omega, mixer, ext, p, k1, wrench, qdd, M11, M22)
+        # The next step's first stage, with the speeds the lag will give it (the same
+        # expression as at the top of the loop, so the cached stage is valid bitwise).
+        for i in range(4):
+            omega_next[i] = cmd[i] + (omega[i] - cmd[i]) * decay
+        s = kernels.derivative(x, omega_next, mixer, ext, p, k1, wrench, qdd, M11, M22)
         if s != OK:
             cache[C_VALID] = 0.0
             return s, step + 1
         cache[C_VALID] = 1.0
         for i in range(4):
-            cache[C_OMEGA + i] = omega[i]
+            cache[C_OMEGA + i] = omega_next[i]
         for i in range(3):
             cache[C_EXT + i] = ext[i]
         for i in range(n):
