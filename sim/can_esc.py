@@ -637,6 +637,11 @@ class DroneCanNode:
         self.tx_errors = 0
         self.rx_errors = 0
 
+    @property
+    def bus(self) -> Any:
+        """The python-can bus this node uses (e.g. for an interface's own counters)."""
+        return self._bus
+
     # -- sending
 
     def broadcast(self, data_type: DataType, payload: bytes, priority: int) -> bool:
