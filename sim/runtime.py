@@ -588,11 +588,12 @@ class VehicleRuntime:
         if command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
             if p[0] not in (0.0, 1.0):
                 return mav.MAV_RESULT_DENIED
-            return fc.arm_disarm(p[0] == 1.0, int(p[1]) == FORCE_DISARM_MAGIC, now)
+            return fc.arm_disarm(p[0] == 1.0, p[1] == FORCE_DISARM_MAGIC, now)
         if command == mav.MAV_CMD_DO_SET_MODE:
             if not int(p[0]) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 return mav.MAV_RESULT_UNSUPPORTED
-            mode = _mode_for(int(p[1]), int(p[2]))
+            # Clients (MAVSDK) send NaN for parameters they leave unset: PX4 reads them as 0.
+            mode = _mode_for(int(p[1]), _int_or_zero(p[2]))
             if mode is None:
                 return mav.MAV_RESULT_UNSUPPORTED
             return fc.set_mode(mode, x, now)
@@ -752,6 +753,10 @@ def _mode_for(main: int, sub: int) -> Mode | None:
         if main == m and (sub == s or mode is Mode.OFFBOARD):
             return mode
     return None
+
+
+def _int_or_zero(value: float) -> int:
+    return 0 if math.isnan(value) else int(value)
 
 
 def _param_value(r: Any) -> mav.MAVLink_message:
