@@ -644,9 +644,14 @@ class Flight:
             self.conn.mav.heartbeat_send(18, 8, 0, 0, 4)
             self._last_heartbeat_sent = now
         self._poll_resynthesis()
-        if self.phase in ("prestream", "offboard") and now - self._last_send_s > 0.1:
-            # No tick for 100 ms: a lockstep vehicle waits for a command before its next
-            # tick, and a real-time one must see > 2 Hz; either way, hover is what to send.
+        if (
+            self.phase == "prestream"
+            and "PAYLOAD_STATE" not in self.telemetry.samples
+            and now - self._last_send_s > 0.1
+        ):
+            # No tick yet: a lockstep vehicle may be waiting for a command before its first
+            # tick. Only until the first tick: after it, one command answers each tick, as an
+            # extra one would queue up in a lockstep vehicle and delay every later command.
             self._send(self.hover_px4)
         if self.phase in ("engaged", "engage", "prestream", "offboard"):
             # Inputs not received yet are the start timeout's business, not staleness.

@@ -183,3 +183,55 @@ def test_payload_mass_change_mid_flight_swaps_gains_bumplessly(tmp_path, gains_c
     jump = steps[k - 1].max()
     normal = steps[k - 26 : k - 1].max()  # the 100 ms (25 steps) before the swap
     assert jump <= normal, f"swap jump {jump:.2f} rad/s > recent variation {normal:.2f} rad/s"
+
+
+@pytest.mark.slow  # ~4 min: the lockstep vehicle polls CAN only between 0.2 s UDP waits
+def test_can_output_flies_the_lockstep_step_to_the_same_result(tmp_path, gains_cache, plant,
+                                                               airframe):  # fmt: skip
+    """Motor commands over DroneCAN (esc.RawCommand on python-can's virtual bus).
+
+    python-can's virtual bus joins buses of one process only, so here the vehicle runtime
+    runs in a thread of the test process (telemetry still over loopback UDP); between
+    processes the same code runs on SocketCAN (docs/bridge.md).
+    """
+    import threading
+
+    from bridge import runner
+    from bridge.outputs_can import CanMotorOutput
+    from sim.runtime import VehicleConfig, VehicleRuntime
+
+    cache, result = gains_cache
+    port = free_udp_port()
+    channel = f"qp-bridge-test-{port}"
+    log_dir = tmp_path / "log"
+    veh = VehicleRuntime(VehicleConfig(links=(f"udpout:127.0.0.1:{port}",), lockstep=True,
+                                       can_interface="virtual", can_channel=channel))  # fmt: skip
+    thread = threading.Thread(target=veh.run, daemon=True)
+    thread.start()
+    try:
+        session = runner.connect(f"udpin:127.0.0.1:{port}", 250.0, 30.0, log_dir)
+        gains, cached = GainsCache(cache).get("mixed", session.airframe)
+        assert cached
+        out = CanMotorOutput("virtual", channel, 1, airframe=session.airframe)
+        try:
+            flight = runner.Flight(session.conn, session.params, gains, runner.MissionSpec(),
+                                   out, runner.FlightConfig(max_age_s=2.0), log_dir,
+                                   resynthesize=False)  # fmt: skip
+            outcome = flight.run()
+        finally:
+            out.close()
+            session.tlog.close()
+            session.conn.close()
+    finally:
+        veh.stop()
+        thread.join(timeout=30)
+    assert outcome.ok, outcome.message
+    assert veh.counters["motor_messages"] >= outcome.steps
+    d = read_internals(log_dir / "internals.csv")
+    pos = d["x"][:, [0, 2, 4]]
+    assert np.linalg.norm(pos[-1] - (pos[0] + STEP)) < 0.02
+    sim = _in_process(plant, result.K, d["x"][0], pos[0], 0.5, float(d["t_s"][-1]),
+                      airframe.omega_max_rad_s)  # fmt: skip
+    gap = np.linalg.norm(pos - sim.position_m, axis=1)
+    # CAN carries int14 commands (u quantized to 1/8191): more than float32, still < 1 cm
+    assert gap.max() < 0.01, f"largest gap {gap.max():.4f} m"
