@@ -14,8 +14,8 @@ Transitions: taut -> slack when the tension would fall below zero, or when the p
 quad reaches the ground; slack -> taut when |xi_Q - xi_P| reaches Lr, through an inelastic
 jerk along the cable (:func:`sim.contact.cable_jerk`). A kernel stops before a step in which
 something happens; that step is redone here with the event instant located by bisection on
-the step fraction (about 1e-15 s), the event applied, and the rest of the step integrated in
-the new phase. The step grid never changes, so runs are deterministic.
+the step fraction (48 halvings, ~4e-18 s at 1 kHz), the event applied, and the rest of the
+step integrated in the new phase. The step grid never changes, so runs are deterministic.
 
 Coordinates: world NWU (z up), body FLU, SI; the 16-state paper vector as in
 :mod:`sim.model`; the 18-state body vector as in :mod:`sim.slack`. See docs/ground.md.
@@ -216,7 +216,7 @@ class HybridIntegrator:
         Ground parameters; None removes the ground (cable model only).
     track_work
         Integrate the work of the rotors and of ``ext_force_n`` (:attr:`input_work_j`), for
-        energy bookkeeping; costs about a third more per taut step.
+        energy bookkeeping; costs about 10-25 % more per taut step (benchmarks/hybrid.py).
 
     Raises
     ------
