@@ -55,6 +55,19 @@ class TestTautPhaseIsThePaperModel:
             assert np.array_equal(a.omega, b.omega)
         assert b.cable_taut and not b.events
 
+    def test_writing_into_the_returned_state_takes_effect_as_with_the_taut_only_integrator(
+        self, plant
+    ):
+        h = hover(plant, position_m=(0.0, 0.0, 2.0))
+        a, b = Integrator(plant, h.x0), HybridIntegrator(plant, h.x0)
+        a.step(h.u0, 5)
+        b.step(h.u0, 5)
+        a.x[7] += 0.3  # a nudge to the cable angle rate, written in place
+        b.x[7] += 0.3
+        a.step(h.u0, 50)
+        b.step(h.u0, 50)
+        assert np.array_equal(a.x, b.x) and abs(b.x[6] - math.pi / 2) > 1e-3
+
     def test_tension_at_hover_carries_the_payload_weight(self, plant):
         h = hover(plant, position_m=(0.0, 0.0, 2.0))
         b = HybridIntegrator(plant, h.x0)
