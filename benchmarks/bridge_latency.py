@@ -1,0 +1,172 @@
+"""Bridge loop latency against the simulated vehicle (two processes, loopback UDP).
+
+For each control rate the simulated vehicle runs in real time (``quadpayload sim``) and the
+bridge (``quadpayload fly``) flies a short step; the latency of every control step (from the
+arrival of the PAYLOAD_STATE that triggered it to the motor command leaving) is read from the
+bridge's ``internals.csv``. Prints median, p99 and max per rate, whether p99 stays under one
+control period, and the time a live re-synthesis (mixed design, new payload mass) takes in a
+prepared worker process.
+
+Usage::
+
+    .venv/bin/python benchmarks/bridge_latency.py [--rates 250 500 1000] [--rt-priority 20]
+        [--duration 4] [--skip-resynthesis]
+
+The machine's load matters (2 shared cores here): the load average is printed with the
+figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from bridge.internals_log import read_internals  # noqa: E402
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "bridge.cli", *args]
+
+
+def fly_once(rate_hz: float, duration_s: float, rt_priority: int, work: Path) -> dict:
+    """One real-time flight at ``rate_hz``; the latency figures of its log."""
+    port = _free_port()
+    log_dir = work / f"rate{int(rate_hz)}"
+    mission = work / "mission.json"
+    mission.write_text(json.dumps({"kind": "step", "duration_s": duration_s}))
+    sim = subprocess.Popen(
+        _cli("sim", "--link", f"udpout:127.0.0.1:{port}"),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        cwd=ROOT,
+    )
+    try:
+        args = [
+            "fly",
+            "--connect",
+            f"udpin:127.0.0.1:{port}",
+            "--design",
+            "lqr",
+            "--mission",
+            str(mission),
+            "--rate",
+            f"{rate_hz:g}",
+            "--log",
+            str(log_dir),
+            "--gains-cache",
+            str(work / "cache"),
+            "--no-resynthesis",
+        ]
+        if rt_priority:
+            args += ["--rt-priority", str(rt_priority)]
+        res = subprocess.run(_cli(*args), capture_output=True, text=True, timeout=300, cwd=ROOT)
+    finally:
+        sim.terminate()
+        try:
+            sim.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            sim.kill()
+            sim.wait(timeout=10)
+    if res.returncode != 0:
+        return {"rate_hz": rate_hz, "error": res.stderr.strip().splitlines()[-1]}
+    d = read_internals(log_dir / "internals.csv")
+    lat = d["latency_s"][np.isfinite(d["latency_s"])] * 1e3
+    period_ms = 1e3 / rate_hz
+    dt = np.diff(d["t_s"])
+    return {
+        "rate_hz": rate_hz,
+        "steps": int(len(lat)),
+        "achieved_rate_hz": float(1.0 / np.median(dt)),
+        "median_ms": float(np.median(lat)),
+        "p99_ms": float(np.percentile(lat, 99)),
+        "max_ms": float(lat.max()),
+        "p99_under_period": bool(np.percentile(lat, 99) < period_ms),
+    }
+
+
+def resynthesis_time() -> dict:
+    """Seconds for one live re-synthesis (mixed, QP_MASS_PAY 0.05 -> 0.08) in a prepared
+    worker process, as ``quadpayload fly`` does it."""
+    import dataclasses
+
+    from bridge.runner import GainsCache, resynthesis_worker
+    from firmware_params import Airframe
+
+    af = Airframe.paper()
+    t0 = time.monotonic()
+    pool = resynthesis_worker("mixed", af)
+    prepare = time.monotonic() - t0
+    try:
+        with tempfile.TemporaryDirectory() as d:
+            heavier = dataclasses.replace(af, payload_mass_kg=0.08)
+            t0 = time.monotonic()
+            pool.submit(GainsCache(d).get, "mixed", heavier).result(timeout=300)
+            took = time.monotonic() - t0
+    finally:
+        pool.shutdown()
+    return {"prepare_s": prepare, "resynthesis_s": took}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--rates", type=float, nargs="+", default=[250.0, 500.0, 1000.0])
+    parser.add_argument("--duration", type=float, default=4.0, help="mission length, s")
+    parser.add_argument(
+        "--rt-priority", type=int, default=0, help="pass --rt-priority N to the bridge (SCHED_FIFO)"
+    )
+    parser.add_argument("--skip-resynthesis", action="store_true")
+    args = parser.parse_args()
+    print(
+        f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; "
+        f"bridge priority: {f'SCHED_FIFO {args.rt_priority}' if args.rt_priority else 'normal'}"
+    )
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="qp-bench-") as work:
+        for rate in args.rates:
+            row = fly_once(rate, args.duration, args.rt_priority, Path(work))
+            rows.append(row)
+            if "error" in row:
+                print(f"{rate:7.0f} Hz  failed: {row['error']}")
+                continue
+            print(
+                f"{rate:7.0f} Hz  steps {row['steps']:5d}"
+                f"  achieved {row['achieved_rate_hz']:7.1f} Hz"
+                f"  latency median {row['median_ms']:.3f} ms  p99 {row['p99_ms']:.3f} ms"
+                f"  max {row['max_ms']:.3f} ms  p99 < period: {row['p99_under_period']}"
+            )
+    ok = [r["rate_hz"] for r in rows if r.get("p99_under_period")]
+    print(
+        f"highest rate with p99 under one period: {max(ok):g} Hz"
+        if ok
+        else "no rate kept p99 under one period"
+    )
+    if not args.skip_resynthesis:
+        r = resynthesis_time()
+        print(
+            f"live re-synthesis (mixed, worker process): prepare {r['prepare_s']:.2f} s, "
+            f"re-synthesis {r['resynthesis_s']:.2f} s (goal: <= 2 s)"
+        )
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
