@@ -212,6 +212,11 @@ class Channel:
             s.link_id = link.signing.link_id
             s.timestamp = signing_timestamp_now()
 
+    def _reset_parser(self) -> None:
+        self.mav.buf = bytearray()
+        self.mav.buf_index = 0
+        self.mav.expected_length = mav.HEADER_LEN_V1 + 2
+
     def send(self, msg: mav.MAVLink_message) -> None:
         """Encode (and sign) ``msg`` for this peer; it leaves at the next :meth:`flush`.
 
@@ -237,17 +242,24 @@ class Channel:
         except OSError:
             self.link.stats.tx_errors += 1
 
-    def feed(self, data: bytes) -> list[mav.MAVLink_message]:
-        """Parse received bytes; return the good messages, count and drop the rest."""
+    def feed(self, data: bytes, datagram: bool = False) -> list[mav.MAVLink_message]:
+        """Parse received bytes; return the good messages, count and drop the rest.
+
+        With ``datagram`` (UDP) a packet never continues into the next datagram, so an
+        incomplete one at the end is dropped (and counted) instead of swallowing the start
+        of the next datagram.
+        """
         self.last_rx_s = time.monotonic()
         try:
             msgs = self.mav.parse_buffer(data) or []
         except Exception:  # pymavlink's robust parser should not raise; never let it stop us
             log.debug("parser raised on %d bytes from %s", len(data), self.peer, exc_info=True)
             self.link.stats.bad_packets += 1
-            self.mav.buf = bytearray()
-            self.mav.buf_index = 0
+            self._reset_parser()
             return []
+        if datagram and self.mav.buf_len() > 0:
+            self.link.stats.bad_packets += 1
+            self._reset_parser()
         good = []
         st = self.link.stats
         for m in msgs:
@@ -372,7 +384,7 @@ class UdpLink(Link):
                     continue
                 raise
             ch = self._channel_for(addr)
-            out.extend((m, ch) for m in ch.feed(data))
+            out.extend((m, ch) for m in ch.feed(data, datagram=True))
         return out
 
     def close(self) -> None:

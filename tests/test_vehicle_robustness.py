@@ -140,6 +140,18 @@ class TestGarbage:
             assert pv.param_value == pytest.approx(0.05)
             assert vehicle.fc.armed
 
+    def test_a_truncated_datagram_does_not_swallow_the_next_one(self):
+        with running_vehicle() as (vehicle, conn):
+            addr = vehicle.links.links[0].local_address
+            whole = bytes(
+                conn.mav.param_request_read_encode(1, 1, b"QP_CABLE_LEN", -1).pack(conn.mav)
+            )
+            conn.port.sendto(bytes([0xFD, 200]) + bytes(20), addr)  # claims 200 bytes
+            conn.port.sendto(whole, addr)
+            pv = recv(conn, "PARAM_VALUE", 2.0, lambda m: m.param_id == "QP_CABLE_LEN")
+            assert pv is not None
+            assert vehicle.links.links[0].stats.bad_packets >= 1
+
     def test_unknown_message_ids_are_counted(self):
         with running_vehicle() as (vehicle, conn):
             # A well-formed MAVLink 2 frame with an id no dialect defines.
