@@ -606,18 +606,27 @@ class HybridIntegrator:
         return on_ground and float(slack.cable_distance(y)) >= lr * (1.0 - LENGTH_TOL)
 
     def _shorten_horizontally(self, y: np.ndarray) -> np.ndarray:
-        """Bring the bodies to distance Lr by moving them horizontally about their common
-        horizontal centre of mass (heights, hence potential energy, unchanged)."""
+        """Bring the bodies back to distance Lr: horizontally about their common horizontal
+        centre of mass (heights, hence potential energy, unchanged) as far as that goes; the
+        rest (a cable near vertical) by moving the airborne body along the cable toward the
+        resting one, i.e. down toward the ground (potential energy only decreases)."""
         mP, mQ, lr = self.plant.params[0], self.plant.params[1], self.plant.params[2]
+        z = y.copy()
         d = y[0:3] - y[12:15]
         r = math.hypot(d[0], d[1])
         target = math.sqrt(max(lr * lr - d[2] * d[2], 0.0))
-        if r <= target or r == 0.0:
-            return y
-        shift = (r - target) / r * np.array([d[0], d[1]])
-        z = y.copy()
-        z[0:2] -= shift * (mP / (mP + mQ))
-        z[12:14] += shift * (mQ / (mP + mQ))
+        if r > target and r > 0.0:
+            shift = (r - target) / r * np.array([d[0], d[1]])
+            z[0:2] -= shift * (mP / (mP + mQ))
+            z[12:14] += shift * (mQ / (mP + mQ))
+        d = z[0:3] - z[12:15]
+        dist = float(np.linalg.norm(d))
+        if dist > lr:
+            excess = (dist - lr) / dist * d
+            if self._flags[slack.F_PG] != 0 and self._flags[slack.F_QG] == 0:
+                z[0:3] -= excess
+            elif self._flags[slack.F_QG] != 0 and self._flags[slack.F_PG] == 0:
+                z[12:15] += excess
         return z
 
     def _project(self, y: np.ndarray) -> np.ndarray:

@@ -270,6 +270,28 @@ class TestDraggingAndRandomFlight:
         assert hops <= 3 and grounded > 0.9 * 1500  # it slides; it does not hop every step
         assert s.payload_position_m[0] > 0.15  # it was dragged
 
+    @pytest.mark.parametrize("ratio", [0.98, 1.02])
+    def test_payload_below_a_quad_at_the_cable_length_lifts_only_if_thrust_exceeds_total_weight(
+        self, plant, ratio
+    ):
+        mq, mp, lr, g = plant.params[1], plant.params[0], plant.params[2], plant.params[3]
+        s = HybridIntegrator.from_bodies(plant, BodyState((0.0, 0.0, lr)), omega=np.zeros(4))
+        assert s.payload_on_ground and not s.quad_on_ground
+        u = collective(plant, ratio * (mq + mp) * g)
+        for _ in range(1000):
+            s.step(u, 1)
+            assert s.cable_distance_m <= lr + 1e-12
+            if ratio < 1.0:
+                assert s.payload_on_ground
+        if ratio < 1.0:
+            # The cable holds the quad at its length above the resting payload.
+            assert s.quad_position_m[2] == pytest.approx(lr, abs=1e-12)
+            assert s.quad_velocity_m_s[2] == 0.0
+        else:
+            assert s.cable_taut and not s.payload_on_ground
+            rise = 0.5 * (ratio - 1.0) * g * s.t_s**2  # both accelerate at (F - M g) / M
+            assert s.payload_position_m[2] == pytest.approx(rise, rel=0.02)
+
     @pytest.mark.parametrize("seed", range(6))
     def test_random_flight_near_the_ground_keeps_the_invariants(self, plant, seed, caplog):
         mq, mp, lr, g = plant.params[1], plant.params[0], plant.params[2], plant.params[3]
