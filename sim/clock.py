@@ -56,12 +56,16 @@ class RealTimeClock:
         schedule restarts from now instead of running a burst of ticks to catch up.
     """
 
-    def __init__(self, dt_s: float, max_backlog_s: float = 0.1) -> None:
+    def __init__(self, dt_s: float, max_backlog_s: float = 0.5) -> None:
         self.dt_s = dt_s
         self.max_backlog_s = max_backlog_s
         self.stats = TickStats()
         self._start = time.monotonic()
         self._k = 0
+
+    def schedule_time(self) -> float:
+        """Vehicle time the schedule says it is now, s (ahead of the tick time when late)."""
+        return time.monotonic() - self._start
 
     @property
     def next_due(self) -> float:
