@@ -112,6 +112,7 @@ def test_vehicle_killed_mid_flight(tmp_path, gains_cache):
     assert len(d["t_s"]) > 200 and math.isfinite(d["t_s"][-1])
 
 
+@pytest.mark.slow  # ~30 s of real-time flight
 def test_real_time_step_at_250_hz_completes_with_latency_logged(tmp_path, gains_cache):
     """Completes in real time; latency is measured per step and logged. Its figures against
     the 1 ms / 5 ms goals are printed by benchmarks/bridge_latency.py (speed goals live in
@@ -136,6 +137,7 @@ def test_real_time_step_at_250_hz_completes_with_latency_logged(tmp_path, gains_
     assert s["end_reason"] == "mission complete"
 
 
+@pytest.mark.slow  # ~45 s: a 20 s mission plus the worker's preparation
 def test_payload_mass_change_mid_flight_swaps_gains_bumplessly(tmp_path, gains_cache):
     from bridge.connection import encode_param_value, open_link, wait_heartbeat
 

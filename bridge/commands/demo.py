@@ -1,6 +1,8 @@
-"""``quadpayload demo``: the main job.
+"""``quadpayload demo``: the main job, end to end on the simulated vehicle.
 
-Until the bridge and the simulated vehicle exist, it prints the hover linearization.
+Starts ``quadpayload sim`` as its own process on loopback, then flies the paper's step and
+the star with the mixed design through ``quadpayload fly`` (another process), the star ending
+in LAND; writes each flight's logs and figures and a Markdown report to ``--out``.
 """
 
 from __future__ import annotations
@@ -9,11 +11,116 @@ import argparse
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--params", metavar="FILE", help=".params file (default: shipped airframe)")
+    parser.add_argument(
+        "--out",
+        metavar="DIR",
+        default="demo_out",
+        help="where the logs, figures and report go (default demo_out)",
+    )
+    parser.add_argument(
+        "--design",
+        choices=("mixed", "hinf", "h2", "lqr"),
+        default="mixed",
+        help="synthesis design (default mixed)",
+    )
+    parser.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="run the vehicle in lockstep (deterministic, as fast as it goes)",
+    )
+    parser.add_argument(
+        "--rate", type=float, default=250.0, metavar="HZ", help="control rate, Hz (default 250)"
+    )
+    parser.add_argument("--params", metavar="FILE", help=".params file for the vehicle")
 
 
 def run(args: argparse.Namespace) -> int:
-    from bridge.commands import linearize
+    import json
+    import socket
+    import subprocess
+    import sys
+    from pathlib import Path
 
-    args.json = False
-    return linearize.run(args)
+    from bridge import log_tools
+    from firmware_params import QuadPayloadError
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    def say(line: str) -> None:
+        print(f"quadpayload demo: {line}", file=sys.stderr, flush=True)
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    cli = [sys.executable, "-m", "bridge.cli"]
+    sim_cmd = [*cli, "sim", "--link", f"udpout:127.0.0.1:{port}"]
+    if args.lockstep:
+        sim_cmd.append("--lockstep")
+    if args.params:
+        sim_cmd += ["--params", args.params]
+    say(f"starting the simulated vehicle: {' '.join(sim_cmd[2:])}")
+    sim_log = open(out / "vehicle.log", "w")  # noqa: SIM115 - closed below
+    sim = subprocess.Popen(sim_cmd, stdout=sim_log, stderr=subprocess.STDOUT)
+    flights = []
+    try:
+        for mission, end in (("step", "hold"), ("star", "land")):
+            log_dir = out / mission
+            cmd = [*cli, "fly", "--connect", f"udpin:127.0.0.1:{port}", "--design", args.design,
+                   "--mission", mission, "--rate", f"{args.rate:g}", "--log", str(log_dir),
+                   "--gains-cache", str(out / "gains-cache"), "--end", end,
+                   "--no-resynthesis"]  # fmt: skip
+            say(f"flying the {mission} mission: {' '.join(cmd[2:])}")
+            res = subprocess.run(cmd, timeout=600)
+            if sim.poll() is not None:
+                raise QuadPayloadError(f"the vehicle process ended (see {out / 'vehicle.log'})")
+            if res.returncode != 0:
+                raise QuadPayloadError(f"the {mission} flight failed (exit {res.returncode}); "
+                                       f"its logs are in {log_dir}")  # fmt: skip
+            summary = log_tools.summarize(log_dir)
+            figures = log_tools.plot(log_dir)
+            flights.append((mission, end, summary, figures))
+    finally:
+        sim.terminate()
+        try:
+            sim.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            sim.kill()
+            sim.wait(timeout=10)
+        sim_log.close()
+    report = out / "report.md"
+    report.write_text(_report(flights, args, out))
+    (out / "metrics.json").write_text(json.dumps(
+        {m: {k: (None if isinstance(v, float) and v != v else v) for k, v in s.items()}
+         for m, _, s, _ in flights}, indent=2) + "\n")  # fmt: skip
+    say(f"report: {report}")
+    print(report)
+    return 0
+
+
+def _report(flights: list, args: argparse.Namespace, out: object) -> str:
+    import math
+    from pathlib import Path
+
+    lines = [
+        "# quadpayload demo",
+        "",
+        f"Simulated vehicle ({'lockstep' if args.lockstep else 'real time'}) and the bridge in "
+        f"two processes over loopback UDP; {args.design} design, control at {args.rate:g} Hz.",
+        "",
+    ]
+    for mission, end, summary, figures in flights:
+        lines += [f"## {mission} (ends in {end.upper()})", "", "| metric | value |", "|---|---|"]
+        for key, value in summary.items():
+            if isinstance(value, float):
+                text = "n/a" if math.isnan(value) else f"{value:.4g}"
+            else:
+                text = str(value)
+            lines.append(f"| `{key}` | {text} |")
+        lines.append("")
+        for fig in figures:
+            rel = Path(fig).relative_to(Path(out))
+            lines.append(f"![{rel.stem}]({rel.as_posix()})")
+        lines += ["", f"Logs: `{mission}/flight.tlog` (every packet both ways), "
+                  f"`{mission}/internals.csv`, `{mission}/events.jsonl`.", ""]  # fmt: skip
+    return "\n".join(lines)
