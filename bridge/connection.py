@@ -199,7 +199,12 @@ def _param_value_bytes(msg: Any) -> bytes:
 
 
 def encode_param_value(value: float | int, ptype: int) -> float:
-    """The float to put in PARAM_SET / PARAM_VALUE for ``value`` (byte-wise for INT32)."""
+    """The float to put in PARAM_SET / PARAM_VALUE for ``value`` (byte-wise for INT32).
+
+    An int32 whose bytes form a signalling NaN (0x7F800001..0x7FBFFFFF and the negative
+    counterparts) cannot pass through a Python float: the conversion to double sets its quiet
+    bit. No parameter of the schema comes near those values.
+    """
     if ptype == ParamType.INT32:
         return struct.unpack("<f", struct.pack("<i", int(value)))[0]
     return float(value)
