@@ -446,7 +446,7 @@ def _get_problem(key: tuple, reuse: bool) -> _Built:
     if reuse and key in _CACHE:
         _CACHE.move_to_end(key)
         return _CACHE[key]
-    built = _build(*key)
+    built = _build_split(*key[1:]) if key[0] == "split" else _build(*key)
     if reuse:
         _CACHE[key] = built
         while len(_CACHE) > _CACHE_SIZE:
@@ -504,6 +504,7 @@ def synthesize(
     solver: str = "CLARABEL",
     scale: bool = True,
     reuse: bool = True,
+    structure: bool = False,
     model: ExtendedModel | None = None,
 ) -> DesignResult:
     """Design a state-feedback gain for the extended tracking model.
@@ -528,6 +529,12 @@ def synthesize(
     reuse
         Reuse the cached parametrized problem of the same structure (skips cvxpy's
         canonicalization; default).
+    structure
+        Split the LMIs into the even/odd blocks of the airframe's 180-degree symmetry when
+        the data have it: 2-5 times faster, exact for symmetric specifications, but with an
+        initial error the ellipsoid must then also hold the step turned by 180 degrees,
+        which makes the constrained designs more conservative (default False; see
+        docs/synthesis.md).
     model
         Extended model to use instead of linearizing ``airframe`` (e.g. for tests).
 
@@ -585,18 +592,35 @@ def synthesize(
             "or apply the constraints to hinf"
         )
     s = _scaled(model, cfg, scale=scale)
-    key = _key(design, s, cfg, constrained, use_min)
-    t0 = time.perf_counter()
-    built = _get_problem(key, reuse)
     decay = getattr(cfg.decay_rate_1_s, design)
-    _set_params(built, s, cfg, g_used, decay)
+    split = _split_for(s) if structure else None
+    t0 = time.perf_counter()
+    if split is None:
+        built = _get_problem(_key(design, s, cfg, constrained, use_min), reuse)
+        _set_params(built, s, cfg, g_used, decay)
+    else:
+        built = _split_problem(design, s, split, cfg, constrained, use_min, g_used, decay, reuse)
     status, t_canon, t_solve = _solve(built, solver_name)
     t_total = time.perf_counter() - t0
 
     if status not in ("optimal", "optimal_inaccurate"):
+        if split is not None:
+            # The split also asks the ellipsoid to hold the mirrored step; say so if the
+            # full problem would have been feasible.
+            full = _get_problem(_key(design, s, cfg, constrained, use_min), True)
+            _set_params(full, s, cfg, g_used, decay)
+            if _solve(full, solver_name)[0] in ("optimal", "optimal_inaccurate"):
+                raise InfeasibleDesignError(
+                    f"{design} LMIs infeasible with the even/odd split (which also needs the "
+                    "step turned by 180 degrees inside the ellipsoid) but feasible without: "
+                    "use structure=False, or relax gamma or the constraints"
+                )
         _explain_infeasible(design, cfg, s, g_used, constrained, solver_name, status)
     Xs = np.asarray(built.vars["X"].value)
-    Rs = np.asarray(built.vars["R"].value)
+    if split is None:
+        Rs = np.asarray(built.vars["R"].value)
+    else:
+        Rs = np.vstack(split.S).T @ np.asarray(built.vars["Rrot"].value)
     if not (np.all(np.isfinite(Xs)) and np.all(np.isfinite(Rs))):
         raise CertificateFailedError(f"{solver_name} returned a non-finite solution ({status})")
     Xs = 0.5 * (Xs + Xs.T)
@@ -620,6 +644,7 @@ def synthesize(
         "total_s": t_total,
         "cond_X": cond_x,
         "scaled": scale,
+        "structure": "even/odd split" if split is not None else "full",
     }
     result = _certify(design, model, airframe, cfg, K, X, bounds, solver_info, g_used, constrained)
     if cond_x > MAX_COND_X:
@@ -920,3 +945,299 @@ def check_result(result: DesignResult, airframe: Airframe) -> DesignResult:
         result.gamma,
         constrained,
     )
+
+
+# --------------------------------------------------------------------------------------
+# Structure: the 180-degree symmetry of the airframe splits the LMIs in two
+
+#: States that change sign when the airframe is turned by 180 degrees about body z
+#: (horizontal motion, cable and tilt angles, horizontal integrals); the others (height,
+#: yaw, height integral) do not.
+_ODD_STATES = (
+    "xP",
+    "dxP",
+    "yP",
+    "dyP",
+    "alpha",
+    "dalpha",
+    "beta",
+    "dbeta",
+    "phi",
+    "dphi",
+    "theta",
+    "dtheta",
+    "ixP",
+    "iyP",
+)
+
+
+@dataclass(frozen=True)
+class _Split:
+    """Even/odd decomposition: states by index, inputs v = S du (S orthogonal)."""
+
+    states: tuple[np.ndarray, np.ndarray]  # (even, odd) state indices
+    S: tuple[np.ndarray, np.ndarray]  # (even, odd) rows of the input rotation
+
+
+def _gram_factor(G: np.ndarray, tol: float = 1e-12) -> np.ndarray:
+    """M with M' M = G (rows for the nonzero eigenvalues only)."""
+    w, V = np.linalg.eigh(0.5 * (G + G.T))
+    keep = w > tol * max(1.0, float(np.max(np.abs(w), initial=0.0)))
+    return (np.sqrt(w[keep])[:, None] * V[:, keep].T) if keep.any() else np.zeros((0, G.shape[0]))
+
+
+def _split_for(s: _Scaled, tol: float = 1e-9) -> _Split | None:
+    """The even/odd split if the scaled problem data have the 180-degree symmetry, else None.
+
+    The symmetry maps the state by D = diag(+-1) and swaps opposite rotors. When A, B and
+    every weight are invariant, averaging any feasible point with its image gives a feasible
+    point with the same cost that is block diagonal in (even, odd) coordinates, so the
+    restriction to block-diagonal X and R loses nothing, except that the ellipsoid must then
+    also contain the mirrored initial error (the step turned by 180 degrees).
+    """
+    odd = np.array([EXTENDED_STATE_NAMES.index(n) for n in _ODD_STATES])
+    even = np.setdiff1d(np.arange(N_EXT), odd)
+    d = np.ones(N_EXT)
+    d[odd] = -1.0
+    scale = max(1.0, float(np.abs(s.B2).max()))
+    pair = []
+    for i in range(N_IN):
+        match = [
+            j for j in range(N_IN) if np.allclose(d * s.B2[:, i], s.B2[:, j], atol=tol * scale)
+        ]
+        if len(match) != 1:
+            return None
+        pair.append(match[0])
+    if any(pair[pair[i]] != i for i in range(N_IN)):
+        return None
+    rows_e, rows_o = [], []
+    for i in range(N_IN):
+        j = pair[i]
+        if j < i:
+            continue
+        e = np.zeros(N_IN)
+        e[i] += 1.0
+        e[j] += 1.0
+        rows_e.append(e / np.linalg.norm(e))
+        if j != i:
+            o = np.zeros(N_IN)
+            o[i], o[j] = 1.0, -1.0
+            rows_o.append(o / np.sqrt(2.0))
+    Se, So = np.array(rows_e), np.array(rows_o).reshape(-1, N_IN)
+    S = np.vstack([Se, So])
+
+    def block_diag_ok(M: np.ndarray, ri, ci, rj, cj) -> bool:
+        big = max(1.0, float(np.abs(M).max(initial=0.0)))
+        return (
+            np.abs(M[np.ix_(ri, cj)]).max(initial=0) <= tol * big
+            and np.abs(M[np.ix_(rj, ci)]).max(initial=0) <= tol * big
+        )
+
+    if not block_diag_ok(s.A, even, even, odd, odd):
+        return None
+    B2r = s.B2 @ S.T
+    ne = Se.shape[0]
+    ie, io = np.arange(ne), np.arange(ne, N_IN)
+    if not block_diag_ok(B2r, even, ie, odd, io) or not block_diag_ok(
+        s.B1 @ s.B1.T, even, even, odd, odd
+    ):
+        return None
+    for G in (s.Q2, s.Ci.T @ s.Ci):
+        if not block_diag_ok(G, even, even, odd, odd):
+            return None
+    for W in (S @ s.W2u @ S.T, S @ (s.Di.T @ s.Di) @ S.T):
+        if not block_diag_ok(W, ie, ie, io, io):
+            return None
+    if np.abs(s.Ci.T @ s.Di).max(initial=0) > 0:  # cross terms: keep the full formulation
+        return None
+    return _Split((even, odd), (Se, So))
+
+
+def _build_split(
+    design: str,
+    with_decay: bool,
+    dims: tuple[tuple[int, int, int, int], ...],
+    zc_index: tuple[tuple[int, ...], ...],
+    e0_blocks: tuple[bool, ...],
+    with_e0: bool,
+    constrained: bool,
+    min_gamma: bool,
+    margin: float,
+    perm: tuple[int, ...],
+    s_rows: tuple[tuple[tuple[float, ...], ...], ...],
+) -> _Built:
+    """The same LMIs as :func:`_build`, one set per block (even, odd) of the split.
+
+    ``dims[b] = (n_b, m_b, nzi_b, unused)``; ``perm`` lists the full state index of each block
+    state (even first); X and R of the full problem are returned as expressions.
+    """
+    import cvxpy as cp
+
+    P: dict[str, Any] = {}
+    V: dict[str, Any] = {}
+    cons: list[Any] = []
+    cost = 0
+    need_u = design in ("h2", "mixed") or constrained
+    if design in ("hinf", "mixed"):
+        if min_gamma:
+            mu = cp.Variable(name="mu", nonneg=True)
+            V["mu"] = mu
+        else:
+            mu = cp.Parameter(name="mu", nonneg=True)
+            P["mu"] = mu
+    if constrained:
+        P["umax2"] = cp.Parameter(N_IN, name="umax2", nonneg=True)
+    Xb, Rb, Ub, t_e0 = [], [], [], []
+    for b, (n, m, nzi, _) in enumerate(dims):
+        eye = np.eye
+        A = P[f"A{b}"] = cp.Parameter((n, n), name=f"A{b}")
+        B2 = P[f"B2{b}"] = cp.Parameter((n, m), name=f"B2{b}")
+        BB = P[f"B1B1{b}"] = cp.Parameter((n, n), name=f"B1B1{b}", PSD=True)
+        X = cp.Variable((n, n), symmetric=True, name=f"X{b}")
+        R = cp.Variable((m, n), name=f"R{b}")
+        Xb.append(X)
+        Rb.append(R)
+        AXR = A @ X + X @ A.T + B2 @ R + R.T @ B2.T + BB
+        if need_u:
+            U = cp.Variable((m, m), symmetric=True, name=f"U{b}")
+            Ub.append(U)
+            cons.append(cp.bmat([[U, R], [R.T, X]]) >> margin * eye(n + m))
+        else:
+            cons.append(X >> margin * eye(n))
+        if design in ("h2", "mixed"):
+            Q2 = P[f"Q2{b}"] = cp.Parameter((n, n), name=f"Q2{b}", PSD=True)
+            W2 = P[f"W2u{b}"] = cp.Parameter((m, m), name=f"W2u{b}", PSD=True)
+            cost = cost + cp.sum(cp.multiply(Q2, X)) + cp.sum(cp.multiply(W2, Ub[b]))
+        if design == "h2":
+            cons.append(AXR << -margin * eye(n))
+        if with_decay:
+            Ad = P[f"Ad{b}"] = cp.Parameter((n, n), name=f"Ad{b}")
+            cons.append(Ad @ X + X @ Ad.T + B2 @ R + R.T @ B2.T << -margin * eye(n))
+        if design in ("hinf", "mixed"):
+            if nzi:
+                Ci = P[f"Ci{b}"] = cp.Parameter((nzi, n), name=f"Ci{b}")
+                Di = P[f"Di{b}"] = cp.Parameter((nzi, m), name=f"Di{b}")
+                CXR = Ci @ X + Di @ R
+                cons.append(
+                    cp.bmat([[AXR, CXR.T], [CXR, -mu * eye(nzi)]]) << -margin * eye(n + nzi)
+                )
+            else:
+                cons.append(AXR << -margin * eye(n))
+        if constrained:
+            if zc_index[b]:
+                zm = P[f"zmax2{b}"] = cp.Parameter(len(zc_index[b]), name=f"zmax2{b}", nonneg=True)
+                cons.append(cp.hstack([X[i, i] for i in zc_index[b]]) <= zm)
+            if with_e0 and e0_blocks[b]:
+                e0 = P[f"e0{b}"] = cp.Parameter((n, 1), name=f"e0{b}")
+                t = cp.Variable((1, 1), name=f"t{b}", nonneg=True)
+                t_e0.append(t)
+                cons.append(cp.bmat([[t, e0.T], [e0, X]]) >> 0)
+    if constrained:
+        # |du_i|^2 over the ellipsoid = (S' blockdiag(U_b) S)_ii, linear in the U_b
+        Sb = [np.array(rows) for rows in s_rows]
+        diag = sum(cp.sum(cp.multiply(Sb[b], Ub[b] @ Sb[b]), axis=0) for b in range(len(dims)))
+        cons.append(diag <= P["umax2"])
+        if t_e0:
+            P["alpha"] = cp.Parameter(name="alpha", nonneg=True)
+            cons.append(sum(t[0, 0] for t in t_e0) <= P["alpha"])
+    if design in ("h2", "mixed"):
+        objective = cp.Minimize(cost)
+    elif design == "hinf" and min_gamma:
+        objective = cp.Minimize(mu)
+    else:
+        objective = cp.Minimize(0)
+    problem = cp.Problem(objective, cons)
+    if not problem.is_dpp():  # pragma: no cover - guards edits of the formulation
+        raise RuntimeError("split synthesis problem is not DPP")
+    # Full X and R (scaled coordinates) for the caller, as expressions.
+    n_tot = sum(d[0] for d in dims)
+    Pm = np.zeros((n_tot, N_EXT))
+    Pm[np.arange(n_tot), list(perm)] = 1.0
+    Xd = cp.bmat(
+        [[Xb[0], np.zeros((dims[0][0], dims[1][0]))], [np.zeros((dims[1][0], dims[0][0])), Xb[1]]]
+    )
+    Rd = cp.bmat(
+        [[Rb[0], np.zeros((dims[0][1], dims[1][0]))], [np.zeros((dims[1][1], dims[0][0])), Rb[1]]]
+    )
+    V["Xblocks"], V["Rblocks"] = Xb, Rb
+    V["X"] = Pm.T @ Xd @ Pm
+    V["Rrot"] = Rd @ Pm  # v = S du coordinates; R = S' Rrot
+    return _Built(problem, P, V)
+
+
+def _split_data(s: _Scaled, sp: _Split, decay: float) -> dict[str, np.ndarray]:
+    """Parameter values of the split problem."""
+    vals: dict[str, np.ndarray] = {}
+    for b in range(2):
+        idx = sp.states[b]
+        Sb = sp.S[b]
+        vals[f"A{b}"] = s.A[np.ix_(idx, idx)]
+        vals[f"Ad{b}"] = vals[f"A{b}"] + decay * np.eye(idx.size)
+        vals[f"B2{b}"] = s.B2[idx] @ Sb.T
+        vals[f"B1B1{b}"] = _sym((s.B1 @ s.B1.T)[np.ix_(idx, idx)])
+        vals[f"Q2{b}"] = _sym(s.Q2[np.ix_(idx, idx)])
+        vals[f"W2u{b}"] = _sym(Sb @ s.W2u @ Sb.T)
+        # An output with the same Gram matrix gives the same norms (z only enters as z'z).
+        Gx = (s.Ci.T @ s.Ci)[np.ix_(idx, idx)]
+        Gu = Sb @ (s.Di.T @ s.Di) @ Sb.T
+        Mx, Mu = _gram_factor(Gx), _gram_factor(Gu)
+        vals[f"Ci{b}"] = np.vstack([Mx, np.zeros((Mu.shape[0], idx.size))])
+        vals[f"Di{b}"] = np.vstack([np.zeros((Mx.shape[0], Sb.shape[0])), Mu])
+        local = {int(j): k for k, j in enumerate(idx)}
+        zc = [local[i] for i in s.zc_index if i in local]
+        vals[f"zc{b}"] = np.array(zc, dtype=int)
+        vals[f"zmax2{b}"] = np.array(
+            [s.zmax[k] ** 2 for k, i in enumerate(s.zc_index) if i in local]
+        )
+        if s.e0.size:
+            vals[f"e0{b}"] = s.e0[idx].reshape(-1, 1)
+    return vals
+
+
+def _split_problem(
+    design: str,
+    s: _Scaled,
+    split: _Split,
+    cfg: DesignConfig,
+    constrained: bool,
+    use_min: bool,
+    gamma: float | None,
+    decay: float,
+    reuse: bool,
+) -> _Built:
+    vals = _split_data(s, split, decay)
+    dims = tuple(
+        (split.states[b].size, split.S[b].shape[0], vals[f"Ci{b}"].shape[0], 0) for b in range(2)
+    )
+    with_e0 = constrained and s.e0.size > 0
+    e0_blocks = tuple(bool(with_e0 and np.any(vals[f"e0{b}"] != 0)) for b in range(2))
+    zc = tuple(tuple(vals[f"zc{b}"].tolist()) if constrained else () for b in range(2))
+    perm = tuple(int(i) for i in np.concatenate(split.states))
+    key = (
+        "split",
+        design,
+        decay > 0,
+        dims,
+        zc,
+        e0_blocks,
+        with_e0,
+        constrained,
+        use_min,
+        cfg.margin,
+        perm,
+        tuple(tuple(tuple(float(v) for v in row) for row in Sb) for Sb in split.S),
+    )
+    built = _get_problem(key, reuse)
+    alpha = cfg.constraints.alpha
+    for name, param in built.params.items():
+        if name == "umax2":
+            param.value = np.full(N_IN, s.umax**2 / alpha)
+        elif name == "alpha":
+            param.value = alpha
+        elif name == "mu":
+            param.value = gamma**2
+        elif name.startswith("zmax2"):
+            param.value = vals[name] / alpha
+        else:
+            param.value = vals[name]
+    return built

@@ -306,3 +306,29 @@ def test_a_gains_file_that_is_not_json_is_refused(tmp_path):
         DesignResult.load(path)
     with pytest.raises(GainsFileError, match="cannot read"):
         DesignResult.load(tmp_path / "missing.json")
+
+
+# -- structure lever -----------------------------------------------------------------
+
+
+def test_even_odd_split_is_exact_for_a_symmetric_specification(airframe):
+    # A step in height only is its own 180-degree image, so the split loses nothing.
+    e0 = (0.0, 0.0, 0.0, 0.0, 1.0) + (0.0,) * 14
+    cfg = DesignConfig(constraints=Constraints(initial_error=e0))
+    full = synthesize("hinf", airframe, cfg)
+    split = synthesize("hinf", airframe, cfg, structure=True)
+    assert split.solver["structure"] == "even/odd split"
+    assert full.solver["structure"] == "full"
+    assert split.bounds["hinf"] == pytest.approx(full.bounds["hinf"], rel=1e-4)
+    assert split.achieved["hinf"] <= split.bounds["hinf"] * (1 + 1e-6)
+    assert max(split.constraint_bounds["inputs_rad_s"]) <= 280.0 * (1 + 1e-6)
+
+
+def test_split_is_skipped_for_an_asymmetric_airframe(airframe, model):
+    B = model.Bu.copy()
+    B[:, 0] *= 1.1  # front rotor 10 % stronger: no 180-degree symmetry
+    lopsided = replace(model, Bu=B, Bw=B.copy())
+    res = synthesize("h2", airframe, model=lopsided, structure=True)
+    assert res.solver["structure"] == "full"
+    _, optimum = cert.h2_riccati_optimum(*_riccati_data(lopsided, DesignConfig().h2))
+    assert res.achieved["h2"] == pytest.approx(optimum, rel=0.01)

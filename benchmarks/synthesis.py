@@ -1,0 +1,139 @@
+"""Wall time of the LMI designs: median per design, cvxpy canonicalization and solver apart.
+
+Levers measured (each row changes one thing against "default"):
+
+- ``default``: scaled, only the needed LMI blocks, cached DPP problem re-solved (the
+  flight case: gains re-made for new parameter values on the companion).
+- ``split``: as default, plus the even/odd split of the 180-degree symmetry
+  (``structure=True``; more conservative with the default step, see docs/synthesis.md).
+- ``cold``: same formulation, but the problem is built and canonicalized afresh each time.
+- ``unscaled``: cached, but in raw units (rad/s beside rad).
+- ``naive``: a straightforward formulation (the paper's blocks as printed: a full Z block
+  for H2, the symmetric bounded-real LMI with its w block, a separate X > 0), built fresh.
+- ``scs``: the default path with SCS instead of Clarabel (its result is certified or refused).
+
+Run: ``.venv/bin/python benchmarks/synthesis.py [--repeat N] [--designs h2,hinf,mixed]
+[--levers default,split,cold,unscaled,naive,scs]``. The machine's load is printed first:
+on a shared machine the figures scale with it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+
+import numpy as np
+
+from bridge.design import DesignConfig
+from bridge.synthesis import SynthesisError, _scaled, synthesize
+from bridge.tracking import extended_model
+from firmware_params import Airframe
+
+
+def naive_solve(design: str, model, cfg: DesignConfig, gamma: float) -> tuple[float, float, str]:
+    """Straightforward cvxpy formulation (no scaling, no structure, no parameters)."""
+    import cvxpy as cp
+
+    s = _scaled(model, cfg, scale=False)
+    n, m = 19, 4
+    from bridge.tracking import weighted_output
+
+    z2, zi = weighted_output(cfg.h2), weighted_output(cfg.hinf)
+    A, B1, B2 = s.A, s.B1, s.B2
+    X = cp.Variable((n, n), symmetric=True)
+    R = cp.Variable((m, n))
+    AXR = A @ X + X @ A.T + B2 @ R + R.T @ B2.T
+    cons = [X >> 1e-7 * np.eye(n)]
+    obj = cp.Minimize(0)
+    if design in ("h2", "mixed"):
+        Z = cp.Variable((z2.C.shape[0], z2.C.shape[0]), symmetric=True)
+        CXR = z2.C @ X + z2.D @ R
+        cons += [AXR + B1 @ B1.T << -1e-7 * np.eye(n), cp.bmat([[Z, CXR], [CXR.T, X]]) >> 0]
+        obj = cp.Minimize(cp.trace(Z))
+    if design in ("hinf", "mixed"):
+        g = cp.Variable() if design == "hinf" else gamma
+        nz = zi.C.shape[0]
+        CXR = zi.C @ X + zi.D @ R
+        M = cp.bmat(
+            [
+                [AXR, CXR.T, B1],
+                [CXR, -g * np.eye(nz), np.zeros((nz, m))],
+                [B1.T, np.zeros((m, nz)), -g * np.eye(m)],
+            ]
+        )
+        cons.append(M << -1e-7 * np.eye(n + nz + m))
+        if design == "hinf":
+            obj = cp.Minimize(g)
+        U = cp.Variable((m, m), symmetric=True)
+        c = cfg.constraints
+        cons += [cp.bmat([[U, R], [R.T, X]]) >> 0, cp.diag(U) <= c.input_max_rad_s**2 / c.alpha]
+        e0 = np.array(c.initial_error).reshape(-1, 1)
+        cons.append(cp.bmat([[np.array([[c.alpha]]), e0.T], [e0, X]]) >> 0)
+    prob = cp.Problem(obj, cons)
+    t0 = time.perf_counter()
+    prob.solve(solver="CLARABEL")
+    wall = time.perf_counter() - t0
+    solve = float(prob.solver_stats.solve_time)
+    return wall - solve, solve, str(prob.status)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--designs", default="h2,hinf,mixed,lqr")
+    ap.add_argument("--levers", default="default,split,cold,unscaled,naive,scs")
+    args = ap.parse_args()
+    af = Airframe.paper()
+    model = extended_model(af)
+    cfg = DesignConfig()
+    synthesize("lqr", af, model=model)  # warm up numba / imports outside the timings
+    print(f"load average (1, 5, 15 min): {os.getloadavg()}, cpus: {os.cpu_count()}")
+    print(
+        f"{'design':<7}{'lever':<10}{'median s':>10}{'canon s':>10}{'solve s':>10}"
+        f"{'runs':>6}  status / cond(X) / achieved"
+    )
+    for design in args.designs.split(","):
+        for lever in args.levers.split(","):
+            if design == "lqr" and lever != "default":
+                continue
+            rows = []
+            note = ""
+            for k in range(args.repeat + 1):
+                t0 = time.perf_counter()
+                try:
+                    if lever == "naive":
+                        canon, solve, status = naive_solve(design, model, cfg, cfg.mixed_gamma)
+                        note = status
+                    else:
+                        res = synthesize(
+                            design,
+                            af,
+                            cfg,
+                            model=model,
+                            solver="SCS" if lever == "scs" else "CLARABEL",
+                            scale=lever != "unscaled",
+                            reuse=lever != "cold",
+                            structure=lever == "split",
+                        )
+                        canon, solve = res.solver["canonicalize_s"], res.solver["solve_s"]
+                        note = (
+                            f"{res.solver['status']} / {res.solver['cond_X']:.2g} / "
+                            f"h2 {res.achieved['h2']:.4g} hinf {res.achieved['hinf']:.4g}"
+                        )
+                except SynthesisError as exc:
+                    canon, solve, note = np.nan, np.nan, f"refused: {str(exc)[:70]}"
+                wall = time.perf_counter() - t0
+                if k > 0 or lever not in ("default", "split", "unscaled", "scs"):
+                    rows.append((wall, canon, solve))  # first cached run builds the cache
+            med = [statistics.median(r[i] for r in rows) for i in range(3)]
+            print(
+                f"{design:<7}{lever:<10}{med[0]:>10.3f}{med[1]:>10.3f}{med[2]:>10.3f}"
+                f"{len(rows):>6}  {note}",
+                flush=True,
+            )
+
+
+if __name__ == "__main__":
+    main()
