@@ -4,7 +4,8 @@ Runs ``quadpayload sim --lockstep`` in a subprocess; this script is the companio
 step it reads the step's telemetry up to its PAYLOAD_STATE, then sends the next motor command
 (hover, then OFFBOARD). Prints vehicle time / wall time (goal: >= 10x real time).
 
-Usage: ``.venv/bin/python benchmarks/vehicle_lockstep.py [VEHICLE_SECONDS]`` (default 20).
+Usage: ``.venv/bin/python benchmarks/vehicle_lockstep.py [VEHICLE_SECONDS] [--rt]`` (default
+20; ``--rt`` runs vehicle and client under SCHED_FIFO priority 10, needs root).
 """
 
 from __future__ import annotations
@@ -22,7 +23,13 @@ from sim.dialect import register_with_mavutil  # noqa: E402
 
 
 def main() -> int:
-    vehicle_s = float(sys.argv[1]) if len(sys.argv) > 1 else 20.0
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    vehicle_s = float(args[0]) if args else 20.0
+    rt = "--rt" in sys.argv
+    if rt:  # both sides under SCHED_FIFO, as PX4 SITL runs on Linux (needs root)
+        import os as _os
+
+        _os.sched_setscheduler(0, _os.SCHED_FIFO, _os.sched_param(10))
     period = 0.004
     register_with_mavutil()
     import socket
@@ -56,6 +63,7 @@ def main() -> int:
             str(vehicle_s),
             "--stats-json",
             str(stats_path),
+            *(["--rt-priority", "10"] if rt else []),
         ],
         cwd=Path(__file__).resolve().parents[1],
     )
@@ -100,6 +108,7 @@ def main() -> int:
         cpu_bound = period / ((stats["run_cpu_s"] + client_cpu) / steps)
         print(f"CPU-bound speed-up       : {cpu_bound:.1f}x (if neither process waited for a core)")
         print(f"machine load average     : {os.getloadavg()[0]:.2f} (2 cores shared)")
+        print(f"scheduling               : {'SCHED_FIFO 10 (both)' if rt else 'normal (CFS)'}")
     finally:
         proc.terminate()
         try:

@@ -7,7 +7,8 @@ GCS one) sending to sockets this script drains, for DURATION seconds, and prints
 - the fraction of physics ticks that started more than 1 ms late (goal: < 1 %),
 - the messages received per second.
 
-Usage: ``.venv/bin/python benchmarks/vehicle_realtime.py [DURATION_S]`` (default 20).
+Usage: ``.venv/bin/python benchmarks/vehicle_realtime.py [DURATION_S] [--rt]`` (default 20 s;
+``--rt`` runs the vehicle with ``--rt-priority 10``, SCHED_FIFO as PX4 uses on Linux).
 """
 
 from __future__ import annotations
@@ -24,7 +25,9 @@ from pathlib import Path
 
 
 def main() -> int:
-    duration = float(sys.argv[1]) if len(sys.argv) > 1 else 20.0
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    duration = float(args[0]) if args else 20.0
+    extra = ["--rt-priority", "10"] if "--rt" in sys.argv else []
     socks = []
     for _ in range(2):
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -46,6 +49,7 @@ def main() -> int:
         str(duration),
         "--stats-json",
         str(stats_path),
+        *extra,
     ]
     t0 = time.monotonic()
     proc = subprocess.Popen(cmd, cwd=Path(__file__).resolve().parents[1])
@@ -87,8 +91,9 @@ def main() -> int:
     print(
         f"max / mean lateness       : {ticks['max_late_ms']:.2f} / {ticks['mean_late_ms']:.3f} ms"
     )
-    print(f"messages received         : {received} = {received / stats['vehicle_time_s']:.0f}/s")
+    print(f"datagrams received        : {received} = {received / stats['vehicle_time_s']:.0f}/s")
     print(f"machine load average      : {os.getloadavg()[0]:.2f} (2 cores shared)")
+    print(f"scheduling                : {'SCHED_FIFO 10' if extra else 'normal (CFS)'}")
     return 0
 
 

@@ -69,6 +69,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="write run statistics (ticks late, counters) here at exit",
     )
     parser.add_argument(
+        "--rt-priority",
+        type=int,
+        metavar="N",
+        help="run the loop under SCHED_FIFO priority N (1-99), as PX4 does on Linux; needs "
+        "root or CAP_SYS_NICE",
+    )
+    parser.add_argument(
         "--can-interface",
         metavar="NAME",
         help="take motor commands from a CAN bus (python-can interface, e.g. socketcan, virtual)",
@@ -107,6 +114,8 @@ def run(args: argparse.Namespace) -> int:
         can_channel=args.can_channel,
         can_node_id=args.can_node_id,
     )
+    if args.rt_priority is not None:
+        _set_realtime_priority(args.rt_priority)
     try:
         vehicle = VehicleRuntime(config)
     except ValueError as exc:
@@ -122,3 +131,19 @@ def run(args: argparse.Namespace) -> int:
         if args.stats_json:
             Path(args.stats_json).write_text(json.dumps(stats, indent=2, default=float))
     return 0
+
+
+def _set_realtime_priority(priority: int) -> None:
+    import os
+
+    from firmware_params import QuadPayloadError
+
+    if not 1 <= priority <= 99:
+        raise QuadPayloadError("--rt-priority must be 1..99")
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, AttributeError, OSError) as exc:
+        raise QuadPayloadError(
+            f"cannot take SCHED_FIFO priority {priority} ({exc}); run as root, grant "
+            "CAP_SYS_NICE, or leave --rt-priority out"
+        ) from None
