@@ -16,7 +16,6 @@ import math
 import os
 import statistics
 import struct
-import sys
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -30,8 +29,6 @@ log = logging.getLogger(__name__)
 
 #: MAV_COMP_ID_ONBOARD_COMPUTER: the companion computer's component id.
 COMPANION_COMPONENT_ID = 191
-#: Name under which the project dialect is registered with pymavlink.
-DIALECT = "quadpayload"
 #: MAV_COMP_ID_AUTOPILOT1
 AUTOPILOT_COMPONENT_ID = 1
 
@@ -102,20 +99,13 @@ def open_link(
 def project_dialect() -> str:
     """Make the project dialect (common + PAYLOAD_STATE) known to pymavlink; return its name.
 
-    The generated module ships as :mod:`sim.dialect.quadpayload`; pymavlink's ``mavutil``
-    looks dialects up under ``pymavlink.dialects.v20``, so it is registered there (the same
-    module object, nothing regenerated). Falls back to ``common`` if it cannot be imported.
+    The generated module ships in :mod:`sim.dialect`, whose ``register_with_mavutil`` makes
+    it importable where ``mavutil`` looks for dialects (nothing is regenerated).
     """
-    try:
-        import pymavlink.dialects.v20 as v20
+    from sim.dialect import DIALECT_NAME, register_with_mavutil
 
-        from sim.dialect import quadpayload
-    except ImportError:  # pragma: no cover - the dialect ships with the project
-        log.warning("project dialect not importable; PAYLOAD_STATE will not be decoded")
-        return "common"
-    sys.modules.setdefault(f"{v20.__name__}.{DIALECT}", quadpayload)
-    setattr(v20, DIALECT, quadpayload)
-    return DIALECT
+    register_with_mavutil()
+    return DIALECT_NAME
 
 
 def recv_until(

@@ -180,6 +180,8 @@ def read_internals(path: str | Path) -> dict[str, np.ndarray]:
         text = path.read_text()
     except OSError as exc:
         raise InternalsLogError(f"cannot read {path}: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise InternalsLogError(f"{path}: not an internals log (not UTF-8 text)") from None
     lines = text.splitlines()
     if not lines or tuple(lines[0].split(",")) != COLUMNS:
         raise InternalsLogError(f"{path}: not an internals log (unexpected header)")
@@ -218,6 +220,8 @@ def read_events(path: str | Path) -> list[dict[str, Any]]:
         lines = Path(path).read_text().splitlines()
     except OSError as exc:
         raise InternalsLogError(f"cannot read {path}: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise InternalsLogError(f"{path}: not an event log (not UTF-8 text)") from None
     for line in lines:
         try:
             events.append(json.loads(line))

@@ -155,8 +155,23 @@ class MissionSpec:
     def __post_init__(self) -> None:
         if self.kind not in ("step", "star"):
             raise FlightError(f"mission kind must be 'step' or 'star', got {self.kind!r}")
-        if not (math.isfinite(self.duration_s) and self.duration_s > 0):
-            raise FlightError(f"mission duration_s must be positive, got {self.duration_s}")
+        offset = self.offset_m
+        if (
+            not isinstance(offset, tuple | list)
+            or len(offset) != 3
+            or not all(_is_number(v) and math.isfinite(v) for v in offset)
+        ):
+            raise FlightError(f"mission offset_m must be 3 finite numbers (m), got {offset!r}")
+        object.__setattr__(self, "offset_m", tuple(float(v) for v in offset))
+        for name, minimum in (("step_at_s", 0.0), ("duration_s", None), ("radius_m", None),
+                              ("segment_s", None), ("hold_s", 0.0)):  # fmt: skip
+            value = getattr(self, name)
+            ok = _is_number(value) and math.isfinite(value)
+            ok = ok and (value >= minimum if minimum is not None else value > 0)
+            if not ok:
+                bound = ">= 0" if minimum is not None else "positive"
+                raise FlightError(f"mission {name} must be a finite number {bound}, got {value!r}")
+            object.__setattr__(self, name, float(value))
 
     @classmethod
     def from_arg(cls, text: str) -> MissionSpec:
@@ -177,11 +192,9 @@ class MissionSpec:
         if unknown:
             raise FlightError(f"mission file {path}: unknown key(s) {', '.join(sorted(unknown))}"
                               f"; allowed: {', '.join(sorted(allowed))}")  # fmt: skip
-        if "offset_m" in data:
-            data["offset_m"] = tuple(float(v) for v in data["offset_m"])
         try:
             return cls(**data)
-        except TypeError as exc:
+        except FlightError as exc:
             raise FlightError(f"mission file {path}: {exc}") from None
 
     def build(self, plant: Any, start_m: np.ndarray) -> tuple[Any, float]:
@@ -199,6 +212,10 @@ class MissionSpec:
         center = tuple(s - f for s, f in zip(start, first, strict=True))
         ref = StarReference(plant, center, self.radius_m, self.segment_s, self.hold_s)
         return ref, float(ref.duration_s)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
 
 
 @dataclass(frozen=True)

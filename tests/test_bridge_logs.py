@@ -254,3 +254,12 @@ class TestLogCommand:
         result = _cli("log", "summary", str(tmp_path / "nope"))
         assert result.returncode == 2
         assert result.stderr.count("\n") == 1 and "cannot read" in result.stderr
+
+
+def test_non_utf8_logs_are_refused_with_the_log_error(tmp_path):
+    p = tmp_path / "internals.csv"
+    p.write_bytes(b"\xff\xfe t_s")
+    with pytest.raises(InternalsLogError, match="not UTF-8"):
+        read_internals(p)
+    with pytest.raises(InternalsLogError, match="not UTF-8"):
+        read_events(p)
