@@ -29,7 +29,7 @@ def _udp(port: int = 0) -> socket.socket:
     return s
 
 
-def _recv_all(sock: socket.socket, quiet_s: float = 0.4, limit_s: float = 10.0) -> list[bytes]:
+def _recv_all(sock: socket.socket, quiet_s: float = 0.25, limit_s: float = 10.0) -> list[bytes]:
     """Everything arriving until ``quiet_s`` passes without a datagram (at most ``limit_s``)."""
     out, end = [], time.monotonic() + limit_s
     sock.settimeout(quiet_s)
@@ -160,7 +160,8 @@ def test_cut_after_drops_everything_both_ways(pair):
     client, server = pair
     with _proxy(server, FaultSpec(cut_after_s=0.3)) as p:
         client.sendto(b"before", p.listen_address)
-        assert _recv_all(server) == [b"before"]  # the quiet wait passes the cut time
+        assert _recv_all(server, 0.1) == [b"before"]
+        time.sleep(0.35)
         client.sendto(b"after", p.listen_address)
         server.sendto(b"reply", p.forward_side_address)
         assert _recv_all(server, 0.3) == [] and _recv_all(client, 0.3) == []

@@ -234,10 +234,12 @@ def test_a_key_file_of_mode_0600_is_accepted_by_vehicle_and_bridge(tmp_path):
     "by group/others: sim/mavlink_link.py load_signing_key should refuse "
     "st_mode & 0o077 with 'chmod 600 FILE'",
 )
-@pytest.mark.parametrize("mode", [0o644])
+@pytest.mark.parametrize("mode", [0o644, 0o640, 0o604])
 def test_the_vehicle_refuses_a_key_file_readable_by_others(tmp_path, mode):
-    res = _sim_with_key(_key_file(tmp_path, mode))
-    assert res.returncode == 2 and "chmod 600" in res.stderr
+    from sim.mavlink_link import LinkError, load_signing_key  # what ``sim --signing-key`` calls
+
+    with pytest.raises(LinkError, match="chmod 600"):
+        load_signing_key(_key_file(tmp_path, mode))
 
 
 @pytest.mark.xfail(
