@@ -141,6 +141,24 @@ class Constraints:
     def __post_init__(self) -> None:
         _positive("constraints.input_max_rad_s", self.input_max_rad_s)
         _positive("constraints.alpha", self.alpha)
+        if not isinstance(self.outputs, dict):
+            raise DesignConfigError(
+                "constraints.outputs must be a table of state name -> bound, got "
+                f"{type(self.outputs).__name__}"
+            )
+        if not isinstance(self.initial_error, list | tuple) or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) for v in self.initial_error
+        ):
+            raise DesignConfigError(
+                "constraints.initial_error must be a list of 19 numbers (or empty), got "
+                f"{self.initial_error!r}"
+            )
+        if not isinstance(self.apply_to, list | tuple) or not all(
+            isinstance(d, str) for d in self.apply_to
+        ):
+            raise DesignConfigError(
+                f"constraints.apply_to must be a list of design names, got {self.apply_to!r}"
+            )
         object.__setattr__(self, "outputs", dict(self.outputs))
         for name, bound in self.outputs.items():
             if name not in EXTENDED_STATE_NAMES:

@@ -107,3 +107,18 @@ def test_malformed_files_name_the_file_and_the_key(tmp_path, text, message):
 def test_a_missing_file_is_a_clear_error(tmp_path):
     with pytest.raises(DesignConfigError, match="cannot read"):
         load_design_config(tmp_path / "nope.toml")
+
+
+@pytest.mark.parametrize(
+    ("values", "message"),
+    [
+        ({"initial_error": ":"}, "initial_error must be a list of 19 numbers"),
+        ({"initial_error": [1.0, "a"] + [0.0] * 17}, "initial_error must be a list"),
+        ({"outputs": 3}, "outputs must be a table"),
+        ({"apply_to": "hinf"}, "apply_to must be a list"),
+        ({"apply_to": [1]}, "apply_to must be a list"),
+    ],
+)
+def test_wrongly_typed_constraint_values_are_refused(values, message):
+    with pytest.raises(DesignConfigError, match=message):
+        config_from_dict({"constraints": values})
