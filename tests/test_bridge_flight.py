@@ -237,3 +237,45 @@ def test_can_output_flies_the_lockstep_step_to_the_same_result(tmp_path, gains_c
     gap = np.linalg.norm(pos - sim.position_m, axis=1)
     # CAN carries int14 commands (u quantized to 1/8191): more than float32, still < 1 cm
     assert gap.max() < 0.01, f"largest gap {gap.max():.4f} m"
+
+
+def test_ctrl_c_hands_back_to_hold_and_says_so(tmp_path, gains_cache):
+    import signal
+
+    from bridge.connection import mode_name, open_link, wait_heartbeat
+
+    cache, _ = gains_cache
+    port, gcs_port = free_udp_port(), free_udp_port()
+    log_dir = tmp_path / "log"
+    gcs = open_link(f"udpin:127.0.0.1:{gcs_port}", source_system=250, source_component=190)
+    try:
+        with vehicle([port, gcs_port], log_path=tmp_path / "sim.log"):
+            bridge = start_fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis")
+            try:
+                deadline = time.monotonic() + 60
+                engaged = []
+                while not engaged and time.monotonic() < deadline and bridge.poll() is None:
+                    time.sleep(0.2)
+                    if (log_dir / "events.jsonl").exists():
+                        engaged = _events(log_dir, "engaged")
+                assert engaged, "the bridge never engaged"
+                time.sleep(1.0)
+                bridge.send_signal(signal.SIGINT)
+                out, err = bridge.communicate(timeout=20)
+            finally:
+                if bridge.poll() is None:
+                    bridge.kill()
+                    bridge.communicate(timeout=10)
+            # the vehicle's own heartbeat, on the ground station's link, says HOLD
+            hb = None
+            for _ in range(5):
+                hb = wait_heartbeat(gcs, timeout_s=5)
+                if mode_name(hb) == "hold":
+                    break
+            assert mode_name(hb) == "hold"
+    finally:
+        gcs.close()
+    assert bridge.returncode == 130
+    assert "interrupted (Ctrl-C); vehicle switched to HOLD" in err
+    (end,) = _events(log_dir, "end")
+    assert end["reason"] == "interrupted" and end["handed_back"]
