@@ -30,6 +30,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import threading
 import time
 import warnings
 from collections import OrderedDict
@@ -339,6 +340,8 @@ class _Built:
 
 _CACHE: OrderedDict[tuple, _Built] = OrderedDict()
 _CACHE_SIZE = 16
+#: A cached problem holds its parameter values and solution: one synthesis at a time.
+_LOCK = threading.RLock()
 
 
 def clear_problem_cache() -> None:
@@ -594,6 +597,39 @@ def synthesize(
     s = _scaled(model, cfg, scale=scale)
     decay = getattr(cfg.decay_rate_1_s, design)
     split = _split_for(s) if structure else None
+    with _LOCK:
+        return _synthesize_locked(
+            design,
+            airframe,
+            cfg,
+            model,
+            s,
+            split,
+            constrained,
+            use_min,
+            g_used,
+            decay,
+            solver_name,
+            scale,
+            reuse,
+        )
+
+
+def _synthesize_locked(
+    design: str,
+    airframe: Airframe,
+    cfg: DesignConfig,
+    model: ExtendedModel,
+    s: _Scaled,
+    split: _Split | None,
+    constrained: bool,
+    use_min: bool,
+    g_used: float | None,
+    decay: float,
+    solver_name: str,
+    scale: bool,
+    reuse: bool,
+) -> DesignResult:
     t0 = time.perf_counter()
     if split is None:
         built = _get_problem(_key(design, s, cfg, constrained, use_min), reuse)

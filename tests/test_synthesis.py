@@ -332,3 +332,26 @@ def test_split_is_skipped_for_an_asymmetric_airframe(airframe, model):
     assert res.solver["structure"] == "full"
     _, optimum = cert.h2_riccati_optimum(*_riccati_data(lopsided, DesignConfig().h2))
     assert res.achieved["h2"] == pytest.approx(optimum, rel=0.01)
+
+
+# -- command line --------------------------------------------------------------------
+
+
+def test_synth_command_prints_the_table_and_writes_loadable_gains(tmp_path, capsys, airframe):
+    from bridge.cli import main
+
+    out = tmp_path / "gains.json"
+    assert main(["synth", "--design", "h2", "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "LMI bound" in text and "achieved" in text and "closed-loop poles" in text
+    res = DesignResult.load(out)
+    assert res.design == "h2" and res.airframe_hash == airframe.params_hash()
+    assert f"{res.achieved['h2']:.6g}" in text
+
+
+def test_synth_command_reports_an_infeasible_gamma_in_one_line(capsys):
+    from bridge.cli import main
+
+    assert main(["synth", "--design", "mixed", "--gamma", "0.02"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "relax gamma" in err[0]
