@@ -642,6 +642,15 @@ class DroneCanNode:
         """The python-can bus this node uses (e.g. for an interface's own counters)."""
         return self._bus
 
+    def fileno(self) -> int | None:
+        """A descriptor that is readable when frames wait, to ``select`` on together with
+        other inputs; None if the interface has none (python-can's ``virtual``): poll then."""
+        try:
+            fd = self._bus.fileno()
+        except (NotImplementedError, AttributeError, OSError, ValueError):
+            return None
+        return fd if isinstance(fd, int) and fd >= 0 else None
+
     # -- sending
 
     def broadcast(self, data_type: DataType, payload: bytes, priority: int) -> bool:

@@ -585,3 +585,14 @@ def test_python_can_finds_the_interface_by_name():
         assert isinstance(bus, UdpLoopbackBus)
         assert bus.protocol is can.CanProtocol.CAN_FD
         assert "qp_udp" in bus.channel_info
+
+
+def test_a_dronecan_node_offers_its_bus_descriptor_to_select_on(channel):
+    with EscBus("qp_udp", channel, node_id=20) as esc, CanMotorOutput("qp_udp", channel) as out:
+        fd = esc.fileno()
+        assert isinstance(fd, int) and select.select([fd], [], [], 0.05)[0] == []
+        out.send([0.5] * 4)
+        assert select.select([fd], [], [], 1.0)[0] == [fd]
+        assert len(esc.poll()) == 1
+    with EscBus("virtual", f"no-fd-{channel}", node_id=20) as esc:
+        assert esc.fileno() is None  # python-can's virtual bus has none: poll it

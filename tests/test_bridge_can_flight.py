@@ -1,0 +1,156 @@
+"""The lockstep step test flown with the motor commands on CAN: two processes, three links.
+
+The vehicle is ``quadpayload sim --lockstep --can-interface qp_udp`` in its own process; the
+bridge is ``quadpayload fly --output can --can-interface qp_udp`` in another. Telemetry and
+the mode commands travel over MAVLink (loopback UDP), the motor commands as DroneCAN
+esc.RawCommand over the ``qp_udp`` interface (:mod:`sim.can_udp`, loopback UDP too).
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from bridge.internals_log import read_internals
+from bridge.outputs_can import CanMotorOutput
+from bridge.runner import GainsCache
+from tests.bridge_harness import fly, free_udp_port, mavlogdump, vehicle
+from tests.test_can_udp import free_port_range
+from tests.vehicle_support import client
+
+PERIOD_S = 0.004
+STEP = np.array([-1.0, 1.0, 1.0])  # the step mission's move, m (NWU)
+PROBE_STEPS = 200
+PROBE_BUDGET_S = 4.0  # over MAVLink the same steps take well under a second here
+
+LOCKSTEP_WAITS_ON_MAVLINK_ONLY = (
+    "sim/runtime.py: between lockstep steps the vehicle waits with self.links.wait(0.2), "
+    "which selects on the MAVLink sockets only, so a command arriving on CAN is seen only "
+    "when that wait times out or some MAVLink packet comes in: 50-80 ms a step measured "
+    "instead of 1-2 ms. Fix: include the CAN bus's descriptor (EscBus.fileno(); None for "
+    "python-can's virtual bus: then wait at most 1 ms) in that wait"
+)
+
+
+def in_process(plant, K, x0, start, duration_s, omega_max):
+    """The paper simulation of the same gains and step, in this process (float commands)."""
+    from bridge.closed_loop import SimConfig, simulate
+    from bridge.law import LawConfig, TrackingLaw
+    from bridge.reference import StepReference
+
+    ref = StepReference(plant, target_m=tuple(start + STEP), start_m=tuple(start),
+                        t_step_s=0.5, duration_s=duration_s)  # fmt: skip
+    law = TrackingLaw(K, LawConfig(omega_max_rad_s=omega_max))
+    cfg = SimConfig(duration_s=duration_s, physics_rate_hz=1000.0, control_rate_hz=250.0)
+    return simulate(plant, law, ref, cfg, x0=x0)
+
+
+@pytest.fixture
+def can_channel() -> str:
+    base = free_port_range(2)
+    return f"127.0.0.1:{base}-{base + 1}"
+
+
+def lockstep_steps_on_can_commands(can_channel: str, tmp_path) -> tuple[int, float]:
+    """Steps a lockstep vehicle takes, and the wall time they take, when each of its
+    PAYLOAD_STATE ticks is answered with one hover command on CAN (at most PROBE_STEPS,
+    bounded by PROBE_BUDGET_S)."""
+    port = free_udp_port()
+    conn = client(f"udpin:127.0.0.1:{port}")
+    try:
+        with (
+            CanMotorOutput("qp_udp", can_channel, node_id=1) as out,
+            vehicle(
+                [port],
+                "--lockstep",
+                "--can-interface",
+                "qp_udp",
+                "--can-channel",
+                can_channel,
+                log_path=tmp_path / "probe-sim.log",
+            ),  # fmt: skip
+        ):
+            first = conn.recv_match(type="PAYLOAD_STATE", blocking=True, timeout=30.0)
+            assert first is not None, "no telemetry from the lockstep vehicle"
+            t0 = time.monotonic()
+            out.send([0.7] * 4)
+            last = first
+            while time.monotonic() - t0 < PROBE_BUDGET_S:
+                m = conn.recv_match(type="PAYLOAD_STATE", blocking=True, timeout=0.05)
+                if m is None:
+                    continue
+                last = m
+                steps = round((last.time_usec - first.time_usec) * 1e-6 / PERIOD_S)
+                if steps >= PROBE_STEPS:
+                    break
+                out.send([0.7] * 4)
+            wall = time.monotonic() - t0
+    finally:
+        conn.close()
+    return round((last.time_usec - first.time_usec) * 1e-6 / PERIOD_S), wall
+
+
+@pytest.mark.xfail(strict=True, reason=LOCKSTEP_WAITS_ON_MAVLINK_ONLY)
+def test_the_lockstep_vehicle_advances_promptly_on_can_commands(can_channel, tmp_path):
+    steps, wall = lockstep_steps_on_can_commands(can_channel, tmp_path)
+    assert steps >= PROBE_STEPS, (
+        f"{steps} lockstep steps in {wall:.1f} s of wall time on CAN commands "
+        f"({wall / max(steps, 1) * 1e3:.0f} ms a step)"
+    )
+
+
+@pytest.mark.xfail(strict=True, reason=LOCKSTEP_WAITS_ON_MAVLINK_ONLY)
+def test_can_lockstep_step_matches_the_in_process_simulation(
+    request, can_channel, tmp_path, plant, airframe
+):
+    # Without a prompt lockstep the flight would take ~10 minutes: fail fast instead.
+    steps, wall = lockstep_steps_on_can_commands(can_channel, tmp_path)
+    assert steps >= PROBE_STEPS, f"lockstep on CAN: {steps} steps in {wall:.1f} s"
+
+    cache, result = request.getfixturevalue("gains_cache")
+    port = free_udp_port()
+    log_dir = tmp_path / "log"
+    stats_path = tmp_path / "sim-stats.json"
+    with vehicle([port], "--lockstep", "--can-interface", "qp_udp", "--can-channel", can_channel,
+                 "--stats-json", str(stats_path), log_path=tmp_path / "sim.log") as v:  # fmt: skip
+        # --max-age: staleness is wall-clock time, which a loaded 2-core box stretches
+        # without changing a lockstep trajectory.
+        res = fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis", "--output", "can",
+                  "--can-interface", "qp_udp", "--can-channel", can_channel,
+                  "--max-age", "1.0")  # fmt: skip
+        v.proc.send_signal(signal.SIGINT)  # the vehicle writes its stats on Ctrl-C
+        v.proc.wait(timeout=20)
+    assert res.returncode == 0, res.stderr
+    assert "mission complete" in res.stderr and "vehicle switched to HOLD" in res.stderr
+    d = read_internals(log_dir / "internals.csv")
+    pos = d["x"][:, [0, 2, 4]]
+    start = pos[0]
+    assert np.linalg.norm(pos[-1] - (start + STEP)) < 0.02  # within 2 cm of the target
+    np.testing.assert_allclose(np.diff(d["t_s"]), PERIOD_S, atol=1e-9)
+    sim = in_process(plant, result.K, d["x"][0], start, float(d["t_s"][-1]),
+                     airframe.omega_max_rad_s)  # fmt: skip
+    n = len(d["t_s"])
+    assert len(sim.t_s) == n
+    gap = np.linalg.norm(pos - sim.position_m, axis=1)
+    # The RawCommand's 14 bits (1/8191 of full scale) are the only difference from the
+    # MAVLink path's float commands.
+    assert gap.max() < 0.01, f"largest gap {gap.max():.4f} m at t = {d['t_s'][gap.argmax()]:.3f} s"
+    np.testing.assert_allclose(d["omega"][0], airframe.hover_speed_rad_s, atol=0.5)
+    # The motors really were driven over CAN: no MAVLink motor command left the bridge, and
+    # the vehicle applied at least one command per control step.
+    assert mavlogdump(log_dir / "flight.tlog", "--types", "SET_ACTUATOR_CONTROL_TARGET") == []
+    stats = json.loads(stats_path.read_text())
+    assert stats["applied_motor_commands"] >= n
+    assert stats["refused_motor_commands"] == 0
+
+
+@pytest.fixture(scope="module")
+def gains_cache(tmp_path_factory, airframe):
+    """The mixed gains, synthesized once in this process and cached for the bridge."""
+    d = tmp_path_factory.mktemp("gains")
+    result, _ = GainsCache(d).get("mixed", airframe)
+    return d, result
