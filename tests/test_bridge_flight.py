@@ -279,3 +279,23 @@ def test_ctrl_c_hands_back_to_hold_and_says_so(tmp_path, gains_cache):
     assert "interrupted (Ctrl-C); vehicle switched to HOLD" in err
     (end,) = _events(log_dir, "end")
     assert end["reason"] == "interrupted" and end["handed_back"]
+
+
+@pytest.mark.slow  # ~40 s: two short flights
+def test_signed_link_flies_and_an_unsigned_bridge_is_refused(tmp_path, gains_cache):
+    cache, _ = gains_cache
+    key = tmp_path / "key.txt"
+    key.write_text("the same passphrase on both sides\n")
+    mission = tmp_path / "short.json"
+    mission.write_text(json.dumps({"kind": "step", "offset_m": [0, 0, 0.5], "duration_s": 2}))
+    common = ("--design", "mixed", "--no-resynthesis", "--mission", str(mission))
+    port = free_udp_port()
+    with vehicle([port], "--lockstep", "--signing-key", str(key),
+                 log_path=tmp_path / "sim.log"):  # fmt: skip
+        signed = fly(port, tmp_path / "signed", cache, *common, "--signing-key", str(key))
+        unsigned = fly(port, tmp_path / "unsigned", cache, *common, timeout_s=120)
+    assert signed.returncode == 0, signed.stderr
+    assert "mission complete" in signed.stderr
+    # without the key its commands (and its PARAM_REQUEST_LIST) are refused: it cannot start
+    assert unsigned.returncode == 2
+    assert "parameters incomplete" in unsigned.stderr or "refused" in unsigned.stderr
