@@ -575,9 +575,10 @@ class LinkSet:
     def filenos(self) -> list[int]:
         return [fd for link in self.links for fd in link.filenos()]
 
-    def wait(self, timeout_s: float) -> None:
-        """Block until input is waiting on some link, or ``timeout_s`` has passed."""
-        fds = self.filenos()
+    def wait(self, timeout_s: float, extra_fds: tuple[int, ...] = ()) -> None:
+        """Block until input is waiting on some link (or ``extra_fds``), or ``timeout_s``
+        has passed."""
+        fds = self.filenos() + list(extra_fds)
         if timeout_s <= 0:
             return
         if fds:

@@ -61,6 +61,7 @@ from .vehicle import (
     FlightController,
     Mode,
     Spawn,
+    decode_custom_mode,
 )
 
 log = logging.getLogger(__name__)
@@ -113,6 +114,9 @@ class VehicleConfig:
         Physics step, s.
     duration_s
         Stop after this much vehicle time (None: run until stopped).
+    can_interface, can_channel, can_node_id
+        Take motor commands from a CAN bus too (python-can interface and channel, DroneCAN
+        node id of the ESC side), see :class:`sim.can_esc.EscBus`.
     """
 
     params_path: Path | None = None
@@ -602,7 +606,7 @@ class VehicleRuntime:
             if not int(p[0]) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 return mav.MAV_RESULT_UNSUPPORTED
             # Clients (MAVSDK) send NaN for parameters they leave unset: PX4 reads them as 0.
-            mode = _mode_for(int(p[1]), _int_or_zero(p[2]))
+            mode = decode_custom_mode(int(p[1]), _int_or_zero(p[2]))
             if mode is None:
                 return mav.MAV_RESULT_UNSUPPORTED
             return fc.set_mode(mode, x, now)
@@ -688,7 +692,9 @@ class VehicleRuntime:
             return
         mode = None
         if msg.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            mode = _mode_for((msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF)
+            mode = decode_custom_mode(
+                (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
+            )
         result = (
             mav.MAV_RESULT_UNSUPPORTED
             if mode is None
@@ -754,14 +760,6 @@ VehicleRuntime._HANDLERS = {
     "SET_MODE": VehicleRuntime._on_set_mode,
     "FILE_TRANSFER_PROTOCOL": VehicleRuntime._on_file_transfer_protocol,
 }
-
-
-def _mode_for(main: int, sub: int) -> Mode | None:
-    for mode in Mode:
-        m, s = mode.value
-        if main == m and (sub == s or mode is Mode.OFFBOARD):
-            return mode
-    return None
 
 
 def _int_or_zero(value: float) -> int:

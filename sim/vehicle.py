@@ -77,13 +77,12 @@ class OffboardLossAction(enum.IntEnum):
 
 
 def decode_custom_mode(main: int, sub: int) -> Mode | None:
-    """The mode for PX4 main/sub mode numbers, None if not implemented."""
+    """The mode for PX4 main/sub mode numbers (OFFBOARD has no sub mode), None if not
+    implemented."""
     for mode in Mode:
         m, s = mode.value
-        if main == m and (sub == s or (mode is Mode.OFFBOARD)):
+        if main == m and (sub == s or mode is Mode.OFFBOARD):
             return mode
-    if main == PX4_MAIN_AUTO and sub == 0:
-        return None
     return None
 
 
