@@ -767,10 +767,13 @@ def _explain_infeasible(
         "constraints.initial_error"
     )
     if design == "h2":
-        if constrained and not _feasible("h2", s, cfg, None, False, solver_name):
-            raise InfeasibleDesignError(f"H2 LMI set (Lemma 1) not solved ({status})")
+        if constrained and _feasible("h2", s, cfg, None, False, solver_name):
+            raise InfeasibleDesignError(
+                f"H2 LMI set (Lemma 1) with the constraint LMIs ({limits}) infeasible: {relax_c}"
+            )
         raise InfeasibleDesignError(
-            f"H2 LMI set (Lemma 1) with the constraint LMIs ({limits}) infeasible: {relax_c}"
+            f"H2 LMI set (Lemma 1) not solved by {solver_name} ({status}); check the [h2] "
+            "weights, or try the other solver"
         )
     lemma = 2 if design == "hinf" else 3
     if constrained and not _feasible("hinf", s, cfg, None, True, solver_name):

@@ -202,6 +202,12 @@ def test_constraints_too_tight_name_the_constraint_to_relax(airframe):
         synthesize("hinf", airframe, cfg)
 
 
+def test_h2_with_constraints_too_tight_names_the_constraints(airframe):
+    cfg = DesignConfig(constraints=Constraints(input_max_rad_s=2.0, apply_to=("h2",)))
+    with pytest.raises(InfeasibleDesignError, match="H2 LMI set.*constraint LMIs.*relax"):
+        synthesize("h2", airframe, cfg)
+
+
 def test_unknown_solver_and_design_are_refused(airframe):
     with pytest.raises(SynthesisError, match="unknown solver"):
         synthesize("h2", airframe, solver="MOSEK-NOT-HERE")
