@@ -12,7 +12,11 @@ Levers measured (each row changes one thing against "default"):
   for H2, the symmetric bounded-real LMI with its w block, a separate X > 0), built fresh.
 - ``scs``: the default path with SCS instead of Clarabel (its result is certified or refused).
 
-Run: ``.venv/bin/python benchmarks/synthesis.py [--repeat N] [--designs h2,hinf,mixed]
+``--behaviour`` prints instead the Section 4 table of docs/synthesis.md (bounds, achieved
+norms, sigma_max(T_zinf w) at 0.01 rad/s, step metrics on the linear and the nonlinear loop),
+with the step and metrics of tests/test_synthesis_paper.py.
+
+Run: ``.venv/bin/python benchmarks/synthesis.py [--behaviour] [--repeat N] [--designs h2,hinf,mixed]
 [--levers default,split,cold,unscaled,naive,scs]``. The machine's load is printed first:
 on a shared machine the figures scale with it.
 """
@@ -79,12 +83,62 @@ def naive_solve(design: str, model, cfg: DesignConfig, gamma: float) -> tuple[fl
     return wall - solve, solve, str(prob.status)
 
 
+def behaviour_table() -> None:
+    """Print the Section 4 table (Markdown) for the default configuration."""
+    import importlib.util
+    from pathlib import Path
+
+    from bridge import certificates as cert
+    from bridge.tracking import weighted_output
+    from sim.model import Plant
+
+    path = Path(__file__).resolve().parents[1] / "tests" / "test_synthesis_paper.py"
+    spec = importlib.util.spec_from_file_location("synthesis_paper", path)
+    paper = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(paper)
+    af = Airframe.paper()
+    plant = Plant.from_airframe(af)
+    model = extended_model(af)
+    zi = weighted_output(DesignConfig().hinf)
+    print(
+        "| design | bound H2 | achieved H2 | bound Hinf | achieved Hinf | sigma(0.01) "
+        "| slowest pole | rise (lin/NL) s | settle 5% (lin/NL) s "
+        "| RMS att. rate (lin/NL) rad/s | max swing (lin/NL) rad | final err NL m "
+        "| omega range NL rad/s |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for d in ("h2", "hinf", "mixed", "lqr"):
+        r = synthesize(d, af, model=model)
+        ml = paper.metrics(*paper.linear_step(model, r.K))
+        mn = paper.metrics(*paper.nonlinear_step(plant, r.K))
+        acl = model.Abar - model.Bu @ r.K
+        sig = cert.sigma_max(acl, model.Bw, zi.C + zi.D @ r.K, 0.01)
+
+        def f(v):
+            return "-" if v is None else f"{v:.4g}"
+
+        print(
+            f"| {d} | {f(r.bounds['h2'])} | {r.achieved['h2']:.4g} | {f(r.bounds['hinf'])} "
+            f"| {r.achieved['hinf']:.4g} | {sig:.4g} | {r.poles.real.max():.3g} "
+            f"| {ml['rise_s']:.2f} / {mn['rise_s']:.2f} "
+            f"| {ml['settle_s']:.2f} / {mn['settle_s']:.2f} "
+            f"| {ml['rms_rate']:.3f} / {mn['rms_rate']:.3f} "
+            f"| {ml['swing_rad']:.3f} / {mn['swing_rad']:.3f} | {mn['final_m']:.2g} "
+            f"| {mn['omega_min']:.0f}..{mn['omega_max']:.0f} |",
+            flush=True,
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--behaviour", action="store_true", help="print the Section 4 table")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--designs", default="h2,hinf,mixed,lqr")
     ap.add_argument("--levers", default="default,split,cold,unscaled,naive,scs")
     args = ap.parse_args()
+    if args.behaviour:
+        behaviour_table()
+        return
     af = Airframe.paper()
     model = extended_model(af)
     cfg = DesignConfig()
