@@ -187,7 +187,7 @@ def test_payload_mass_change_mid_flight_swaps_gains_bumplessly(tmp_path, gains_c
     assert jump <= normal, f"swap jump {jump:.2f} rad/s > recent variation {normal:.2f} rad/s"
 
 
-@pytest.mark.slow  # ~4 min: the lockstep vehicle polls CAN only between 0.2 s UDP waits
+@pytest.mark.slow  # 10 s to 4 min: the lockstep vehicle waits on UDP only (0.2 s) for CAN
 def test_can_output_flies_the_lockstep_step_to_the_same_result(tmp_path, gains_cache, plant,
                                                                airframe):  # fmt: skip
     """Motor commands over DroneCAN (esc.RawCommand on python-can's virtual bus).
