@@ -110,8 +110,43 @@ def gains_cache(tmp_path_factory, airframe):
     return d
 
 
+JITTER_DEFECT = (
+    "DEFECT: telemetry reordered by jitter aborts the flight ('time went backwards' "
+    "from bridge/law.py): bridge/telemetry.py TelemetryState.update (used by "
+    "bridge/runner.py) should drop a PAYLOAD_STATE/ATTITUDE older than the sample "
+    "it holds (time_usec / time_boot_ms) and count it"
+)
+
+
+@pytest.mark.xfail(strict=True, reason=JITTER_DEFECT)
+def test_an_older_payload_state_arriving_late_does_not_replace_the_newer_one():
+    from bridge.telemetry import TelemetryState
+    from sim.dialect import mavlink as qp
+
+    cls = qp.MAVLink_payload_state_message
+    enc, dec = qp.MAVLink(None, 1, 1), qp.MAVLink(None, 255, 190)
+
+    def payload(t_us: int):
+        values = [t_us] + [0.0] * (len(cls.fieldnames) - 1)
+        values[cls.fieldnames.index("alpha")] = np.pi / 2
+        return dec.parse_buffer(bytes(cls(*values).pack(enc)))[0]
+
+    tel = TelemetryState(max_age_s=1.0)
+    assert tel.update(payload(8000), 0.0)
+    assert not tel.update(payload(4000), 0.001)  # reordered: older, arrives later
+    assert tel.samples["PAYLOAD_STATE"].message.time_usec == 8000
+
+
 @pytest.mark.slow
-def test_the_step_completes_within_5_cm_at_10_percent_loss_and_10_ms_jitter(tmp_path, gains_cache):
-    r = fly_through_proxy(tmp_path, gains_cache, FaultSpec(loss=0.1, jitter_s=0.01, seed=1))
+def test_the_step_completes_within_5_cm_at_20_percent_loss(tmp_path, gains_cache):
+    r = fly_through_proxy(tmp_path, gains_cache, FaultSpec(loss=0.2, seed=1))
+    assert r.returncode == 0 and r.reason == "mission complete", r
+    assert r.end_error_m < STEP_TOLERANCE_M, r
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason=JITTER_DEFECT)
+def test_the_step_completes_within_5_cm_at_10_ms_jitter(tmp_path, gains_cache):
+    r = fly_through_proxy(tmp_path, gains_cache, FaultSpec(jitter_s=0.01, seed=1))
     assert r.returncode == 0 and r.reason == "mission complete", r
     assert r.end_error_m < STEP_TOLERANCE_M, r

@@ -103,7 +103,8 @@ def _attack_batch(n: int, seed: int) -> tuple[list[bytes], list[bytes]]:
     return out, originals
 
 
-def _run_attack(n: int) -> None:
+def _run_attack(n: int) -> dict[str, int]:
+    """Send ``n`` bad commands; assert none applied; return the counts."""
     with running_vehicle(signing_key=KEY) as (vehicle, conn):
         dest = vehicle.links.links[0].local_address
         attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -129,6 +130,8 @@ def _run_attack(n: int) -> None:
             # Every bad packet was seen and refused; none changed anything.
             assert _state(vehicle) == before
             assert _refused(vehicle) - refused0 == len(packets)
+            return {"sent": len(packets), "refused": _refused(vehicle) - refused0,
+                    "applied": 0 if _state(vehicle) == before else 1}  # fmt: skip
         finally:
             attacker.close()
 
