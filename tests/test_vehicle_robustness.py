@@ -42,9 +42,15 @@ class TestSigning:
             assert vehicle.fc.last_valid_u is None
             # Wrong key.
             _sign(conn, OTHER_KEY)
-            stream_motors(conn, [0.7] * 4, 0.3)
+            for _ in range(10):
+                send_motor(conn, [0.7] * 4)
+                drain(conn, time.monotonic() + 0.02)
+            deadline = time.monotonic() + 3.0
+            stats = vehicle.links.links[0].stats
+            while stats.bad_signature_refused < 10 and time.monotonic() < deadline:
+                drain(conn, time.monotonic() + 0.05)
+            assert stats.bad_signature_refused == 10
             assert vehicle.fc.last_valid_u is None
-            assert vehicle.links.links[0].stats.bad_signature_refused >= 10
             # Right key: applied.
             _sign(conn, KEY, link_id=4)
             stream_motors(conn, [0.7] * 4, 1.5)
@@ -69,8 +75,10 @@ class TestSigning:
             drain(conn, time.monotonic() + 0.1)
             for _ in range(5):
                 conn.write(buf)
-            drain(conn, time.monotonic() + 0.2)
-            assert vehicle.links.links[0].stats.bad_signature_refused - before == 5
+            deadline = time.monotonic() + 3.0
+            while stats.bad_signature_refused - before < 5 and time.monotonic() < deadline:
+                drain(conn, time.monotonic() + 0.05)
+            assert stats.bad_signature_refused - before == 5
             assert np.allclose(vehicle.fc.last_valid_u, u)
 
     def test_key_file_forms(self, tmp_path):
