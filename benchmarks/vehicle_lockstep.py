@@ -22,6 +22,15 @@ from pymavlink import mavutil  # noqa: E402
 from sim.dialect import register_with_mavutil  # noqa: E402
 
 
+def cpu_steal_jiffies() -> tuple[int, int]:
+    """(steal, total) jiffies from /proc/stat: time the hypervisor gave our vCPUs to others."""
+    try:
+        fields = [int(v) for v in open("/proc/stat").readline().split()[1:]]
+    except (OSError, ValueError):
+        return 0, 0
+    return (fields[7] if len(fields) > 7 else 0), sum(fields)
+
+
 def main() -> int:
     args = [a for a in sys.argv[1:] if not a.startswith("--")]
     vehicle_s = float(args[0]) if args else 20.0
@@ -67,6 +76,7 @@ def main() -> int:
         ],
         cwd=Path(__file__).resolve().parents[1],
     )
+    steal0 = cpu_steal_jiffies()
     try:
         steps = int(round(vehicle_s / period))
         u = [0.7, 0.7, 0.7, 0.7]
@@ -109,6 +119,10 @@ def main() -> int:
         print(f"CPU-bound speed-up       : {cpu_bound:.1f}x (if neither process waited for a core)")
         print(f"machine load average     : {os.getloadavg()[0]:.2f} (2 cores shared)")
         print(f"scheduling               : {'SCHED_FIFO 10 (both)' if rt else 'normal (CFS)'}")
+        steal1 = cpu_steal_jiffies()
+        if steal1[1] > steal0[1]:
+            frac = (steal1[0] - steal0[0]) / (steal1[1] - steal0[1])
+            print(f"CPU stolen by hypervisor : {100 * frac:.0f} % of the vCPUs' time")
     finally:
         proc.terminate()
         try:

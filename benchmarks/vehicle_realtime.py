@@ -24,6 +24,15 @@ import time
 from pathlib import Path
 
 
+def cpu_steal_jiffies() -> tuple[int, int]:
+    """(steal, total) jiffies from /proc/stat: time the hypervisor gave our vCPUs to others."""
+    try:
+        fields = [int(v) for v in open("/proc/stat").readline().split()[1:]]
+    except (OSError, ValueError):
+        return 0, 0
+    return (fields[7] if len(fields) > 7 else 0), sum(fields)
+
+
 def main() -> int:
     args = [a for a in sys.argv[1:] if not a.startswith("--")]
     duration = float(args[0]) if args else 20.0
@@ -51,6 +60,7 @@ def main() -> int:
         str(stats_path),
         *extra,
     ]
+    steal0 = cpu_steal_jiffies()
     t0 = time.monotonic()
     proc = subprocess.Popen(cmd, cwd=Path(__file__).resolve().parents[1])
     received = 0
@@ -94,6 +104,10 @@ def main() -> int:
     print(f"datagrams received        : {received} = {received / stats['vehicle_time_s']:.0f}/s")
     print(f"machine load average      : {os.getloadavg()[0]:.2f} (2 cores shared)")
     print(f"scheduling                : {'SCHED_FIFO 10' if extra else 'normal (CFS)'}")
+    steal1 = cpu_steal_jiffies()
+    if steal1[1] > steal0[1]:
+        frac = (steal1[0] - steal0[0]) / (steal1[1] - steal0[1])
+        print(f"CPU stolen by hypervisor  : {100 * frac:.0f} % of the vCPUs' time")
     return 0
 
 
