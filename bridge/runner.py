@@ -49,6 +49,10 @@ from .tlog import TlogWriter
 log = logging.getLogger(__name__)
 
 TLOG_FILE = "flight.tlog"
+#: Onboard streams the bridge turns off on its own link (SET_MESSAGE_INTERVAL -1).
+UNUSED_STREAMS: tuple[str, ...] = (
+    "HIGHRES_IMU", "ATTITUDE_QUATERNION", "ODOMETRY", "GLOBAL_POSITION_INT",
+)  # fmt: skip
 GAINS_FILE = "gains.json"
 END_ACTIONS = ("hold", "land")
 _MAV_MODE_FLAG_SAFETY_ARMED = 128
@@ -678,6 +682,24 @@ class Flight:
             except TelemetryError as exc:
                 raise _Stop("stale telemetry", str(exc)) from None
 
+    def _request_offboard(self, attempts: int = 3) -> None:
+        """DO_SET_MODE OFFBOARD; on a refusal keep streaming hover for another pre-stream
+        period and ask again (a vehicle whose clock ran late may not count the streak yet)."""
+        for attempt in range(1, attempts + 1):
+            try:
+                self._command(link.set_mode, "offboard", armed=True)
+                return
+            except link.CommandRefusedError as exc:
+                if attempt == attempts:
+                    raise
+                self._event("mode_refused", mode="offboard", attempt=attempt, error=str(exc))
+                t_start = self.vehicle_t_s or 0.0
+                self._pump(
+                    lambda t_start=t_start: (self.vehicle_t_s or 0.0) - t_start
+                    >= self.config.pre_stream_s,
+                    self.config.start_timeout_s, "streaming hover commands before OFFBOARD",
+                )  # fmt: skip
+
     def _drain(self, max_messages: int = 100_000) -> None:
         """Drop what queued up before the flight (e.g. during the synthesis): old telemetry
         would otherwise look fresh, as its age counts from when it is read."""
@@ -707,7 +729,7 @@ class Flight:
             )  # fmt: skip
             self._event("prestream_done", hover_u=self.hover_px4)
             self.phase = "offboard"
-            self._command(link.set_mode, "offboard", armed=True)
+            self._request_offboard()
             self._event("mode", mode="offboard")
             if not self.armed:
                 self._command(link.arm, True)
@@ -816,6 +838,12 @@ def connect(
     for name, hz in (("ATTITUDE", rate_hz), ("PAYLOAD_STATE", rate_hz),
                      ("LOCAL_POSITION_NED", min(rate_hz, 50.0))):  # fmt: skip
         link.set_message_interval(conn, getattr(dialect, f"MAVLINK_MSG_ID_{name}"), hz)
+    # Streams the loop does not use cost it parsing time (about 40 % of the packets at PX4's
+    # onboard rates); rates are per link, so a ground station's link keeps them.
+    for name in UNUSED_STREAMS:
+        msg_id = getattr(dialect, f"MAVLINK_MSG_ID_{name}", None)
+        if msg_id is not None:
+            link.set_message_interval(conn, msg_id, 0.0)
     try:
         ts = link.estimate_timesync(conn, n=5)
         say(f"link round trip {ts.rtt_s * 1e3:.2f} ms (median {ts.rtt_median_s * 1e3:.2f} ms), "
