@@ -46,7 +46,9 @@ def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "bridge.cli", *args]
 
 
-def fly_once(rate_hz: float, duration_s: float, rt_priority: int, work: Path) -> dict:
+def fly_once(
+    rate_hz: float, duration_s: float, rt_priority: int, work: Path, vehicle_rt: int = 0
+) -> dict:
     """One real-time flight at ``rate_hz``; the latency figures of its log."""
     port = _free_port()
     log_dir = work / f"rate{int(rate_hz)}"
@@ -132,6 +134,12 @@ def main() -> int:
     parser.add_argument(
         "--rt-priority", type=int, default=0, help="pass --rt-priority N to the bridge (SCHED_FIFO)"
     )
+    parser.add_argument(
+        "--vehicle-rt-priority",
+        type=int,
+        default=0,
+        help="pass --rt-priority N to the simulated vehicle",
+    )
     parser.add_argument("--skip-resynthesis", action="store_true")
     args = parser.parse_args()
     print(
@@ -141,7 +149,9 @@ def main() -> int:
     rows = []
     with tempfile.TemporaryDirectory(prefix="qp-bench-") as work:
         for rate in args.rates:
-            row = fly_once(rate, args.duration, args.rt_priority, Path(work))
+            row = fly_once(
+                rate, args.duration, args.rt_priority, Path(work), args.vehicle_rt_priority
+            )
             rows.append(row)
             if "error" in row:
                 print(f"{rate:7.0f} Hz  failed: {row['error']}")
