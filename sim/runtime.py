@@ -404,9 +404,8 @@ class VehicleRuntime:
         self._flush_events()
 
     def _omega_px4(self) -> np.ndarray:
-        out = np.zeros(4)
-        for i, n in enumerate(self.airframe.model_order):
-            out[n] = self.physics.omega[i]
+        out = np.empty(4)
+        out[list(self.airframe.model_order)] = self.physics.omega
         return out
 
     # ------------------------------------------------------------------ telemetry
@@ -512,9 +511,7 @@ class VehicleRuntime:
             ):
                 return False
             self.counters["motor_messages"] += 1
-            applied = self.fc.motor_command(
-                np.asarray(msg.controls[:4], dtype=float), self._arrival_s()
-            )
+            applied = self.fc.motor_command(msg.controls, self._arrival_s())
             if applied and not self.config.lockstep:
                 self._rotor_cmd = self.fc.rotor_command(self.physics.x, self.config.dt_s)
             return True

@@ -216,8 +216,12 @@ class FlightController:
         bool
             True if it drives the rotors now (armed, OFFBOARD, valid).
         """
-        u = np.asarray(controls, dtype=float)[:4]
-        if u.shape != (4,) or not np.all(np.isfinite(u)) or u.min() < 0.0 or u.max() > 1.0:
+        try:
+            values = [float(c) for c in controls[:4]]
+        except (TypeError, ValueError):
+            values = []
+        # NaN fails every comparison, inf fails the bound: both refused with the range.
+        if len(values) != 4 or not all(0.0 <= v <= 1.0 for v in values):
             self.refused_motor_commands += 1
             if now_s - self._last_refusal_text_s >= 1.0:
                 self._last_refusal_text_s = now_s
@@ -228,7 +232,7 @@ class FlightController:
         if now_s - self.last_valid_s > 1.0 / OFFBOARD_MIN_RATE_HZ:
             self._streak_start_s = now_s
         self.last_valid_s = now_s
-        self.last_valid_u = u.copy()
+        self.last_valid_u = np.array(values)
         applied = self.armed and self.mode is Mode.OFFBOARD and not self.terminated
         if applied:
             self.applied_motor_commands += 1
