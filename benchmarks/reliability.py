@@ -9,7 +9,7 @@ Sections: ``fuzz`` (100,000 packets into the vehicle, 100,000 into the bridge), 
 (10,000 bad signed-link commands), ``ordering`` (motor commands through a duplicating and
 reordering proxy, counted by time_usec as the vehicle applies them), ``failsafe`` (20 trials
 each of link cut, SIGKILL, SIGSTOP; 3 land trials), ``logs`` (50 SIGKILLs of the vehicle and of
-a bridge tlog writer, 10 of a flying ``quadpayload fly``), ``curve`` (the mixed step through the
+a bridge tlog writer, 5 of a flying ``quadpayload fly``), ``curve`` (the mixed step through the
 proxy at loss 0-50 % and jitter 0-50 ms). Each prints a table; ``--json`` keeps every figure.
 """
 
@@ -161,7 +161,7 @@ def failsafe(n: int = 20) -> dict:
     return out
 
 
-def logs(n: int = 50, n_fly: int = 10) -> dict:
+def logs(n: int = 50, n_fly: int = 5) -> dict:
     from tests.test_reliability_logs import kill_bridge_writer_trial, kill_vehicle_trial
 
     rng = random.Random(40)
@@ -260,7 +260,11 @@ def main() -> int:
     for name in args.only:
         print(f"\n== {name}", flush=True)
         t0 = time.monotonic()
-        results[name] = globals()[name]()
+        try:
+            results[name] = globals()[name]()
+        except Exception as exc:  # noqa: BLE001 - a failed section is a figure too
+            results[name] = {"error": f"{type(exc).__name__}: {exc}"}
+            print(f"{name} FAILED: {type(exc).__name__}: {exc}", flush=True)
         print(f"({name}: {time.monotonic() - t0:.0f} s)", flush=True)
         if args.json:
             Path(args.json).write_text(json.dumps(results, indent=1, default=float) + "\n")

@@ -33,14 +33,18 @@ from tests.bridge_harness import ROOT, free_udp_port
 LOSS_T_S = 1.0  # COM_OF_LOSS_T of the shipped airframe
 TOLERANCE_S = 0.050
 HOVER_U = 0.7
+#: Roll bias of the companion's commands (normalized): ~0.1 rad of tilt after 1.5 s open loop.
+ROLL_BIAS = 0.0001
 
-#: The companion: heartbeat, 250 Hz hover commands, OFFBOARD requested every 0.5 s after 1.3 s.
+#: The companion: heartbeat, 250 Hz near-hover commands with a small roll bias (so the vehicle
+#: is moving when the fault comes), OFFBOARD requested every 0.5 s after 1.3 s.
 STREAMER = r"""
 import os, sys, time
 from sim.dialect import register_with_mavutil
 register_with_mavutil()
 from pymavlink import mavutil
-url, u, rate = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
+url, u, rate, bias = sys.argv[1], float(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4])
+cmd = [u + bias, u - bias, u, u] + [0.0] * 4  # PX4 motors 1, 2 (right, left): a slow roll
 conn = mavutil.mavlink_connection(url, source_system=255, source_component=191,
                                   dialect="quadpayload")
 period, t0, k, next_mode = 1.0 / rate, time.monotonic(), 0, time.monotonic() + 1.3
@@ -50,7 +54,7 @@ while time.monotonic() - t0 < 120:
     now = time.monotonic()
     if k % 250 == 1:
         conn.mav.heartbeat_send(18, 8, 0, 0, 4)
-    conn.mav.set_actuator_control_target_send(int(now * 1e6), 0, 1, 1, [u] * 4 + [0.0] * 4)
+    conn.mav.set_actuator_control_target_send(int(now * 1e6), 0, 1, 1, cmd)
     if now >= next_mode:
         conn.mav.command_long_send(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0)
         next_mode = now + 0.5
@@ -85,8 +89,13 @@ class Rig:
         self.proxy = FaultProxy(("127.0.0.1", 0), ("127.0.0.1", vport), FaultSpec(),
                                 duration_s=900)  # fmt: skip
         self.companion: subprocess.Popen | None = None
+        self._companion_healthy = False
 
     def __enter__(self) -> Rig:
+        # The poller below reads the vehicle clock; a short GIL switch interval keeps the
+        # time between the vehicle's mode change and its observation to about 1 ms.
+        self._switch = sys.getswitchinterval()
+        sys.setswitchinterval(2e-4)
         self.thread.start()
         self.proxy.start()
         return self
@@ -96,12 +105,14 @@ class Rig:
         self.proxy.stop()
         self.vehicle.stop()
         self.thread.join(5.0)
+        sys.setswitchinterval(self._switch)
 
     def start_companion(self) -> None:
         self.stop_companion()
         port = self.proxy.listen_address[1]
         self.companion = subprocess.Popen(
-            [sys.executable, "-c", STREAMER, f"udpout:127.0.0.1:{port}", str(HOVER_U), "250"],
+            [sys.executable, "-c", STREAMER, f"udpout:127.0.0.1:{port}", str(HOVER_U), "250",
+             str(ROLL_BIAS)],
             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=ROOT,
         )  # fmt: skip
 
@@ -126,15 +137,26 @@ class Rig:
             time.sleep(0.001)
         return False
 
+    def describe(self) -> str:
+        fc, x = self.vehicle.fc, self.vehicle.physics.x
+        return (
+            f"mode {fc.mode.name}, armed {fc.armed}, on ground {fc.on_ground}, terminated "
+            f"{fc.terminated}, payload z {x[4]:.2f} m, tilt phi/theta {x[10]:.2f}/"
+            f"{x[12]:.2f} rad, last command {self.vehicle.now_s - fc.last_valid_s:.2f} s ago, "
+            f"companion exit {None if self.companion is None else self.companion.poll()}"
+        )
+
     def payload_m(self) -> np.ndarray:
         return self.vehicle.physics.x[[0, 2, 4]].copy()
 
     def trial(self, fault: str, rng: np.random.Generator, hold_check_s: float = 0.0) -> Trial:
         """Engage OFFBOARD, inject ``fault`` after a random 0.2-0.8 s, measure."""
-        if fault != "cut" or self.companion is None:
+        # Only a companion whose link was cut may go on; a killed or frozen one is replaced.
+        if fault != "cut" or self.companion is None or not self._companion_healthy:
             self.start_companion()
+        self._companion_healthy = fault == "cut"
         self.proxy.restore()
-        assert self.wait_mode(True, 20.0), "the companion never got the vehicle into OFFBOARD"
+        assert self.wait_mode(True, 20.0), f"the companion never got OFFBOARD: {self.describe()}"
         time.sleep(0.2 + 0.6 * rng.random())
         t_fault = time.monotonic()
         if fault == "cut":

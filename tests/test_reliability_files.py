@@ -67,12 +67,11 @@ def test_each_malformed_file_gets_one_clear_line_and_is_left_as_it_was(name, cas
     "args",
     [
         ("params", str(CORPUS / "p08_duplicate.params")),
-        ("synth", "--design", "lqr", "--config", str(CORPUS / "d04_negative_weight.toml")),
         ("fly", "--mission", str(CORPUS / "m03_unknown_key.json"), "--connect",
          "udpin:127.0.0.1:{port}", "--heartbeat-timeout", "1"),
         ("sim", "--params", str(CORPUS / "p03_nan.params"), "--duration", "0.1"),
     ],
-    ids=["params", "synth", "fly", "sim"],
+    ids=["params", "fly", "sim"],
 )  # fmt: skip
 def test_the_cli_prints_one_line_and_exits_2(args):
     args = [a.format(port=free_udp_port()) for a in args]

@@ -188,11 +188,10 @@ def fuzz_vehicle(n_dropped: int, n_valid: int, seed: int = 0) -> dict[str, int]:
 
 
 def test_the_vehicle_drops_bad_packets_without_effect_and_survives_random_fields():
-    counts = fuzz_vehicle(3500, 1500, seed=1)
-    # The dropped class (3000 damaged packets and 500 wrongly addressed ones, which parse) was
-    # counted as errors. Not exactly 3000: the parser is a byte stream across datagrams, so a
-    # truncated packet can absorb the start of the next datagram (both then count as one).
-    assert counts["errors"] >= 0.9 * 3000
+    counts = fuzz_vehicle(2800, 1000, seed=1)
+    # The dropped class (2400 damaged packets and 400 wrongly addressed ones, which parse) was
+    # counted as errors (at least once per damaged datagram).
+    assert counts["errors"] >= 2400
 
 
 @pytest.mark.slow

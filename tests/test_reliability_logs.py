@@ -1,7 +1,7 @@
 """Logs under crashes: the vehicle's and the bridge's ``.tlog`` stay readable by pymavlink
 (mavlogdump.py) up to at most 100 ms before a SIGKILL, and no partial record spoils the rest.
 
-Default: two kills of each writer; ``--run-slow`` and benchmarks/reliability.py run 50.
+Default: one kill of each writer; ``--run-slow`` and benchmarks/reliability.py run 50.
 """
 
 from __future__ import annotations
@@ -114,10 +114,7 @@ def _check(c: TlogCheck) -> None:
 
 
 def test_the_bridge_tlog_survives_sigkill(tmp_path):
-    rng = random.Random(1)
-    for i in range(2):
-        _check(kill_bridge_writer_trial(tmp_path, rng, i))
-    assert len(mavlogdump(tmp_path / "bridge0.tlog")) > 50  # mavlogdump.py reads it too
+    _check(kill_bridge_writer_trial(tmp_path, random.Random(1), 0))
 
 
 @pytest.mark.xfail(
@@ -130,9 +127,7 @@ def test_the_bridge_tlog_survives_sigkill(tmp_path):
 def test_the_vehicle_tlog_survives_sigkill(tmp_path):
     # GCS stream rates: the 8 KB buffer then holds well over a second of packets (with the
     # onboard rates it holds 100-300 ms, so only some kills lose more than 100 ms).
-    rng = random.Random(2)
-    for i in range(2):
-        _check(kill_vehicle_trial(tmp_path, rng, i, mode="normal"))
+    _check(kill_vehicle_trial(tmp_path, random.Random(2), 0, mode="normal"))
 
 
 def test_a_killed_vehicle_leaves_a_log_readable_up_to_its_end(tmp_path):

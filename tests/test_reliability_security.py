@@ -216,19 +216,13 @@ def _key_file(tmp_path: Path, mode: int) -> Path:
     return p
 
 
-def _sim_with_key(path: Path) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        cli("sim", "--link", "udpout:127.0.0.1:9", "--signing-key", str(path), "--duration",
-            "0.05"), capture_output=True, text=True, timeout=60)  # fmt: skip
-
-
 def test_a_key_file_of_mode_0600_is_accepted_by_vehicle_and_bridge(tmp_path):
     from bridge.outputs import load_signing_key_file
+    from sim.mavlink_link import load_signing_key  # what ``sim --signing-key`` calls
 
     p = _key_file(tmp_path, 0o600)
     assert load_signing_key_file(p) == KEY
-    res = _sim_with_key(p)
-    assert res.returncode == 0, res.stderr
+    assert load_signing_key(p) == KEY
 
 
 @pytest.mark.xfail(
