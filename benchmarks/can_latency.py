@@ -7,7 +7,9 @@ Prints, in microseconds:
 - the cost of each call (median, p99, max), against the 1 ms per call limit;
 - for comparison, dronecan's own encoder/decoder on the same messages.
 
-Run: ``.venv/bin/python benchmarks/can_latency.py [--n 5000]``
+Run: ``.venv/bin/python benchmarks/can_latency.py [--n 5000] [--interface qp_udp]``
+(``qp_udp``: the loopback-UDP interface of :mod:`sim.can_udp`, the one that crosses processes;
+both ends still run in this process, each on its own port.)
 """
 
 from __future__ import annotations
@@ -55,11 +57,33 @@ class CallCost:
         print(f"  {'':24s}cpu  {stats_us(self.cpu)}")
 
 
-def synchronous(n: int) -> None:
+def channels(interface: str) -> tuple[str, str]:
+    """Two channel names for the interface (qp_udp: two free two-port ranges)."""
+    if interface != "qp_udp":
+        return "bench-sync", "bench-thr"
+    import socket
+
+    out = []
+    for _ in range(100):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as a:
+            a.bind(("127.0.0.1", 0))
+            base = a.getsockname()[1]
+            try:
+                with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as b:
+                    b.bind(("127.0.0.1", base + 1))
+            except OSError:
+                continue
+        out.append(f"127.0.0.1:{base}-{base + 1}")
+        if len(out) == 2:
+            return out[0], out[1]
+    raise RuntimeError("no free port pair")
+
+
+def synchronous(n: int, interface: str, channel: str) -> None:
     rng = np.random.default_rng(0)
     with (
-        EscBus("virtual", "bench-sync", node_id=20) as esc,
-        CanMotorOutput("virtual", "bench-sync", node_id=1) as out,
+        EscBus(interface, channel, node_id=20) as esc,
+        CanMotorOutput(interface, channel, node_id=1) as out,
     ):
         latency: list[float] = []
         send, poll_one, poll_empty, publish, status = (CallCost() for _ in range(5))
@@ -75,7 +99,7 @@ def synchronous(n: int) -> None:
             poll_empty(esc.poll)
             publish(esc.publish_status, u * 1000.0)
             status(out.status)
-        print("same thread, virtual bus, us:")
+        print(f"same thread, {interface} bus, us:")
         print(f"  {'latency send -> poll':24s}wall {stats_us(latency)}")
         send.report("send()")
         poll_one.report("poll() until 1 command")
@@ -86,15 +110,15 @@ def synchronous(n: int) -> None:
         print(f"  errors: esc {esc.errors}, out {out.errors}; tx errors {tx_errors}")
 
 
-def threaded(duration_s: float) -> None:
+def threaded(duration_s: float, interface: str, channel: str) -> None:
     stop = threading.Event()
     sent: dict[int, float] = {}
     latency: list[float] = []
     poll_cost: list[float] = []
     send_cost: list[float] = []
     with (
-        EscBus("virtual", "bench-thr", node_id=20) as esc,
-        CanMotorOutput("virtual", "bench-thr", node_id=1) as out,
+        EscBus(interface, channel, node_id=20) as esc,
+        CanMotorOutput(interface, channel, node_id=1) as out,
     ):
 
         def vehicle() -> None:
@@ -193,9 +217,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=5000, help="commands in the synchronous run")
     parser.add_argument("--seconds", type=float, default=5.0, help="length of the threaded run")
+    parser.add_argument("--interface", default="virtual", choices=("virtual", "qp_udp"),
+                        help="python-can interface (default virtual)")  # fmt: skip
     args = parser.parse_args()
-    synchronous(args.n)
-    threaded(args.seconds)
+    sync_channel, thr_channel = channels(args.interface)
+    synchronous(args.n, args.interface, sync_channel)
+    threaded(args.seconds, args.interface, thr_channel)
     dronecan_reference(min(args.n, 2000))
 
 

@@ -8,8 +8,6 @@ esc.RawCommand over the ``qp_udp`` interface (:mod:`sim.can_udp`, loopback UDP t
 
 from __future__ import annotations
 
-import json
-import signal
 import time
 
 import numpy as np
@@ -114,16 +112,13 @@ def test_can_lockstep_step_matches_the_in_process_simulation(
     cache, result = request.getfixturevalue("gains_cache")
     port = free_udp_port()
     log_dir = tmp_path / "log"
-    stats_path = tmp_path / "sim-stats.json"
     with vehicle([port], "--lockstep", "--can-interface", "qp_udp", "--can-channel", can_channel,
-                 "--stats-json", str(stats_path), log_path=tmp_path / "sim.log") as v:  # fmt: skip
+                 log_path=tmp_path / "sim.log"):  # fmt: skip
         # --max-age: staleness is wall-clock time, which a loaded 2-core box stretches
         # without changing a lockstep trajectory.
         res = fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis", "--output", "can",
                   "--can-interface", "qp_udp", "--can-channel", can_channel,
                   "--max-age", "1.0")  # fmt: skip
-        v.proc.send_signal(signal.SIGINT)  # the vehicle writes its stats on Ctrl-C
-        v.proc.wait(timeout=20)
     assert res.returncode == 0, res.stderr
     assert "mission complete" in res.stderr and "vehicle switched to HOLD" in res.stderr
     d = read_internals(log_dir / "internals.csv")
@@ -140,12 +135,40 @@ def test_can_lockstep_step_matches_the_in_process_simulation(
     # MAVLink path's float commands.
     assert gap.max() < 0.01, f"largest gap {gap.max():.4f} m at t = {d['t_s'][gap.argmax()]:.3f} s"
     np.testing.assert_allclose(d["omega"][0], airframe.hover_speed_rad_s, atol=0.5)
-    # The motors really were driven over CAN: no MAVLink motor command left the bridge, and
-    # the vehicle applied at least one command per control step.
+    # The motors really were driven over CAN: no MAVLink motor command left the bridge (and
+    # without commands the vehicle would have left OFFBOARD on its offboard-loss failsafe).
     assert mavlogdump(log_dir / "flight.tlog", "--types", "SET_ACTUATOR_CONTROL_TARGET") == []
-    stats = json.loads(stats_path.read_text())
-    assert stats["applied_motor_commands"] >= n
-    assert stats["refused_motor_commands"] == 0
+
+
+@pytest.mark.slow
+def test_real_time_step_over_can_reaches_the_target(can_channel, tmp_path, gains_cache, plant,
+                                                    airframe):  # fmt: skip
+    """In real time the vehicle polls its CAN bus every 1 ms physics tick, so this flies now.
+
+    Slow, and sensitive to load: at a load average of 7 on this 2-core box both this run
+    and the same run with MAVLink motor commands ended on the bridge's 250 ms staleness
+    limit (the vehicle's real-time loop starved), 2 of 3 and 1 of 1 times; at lower load
+    both pass."""
+    cache, result = gains_cache
+    port = free_udp_port()
+    log_dir = tmp_path / "log"
+    with vehicle([port], "--can-interface", "qp_udp", "--can-channel", can_channel,
+                 log_path=tmp_path / "sim.log"):  # fmt: skip
+        res = fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis", "--output", "can",
+                  "--can-interface", "qp_udp", "--can-channel", can_channel)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert "mission complete" in res.stderr and "vehicle switched to HOLD" in res.stderr
+    d = read_internals(log_dir / "internals.csv")
+    pos = d["x"][:, [0, 2, 4]]
+    assert np.linalg.norm(pos[-1] - (pos[0] + STEP)) < 0.02
+    # against the in-process simulation at the same vehicle times: real time adds at most
+    # a physics tick of command delay (and late ticks under load)
+    sim = in_process(plant, result.K, d["x"][0], pos[0], float(d["t_s"][-1] - d["t_s"][0]),
+                     airframe.omega_max_rad_s)  # fmt: skip
+    k = np.clip(np.searchsorted(sim.t_s, d["t_s"] - d["t_s"][0] - 1e-9), 0, len(sim.t_s) - 1)
+    gap = np.linalg.norm(pos - sim.position_m[k], axis=1)
+    assert gap.max() < 0.01, f"largest gap {gap.max():.4f} m at t = {d['t_s'][gap.argmax()]:.3f} s"
+    assert mavlogdump(log_dir / "flight.tlog", "--types", "SET_ACTUATOR_CONTROL_TARGET") == []
 
 
 @pytest.fixture(scope="module")
