@@ -11,13 +11,19 @@ Levers measured (each row changes one thing against "default"):
 - ``naive``: a straightforward formulation (the paper's blocks as printed: a full Z block
   for H2, the symmetric bounded-real LMI with its w block, a separate X > 0), built fresh.
 - ``scs``: the default path with SCS instead of Clarabel (its result is certified or refused).
+- ``qdldl``: the default path with Clarabel's own defaults (qdldl LDL, all threads) instead of
+  the settings in ``bridge.synthesis._CLARABEL_OPTS`` (faer LDL, one thread).
+
+Each row gives the median wall time and the median CPU time of this process
+(``time.process_time``, all its threads): on a shared machine the wall time includes waiting
+for a CPU, so the CPU time is the fairer figure.
 
 ``--behaviour`` prints instead the Section 4 table of docs/synthesis.md (bounds, achieved
 norms, sigma_max(T_zinf w) at 0.01 rad/s, step metrics on the linear and the nonlinear loop),
 with the step and metrics of tests/test_synthesis_paper.py.
 
 Run: ``.venv/bin/python benchmarks/synthesis.py [--behaviour] [--repeat N] [--designs h2,hinf,mixed]
-[--levers default,split,cold,unscaled,naive,scs]``. The machine's load is printed first:
+[--levers default,split,cold,unscaled,naive,scs,qdldl]``. The machine's load is printed first:
 on a shared machine the figures scale with it.
 """
 
@@ -30,6 +36,7 @@ import time
 
 import numpy as np
 
+from bridge import synthesis
 from bridge.design import DesignConfig
 from bridge.synthesis import SynthesisError, _scaled, synthesize
 from bridge.tracking import extended_model
@@ -134,7 +141,7 @@ def main() -> None:
     ap.add_argument("--behaviour", action="store_true", help="print the Section 4 table")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--designs", default="h2,hinf,mixed,lqr")
-    ap.add_argument("--levers", default="default,split,cold,unscaled,naive,scs")
+    ap.add_argument("--levers", default="default,split,cold,unscaled,naive,scs,qdldl")
     args = ap.parse_args()
     if args.behaviour:
         behaviour_table()
@@ -145,7 +152,7 @@ def main() -> None:
     synthesize("lqr", af, model=model)  # warm up numba / imports outside the timings
     print(f"load average (1, 5, 15 min): {os.getloadavg()}, cpus: {os.cpu_count()}")
     print(
-        f"{'design':<7}{'lever':<10}{'median s':>10}{'canon s':>10}{'solve s':>10}"
+        f"{'design':<7}{'lever':<10}{'median s':>10}{'cpu s':>8}{'canon s':>10}{'solve s':>10}"
         f"{'runs':>6}  status / cond(X) / achieved"
     )
     for design in args.designs.split(","):
@@ -154,7 +161,11 @@ def main() -> None:
                 continue
             rows = []
             note = ""
+            saved_opts = dict(synthesis._CLARABEL_OPTS)
+            if lever == "qdldl":
+                synthesis._CLARABEL_OPTS.clear()
             for k in range(args.repeat + 1):
+                c0 = time.process_time()
                 t0 = time.perf_counter()
                 try:
                     if lever == "naive":
@@ -179,11 +190,13 @@ def main() -> None:
                 except SynthesisError as exc:
                     canon, solve, note = np.nan, np.nan, f"refused: {str(exc)[:70]}"
                 wall = time.perf_counter() - t0
-                if k > 0 or lever not in ("default", "split", "unscaled", "scs"):
-                    rows.append((wall, canon, solve))  # first cached run builds the cache
-            med = [statistics.median(r[i] for r in rows) for i in range(3)]
+                cpu = time.process_time() - c0
+                if k > 0 or lever not in ("default", "split", "unscaled", "scs", "qdldl"):
+                    rows.append((wall, cpu, canon, solve))  # first cached run builds the cache
+            synthesis._CLARABEL_OPTS.update(saved_opts)
+            med = [statistics.median(r[i] for r in rows) for i in range(4)]
             print(
-                f"{design:<7}{lever:<10}{med[0]:>10.3f}{med[1]:>10.3f}{med[2]:>10.3f}"
+                f"{design:<7}{lever:<10}{med[0]:>10.3f}{med[1]:>8.3f}{med[2]:>10.3f}{med[3]:>10.3f}"
                 f"{len(rows):>6}  {note}",
                 flush=True,
             )

@@ -403,7 +403,19 @@ def _build(
     if need_u:
         U = cp.Variable((m, m), symmetric=True, name="U")
         V["U"] = U
-        cons.append(cp.bmat([[U, R], [R.T, X]]) >> margin * eye(n + m))
+        if constrained and with_e0:
+            # One cone for both Schur complements: with c free, [[U, c, R], [c', alpha, e0'],
+            # [R', e0, X]] >= 0 holds iff U >= R X^-1 R' and alpha >= e0' X^-1 e0 (take
+            # c = R X^-1 e0), so the separate 20 x 20 cone of the ellipsoid is not needed.
+            P["alpha"] = cp.Parameter((1, 1), name="alpha", nonneg=True)
+            P["e0"] = cp.Parameter((n, 1), name="e0")
+            c = cp.Variable((m, 1), name="c")
+            cons.append(
+                cp.bmat([[U, c, R], [c.T, P["alpha"], P["e0"].T], [R.T, P["e0"], X]])
+                >> margin * eye(n + m + 1)
+            )
+        else:
+            cons.append(cp.bmat([[U, R], [R.T, X]]) >> margin * eye(n + m))
     else:
         cons.append(X >> margin * eye(n))
     if design in ("h2", "mixed"):
@@ -435,10 +447,6 @@ def _build(
         if zc_index:
             P["zmax2"] = cp.Parameter(len(zc_index), name="zmax2", nonneg=True)
             cons.append(cp.hstack([X[i, i] for i in zc_index]) <= P["zmax2"])
-        if with_e0:
-            P["alpha"] = cp.Parameter((1, 1), name="alpha", nonneg=True)
-            P["e0"] = cp.Parameter((n, 1), name="e0")
-            cons.append(cp.bmat([[P["alpha"], P["e0"].T], [P["e0"], X]]) >> 0)
     problem = cp.Problem(objective, cons)
     if not problem.is_dpp():  # pragma: no cover - guards edits of the formulation
         raise RuntimeError("synthesis problem is not DPP")
@@ -720,10 +728,16 @@ def _sym(M: np.ndarray) -> np.ndarray:
     return 0.5 * (M + M.T)
 
 
+#: Clarabel settings (benchmarks/synthesis.py, lever "qdldl"): the supernodal faer LDL on one
+#: thread is 10-25 % cheaper in CPU time than the default qdldl here, and one thread does not
+#: compete with the flight loop on the companion. Tolerances stay at Clarabel's defaults.
+_CLARABEL_OPTS: dict[str, Any] = {"direct_solve_method": "faer", "max_threads": 1}
+
+
 def _solve(built: _Built, solver_name: str) -> tuple[str, float, float]:
     import cvxpy as cp
 
-    opts: dict[str, Any] = {}
+    opts: dict[str, Any] = dict(_CLARABEL_OPTS) if solver_name == "CLARABEL" else {}
     if solver_name == "SCS":
         # A first-order method: tight tolerances cost minutes here, and its answer is
         # certified (or refused) afterwards anyway.
@@ -736,6 +750,13 @@ def _solve(built: _Built, solver_name: str) -> tuple[str, float, float]:
             built.problem.solve(solver=solver_name, warm_start=True, **opts)
     except cp.error.SolverError as exc:
         return f"solver_error: {exc}", built.problem.compilation_time or 0.0, 0.0
+    except Exception as exc:  # clarabel raises a plain Exception for settings it lacks
+        if solver_name != "CLARABEL" or not _CLARABEL_OPTS or "Bad settings" not in str(exc):
+            raise
+        # An older clarabel without the faer solver or the thread setting: its defaults.
+        log.warning("clarabel settings %s refused (%s); using its defaults", opts, exc)
+        _CLARABEL_OPTS.clear()
+        return _solve(built, solver_name)
     wall = time.perf_counter() - t0
     stats = built.problem.solver_stats
     t_solve = float(stats.solve_time) if stats and stats.solve_time is not None else math.nan
@@ -1140,7 +1161,17 @@ def _build_split(
         if need_u:
             U = cp.Variable((m, m), symmetric=True, name=f"U{b}")
             Ub.append(U)
-            cons.append(cp.bmat([[U, R], [R.T, X]]) >> margin * eye(n + m))
+            if constrained and with_e0 and e0_blocks[b]:
+                # The step's level in the same cone as the inputs, as in _build.
+                e0 = P[f"e0{b}"] = cp.Parameter((n, 1), name=f"e0{b}")
+                t = cp.Variable((1, 1), name=f"t{b}", nonneg=True)
+                c = cp.Variable((m, 1), name=f"c{b}")
+                t_e0.append(t)
+                cons.append(
+                    cp.bmat([[U, c, R], [c.T, t, e0.T], [R.T, e0, X]]) >> margin * eye(n + m + 1)
+                )
+            else:
+                cons.append(cp.bmat([[U, R], [R.T, X]]) >> margin * eye(n + m))
         else:
             cons.append(X >> margin * eye(n))
         if design in ("h2", "mixed"):
@@ -1166,11 +1197,6 @@ def _build_split(
             if zc_index[b]:
                 zm = P[f"zmax2{b}"] = cp.Parameter(len(zc_index[b]), name=f"zmax2{b}", nonneg=True)
                 cons.append(cp.hstack([X[i, i] for i in zc_index[b]]) <= zm)
-            if with_e0 and e0_blocks[b]:
-                e0 = P[f"e0{b}"] = cp.Parameter((n, 1), name=f"e0{b}")
-                t = cp.Variable((1, 1), name=f"t{b}", nonneg=True)
-                t_e0.append(t)
-                cons.append(cp.bmat([[t, e0.T], [e0, X]]) >> 0)
     if constrained:
         # |du_i|^2 over the ellipsoid = (S' blockdiag(U_b) S)_ii, linear in the U_b
         Sb = [np.array(rows) for rows in s_rows]

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from bridge import certificates as cert
-from bridge.design import Constraints, DecayRates, DesignConfig, Weights
+from bridge.design import EXTENDED_STATE_NAMES, Constraints, DecayRates, DesignConfig, Weights
 from bridge.synthesis import (
     CertificateFailedError,
     DesignResult,
@@ -338,6 +338,49 @@ def test_split_is_skipped_for_an_asymmetric_airframe(airframe, model):
     assert res.solver["structure"] == "full"
     _, optimum = cert.h2_riccati_optimum(*_riccati_data(lopsided, DesignConfig().h2))
     assert res.achieved["h2"] == pytest.approx(optimum, rel=0.01)
+
+
+# -- formulation ---------------------------------------------------------------------
+
+
+def test_one_cone_for_inputs_and_step_gives_the_two_cone_minimum(airframe, model):
+    # The synthesis puts the input Schur complement and the step's level in one cone; the
+    # textbook form has two cones ([[U, R], [R', X]] and [[alpha, e0'], [e0, X]]). Both must
+    # give the same smallest gamma for the constrained H-infinity design.
+    import cvxpy as cp
+
+    cfg = DesignConfig()
+    c = cfg.constraints
+    sx, su = cfg.scaling.state_vector(), cfg.scaling.input_rad_s
+    zi = weighted_output(cfg.hinf)
+    A = model.Abar * sx[None, :] / sx[:, None]
+    B1 = model.Bw / sx[:, None]
+    B2 = -model.Bu * su / sx[:, None]
+    Ci, Di = zi.C * sx[None, :], zi.D * su
+    e0 = (np.asarray(c.initial_error) / sx).reshape(-1, 1)
+    n, m, nz, eps = 19, 4, Ci.shape[0], cfg.margin
+    X = cp.Variable((n, n), symmetric=True)
+    R = cp.Variable((m, n))
+    U = cp.Variable((m, m), symmetric=True)
+    mu = cp.Variable(nonneg=True)
+    AXR = A @ X + X @ A.T + B2 @ R + R.T @ B2.T
+    CXR = Ci @ X + Di @ R
+    d = cfg.decay_rate_1_s.hinf
+    cons = [
+        cp.bmat([[AXR + B1 @ B1.T, CXR.T], [CXR, -mu * np.eye(nz)]]) << -eps * np.eye(n + nz),
+        AXR + 2 * d * X << -eps * np.eye(n),
+        cp.bmat([[U, R], [R.T, X]]) >> eps * np.eye(n + m),
+        cp.diag(U) <= (c.input_max_rad_s / su) ** 2 / c.alpha,
+        cp.bmat([[np.array([[c.alpha]]), e0.T], [e0, X]]) >> 0,
+    ]
+    for name, bound in c.outputs.items():
+        j = EXTENDED_STATE_NAMES.index(name)
+        cons.append(X[j, j] <= (bound / sx[j]) ** 2 / c.alpha)
+    cp.Problem(cp.Minimize(mu), cons).solve(solver="CLARABEL")
+    two_cones = float(np.sqrt(mu.value))
+    one_cone = synthesize("hinf", airframe, cfg, model=model)
+    assert one_cone.bounds["hinf"] == pytest.approx(two_cones, rel=1e-3)
+    assert one_cone.constraint_bounds["initial_level"] <= c.alpha * (1 + 1e-6)
 
 
 # -- command line --------------------------------------------------------------------
