@@ -4,8 +4,8 @@ The simulated vehicle can take its motor commands from a CAN bus, as a DroneCAN 
 plays the four ESCs: it receives ``uavcan.equipment.esc.RawCommand`` (data type id 1030) and
 publishes one ``uavcan.equipment.esc.Status`` (1034) per ESC with the rotor speed, plus the
 ``uavcan.protocol.NodeStatus`` (341) heartbeat every node must send at least once a second.
-Any python-can interface carries it (``virtual`` in tests, ``socketcan`` on ``vcan0``/``can0``,
-``udp_multicast`` between processes, ...).
+Any python-can interface carries it (``virtual`` in one process, ``qp_udp`` between
+processes on one machine (:mod:`sim.can_udp`), ``socketcan`` on ``can0`` on a real airframe).
 
 Wire format (DroneCAN v0, classic CAN, 29-bit identifiers), summarised from the specification:
 

@@ -145,10 +145,9 @@ def test_real_time_step_over_can_reaches_the_target(can_channel, tmp_path, gains
                                                     airframe):  # fmt: skip
     """In real time the vehicle polls its CAN bus every 1 ms physics tick, so this flies now.
 
-    Slow, and sensitive to load: at a load average of 7 on this 2-core box both this run
-    and the same run with MAVLink motor commands ended on the bridge's 250 ms staleness
-    limit (the vehicle's real-time loop starved), 2 of 3 and 1 of 1 times; at lower load
-    both pass."""
+    Slow, and sensitive to load: at a load average of 7-8 on this 2-core box this run
+    (3 of 3) and the same run with MAVLink motor commands (1 of 2) ended on the bridge's
+    250 ms staleness limit, the vehicle's real-time loop starved; at a load of ~5 it passed."""
     cache, result = gains_cache
     port = free_udp_port()
     log_dir = tmp_path / "log"
