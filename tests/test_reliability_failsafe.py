@@ -4,9 +4,9 @@ companion killed with SIGKILL, the companion frozen with SIGSTOP.
 The vehicle runs in this process (real time, 1 kHz physics) behind a UDP-in link; the
 companion is a separate process streaming SET_ACTUATOR_CONTROL_TARGET at 250 Hz and asking
 for OFFBOARD; between them sits :class:`bridge.proxy.FaultProxy`. Delays are measured on the
-vehicle's own clock (``VehicleRuntime.now_s``): from the last motor command it accepted
-(``fc.last_valid_s``) to the first instant it is seen out of OFFBOARD, and on the wall clock
-from the fault to that instant. The default run does one trial of each; benchmarks/
+vehicle's own clock: from the last motor command it accepted (``fc.last_valid_s``) to the
+tick at which it left OFFBOARD (noted in its own loop), and on the wall clock from the fault
+to the moment the test saw the mode change. The default run does one trial of each; benchmarks/
 reliability.py runs 20 of each and prints the distributions.
 """
 
@@ -72,7 +72,8 @@ class Trial:
     vehicle_delay_s: float
     """Vehicle time from the last accepted motor command to the action, minus COM_OF_LOSS_T."""
     wall_delay_s: float
-    """Wall time from the fault to the action being seen, minus COM_OF_LOSS_T."""
+    """Wall time from the fault to the action being seen by the test, minus COM_OF_LOSS_T
+    (includes the time since the last command delivered, and the vehicle running late)."""
     mode_after: str
     hold_excursion_m: float | None
 
@@ -90,6 +91,22 @@ class Rig:
                                 duration_s=900)  # fmt: skip
         self.companion: subprocess.Popen | None = None
         self._companion_healthy = False
+        self.switches: list[float] = []
+        self._record_switches()
+
+    def _record_switches(self) -> None:
+        """Note the vehicle time of every change out of OFFBOARD, in the vehicle's own loop
+        (``FlightController.update`` is called every physics tick with the vehicle time)."""
+        fc = self.vehicle.fc
+        update = fc.update
+
+        def update_and_note(now_s: float, x: np.ndarray) -> None:
+            was = fc.mode is Mode.OFFBOARD
+            update(now_s, x)
+            if was and fc.mode is not Mode.OFFBOARD:
+                self.switches.append(now_s)
+
+        fc.update = update_and_note
 
     def __enter__(self) -> Rig:
         # The poller below reads the vehicle clock; a short GIL switch interval keeps the
@@ -168,8 +185,9 @@ class Rig:
         else:
             raise ValueError(fault)
         assert self.wait_mode(False, LOSS_T_S + 3.0), "still in OFFBOARD after the fault"
-        t_seen, now_s = time.monotonic(), self.vehicle.now_s
+        t_seen = time.monotonic()
         fc = self.vehicle.fc
+        now_s = self.switches[-1]
         trial_mode = fc.mode.name if fc.armed else "DISARMED"
         start = self.payload_m()
         excursion = None
