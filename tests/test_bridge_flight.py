@@ -81,7 +81,7 @@ def test_vehicle_killed_mid_flight(tmp_path, gains_cache):
     with vehicle([port], log_path=tmp_path / "sim.log") as v:
         bridge = start_fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis")
         try:
-            deadline = time.monotonic() + 60
+            deadline = time.monotonic() + 180
             engaged = []
             while not engaged and time.monotonic() < deadline and bridge.poll() is None:
                 time.sleep(0.2)
@@ -252,7 +252,7 @@ def test_ctrl_c_hands_back_to_hold_and_says_so(tmp_path, gains_cache):
         with vehicle([port, gcs_port], log_path=tmp_path / "sim.log"):
             bridge = start_fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis")
             try:
-                deadline = time.monotonic() + 60
+                deadline = time.monotonic() + 180
                 engaged = []
                 while not engaged and time.monotonic() < deadline and bridge.poll() is None:
                     time.sleep(0.2)

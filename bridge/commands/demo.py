@@ -70,6 +70,10 @@ def run(args: argparse.Namespace) -> int:
                    "--mission", mission, "--rate", f"{args.rate:g}", "--log", str(log_dir),
                    "--gains-cache", str(out / "gains-cache"), "--end", end,
                    "--no-resynthesis"]  # fmt: skip
+            if args.lockstep:
+                # Lockstep has no wall-clock deadline: a loaded machine may pause the vehicle
+                # process for longer than the real-time limit without anything being wrong.
+                cmd += ["--max-age", "2.0"]
             say(f"flying the {mission} mission: {' '.join(cmd[2:])}")
             res = subprocess.run(cmd, timeout=600)
             if sim.poll() is not None:
