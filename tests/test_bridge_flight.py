@@ -33,6 +33,12 @@ def _events(log_dir, name):
     return [e for e in read_events(log_dir / "events.jsonl") if e["event"] == name]
 
 
+def _why_not_engaged(bridge):
+    if bridge.poll() is None:
+        return "the bridge never engaged (still starting)"
+    return f"the bridge ended before engaging: {bridge.stderr.read()[-2000:]}"
+
+
 def _in_process(plant, K, x0, start, t_step_s, duration_s, omega_max):
     """The paper simulation of the same gains and reference, in this process."""
     from bridge.closed_loop import SimConfig, simulate
@@ -87,7 +93,7 @@ def test_vehicle_killed_mid_flight(tmp_path, gains_cache):
                 time.sleep(0.2)
                 if (log_dir / "events.jsonl").exists():
                     engaged = _events(log_dir, "engaged")
-            assert engaged, "the bridge never engaged"
+            assert engaged, _why_not_engaged(bridge)
             time.sleep(1.0)
             t_kill = time.time()
             v.kill()
@@ -161,7 +167,7 @@ def test_payload_mass_change_mid_flight_swaps_gains_bumplessly(tmp_path, gains_c
                     time.sleep(0.1)
                     if (log_dir / "events.jsonl").exists():
                         engaged = _events(log_dir, "engaged")
-                assert engaged, "the bridge never engaged"
+                assert engaged, _why_not_engaged(bridge)
                 time.sleep(2.0)
                 gcs.mav.param_set_send(1, 1, b"QP_MASS_PAY", encode_param_value(0.08, 9), 9)
                 out, err = bridge.communicate(timeout=120)
@@ -258,7 +264,7 @@ def test_ctrl_c_hands_back_to_hold_and_says_so(tmp_path, gains_cache):
                     time.sleep(0.2)
                     if (log_dir / "events.jsonl").exists():
                         engaged = _events(log_dir, "engaged")
-                assert engaged, "the bridge never engaged"
+                assert engaged, _why_not_engaged(bridge)
                 time.sleep(1.0)
                 bridge.send_signal(signal.SIGINT)
                 out, err = bridge.communicate(timeout=20)
