@@ -63,10 +63,6 @@ class RealTimeClock:
         self._start = time.monotonic()
         self._k = 0
 
-    def schedule_time(self) -> float:
-        """Vehicle time the schedule says it is now, s (ahead of the tick time when late)."""
-        return time.monotonic() - self._start
-
     @property
     def next_due(self) -> float:
         return self._start + self._k * self.dt_s

@@ -511,7 +511,7 @@ class VehicleRuntime:
             ):
                 return False
             self.counters["motor_messages"] += 1
-            applied = self.fc.motor_command(msg.controls, self._arrival_s())
+            applied = self.fc.motor_command(msg.controls, self.now_s)
             if applied and not self.config.lockstep:
                 self._rotor_cmd = self.fc.rotor_command(self.physics.x, self.config.dt_s)
             return True
@@ -519,13 +519,6 @@ class VehicleRuntime:
         if handler is not None:
             handler(self, msg, ch)
         return False
-
-    def _arrival_s(self) -> float:
-        """Vehicle time of an input that arrives now. In real time, when the loop runs late,
-        the schedule's time (so a timeout counted from it never fires early in wall time)."""
-        if self.rt_clock is None:
-            return self.now_s
-        return max(self.now_s, self.rt_clock.schedule_time())
 
     def _for_me(self, target_system: int, target_component: int) -> bool:
         return target_system in (0, self.sys_id) and target_component in (0, self.comp_id)

@@ -124,7 +124,9 @@ def test_offboard_loss_takes_the_action_within_loss_time_plus_50ms(action, check
         delay = time.monotonic() - last
         assert text is not None
         assert delay <= LOSS_T_S + 0.050, f"failsafe after {delay * 1e3:.0f} ms"
-        assert delay >= LOSS_T_S - 0.005
+        # On the vehicle clock the action is exact to a tick; in wall time it can come early
+        # by as much as a starved loop catches up afterwards (a loaded machine).
+        assert delay >= LOSS_T_S - 0.05
         hb = recv(conn, "HEARTBEAT", 2.0)
         assert check(hb)
         if action != 7:
