@@ -2,8 +2,10 @@
 
 Levers measured (each row changes one thing against "default"):
 
-- ``default``: scaled, only the needed LMI blocks, cached DPP problem re-solved (the
-  flight case: gains re-made for new parameter values on the companion).
+- ``default``: scaled, only the needed LMI blocks, the decoupled blocks of the plant
+  (``decouple=True``), cached DPP problem re-solved (the flight case: gains re-made for new
+  parameter values on the companion).
+- ``full``: as default, but one 19-state problem (``decouple=False``).
 - ``split``: as default, plus the even/odd split of the 180-degree symmetry
   (``structure=True``; more conservative with the default step, see docs/synthesis.md).
 - ``cold``: same formulation, but the problem is built and canonicalized afresh each time.
@@ -23,7 +25,7 @@ norms, sigma_max(T_zinf w) at 0.01 rad/s, step metrics on the linear and the non
 with the step and metrics of tests/test_synthesis_paper.py.
 
 Run: ``.venv/bin/python benchmarks/synthesis.py [--behaviour] [--repeat N] [--designs h2,hinf,mixed]
-[--levers default,split,cold,unscaled,naive,scs,qdldl]``. The machine's load is printed first:
+[--levers default,full,split,cold,unscaled,naive,scs,qdldl]``. The machine's load is printed first:
 on a shared machine the figures scale with it.
 """
 
@@ -141,7 +143,7 @@ def main() -> None:
     ap.add_argument("--behaviour", action="store_true", help="print the Section 4 table")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--designs", default="h2,hinf,mixed,lqr")
-    ap.add_argument("--levers", default="default,split,cold,unscaled,naive,scs,qdldl")
+    ap.add_argument("--levers", default="default,full,split,cold,unscaled,naive,scs,qdldl")
     args = ap.parse_args()
     if args.behaviour:
         behaviour_table()
@@ -181,17 +183,21 @@ def main() -> None:
                             scale=lever != "unscaled",
                             reuse=lever != "cold",
                             structure=lever == "split",
+                            decouple=lever != "full",
                         )
                         canon, solve = res.solver["canonicalize_s"], res.solver["solve_s"]
+                        bnd = {k: "-" if v is None else f"{v:.6g}" for k, v in res.bounds.items()}
                         note = (
                             f"{res.solver['status']} / {res.solver['cond_X']:.2g} / "
-                            f"h2 {res.achieved['h2']:.4g} hinf {res.achieved['hinf']:.4g}"
+                            f"{res.solver.get('structure', '-')} / bound h2 {bnd['h2']} "
+                            f"hinf {bnd['hinf']} / achieved h2 {res.achieved['h2']:.4g} "
+                            f"hinf {res.achieved['hinf']:.4g}"
                         )
                 except SynthesisError as exc:
                     canon, solve, note = np.nan, np.nan, f"refused: {str(exc)[:70]}"
                 wall = time.perf_counter() - t0
                 cpu = time.process_time() - c0
-                if k > 0 or lever not in ("default", "split", "unscaled", "scs", "qdldl"):
+                if k > 0 or lever not in ("default", "full", "split", "unscaled", "scs", "qdldl"):
                     rows.append((wall, cpu, canon, solve))  # first cached run builds the cache
             synthesis._CLARABEL_OPTS.update(saved_opts)
             med = [statistics.median(r[i] for r in rows) for i in range(4)]

@@ -517,6 +517,7 @@ def synthesize(
     reuse: bool = True,
     structure: bool = False,
     model: ExtendedModel | None = None,
+    decouple: bool = True,
 ) -> DesignResult:
     """Design a state-feedback gain for the extended tracking model.
 
@@ -548,6 +549,12 @@ def synthesize(
         docs/synthesis.md).
     model
         Extended model to use instead of linearizing ``airframe`` (e.g. for tests).
+    decouple
+        Solve the LMIs per decoupled block of the plant and weights when they have such
+        blocks (default; see :func:`_decoupled_split` and docs/synthesis.md): exact without
+        constraints, within 3e-5 of the full problem's bound with the default ones, and
+        falls back to the full problem when the blocks are infeasible. False: always the
+        full 19-state problem. Ignored when ``structure`` is True.
 
     Returns
     -------
@@ -604,7 +611,10 @@ def synthesize(
         )
     s = _scaled(model, cfg, scale=scale)
     decay = getattr(cfg.decay_rate_1_s, design)
-    split = _split_for(s) if structure else None
+    if structure:
+        split = _split_for(s)
+    else:
+        split = _decoupled_split(s, constrained) if decouple else None
     with _LOCK:
         return _synthesize_locked(
             design,
@@ -647,6 +657,19 @@ def _synthesize_locked(
     status, t_canon, t_solve = _solve(built, solver_name)
     t_total = time.perf_counter() - t0
 
+    if (
+        status not in ("optimal", "optimal_inaccurate")
+        and split is not None
+        and split.kind != ("even/odd split")
+    ):
+        # The decoupled blocks are a restriction where constraints couple them: before
+        # calling the specification infeasible, try the full problem.
+        log.info("%s: decoupled blocks %s; solving the full problem", design, status)
+        split = None
+        built = _get_problem(_key(design, s, cfg, constrained, use_min), reuse)
+        _set_params(built, s, cfg, g_used, decay)
+        status, t_canon, t_solve = _solve(built, solver_name)
+        t_total = time.perf_counter() - t0
     if status not in ("optimal", "optimal_inaccurate"):
         if split is not None:
             # The split also asks the ellipsoid to hold the mirrored step; say so if the
@@ -688,7 +711,7 @@ def _synthesize_locked(
         "total_s": t_total,
         "cond_X": cond_x,
         "scaled": scale,
-        "structure": "even/odd split" if split is not None else "full",
+        "structure": split.kind if split is not None else "full",
     }
     result = _certify(design, model, airframe, cfg, K, X, bounds, solver_info, g_used, constrained)
     if cond_x > MAX_COND_X:
@@ -1035,8 +1058,9 @@ _ODD_STATES = (
 class _Split:
     """Even/odd decomposition: states by index, inputs v = S du (S orthogonal)."""
 
-    states: tuple[np.ndarray, np.ndarray]  # (even, odd) state indices
-    S: tuple[np.ndarray, np.ndarray]  # (even, odd) rows of the input rotation
+    states: tuple[np.ndarray, ...]  # state indices per block ((even, odd) for the split)
+    S: tuple[np.ndarray, ...]  # rows of the input rotation per block
+    kind: str = "even/odd split"
 
 
 def _gram_factor(G: np.ndarray, tol: float = 1e-12) -> np.ndarray:
@@ -1111,6 +1135,98 @@ def _split_for(s: _Scaled, tol: float = 1e-9) -> _Split | None:
     if np.abs(s.Ci.T @ s.Di).max(initial=0) > 0:  # cross terms: keep the full formulation
         return None
     return _Split((even, odd), (Se, So))
+
+
+def _decoupled_split(s: _Scaled, constrained: bool, tol: float = 1e-9) -> _Split | None:
+    """The exact decoupling of the scaled problem data into input-disjoint blocks, or None.
+
+    States are grouped by the nonzero pattern of A, B1 B1', C2x' C2x and Ci' Ci (connected
+    components); two groups whose input row spaces (rows of B2 restricted to them) are not
+    orthogonal are merged. The orthonormal bases of those row spaces, stacked, are an input
+    rotation v = S du in which A, B2, B1 B1' and every weight are block diagonal. For the
+    paper's airframe this gives a horizontal block (14 states: x and y chains, coupled through
+    the rotors' horizontal forces; inputs w1 - w3, w2 - w4), height (3; collective) and yaw
+    (2; w1 - w2 + w3 - w4).
+
+    Without constraints a block-diagonal X and R lose nothing (flip the sign of one block's
+    states and inputs: every LMI and the cost are invariant; average). With constraints the
+    input bounds |du_i| and the step's level couple the blocks, so the blocks the step excites
+    stay in one block (their correlation in X is what lets the ellipsoid hold the step; see
+    docs/synthesis.md) and only the blocks it does not excite are split off: there the
+    restriction is not exact in general, measured 3e-5 relative in the H-infinity bound.
+    Returns None when the data do not decouple (or nothing would be split).
+    """
+    n = N_EXT
+    pattern = np.abs(s.A) + np.abs(s.A.T)
+    for G in (s.B1 @ s.B1.T, s.Q2, s.Ci.T @ s.Ci):
+        pattern = pattern + np.abs(G)
+    big = max(1.0, float(pattern.max()))
+    adj = pattern > tol * big
+    label = -np.ones(n, dtype=int)
+    groups: list[list[int]] = []
+    for start in range(n):
+        if label[start] >= 0:
+            continue
+        label[start] = len(groups)
+        todo, members = [start], []
+        while todo:
+            i = todo.pop()
+            members.append(i)
+            for j in np.flatnonzero(adj[i]):
+                if label[j] < 0:
+                    label[j] = label[start]
+                    todo.append(int(j))
+        groups.append(sorted(members))
+    scale = max(1.0, float(np.abs(s.B2).max()))
+
+    def row_space(idx: list[int]) -> np.ndarray:
+        Bk = s.B2[idx]
+        if not Bk.size:
+            return np.zeros((0, N_IN))
+        _, sv, Vt = np.linalg.svd(Bk, full_matrices=True)
+        return Vt[: int(np.sum(sv > tol * scale))]
+
+    merged = True
+    while merged:  # merge groups that share input directions
+        merged = False
+        spaces = [row_space(g) for g in groups]
+        for a in range(len(groups)):
+            for b in range(a + 1, len(groups)):
+                if (
+                    spaces[a].size
+                    and spaces[b].size
+                    and np.abs(spaces[a] @ spaces[b].T).max() > tol
+                ):
+                    groups[a] = sorted(groups[a] + groups.pop(b))
+                    merged = True
+                    break
+            if merged:
+                break
+    spaces = [row_space(g) for g in groups]
+    if any(sp.shape[0] == 0 for sp in spaces) or sum(sp.shape[0] for sp in spaces) != N_IN:
+        return None  # a group without inputs, or input directions that move nothing
+    S = np.vstack(spaces)
+    for W in (S @ s.W2u @ S.T, S @ (s.Di.T @ s.Di) @ S.T):
+        off = W.copy()
+        k = 0
+        for sp in spaces:
+            off[k : k + sp.shape[0], k : k + sp.shape[0]] = 0.0
+            k += sp.shape[0]
+        if np.abs(off).max(initial=0.0) > tol * max(1.0, float(np.abs(W).max(initial=0.0))):
+            return None
+    if np.abs(s.Ci.T @ s.Di).max(initial=0) > 0:
+        return None
+    if constrained and s.e0.size:
+        excited = [k for k, g in enumerate(groups) if np.any(s.e0[g] != 0)]
+        if len(excited) > 1:
+            keep = [k for k in range(len(groups)) if k not in excited]
+            groups = [sorted(sum((groups[k] for k in excited), []))] + [groups[k] for k in keep]
+            spaces = [np.vstack([spaces[k] for k in excited])] + [spaces[k] for k in keep]
+    if len(groups) < 2:
+        return None
+    return _Split(
+        tuple(np.array(g) for g in groups), tuple(spaces), kind=f"{len(groups)} decoupled blocks"
+    )
 
 
 def _build_split(
@@ -1218,11 +1334,18 @@ def _build_split(
     n_tot = sum(d[0] for d in dims)
     Pm = np.zeros((n_tot, N_EXT))
     Pm[np.arange(n_tot), list(perm)] = 1.0
+    nb = len(dims)
     Xd = cp.bmat(
-        [[Xb[0], np.zeros((dims[0][0], dims[1][0]))], [np.zeros((dims[1][0], dims[0][0])), Xb[1]]]
+        [
+            [Xb[i] if i == j else np.zeros((dims[i][0], dims[j][0])) for j in range(nb)]
+            for i in range(nb)
+        ]
     )
     Rd = cp.bmat(
-        [[Rb[0], np.zeros((dims[0][1], dims[1][0]))], [np.zeros((dims[1][1], dims[0][0])), Rb[1]]]
+        [
+            [Rb[i] if i == j else np.zeros((dims[i][1], dims[j][0])) for j in range(nb)]
+            for i in range(nb)
+        ]
     )
     V["Xblocks"], V["Rblocks"] = Xb, Rb
     V["X"] = Pm.T @ Xd @ Pm
@@ -1233,7 +1356,7 @@ def _build_split(
 def _split_data(s: _Scaled, sp: _Split, decay: float) -> dict[str, np.ndarray]:
     """Parameter values of the split problem."""
     vals: dict[str, np.ndarray] = {}
-    for b in range(2):
+    for b in range(len(sp.states)):
         idx = sp.states[b]
         Sb = sp.S[b]
         vals[f"A{b}"] = s.A[np.ix_(idx, idx)]
@@ -1272,11 +1395,16 @@ def _split_problem(
 ) -> _Built:
     vals = _split_data(s, split, decay)
     dims = tuple(
-        (split.states[b].size, split.S[b].shape[0], vals[f"Ci{b}"].shape[0], 0) for b in range(2)
+        (split.states[b].size, split.S[b].shape[0], vals[f"Ci{b}"].shape[0], 0)
+        for b in range(len(split.states))
     )
     with_e0 = constrained and s.e0.size > 0
-    e0_blocks = tuple(bool(with_e0 and np.any(vals[f"e0{b}"] != 0)) for b in range(2))
-    zc = tuple(tuple(vals[f"zc{b}"].tolist()) if constrained else () for b in range(2))
+    e0_blocks = tuple(
+        bool(with_e0 and np.any(vals[f"e0{b}"] != 0)) for b in range(len(split.states))
+    )
+    zc = tuple(
+        tuple(vals[f"zc{b}"].tolist()) if constrained else () for b in range(len(split.states))
+    )
     perm = tuple(int(i) for i in np.concatenate(split.states))
     key = (
         "split",

@@ -24,6 +24,7 @@ from bridge.tracking import extended_model, weighted_output
 from firmware_params import QuadPayloadError
 
 DESIGNS = ("h2", "hinf", "mixed", "lqr")
+N_YAW_RATE = EXTENDED_STATE_NAMES.index("dpsi")
 
 
 @pytest.fixture(scope="module")
@@ -321,7 +322,7 @@ def test_even_odd_split_is_exact_for_a_symmetric_specification(airframe):
     # A step in height only is its own 180-degree image, so the split loses nothing.
     e0 = (0.0, 0.0, 0.0, 0.0, 1.0) + (0.0,) * 14
     cfg = DesignConfig(constraints=Constraints(initial_error=e0))
-    full = synthesize("hinf", airframe, cfg)
+    full = synthesize("hinf", airframe, cfg, decouple=False)
     split = synthesize("hinf", airframe, cfg, structure=True)
     assert split.solver["structure"] == "even/odd split"
     assert full.solver["structure"] == "full"
@@ -381,6 +382,30 @@ def test_one_cone_for_inputs_and_step_gives_the_two_cone_minimum(airframe, model
     one_cone = synthesize("hinf", airframe, cfg, model=model)
     assert one_cone.bounds["hinf"] == pytest.approx(two_cones, rel=1e-3)
     assert one_cone.constraint_bounds["initial_level"] <= c.alpha * (1 + 1e-6)
+
+
+def test_decoupled_blocks_are_found_from_the_model(airframe, model):
+    # The rotors' horizontal forces couple the x and y chains, so the plant has three
+    # input-disjoint blocks: horizontal (14 states), height (3) and yaw (2).
+    h2 = synthesize("h2", airframe, model=model)
+    assert h2.solver["structure"] == "3 decoupled blocks"
+    # With constraints the step excites horizontal and height, which stay one block.
+    assert synthesize("hinf", airframe, model=model).solver["structure"] == "2 decoupled blocks"
+    B = model.Bu.copy()
+    B[N_YAW_RATE, 0] *= 1.1  # front rotor's yaw torque 10 % larger: yaw no longer decouples
+    skewed = replace(model, Bu=B, Bw=B.copy())
+    assert synthesize("h2", airframe, model=skewed).solver["structure"] == "full"
+
+
+@pytest.mark.parametrize("design", ("h2", "hinf", "mixed"))
+def test_decoupled_blocks_cost_at_most_1e_4_of_the_full_bound(airframe, model, design):
+    full = synthesize(design, airframe, model=model, decouple=False)
+    blocks = synthesize(design, airframe, model=model)
+    assert full.solver["structure"] == "full" != blocks.solver["structure"]
+    norm = "h2" if design in ("h2", "mixed") else "hinf"
+    assert blocks.bounds[norm] >= full.bounds[norm] * (1 - 1e-6)  # a restriction
+    assert blocks.bounds[norm] <= full.bounds[norm] * (1 + 1e-4)
+    assert blocks.achieved[norm] <= blocks.bounds[norm] * (1 + 1e-6)
 
 
 # -- command line --------------------------------------------------------------------
