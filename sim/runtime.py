@@ -354,7 +354,7 @@ class VehicleRuntime:
                 break
             got = self._service(until_motor=True)
             if not got:
-                self.links.wait(0.2)
+                self._wait_for_input(0.2)
                 if time.monotonic() - last_keepalive > 1.0:
                     # Paused on the client: keep clients' link timeouts from firing.
                     last_keepalive = time.monotonic()
@@ -364,6 +364,21 @@ class VehicleRuntime:
             self._advance(clock.steps_per_period)
             self._emit_telemetry()
             self.links.flush()
+
+    def _wait_for_input(self, timeout_s: float) -> None:
+        """Sleep until a MAVLink link or the CAN bus has input, or ``timeout_s`` passes.
+
+        A CAN bus without a descriptor (python-can's virtual bus) cannot be waited on, so
+        the wait is cut to 1 ms and the caller polls again.
+        """
+        if self.can is None:
+            self.links.wait(timeout_s)
+            return
+        fd = self.can.fileno()
+        if fd is None:
+            self.links.wait(min(timeout_s, 1e-3))
+        else:
+            self.links.wait(timeout_s, extra_fds=(fd,))
 
     # ------------------------------------------------------------------ physics
     def _advance(self, n_ticks: int) -> None:
@@ -511,7 +526,13 @@ class VehicleRuntime:
             ):
                 return False
             self.counters["motor_messages"] += 1
-            applied = self.fc.motor_command(msg.controls, self.now_s)
+            stale_before = self.fc.stale_motor_commands
+            source = (msg.get_srcSystem(), msg.get_srcComponent()) if ch is not None else None
+            applied = self.fc.motor_command(
+                msg.controls, self.now_s, getattr(msg, "time_usec", 0), source
+            )
+            if self.fc.stale_motor_commands != stale_before:
+                return False  # a duplicated or reordered packet is not a new command step
             if applied and not self.config.lockstep:
                 self._rotor_cmd = self.fc.rotor_command(self.physics.x, self.config.dt_s)
             return True
@@ -731,6 +752,7 @@ class VehicleRuntime:
             "mode": self.fc.mode.name,
             "armed": self.fc.armed,
             "refused_motor_commands": self.fc.refused_motor_commands,
+            "stale_motor_commands": self.fc.stale_motor_commands,
             "applied_motor_commands": self.fc.applied_motor_commands,
             **self.counters,
             "links": {link.spec.url: vars(link.stats).copy() for link in self.links.links},

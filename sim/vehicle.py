@@ -41,6 +41,10 @@ FORCE_DISARM_MAGIC = 21196
 OFFBOARD_MIN_RATE_HZ = 2.0
 #: ... for at least this long, s.
 OFFBOARD_MIN_STREAK_S = 1.0
+#: A motor-command timestamp this far behind the last one means the sender restarted.
+SENDER_RESTART_US = 5_000_000
+#: Senders whose last motor-command timestamp is remembered (bounded against floods).
+MAX_SOURCES = 16
 #: Payload altitude of the ground plane (NWU z), m.
 GROUND_ALTITUDE_M = 0.0
 #: Land detection: payload within this height of the ground and slower than the speed below.
@@ -159,6 +163,8 @@ class FlightController:
         self.last_valid_u: np.ndarray | None = None
         self.last_valid_s = -math.inf
         self._streak_start_s = -math.inf
+        self.stale_motor_commands = 0
+        self._last_time_usec: dict[object, int] = {}
         self._last_refusal_text_s = -math.inf
         self.hold = self._new_hold(x)
 
@@ -208,8 +214,30 @@ class FlightController:
         return HoldController(self.gain, self.omega_max, np.array([x[0], x[2], x[4]]), float(x[14]))
 
     # ------------------------------------------------------------------ motor commands
-    def motor_command(self, controls: np.ndarray, now_s: float) -> bool:
+    def motor_command(
+        self,
+        controls: np.ndarray,
+        now_s: float,
+        time_usec: int = 0,
+        source: object = None,
+    ) -> bool:
         """A motor command (normalized, PX4 motor order, the first 4 used).
+
+        Parameters
+        ----------
+        controls
+            Normalized commands in [0, 1]; any non-finite or out-of-range entry refuses the
+            whole command.
+        now_s
+            Vehicle time, s.
+        time_usec
+            The sender's timestamp (0: not given). A command whose timestamp is not newer
+            than the last one applied from the same ``source`` is a duplicate or arrived out
+            of order: it is dropped and counted in ``stale_motor_commands``, so the network
+            can never make the rotors go back in time. A jump back of more than
+            ``SENDER_RESTART_US`` is taken as a restarted sender.
+        source
+            Who sent it (e.g. MAVLink system and component ids).
 
         Returns
         -------
@@ -229,6 +257,14 @@ class FlightController:
                     mav.MAV_SEVERITY_WARNING, "Motor command refused: non-finite or outside [0,1]"
                 )
             return False
+        if time_usec:
+            last = self._last_time_usec.get(source)
+            if last is not None and time_usec <= last and last - time_usec < SENDER_RESTART_US:
+                self.stale_motor_commands += 1
+                return False
+            if source not in self._last_time_usec and len(self._last_time_usec) >= MAX_SOURCES:
+                self._last_time_usec.pop(next(iter(self._last_time_usec)))
+            self._last_time_usec[source] = time_usec
         if now_s - self.last_valid_s > 1.0 / OFFBOARD_MIN_RATE_HZ:
             self._streak_start_s = now_s
         self.last_valid_s = now_s

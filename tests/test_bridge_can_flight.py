@@ -25,13 +25,6 @@ STEP = np.array([-1.0, 1.0, 1.0])  # the step mission's move, m (NWU)
 PROBE_STEPS = 200
 PROBE_BUDGET_S = 4.0  # over MAVLink the same steps take well under a second here
 
-LOCKSTEP_WAITS_ON_MAVLINK_ONLY = (
-    "sim/runtime.py: between lockstep steps the vehicle waits with self.links.wait(0.2), "
-    "which selects on the MAVLink sockets only, so a command arriving on CAN is seen only "
-    "when that wait times out or some MAVLink packet comes in: 50-80 ms a step measured "
-    "instead of 1-2 ms. Fix: include the CAN bus's descriptor (EscBus.fileno(); None for "
-    "python-can's virtual bus: then wait at most 1 ms) in that wait"
-)
 
 
 def in_process(plant, K, x0, start, duration_s, omega_max):
@@ -92,7 +85,6 @@ def lockstep_steps_on_can_commands(can_channel: str, tmp_path) -> tuple[int, flo
     return round((last.time_usec - first.time_usec) * 1e-6 / PERIOD_S), wall
 
 
-@pytest.mark.xfail(strict=True, reason=LOCKSTEP_WAITS_ON_MAVLINK_ONLY)
 def test_the_lockstep_vehicle_advances_promptly_on_can_commands(can_channel, tmp_path):
     steps, wall = lockstep_steps_on_can_commands(can_channel, tmp_path)
     assert steps >= PROBE_STEPS, (
@@ -101,7 +93,6 @@ def test_the_lockstep_vehicle_advances_promptly_on_can_commands(can_channel, tmp
     )
 
 
-@pytest.mark.xfail(strict=True, reason=LOCKSTEP_WAITS_ON_MAVLINK_ONLY)
 def test_can_lockstep_step_matches_the_in_process_simulation(
     request, can_channel, tmp_path, plant, airframe
 ):

@@ -26,14 +26,6 @@ def _motor(conn, t_us: int, u: float) -> None:
     conn.mav.set_actuator_control_target_send(t_us, 0, 1, 1, [u] * 4 + [0.0] * 4)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="DEFECT: the vehicle applies a motor command older (by "
-    "time_usec) than one it already applied, so duplicated/reordered packets go "
-    "back in time: sim/vehicle.py FlightController.motor_command (via runtime "
-    "_handle) should drop SET_ACTUATOR_CONTROL_TARGET/HIL_ACTUATOR_CONTROLS whose "
-    "time_usec is not newer than the last applied one (per sender)",
-)
 def test_an_older_motor_command_arriving_late_is_not_applied():
     with running_vehicle() as (v, conn):
         now_us = int(time.monotonic() * 1e6)
@@ -44,12 +36,6 @@ def test_an_older_motor_command_arriving_late_is_not_applied():
         assert np.allclose(v.fc.last_valid_u, 0.71)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="DEFECT: a duplicated motor command is applied twice "
-    "(counted as a fresh command, refreshing the offboard-loss timer): "
-    "sim/vehicle.py motor_command should ignore a time_usec already applied",
-)
 def test_a_duplicated_motor_command_is_applied_once():
     with running_vehicle() as (v, conn):
         now_us = int(time.monotonic() * 1e6)
