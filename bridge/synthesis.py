@@ -9,7 +9,8 @@ The LMIs are the standard state-feedback forms (PAPER_NOTES.md gives the printed
   ``g`` given or minimized.
 - **Constraints** (Lemmas 2-3) over the invariant ellipsoid {e : e' X^-1 e <= alpha}:
   ``[[U, R], [R', X]] >= 0``, ``U_ii <= u_max^2 / alpha`` (and likewise for the constraint
-  outputs), plus ``[[alpha, e0'], [e0, X]] >= 0`` so the ellipsoid holds the step's e0.
+  outputs), plus ``alpha >= e0' X^-1 e0`` so the ellipsoid holds the step's e0 (in the
+  same cone as the inputs: ``[[U, c, R], [c', alpha, e0'], [R', e0, X]] >= 0``, c free).
 - **Mixed** (Lemma 3): the H2 objective with the H-infinity and constraint LMIs, one X, R.
 - **LQR** (Alothman et al. 2015): the Riccati solution for the ``lqr`` weights.
 
@@ -22,7 +23,9 @@ Every LMI is solved in scaled coordinates (``ebar = S_x ebar_s``, ``du = s_u du_
 raises :class:`CertificateFailedError` instead of being handed to the flight code.
 
 Problems are built once per structure with cvxpy Parameters (DPP), so a re-solve for
-another airframe, weight values or gamma skips cvxpy's canonicalization.
+another airframe, weight values or gamma skips cvxpy's canonicalization. Where the plant and
+the weights decouple into input-disjoint blocks, the LMIs are solved per block (see
+:func:`_decoupled_split`; ``decouple=False`` for the full problem).
 """
 
 from __future__ import annotations
@@ -381,7 +384,8 @@ def _build(
       implies the H2 Lyapunov inequality, which the mixed design therefore does not repeat.
     - H2 cost ``trace(C2x X C2x') + trace(D2u' D2u U)`` with ``[[U, R], [R', X]] >= 0``: the
       state rows of z2 are linear in X, so only the inputs need a Schur complement, and the
-      same U carries the input constraints ``U_ii <= u_max^2 / alpha``.
+      same U carries the input constraints ``U_ii <= u_max^2 / alpha``; with a step, the
+      same cone also carries its level (``[[U, c, R], [c', alpha, e0'], [R', e0, X]]``).
     - Output constraints on states are linear: ``X_jj <= zc_max^2 / alpha``.
     """
     import cvxpy as cp
