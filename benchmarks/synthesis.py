@@ -14,7 +14,9 @@ Levers measured (each row changes one thing against "default"):
   for H2, the symmetric bounded-real LMI with its w block, a separate X > 0), built fresh.
 - ``scs``: the default path with SCS instead of Clarabel (its result is certified or refused).
 - ``qdldl``: the default path with Clarabel's own defaults (qdldl LDL, all threads) instead of
-  the settings in ``bridge.synthesis._CLARABEL_OPTS`` (faer LDL, one thread).
+  the settings in ``bridge.synthesis._CLARABEL_OPTS`` (faer LDL, one thread, no iterative
+  refinement).
+- ``refine``: the default path with Clarabel's iterative refinement switched back on.
 
 Each row gives the median wall time and the median CPU time of this process
 (``time.process_time``, all its threads): on a shared machine the wall time includes waiting
@@ -25,8 +27,8 @@ norms, sigma_max(T_zinf w) at 0.01 rad/s, step metrics on the linear and the non
 with the step and metrics of tests/test_synthesis_paper.py.
 
 Run: ``.venv/bin/python benchmarks/synthesis.py [--behaviour] [--repeat N] [--designs h2,hinf,mixed]
-[--levers default,full,split,cold,unscaled,naive,scs,qdldl]``. The machine's load is printed first:
-on a shared machine the figures scale with it.
+[--levers default,full,split,cold,unscaled,naive,scs,qdldl,refine]``. The machine's load is
+printed first: on a shared machine the figures scale with it.
 """
 
 from __future__ import annotations
@@ -143,7 +145,7 @@ def main() -> None:
     ap.add_argument("--behaviour", action="store_true", help="print the Section 4 table")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--designs", default="h2,hinf,mixed,lqr")
-    ap.add_argument("--levers", default="default,full,split,cold,unscaled,naive,scs,qdldl")
+    ap.add_argument("--levers", default="default,full,split,cold,unscaled,naive,scs,qdldl,refine")
     args = ap.parse_args()
     if args.behaviour:
         behaviour_table()
@@ -166,6 +168,8 @@ def main() -> None:
             saved_opts = dict(synthesis._CLARABEL_OPTS)
             if lever == "qdldl":
                 synthesis._CLARABEL_OPTS.clear()
+            elif lever == "refine":
+                synthesis._CLARABEL_OPTS["iterative_refinement_enable"] = True
             for k in range(args.repeat + 1):
                 c0 = time.process_time()
                 t0 = time.perf_counter()
@@ -197,7 +201,15 @@ def main() -> None:
                     canon, solve, note = np.nan, np.nan, f"refused: {str(exc)[:70]}"
                 wall = time.perf_counter() - t0
                 cpu = time.process_time() - c0
-                if k > 0 or lever not in ("default", "full", "split", "unscaled", "scs", "qdldl"):
+                if k > 0 or lever not in (
+                    "default",
+                    "full",
+                    "split",
+                    "unscaled",
+                    "scs",
+                    "qdldl",
+                    "refine",
+                ):
                     rows.append((wall, cpu, canon, solve))  # first cached run builds the cache
             synthesis._CLARABEL_OPTS.update(saved_opts)
             med = [statistics.median(r[i] for r in rows) for i in range(4)]

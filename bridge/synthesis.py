@@ -755,10 +755,16 @@ def _sym(M: np.ndarray) -> np.ndarray:
     return 0.5 * (M + M.T)
 
 
-#: Clarabel settings (benchmarks/synthesis.py, lever "qdldl"): the supernodal faer LDL on one
-#: thread is 10-25 % cheaper in CPU time than the default qdldl here, and one thread does not
-#: compete with the flight loop on the companion. Tolerances stay at Clarabel's defaults.
-_CLARABEL_OPTS: dict[str, Any] = {"direct_solve_method": "faer", "max_threads": 1}
+#: Clarabel settings (benchmarks/synthesis.py, levers "qdldl" and "refine"): the supernodal
+#: faer LDL on one thread is 5-25 % cheaper in CPU time than the default qdldl here, and one
+#: thread does not compete with the flight loop on the companion. Iterative refinement of the
+#: KKT solves costs ~30 % of the solve for bounds that agree to 1e-7 (the certificates,
+#: independent of the solver's accuracy, decide anyway). Tolerances stay at the defaults.
+_CLARABEL_OPTS: dict[str, Any] = {
+    "direct_solve_method": "faer",
+    "max_threads": 1,
+    "iterative_refinement_enable": False,
+}
 
 
 def _solve(built: _Built, solver_name: str) -> tuple[str, float, float]:
