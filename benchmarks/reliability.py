@@ -84,9 +84,14 @@ def ordering(n_s: float = 20.0) -> dict:
     handle = v._handle
 
     def recording(msg, ch):  # noqa: ANN001, ANN202 - instrumentation
-        if msg.get_type() == "SET_ACTUATOR_CONTROL_TARGET":
+        # Taken: dispatched and neither refused nor dropped as stale by the vehicle.
+        fc = v.fc
+        before = (getattr(fc, "stale_motor_commands", 0), fc.refused_motor_commands)
+        result = handle(msg, ch)
+        after = (getattr(fc, "stale_motor_commands", 0), fc.refused_motor_commands)
+        if msg.get_type() == "SET_ACTUATOR_CONTROL_TARGET" and after == before:
             taken.append(int(msg.time_usec))
-        return handle(msg, ch)
+        return result
 
     v._handle = recording
     th = threading.Thread(target=v.run, daemon=True)
@@ -114,11 +119,13 @@ def ordering(n_s: float = 20.0) -> dict:
         elif t == newest:
             dup += 1
         newest = max(newest, t)
-    r = {"sent": sent, "taken": len(taken), "older_applied": out_of_order,
+    r = {"sent": sent, "arrived": stats["up"]["delivered"], "taken": len(taken),
+         "older_applied": out_of_order,
          "duplicates_applied": dup, "proxy": stats["up"]}  # fmt: skip
-    print(_table([["sent", "arrived", "older than newest, applied", "duplicate, applied",
+    print(_table([["sent", "arrived", "taken", "older than newest, taken", "duplicate, taken",
                    "proxy dup / reordered"],
-                  [str(sent), str(len(taken)), str(out_of_order), str(dup),
+                  [str(sent), str(stats["up"]["delivered"]), str(len(taken)), str(out_of_order),
+                   str(dup),
                    f"{stats['up']['duplicated']} / {stats['up']['reordered']}"]]))  # fmt: skip
     return r
 
