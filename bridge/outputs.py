@@ -107,18 +107,17 @@ def signing_key(text: str) -> bytes:
 
 
 def load_signing_key_file(path: str | Path) -> bytes:
-    """A signing key from a file: 32 raw bytes, 64 hex digits, or a passphrase (SHA-256),
-    the same rules as the simulated vehicle's ``--signing-key``."""
+    """A signing key from a file: 32 raw bytes, 64 hex digits, or a passphrase (SHA-256).
+
+    The very rules (and loader) of the simulated vehicle's ``--signing-key``, so both sides
+    read a key file alike; a file readable by group or others is refused (``chmod 600``).
+    """
+    from sim.mavlink_link import LinkError, load_signing_key
+
     try:
-        data = Path(path).read_bytes()
-    except OSError as exc:
-        raise SigningKeyError(f"cannot read the signing key {path}: {exc.strerror}") from None
-    if len(data) == 32:
-        return data
-    try:
-        return signing_key(data.decode())
-    except UnicodeDecodeError:
-        raise SigningKeyError(f"signing key {path}: neither 32 bytes nor text") from None
+        return load_signing_key(path)
+    except LinkError as exc:
+        raise SigningKeyError(str(exc)) from None
 
 
 def setup_signing(connection: Any, key: bytes, *, link_id: int = 0) -> None:

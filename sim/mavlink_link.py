@@ -137,7 +137,9 @@ class TlogWriter:
 
     def __init__(self, path: str | Path) -> None:
         try:
-            self._fh: BinaryIO = open(path, "wb")  # noqa: SIM115 - closed by close()
+            # Unbuffered: each record reaches the OS in one write, so a killed process leaves
+            # every record written before it, never a buffered tail lost or half a record.
+            self._fh: BinaryIO = open(path, "wb", buffering=0)  # noqa: SIM115 - closed by close()
         except OSError as exc:
             raise LinkError(f"cannot open the log {path}: {exc.strerror}") from None
 
@@ -163,14 +165,22 @@ def load_signing_key(path: str | Path) -> bytes:
     Raises
     ------
     LinkError
-        If the file cannot be read or is empty.
+        If the file cannot be read, is empty, or is readable or writable by group or others
+        (a key others can read is no secret: ``chmod 600 FILE``).
     """
     import hashlib
+    import stat
 
     try:
+        mode = stat.S_IMODE(os.stat(path).st_mode)
         data = Path(path).read_bytes()
     except OSError as exc:
         raise LinkError(f"cannot read the signing key {path}: {exc.strerror}") from None
+    if mode & 0o077:
+        raise LinkError(
+            f"signing key file {path} is accessible by group or others (mode {mode:o}); "
+            f"run: chmod 600 {path}"
+        )
     if len(data) == 32:
         return data
     text = data.strip()
@@ -185,6 +195,39 @@ def load_signing_key(path: str | Path) -> bytes:
 def signing_timestamp_now() -> int:
     """MAVLink signing timestamp for now: 10 us units since 2015-01-01."""
     return int(max(time.time() - SIGNING_EPOCH_S, 0) * 100_000)
+
+
+class _MAVLink(mav.MAVLink):
+    """pymavlink's codec, with the signature verified before the replay check.
+
+    pymavlink's ``check_signature`` stores a stream's timestamp before it checks the
+    signature, so one forged packet carrying a far-future timestamp would make every later
+    packet of the real sender look replayed. Here a packet must carry a valid signature before
+    its timestamp counts.
+    """
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
+        import hashlib
+        import hmac
+
+        signing = self.signing
+        if signing.secret_key is None or len(msgbuf) < 13:
+            return False
+        digest = hashlib.sha256(signing.secret_key + bytes(msgbuf[:-6])).digest()[:6]
+        if not hmac.compare_digest(digest, bytes(msgbuf[-6:])):
+            return False
+        tlow, thigh = self.mav_sign_unpacker.unpack(msgbuf[-12:-6])
+        timestamp = tlow + (thigh << 32)
+        stream_key = (msgbuf[-13], srcSystem, srcComponent)
+        last = signing.stream_timestamps.get(stream_key)
+        if last is not None:
+            if timestamp <= last:
+                return False  # replayed (or reordered) packet
+        elif timestamp + 6000 * 1000 < signing.timestamp:
+            return False  # a new stream more than a minute in the past
+        signing.stream_timestamps[stream_key] = timestamp
+        signing.timestamp = max(signing.timestamp, timestamp)
+        return True
 
 
 class Channel:
@@ -202,15 +245,13 @@ class Channel:
         self.peer = peer
         self._write = write
         self._out = bytearray()
-        self.mav = mav.MAVLink(None, src_system, src_component)
+        self.mav = _MAVLink(None, src_system, src_component)
         self.mav.robust_parsing = True
         self.last_rx_s = time.monotonic()
-        if link.signing is not None:
-            s = self.mav.signing
-            s.secret_key = link.signing.key
-            s.sign_outgoing = True
-            s.link_id = link.signing.link_id
-            s.timestamp = signing_timestamp_now()
+        if link.signing_state is not None:
+            # One signing state per link, shared by its peers: a packet replayed from another
+            # source address meets the same stream timestamps and is refused.
+            self.mav.signing = link.signing_state
 
     def _reset_parser(self) -> None:
         self.mav.buf = bytearray()
@@ -303,6 +344,14 @@ class Link:
         self.src_system = src_system
         self.src_component = src_component
         self.signing = signing
+        self.signing_state: mav.MAVLinkSigning | None = None
+        if signing is not None:
+            st = mav.MAVLinkSigning()
+            st.secret_key = signing.key
+            st.sign_outgoing = True
+            st.link_id = signing.link_id
+            st.timestamp = signing_timestamp_now()
+            self.signing_state = st
         self.tlog = tlog
         self.stats = LinkStats()
         self.channels: list[Channel] = []

@@ -207,13 +207,14 @@ def test_can_output_flies_the_lockstep_step_to_the_same_result(tmp_path, gains_c
     from bridge import runner
     from bridge.outputs_can import CanMotorOutput
     from sim.runtime import VehicleConfig, VehicleRuntime
+    from sim.vehicle import Spawn
 
     cache, result = gains_cache
     port = free_udp_port()
     channel = f"qp-bridge-test-{port}"
     log_dir = tmp_path / "log"
     veh = VehicleRuntime(VehicleConfig(links=(f"udpout:127.0.0.1:{port}",), lockstep=True,
-                                       can_interface="virtual", can_channel=channel))  # fmt: skip
+                                       can_interface="virtual", can_channel=channel, spawn=Spawn(kind="hover")))  # fmt: skip
     thread = threading.Thread(target=veh.run, daemon=True)
     thread.start()
     try:
@@ -292,6 +293,7 @@ def test_signed_link_flies_and_an_unsigned_bridge_is_refused(tmp_path, gains_cac
     cache, _ = gains_cache
     key = tmp_path / "key.txt"
     key.write_text("the same passphrase on both sides\n")
+    key.chmod(0o600)
     mission = tmp_path / "short.json"
     mission.write_text(json.dumps({"kind": "step", "offset_m": [0, 0, 0.5], "duration_s": 2}))
     common = ("--design", "mixed", "--no-resynthesis", "--mission", str(mission))

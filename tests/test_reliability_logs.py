@@ -117,13 +117,6 @@ def test_the_bridge_tlog_survives_sigkill(tmp_path):
     _check(kill_bridge_writer_trial(tmp_path, random.Random(1), 0))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="DEFECT: the vehicle's .tlog loses the last ~8 KB "
-    "(hundreds of ms) on SIGKILL: sim/mavlink_link.py TlogWriter writes through a "
-    "buffered file; write each record with one os.write on an unbuffered fd (as "
-    "bridge/tlog.py does)",
-)
 def test_the_vehicle_tlog_survives_sigkill(tmp_path):
     # GCS stream rates: the 8 KB buffer then holds well over a second of packets (with the
     # onboard rates it holds 100-300 ms, so only some kills lose more than 100 ms).

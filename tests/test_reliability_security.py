@@ -145,12 +145,6 @@ def test_ten_thousand_bad_commands_none_applied():
     _run_attack(10_000)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="DEFECT: a signed command replayed from another UDP source "
-    "port is applied again: sim/mavlink_link.py keeps signing stream timestamps per "
-    "Channel (per peer); keep them per link (share one MAVLinkSigning state)",
-)
 def test_a_replay_from_another_source_port_is_refused():
     with running_vehicle(signing_key=KEY) as (vehicle, conn):
         dest = vehicle.links.links[0].local_address
@@ -180,13 +174,6 @@ def test_a_replay_from_another_source_port_is_refused():
             b.close()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="DEFECT: one forged packet (bad signature, timestamp far "
-    "ahead) locks the legitimate sender out: pymavlink's check_signature stores the "
-    "stream timestamp before checking the signature; sim/mavlink_link.py should "
-    "verify the signature first (own allow/verify wrapper) and keep the old timestamp",
-)
 def test_a_forged_future_timestamp_does_not_lock_out_the_legitimate_sender():
     with running_vehicle(signing_key=KEY) as (vehicle, conn):
         dest = vehicle.links.links[0].local_address
@@ -225,12 +212,6 @@ def test_a_key_file_of_mode_0600_is_accepted_by_vehicle_and_bridge(tmp_path):
     assert load_signing_key(p) == KEY
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="DEFECT: the vehicle accepts a signing key file readable "
-    "by group/others: sim/mavlink_link.py load_signing_key should refuse "
-    "st_mode & 0o077 with 'chmod 600 FILE'",
-)
 @pytest.mark.parametrize("mode", [0o644, 0o640, 0o604])
 def test_the_vehicle_refuses_a_key_file_readable_by_others(tmp_path, mode):
     from sim.mavlink_link import LinkError, load_signing_key  # what ``sim --signing-key`` calls
@@ -239,12 +220,6 @@ def test_the_vehicle_refuses_a_key_file_readable_by_others(tmp_path, mode):
         load_signing_key(_key_file(tmp_path, mode))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="DEFECT: the bridge accepts a signing key file readable "
-    "by group/others: bridge/outputs.py load_signing_key_file should refuse "
-    "st_mode & 0o077 with 'chmod 600 FILE'",
-)
 @pytest.mark.parametrize("mode", [0o644, 0o640, 0o604])
 def test_the_bridge_refuses_a_key_file_readable_by_others(tmp_path, mode):
     from bridge.outputs import SigningKeyError, load_signing_key_file

@@ -11,6 +11,7 @@ import pytest
 from sim.dialect import mavlink as qp
 from sim.mavlink_link import LinkError, load_signing_key, parse_link_url
 from tests.vehicle_support import (
+    HOVER,
     command,
     drain,
     free_udp_port,
@@ -88,6 +89,8 @@ class TestSigning:
         hexed.write_text(KEY.hex() + "\n")
         phrase = tmp_path / "phrase.key"
         phrase.write_text("correct horse\n")
+        for p in (raw, hexed, phrase):
+            p.chmod(0o600)
         assert load_signing_key(raw) == KEY
         assert load_signing_key(hexed) == KEY
         import hashlib
@@ -95,6 +98,7 @@ class TestSigning:
         assert load_signing_key(phrase) == hashlib.sha256(b"correct horse").digest()
         empty = tmp_path / "empty.key"
         empty.write_text("\n")
+        empty.chmod(0o600)
         with pytest.raises(LinkError, match="empty"):
             load_signing_key(empty)
 
@@ -219,7 +223,7 @@ def test_tcp_server_link_serves_a_pymavlink_client():
 
     from sim.runtime import VehicleRuntime
 
-    vehicle = VehicleRuntime(VehicleConfig(links=(f"tcpin:127.0.0.1:{port}",)))
+    vehicle = VehicleRuntime(VehicleConfig(links=(f"tcpin:127.0.0.1:{port}",), spawn=HOVER))
     thread = threading.Thread(target=vehicle.run, daemon=True)
     thread.start()
     try:
@@ -242,7 +246,7 @@ def test_serial_link_over_a_pty():
     from tests.vehicle_support import client
 
     master, slave = os.openpty()
-    vehicle = VehicleRuntime(VehicleConfig(links=(f"serial:{os.ttyname(slave)}:115200",)))
+    vehicle = VehicleRuntime(VehicleConfig(links=(f"serial:{os.ttyname(slave)}:115200",), spawn=HOVER))
     thread = threading.Thread(target=vehicle.run, daemon=True)
     thread.start()
     try:
