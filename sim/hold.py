@@ -170,6 +170,8 @@ class HoldController:
         self.yaw_rad = float(yaw_rad)
         self.descent_m_s = 0.0
         self.floor_m = -math.inf
+        self.climb_m_s = 0.0
+        self.ceiling_m = math.inf
         self.integral = np.zeros(3)
         self._cos, self._sin = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
         self._ref = np.zeros(N_STATES)
@@ -181,20 +183,33 @@ class HoldController:
         self.descent_m_s = float(speed_m_s)
         self.floor_m = float(floor_m)
 
+    def start_climb(self, speed_m_s: float, ceiling_m: float) -> None:
+        """Raise the setpoint at ``speed_m_s`` up to payload altitude ``ceiling_m`` (Takeoff)."""
+        self.climb_m_s = float(speed_m_s)
+        self.ceiling_m = float(ceiling_m)
+
     @property
     def descending(self) -> bool:
         return self.descent_m_s > 0 and self.setpoint[2] > self.floor_m
+
+    @property
+    def climbing(self) -> bool:
+        return self.climb_m_s > 0 and self.setpoint[2] < self.ceiling_m
 
     def command(self, x: np.ndarray, dt_s: float) -> np.ndarray:
         """Rotor speeds (rad/s, model order, within [0, omega_max]) for state ``x``."""
         if self.descent_m_s > 0:
             self.setpoint[2] = max(self.floor_m, self.setpoint[2] - self.descent_m_s * dt_s)
+        elif self.climb_m_s > 0:
+            self.setpoint[2] = min(self.ceiling_m, self.setpoint[2] + self.climb_m_s * dt_s)
         c, s = self._cos, self._sin
         xr = rotate_state_yaw(x, self.yaw_rad)
         ref = self._ref
         sx, sy, sz = self.setpoint
         ref[0], ref[2], ref[4] = c * sx + s * sy, -s * sx + c * sy, sz
-        ref[5] = -self.descent_m_s if self.descending else 0.0
+        ref[5] = (
+            -self.descent_m_s if self.descending else (self.climb_m_s if self.climbing else 0.0)
+        )
         e = self._e
         e[:N_STATES] = xr - ref
         e[14] = math.remainder(e[14], 2.0 * math.pi)

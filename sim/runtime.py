@@ -42,6 +42,7 @@ from . import telemetry as tm
 from .clock import LockstepClock, RealTimeClock
 from .dialect import mavlink as mav
 from .hold import HoldGain, design_hold_gain
+from .hybrid import HybridIntegrator
 from .integrate import Integrator
 from .mavlink_link import (
     Channel,
@@ -56,7 +57,7 @@ from .model import Plant, accelerations, hover
 from .param_server import ParamRefused, ParamServer, param_id_text
 from .vehicle import (
     FORCE_DISARM_MAGIC,
-    GROUND_ALTITUDE_M,
+    Contact,
     Event,
     FlightController,
     Mode,
@@ -137,65 +138,89 @@ class VehicleConfig:
 
 
 class Physics:
-    """The seam around the integrator: state, rotor speeds, time, and the ground plane.
+    """The seam around the integrator: the hybrid slack/taut cable + ground model.
 
-    Anything with the :class:`sim.integrate.Integrator` interface (``x``, ``omega``,
-    ``t_s``, ``plant``, ``ext_force_n``, ``step(omega_cmd, n_steps)``) can replace it,
-    e.g. the hybrid slack/taut cable + ground-contact integrator.
-
-    Until that exists the ground is a plane at payload altitude 0: a payload that reaches it
-    stops (``frozen``) until the rotors carry more than the vehicle's weight again.
+    :class:`sim.hybrid.HybridIntegrator` with the ground at z = 0. A hover spawn starts
+    taut, so until an event occurs it is bitwise the taut-only
+    :class:`sim.integrate.Integrator`; a landed spawn starts with both bodies at rest on the
+    ground and the cable slack.
     """
 
-    def __init__(self, plant: Plant, x: np.ndarray, dt_s: float) -> None:
-        self.integrator = Integrator(plant, x, dt_s=dt_s)
+    def __init__(self, plant: Plant, spawn: Spawn, dt_s: float) -> None:
+        if spawn.kind == "hover":
+            x0 = hover(plant, spawn.payload_position_nwu_m).x0.copy()
+            x0[14] = spawn.yaw_rad
+            self.integrator = HybridIntegrator(plant, x0, dt_s=dt_s, omega=hover(plant).u0)
+        else:
+            self.integrator = HybridIntegrator.on_ground(
+                plant,
+                quad_xy_m=spawn.quad_xy_m,
+                payload_offset_m=spawn.payload_offset_m,
+                yaw_rad=spawn.yaw_rad,
+                dt_s=dt_s,
+            )
         self.dt_s = dt_s
-        self.frozen = False
-        self.t_s = 0.0
 
     @property
     def plant(self) -> Plant:
         return self.integrator.plant
 
     @property
+    def t_s(self) -> float:
+        return self.integrator.t_s
+
+    @property
     def x(self) -> np.ndarray:
+        """Paper state (exact while taut; best effort while slack, see sim.hybrid)."""
         return self.integrator.x
 
     @property
     def omega(self) -> np.ndarray:
         return self.integrator.omega
 
+    @property
+    def landed(self) -> bool:
+        """The quad's landed detector (sim.hybrid)."""
+        return self.integrator.landed
+
+    @property
+    def cable_distance_m(self) -> float:
+        return self.integrator.cable_distance_m
+
+    def contact(self) -> Contact:
+        it = self.integrator
+        b = it._body_array()
+        return Contact(
+            quad_position_m=b[0:3].copy(),
+            quad_velocity_m_s=b[3:6].copy(),
+            euler_rad=b[6:9].copy(),
+            euler_rate_rad_s=b[9:12].copy(),
+            payload_position_m=b[12:15].copy(),
+            cable_taut=it.cable_taut,
+            payload_on_ground=it.payload_on_ground,
+        )
+
     def set_plant(self, plant: Plant) -> None:
         """A physics parameter changed: same state, new masses/geometry from now on."""
-        self.integrator.plant = plant
-        self.integrator.omega = np.clip(self.integrator.omega, 0.0, plant.omega_max_rad_s)
+        it = self.integrator
+        # HybridIntegrator caches the plant's arrays; refresh them with the plant.
+        it.plant, it._p, it._mixer = plant, plant.params, plant.mixer
+        it._omax = float(plant.omega_max_rad_s)
+        it.omega = np.clip(it.omega, 0.0, plant.omega_max_rad_s)
 
-    def step(self, omega_cmd: np.ndarray, n_steps: int = 1) -> bool:
-        """Advance ``n_steps``; True if the payload touched the ground on the way."""
-        touched = False
-        if self.frozen:
-            self.integrator.omega = np.clip(omega_cmd, 0.0, self.plant.omega_max_rad_s)
-            af = self.plant.airframe
-            thrust = float(np.sum(af.kf * self.integrator.omega**2))
-            if thrust > 1.02 * af.total_mass_kg * af.gravity_m_s2:
-                self.frozen = False
-            else:
-                self.t_s += n_steps * self.dt_s
-                return False
+    def step(self, omega_cmd: np.ndarray, n_steps: int = 1) -> None:
         self.integrator.step(omega_cmd, n_steps)
-        self.t_s += n_steps * self.dt_s
-        x = self.integrator.x
-        if x[4] < GROUND_ALTITUDE_M and x[5] < 0:
-            touched = True
-            self.frozen = True
-            x[4] = GROUND_ALTITUDE_M
-            x[1::2] = 0.0
-        return touched
 
     def accelerations(self) -> np.ndarray:
-        if self.frozen:
+        """Generalized accelerations of the paper state (taut model). On the ground zero;
+        while slack in the air, the taut formula at the best-effort state (approximate)."""
+        it = self.integrator
+        if it.quad_on_ground:
             return np.zeros(8)
-        return accelerations(self.plant, self.x, self.omega, self.integrator.ext_force_n)
+        try:
+            return accelerations(self.plant, self.x, self.omega, it.ext_force_n)
+        except QuadPayloadError:
+            return np.zeros(8)
 
 
 class VehicleRuntime:
@@ -216,10 +241,8 @@ class VehicleRuntime:
         self.airframe = Airframe.from_params(pfile.params)
         plant = Plant.from_airframe(self.airframe)
         self.gain: HoldGain = design_hold_gain(plant)
-        x0 = hover(plant, config.spawn.payload_position_nwu_m).x0.copy()
-        x0[14] = config.spawn.yaw_rad
-        self.physics = Physics(plant, x0, config.dt_s)
-        self.physics.integrator.omega = hover(plant).u0.copy()
+        self.physics = Physics(plant, config.spawn, config.dt_s)
+        x0 = self.physics.x.copy()
         self.params = ParamServer(
             pfile,
             path if config.write_back else None,
@@ -259,7 +282,9 @@ class VehicleRuntime:
         self.can = None
         if config.can_interface:
             self.can = _open_can(config)
-        self._rotor_cmd = self.fc.rotor_command(self.physics.x, config.dt_s * HOLD_DIVIDER)
+        self._rotor_cmd = self.fc.rotor_command(
+            self.physics.x, config.dt_s * HOLD_DIVIDER, self.physics.contact()
+        )
         self._tick = 0
         self._text_id = 0
         self._next_esc_status_s = 0.0
@@ -275,6 +300,10 @@ class VehicleRuntime:
         """Load the compiled kernels now, not on the first real-time tick."""
         scratch = Integrator(plant, x0.copy(), dt_s=self.config.dt_s)
         scratch.step(hover(plant).u0, 1)
+        ground = HybridIntegrator.on_ground(
+            plant, payload_offset_m=(0.1, 0.0), dt_s=self.config.dt_s
+        )
+        ground.step(hover(plant).u0 * 1.2, 300)  # slack, lift-off and taut kernels
         accelerations(plant, x0, hover(plant).u0)
 
     # ------------------------------------------------------------------ parameters
@@ -401,16 +430,18 @@ class VehicleRuntime:
             x = self.physics.x
             fc.update(self.now_s, x)
             if m > 1 or self._tick % HOLD_DIVIDER == 0 or fc.mode is Mode.OFFBOARD:
-                self._rotor_cmd = fc.rotor_command(x, dt * (m if m > 1 else HOLD_DIVIDER))
+                self._rotor_cmd = fc.rotor_command(
+                    x, dt * (m if m > 1 else HOLD_DIVIDER), self.physics.contact()
+                )
             elif not fc.armed or fc.terminated:
                 self._rotor_cmd = np.zeros(4)
-            was_frozen = self.physics.frozen
-            touched = self.physics.step(self._rotor_cmd, m)
+            self.physics.step(self._rotor_cmd, m)
             self._tick += m
             done += m
-            if touched:
-                fc.touch_down(self.now_s, 0.0 if fc.mode is Mode.LAND else 1.0)
-            elif was_frozen and not self.physics.frozen:
+            landed = self.physics.landed
+            if landed and not fc.on_ground:
+                fc.touch_down(self.now_s)
+            elif not landed and fc.on_ground:
                 fc.lift_off()
         self.counters["steps"] += 1
         if self.can is not None and self.now_s + 1e-9 >= self._next_esc_status_s:
@@ -443,7 +474,9 @@ class VehicleRuntime:
             x=self.physics.x.copy(),
             qdd=self.physics.accelerations() if with_accel else np.zeros(8),
             u_px4=self._omega_px4() / af.omega_max_rad_s,
-            cable_length_m=af.cable_length_m,
+            # Slack: the quad is the actual distance from the payload along the best-effort
+            # cable direction, so the quad's telemetry positions stay exact.
+            cable_length_m=self.physics.cable_distance_m,
             payload_mass_kg=af.payload_mass_kg,
             gravity_m_s2=af.gravity_m_s2,
             origin=self.origin,
@@ -534,7 +567,9 @@ class VehicleRuntime:
             if self.fc.stale_motor_commands != stale_before:
                 return False  # a duplicated or reordered packet is not a new command step
             if applied and not self.config.lockstep:
-                self._rotor_cmd = self.fc.rotor_command(self.physics.x, self.config.dt_s)
+                self._rotor_cmd = self.fc.rotor_command(
+                    self.physics.x, self.config.dt_s, self.physics.contact()
+                )
             return True
         handler = self._HANDLERS.get(mtype)
         if handler is not None:
@@ -623,6 +658,15 @@ class VehicleRuntime:
             return fc.set_mode(mode, x, now)
         if command == mav.MAV_CMD_NAV_LAND:
             return fc.set_mode(Mode.LAND, x, now)
+        if command == mav.MAV_CMD_NAV_TAKEOFF:
+            # PX4: param7 is the altitude AMSL; NaN means MIS_TAKEOFF_ALT above home.
+            alt = float(p[6])
+            rel = (
+                float(self.params.params["MIS_TAKEOFF_ALT"])
+                if math.isnan(alt)
+                else alt - self.origin.alt_m
+            )
+            return fc.takeoff(rel, x, now)
         if command == mav.MAV_CMD_NAV_LOITER_UNLIM:
             return fc.set_mode(Mode.HOLD, x, now)
         if command == mav.MAV_CMD_DO_FLIGHTTERMINATION:

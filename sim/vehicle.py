@@ -17,8 +17,14 @@ PX4 behaviour kept (DESIGN.md; PX4 wins where they differ):
 - Motor commands are normalized [0, 1] per PX4 motor; one non-finite or out-of-range value
   refuses the whole command (counted, never applied).
 
-Without a ground model yet, the ground is the plane where the payload's altitude is 0 (the
-local origin): a falling vehicle stops there, and LAND ends when the payload reaches it.
+Ground operations (the physics is the hybrid slack/taut cable + ground model,
+:mod:`sim.hybrid`): the vehicle spawns landed and disarmed (``Spawn("landed")``, PX4 SITL's
+start) or hanging in HOLD (``Spawn("hover")``). TAKEOFF (AUTO sub mode 2) climbs on the
+quad-only law (:mod:`sim.ground_control`) until the payload hangs, then on the LQR hold to
+the takeoff altitude, then switches to HOLD. LAND lowers the payload on the LQR until it
+rests on the ground, then lands the quad beside it on the quad-only law; the quad's landed
+detector ends the landing, COM_DISARM_LAND later it disarms. Arming on the ground without
+a takeoff disarms after COM_DISARM_PRFLT.
 """
 
 from __future__ import annotations
@@ -31,8 +37,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from firmware_params import Airframe
+
 from .dialect import mavlink as mav
+from .ground_control import QuadOnlyController
 from .hold import LAND_SPEED_M_S, HoldController, HoldGain
+from .model import Plant
 
 log = logging.getLogger(__name__)
 
@@ -51,9 +61,21 @@ GROUND_ALTITUDE_M = 0.0
 LAND_DETECT_HEIGHT_M = 0.05
 LAND_DETECT_SPEED_M_S = 0.2
 
+#: Climb speed of a takeoff, m/s (within docs/ground.md's lift-off swing bound, <= 0.5).
+TAKEOFF_SPEED_M_S = 0.4
+#: Descent speed of the quad after the payload is set down, m/s.
+LAND_FINAL_SPEED_M_S = 0.25
+#: The quad lands this far (horizontally) from the payload it set down, m.
+LAND_BESIDE_M = 0.3
+#: The payload must hang (taut cable, off the ground) this long before the LQR takes over, s.
+HANDOVER_S = 0.5
+#: Takeoff ends (HOLD) when the payload is within this height of its target, m.
+TAKEOFF_DONE_M = 0.1
+
 PX4_MAIN_MANUAL = 1
 PX4_MAIN_AUTO = 4
 PX4_MAIN_OFFBOARD = 6
+PX4_SUB_AUTO_TAKEOFF = 2
 PX4_SUB_AUTO_LOITER = 3
 PX4_SUB_AUTO_LAND = 6
 
@@ -62,6 +84,7 @@ class Mode(enum.Enum):
     """Flight modes the simulated vehicle implements."""
 
     HOLD = (PX4_MAIN_AUTO, PX4_SUB_AUTO_LOITER)
+    TAKEOFF = (PX4_MAIN_AUTO, PX4_SUB_AUTO_TAKEOFF)
     LAND = (PX4_MAIN_AUTO, PX4_SUB_AUTO_LAND)
     OFFBOARD = (PX4_MAIN_OFFBOARD, 0)
 
@@ -98,23 +121,60 @@ class Event:
     text: str
 
 
+SPAWN_KINDS = ("landed", "hover")
+
+
 @dataclass(frozen=True)
 class Spawn:
-    """How the vehicle starts. Only ``hover`` (armed, HOLD) exists until the ground model does.
+    """How the vehicle starts.
 
     Attributes
     ----------
     kind
-        ``"hover"``.
+        ``"landed"``: disarmed on the ground, cable slack, payload resting beside the quad
+        (PX4 SITL's start); ``"hover"``: armed in HOLD, the payload hanging at rest.
     payload_position_nwu_m
-        Where the payload hangs, m (paper frame; z up, the ground at z = 0).
+        Hover: where the payload hangs, m (paper frame; z up, the ground at z = 0).
     yaw_rad
         Heading psi (paper frame).
+    quad_xy_m
+        Landed: the quad's position on the ground, world x, y, m.
+    payload_offset_m
+        Landed: the payload's position on the ground from below the quad, world x, y, m.
     """
 
-    kind: str = "hover"
+    kind: str = "landed"
     payload_position_nwu_m: tuple[float, float, float] = (0.0, 0.0, 2.0)
     yaw_rad: float = 0.0
+    quad_xy_m: tuple[float, float] = (0.0, 0.0)
+    payload_offset_m: tuple[float, float] = (0.1, 0.0)
+
+
+@dataclass(frozen=True)
+class Contact:
+    """What the onboard controller sees of the two bodies and the cable (world NWU, SI).
+
+    Attributes
+    ----------
+    quad_position_m, quad_velocity_m_s, euler_rad, euler_rate_rad_s
+        The quad.
+    payload_position_m
+        The payload.
+    cable_taut, payload_on_ground
+        Cable and payload condition (the payload hangs when taut and off the ground).
+    """
+
+    quad_position_m: np.ndarray
+    quad_velocity_m_s: np.ndarray
+    euler_rad: np.ndarray
+    euler_rate_rad_s: np.ndarray
+    payload_position_m: np.ndarray
+    cable_taut: bool
+    payload_on_ground: bool
+
+    @property
+    def hanging(self) -> bool:
+        return self.cable_taut and not self.payload_on_ground
 
 
 class FlightController:
@@ -133,7 +193,8 @@ class FlightController:
     x
         Initial plant state (paper frame).
     spawn
-        The spawn description (armed in HOLD for ``hover``).
+        The spawn description (armed in HOLD for ``hover``, disarmed on the ground for
+        ``landed``).
     """
 
     def __init__(
@@ -145,18 +206,26 @@ class FlightController:
         x: np.ndarray,
         spawn: Spawn = Spawn(),
     ) -> None:
-        if spawn.kind != "hover":
-            raise ValueError(f"unknown spawn kind {spawn.kind!r}; only 'hover' exists yet")
+        if spawn.kind not in SPAWN_KINDS:
+            raise ValueError(f"unknown spawn kind {spawn.kind!r}; use one of {SPAWN_KINDS}")
         self.gain = gain
         self.omega_max = omega_max_rad_s
         self.model_order = tuple(model_order)
         self.params = params
-        self.armed = True
+        landed = spawn.kind == "landed"
+        self.armed = not landed
         self.mode = Mode.HOLD
         self.failsafe = False
         self.terminated = False
-        self.on_ground = False
+        self.on_ground = landed
         self.landed_at_s: float | None = None
+        self.armed_on_ground_s: float | None = None
+        self.takeoff_altitude_m = math.nan
+        #: "lqr" (payload hangs: HoldController) or "quad" (quad-only law).
+        self.phase = "quad" if landed else "lqr"
+        self._quad: QuadOnlyController | None = None
+        self._hanging_s = 0.0
+        self._plant = Plant.from_airframe(Airframe.from_params(params))
         self.events: list[Event] = []
         self.refused_motor_commands = 0
         self.applied_motor_commands = 0
@@ -185,6 +254,8 @@ class FlightController:
 
     @property
     def landed_state(self) -> int:
+        if self.mode is Mode.TAKEOFF and self.armed and not self.terminated:
+            return mav.MAV_LANDED_STATE_TAKEOFF
         if self.on_ground:
             return mav.MAV_LANDED_STATE_ON_GROUND
         if self.mode is Mode.LAND and self.armed and not self.terminated:
@@ -204,11 +275,15 @@ class FlightController:
         """New plant (a physics parameter changed): keep the hold setpoint, new gain."""
         self.gain = gain
         self.omega_max = omega_max_rad_s
+        self._plant = Plant.from_airframe(Airframe.from_params(self.params))
+        self._quad = None
         old = self.hold
         self.hold = HoldController(gain, omega_max_rad_s, old.setpoint, old.yaw_rad)
         self.hold.integral = old.integral.copy()
         if old.descent_m_s > 0:
             self.hold.start_descent(old.descent_m_s, old.floor_m)
+        if old.climb_m_s > 0:
+            self.hold.start_climb(old.climb_m_s, old.ceiling_m)
 
     def _new_hold(self, x: np.ndarray) -> HoldController:
         return HoldController(self.gain, self.omega_max, np.array([x[0], x[2], x[4]]), float(x[14]))
@@ -293,7 +368,11 @@ class FlightController:
             if not self.on_ground and not force:
                 self._say(mav.MAV_SEVERITY_CRITICAL, "Arming denied: vehicle is not landed")
                 return mav.MAV_RESULT_TEMPORARILY_REJECTED
+            if self.mode is Mode.OFFBOARD and not self.offboard_available(now_s) and not force:
+                self._say(mav.MAV_SEVERITY_CRITICAL, "Arming denied: no offboard signal")
+                return mav.MAV_RESULT_TEMPORARILY_REJECTED
             self.armed = True
+            self.armed_on_ground_s = now_s if self.on_ground else None
             self._say(mav.MAV_SEVERITY_INFO, "Armed by external command")
             return mav.MAV_RESULT_ACCEPTED
         if not self.armed:
@@ -323,17 +402,54 @@ class FlightController:
         self._enter(mode, x)
         return mav.MAV_RESULT_ACCEPTED
 
+    def takeoff(self, altitude_m: float, x: np.ndarray, now_s: float) -> int:
+        """MAV_CMD_NAV_TAKEOFF to ``altitude_m`` (quad above the ground). Accepted while
+        disarmed too (PX4: the climb starts when armed). Returns a MAV_RESULT."""
+        cable = float(self.params["QP_CABLE_LEN"])
+        if not math.isfinite(altitude_m) or altitude_m < cable + 0.2:
+            self._say(
+                mav.MAV_SEVERITY_CRITICAL,
+                f"Takeoff denied: altitude must be at least {cable + 0.2:g} m above home "
+                "(the cable length + 0.2 m)",
+            )
+            return mav.MAV_RESULT_DENIED
+        if self.terminated:
+            self._say(mav.MAV_SEVERITY_CRITICAL, "Takeoff denied: flight terminated")
+            return mav.MAV_RESULT_DENIED
+        self.takeoff_altitude_m = float(altitude_m)
+        self.failsafe = False
+        if self.mode is Mode.TAKEOFF:
+            self.mode = Mode.HOLD  # re-enter with the new altitude
+        self._enter(Mode.TAKEOFF, x)
+        return mav.MAV_RESULT_ACCEPTED
+
     def _enter(self, mode: Mode, x: np.ndarray) -> None:
         previous = self.mode
         self.mode = mode
-        if mode is Mode.HOLD and (previous is not Mode.HOLD):
-            self.hold = self._new_hold(x)
-        elif mode is Mode.LAND and previous is not Mode.LAND:
-            if previous is not Mode.HOLD:
+        self._quad = None  # the quad-only law restarts with the new mode's references
+        if mode is Mode.TAKEOFF and math.isnan(self.takeoff_altitude_m):
+            self.takeoff_altitude_m = float(self.params["MIS_TAKEOFF_ALT"])
+        if self.phase == "lqr":
+            if mode is Mode.HOLD and previous is Mode.TAKEOFF:
+                self.hold.climb_m_s = 0.0  # keep the controller: no bump at the hand-over
+            elif mode is Mode.HOLD and previous is not Mode.HOLD:
                 self.hold = self._new_hold(x)
-            self.hold.start_descent(LAND_SPEED_M_S, GROUND_ALTITUDE_M)
+            elif mode is Mode.LAND and previous is not Mode.LAND:
+                if previous is not Mode.HOLD:
+                    self.hold = self._new_hold(x)
+                self.hold.start_descent(LAND_SPEED_M_S, GROUND_ALTITUDE_M)
+            elif mode is Mode.TAKEOFF:
+                self.hold = self._new_hold(x)
+                self._start_lqr_climb()
         if mode is not previous:
             self._say(mav.MAV_SEVERITY_INFO, f"Mode: {mode.name}")
+
+    def _start_lqr_climb(self) -> None:
+        ceiling = self.takeoff_altitude_m - float(self.params["QP_CABLE_LEN"])
+        if ceiling >= self.hold.setpoint[2]:
+            self.hold.start_climb(TAKEOFF_SPEED_M_S, ceiling)
+        else:
+            self.hold.start_descent(TAKEOFF_SPEED_M_S, ceiling)
 
     # ------------------------------------------------------------------ per tick
     def update(self, now_s: float, x: np.ndarray) -> None:
@@ -351,28 +467,30 @@ class FlightController:
             if delay > 0 and now_s - self.landed_at_s >= delay:
                 self._disarm("Disarmed by landing")
                 self.landed_at_s = None
-        if (
-            self.mode is Mode.LAND
-            and not self.on_ground
-            and not self.hold.descending
-            and x[4] - GROUND_ALTITUDE_M <= LAND_DETECT_HEIGHT_M
-            and abs(x[5]) < LAND_DETECT_SPEED_M_S
-        ):
-            self.touch_down(now_s, abs(x[5]))
+        if self.on_ground and self.armed and self.armed_on_ground_s is not None:
+            delay = float(self.params["COM_DISARM_PRFLT"])
+            if delay > 0 and now_s - self.armed_on_ground_s >= delay:
+                self._disarm("Disarmed: no takeoff after arming")
+                self.armed_on_ground_s = None
 
-    def touch_down(self, now_s: float, speed_m_s: float) -> None:
-        """The payload reached the ground (landing, or a fall the runtime stopped)."""
+    def touch_down(self, now_s: float) -> None:
+        """The quad's landed detector set (a landing, or a fall)."""
         self.on_ground = True
         self.landed_at_s = now_s
+        self.phase = "quad"
+        self._quad = None
         if self.armed and self.mode is Mode.LAND:
             self._say(mav.MAV_SEVERITY_INFO, "Landing detected")
+        elif self.armed or self.terminated:
+            self._say(mav.MAV_SEVERITY_CRITICAL, "Landed outside Land mode")
         else:
-            self._say(mav.MAV_SEVERITY_CRITICAL, f"Ground impact at {speed_m_s:.1f} m/s")
+            self._say(mav.MAV_SEVERITY_CRITICAL, "Ground impact (disarmed in the air)")
 
     def lift_off(self) -> None:
-        """The runtime let the vehicle leave the ground (thrust above weight)."""
+        """The quad's landed detector cleared."""
         self.on_ground = False
         self.landed_at_s = None
+        self.armed_on_ground_s = None
 
     def _offboard_lost(self, now_s: float, x: np.ndarray) -> None:
         try:
@@ -395,14 +513,66 @@ class FlightController:
         else:
             self._disarm("Disarmed by failsafe")
 
-    def rotor_command(self, x: np.ndarray, dt_s: float) -> np.ndarray:
-        """Rotor speeds (rad/s, model order) for the next control period ``dt_s``."""
+    def rotor_command(
+        self, x: np.ndarray, dt_s: float, contact: Contact | None = None
+    ) -> np.ndarray:
+        """Rotor speeds (rad/s, model order) for the next control period ``dt_s``.
+
+        ``contact`` (from the hybrid physics) chooses the law: the LQR hold while the
+        payload hangs, the quad-only law otherwise; without it the payload is taken to hang.
+        """
         if not self.armed or self.terminated:
             return np.zeros(4)
         if self.mode is Mode.OFFBOARD:
             if self.last_valid_u is None:
                 return np.zeros(4)
             return self.last_valid_u[list(self.model_order)] * self.omega_max
-        if self.on_ground:
+        if self.on_ground and self.mode is not Mode.TAKEOFF:
             return np.zeros(4)
-        return self.hold.command(x, dt_s)
+        if contact is None:
+            return self._lqr(x, dt_s, None)
+        self._hanging_s = self._hanging_s + dt_s if contact.hanging else 0.0
+        if self.phase == "quad" and self._hanging_s >= HANDOVER_S and self.mode is not Mode.LAND:
+            # The payload hangs: the LQR takes over from the current state, same references.
+            self.phase = "lqr"
+            self.hold = self._new_hold(x)
+            if self.mode is Mode.TAKEOFF:
+                self._start_lqr_climb()
+        elif self.phase == "lqr" and not contact.hanging:
+            self.phase = "quad"
+            self._quad = None
+        if self.phase == "lqr":
+            return self._lqr(x, dt_s, contact)
+        return self._quad_only(contact, dt_s)
+
+    def _lqr(self, x: np.ndarray, dt_s: float, contact: Contact | None) -> np.ndarray:
+        cmd = self.hold.command(x, dt_s)
+        if (
+            self.mode is Mode.TAKEOFF
+            and not self.hold.climbing
+            and not self.hold.descending
+            and abs(x[4] - self.hold.setpoint[2]) < TAKEOFF_DONE_M
+        ):
+            self._say(mav.MAV_SEVERITY_INFO, "Takeoff complete")
+            self._enter(Mode.HOLD, x)
+        return cmd
+
+    def _quad_only(self, c: Contact, dt_s: float) -> np.ndarray:
+        if self._quad is None:
+            target = np.array(c.quad_position_m[:2], dtype=float)
+            yaw = float(c.euler_rad[2])
+            if self.mode is Mode.LAND and c.payload_on_ground:
+                # Land beside the payload, on the side the quad already is (else to its left).
+                d = target - np.asarray(c.payload_position_m[:2], float)
+                r = float(np.hypot(d[0], d[1]))
+                u = d / r if r > 0.01 else np.array([-math.sin(yaw), math.cos(yaw)])
+                target = np.asarray(c.payload_position_m[:2], float) + LAND_BESIDE_M * u
+            self._quad = QuadOnlyController(self._plant, (target[0], target[1]), yaw)
+            self._quad.vz_ref_m_s = {
+                Mode.TAKEOFF: TAKEOFF_SPEED_M_S,
+                Mode.LAND: -LAND_FINAL_SPEED_M_S,
+            }.get(self.mode, 0.0)
+        carried = self._plant.airframe.payload_mass_kg if c.hanging else 0.0
+        return self._quad.command(
+            c.quad_position_m, c.quad_velocity_m_s, c.euler_rad, c.euler_rate_rad_s, carried, dt_s
+        )

@@ -34,7 +34,8 @@ class VehicleProcess:
     def __init__(self, ports: list[int], *extra: str, log_path: Path | None = None) -> None:
         links = [a for p in ports for a in ("--link", f"udpout:127.0.0.1:{p}")]
         self.log = open(log_path or os.devnull, "w")  # noqa: SIM115 - closed in stop()
-        self.proc = subprocess.Popen(cli("sim", *links, *extra), stdout=self.log,
+        self.proc = subprocess.Popen(cli("sim", "--spawn", "hover", *links, *extra),
+                                     stdout=self.log,
                                      stderr=subprocess.STDOUT, cwd=ROOT)  # fmt: skip
 
     def kill(self) -> None:

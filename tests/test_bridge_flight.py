@@ -214,7 +214,8 @@ def test_can_output_flies_the_lockstep_step_to_the_same_result(tmp_path, gains_c
     channel = f"qp-bridge-test-{port}"
     log_dir = tmp_path / "log"
     veh = VehicleRuntime(VehicleConfig(links=(f"udpout:127.0.0.1:{port}",), lockstep=True,
-                                       can_interface="virtual", can_channel=channel, spawn=Spawn(kind="hover")))  # fmt: skip
+                                       can_interface="virtual", can_channel=channel,
+                                       spawn=Spawn(kind="hover")))  # fmt: skip
     thread = threading.Thread(target=veh.run, daemon=True)
     thread.start()
     try:

@@ -27,7 +27,7 @@ import pytest
 from bridge.proxy import FaultProxy, FaultSpec
 from firmware_params import DEFAULT_PARAMS_PATH
 from sim.runtime import VehicleConfig, VehicleRuntime
-from sim.vehicle import Mode
+from sim.vehicle import Mode, Spawn
 from tests.bridge_harness import ROOT, free_udp_port
 
 LOSS_T_S = 1.0  # COM_OF_LOSS_T of the shipped airframe
@@ -83,7 +83,7 @@ class Rig:
 
     def __init__(self, params_path: Path | None = None) -> None:
         vport = free_udp_port()
-        cfg = replace(VehicleConfig(), params_path=params_path,
+        cfg = replace(VehicleConfig(spawn=Spawn(kind="hover")), params_path=params_path,
                       links=(f"udpin:127.0.0.1:{vport}",))  # fmt: skip
         self.vehicle = VehicleRuntime(cfg)
         self.thread = threading.Thread(target=self.vehicle.run, name="vehicle", daemon=True)

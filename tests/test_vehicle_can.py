@@ -13,7 +13,7 @@ import pytest
 from bridge.outputs_can import CanMotorOutput
 from sim.dialect import mavlink as qp
 from sim.runtime import VehicleConfig, VehicleRuntime
-from tests.vehicle_support import client, drain, free_udp_port, recv, set_mode
+from tests.vehicle_support import HOVER, client, drain, free_udp_port, recv, set_mode
 
 
 def test_can_raw_commands_drive_the_rotors_and_esc_status_reports_them(airframe):
@@ -22,7 +22,10 @@ def test_can_raw_commands_drive_the_rotors_and_esc_status_reports_them(airframe)
     conn = client(f"udpin:127.0.0.1:{port}")
     vehicle = VehicleRuntime(
         VehicleConfig(
-            links=(f"udpout:127.0.0.1:{port}",), can_interface="virtual", can_channel=channel
+            links=(f"udpout:127.0.0.1:{port}",),
+            can_interface="virtual",
+            can_channel=channel,
+            spawn=HOVER,
         )
     )
     out = CanMotorOutput("virtual", channel, node_id=1, airframe=airframe)

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from sim.runtime import VehicleConfig, VehicleRuntime
-from tests.vehicle_support import free_udp_port
+from tests.vehicle_support import HOVER, free_udp_port
 
 pytestmark = pytest.mark.slow
 
@@ -61,7 +61,7 @@ def test_mavsdk_connects_reads_telemetry_and_params_and_arms():
         finally:
             drone._stop_mavsdk_server()
 
-    vehicle = VehicleRuntime(VehicleConfig(links=(f"udpout:127.0.0.1:{port}",)))
+    vehicle = VehicleRuntime(VehicleConfig(links=(f"udpout:127.0.0.1:{port}",), spawn=HOVER))
     thread = threading.Thread(target=vehicle.run, daemon=True)
     thread.start()
     try:
@@ -82,7 +82,7 @@ def test_mavproxy_connects_and_fetches_all_parameters(tmp_path):
     pytest.importorskip("MAVProxy")
     exe = shutil.which("mavproxy.py") or str(Path(sys.executable).with_name("mavproxy.py"))
     port = free_udp_port()
-    vehicle = VehicleRuntime(VehicleConfig(links=(f"udpout:127.0.0.1:{port}",)))
+    vehicle = VehicleRuntime(VehicleConfig(links=(f"udpout:127.0.0.1:{port}",), spawn=HOVER))
     thread = threading.Thread(target=vehicle.run, daemon=True)
     thread.start()
     proc = subprocess.Popen(

@@ -9,7 +9,7 @@ import numpy as np
 
 from sim.dialect import mavlink as qp
 from sim.runtime import VehicleConfig, VehicleRuntime
-from tests.vehicle_support import client, free_udp_port, recv, send_motor
+from tests.vehicle_support import HOVER, client, free_udp_port, recv, send_motor
 
 PERIOD_S = 0.004
 ACK_RESULTS: list[int] = []
@@ -22,7 +22,10 @@ def _fly(commands: list[list[float]], offboard_after: int) -> list[tuple]:
     conn = client(f"udpin:127.0.0.1:{port}")
     vehicle = VehicleRuntime(
         VehicleConfig(
-            links=(f"udpout:127.0.0.1:{port}",), lockstep=True, lockstep_period_s=PERIOD_S
+            links=(f"udpout:127.0.0.1:{port}",),
+            lockstep=True,
+            lockstep_period_s=PERIOD_S,
+            spawn=HOVER,
         )
     )
     thread = threading.Thread(target=vehicle.run, daemon=True)
@@ -86,7 +89,9 @@ def test_two_runs_of_the_same_commands_give_identical_telemetry():
 def test_lockstep_waits_for_the_command():
     port = free_udp_port()
     conn = client(f"udpin:127.0.0.1:{port}")
-    vehicle = VehicleRuntime(VehicleConfig(links=(f"udpout:127.0.0.1:{port}",), lockstep=True))
+    vehicle = VehicleRuntime(
+        VehicleConfig(links=(f"udpout:127.0.0.1:{port}",), lockstep=True, spawn=HOVER)
+    )
     thread = threading.Thread(target=vehicle.run, daemon=True)
     thread.start()
     try:

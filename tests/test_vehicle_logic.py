@@ -16,7 +16,7 @@ from sim.hold import HoldController, design_hold_gain, rotate_state_yaw
 from sim.integrate import Integrator
 from sim.model import hover
 from sim.param_server import ParamRefused, ParamServer, decode_bytewise, encode_bytewise
-from sim.vehicle import FlightController, Mode
+from sim.vehicle import FlightController, Mode, Spawn
 
 
 @pytest.fixture()
@@ -24,7 +24,12 @@ def fc(plant, airframe):
     x = hover(plant, (0, 0, 2)).x0
     params = read_params(DEFAULT_PARAMS_PATH).params
     return FlightController(
-        design_hold_gain(plant), airframe.omega_max_rad_s, airframe.model_order, params, x
+        design_hold_gain(plant),
+        airframe.omega_max_rad_s,
+        airframe.model_order,
+        params,
+        x,
+        Spawn(kind="hover"),
     ), x
 
 

@@ -246,7 +246,9 @@ def test_serial_link_over_a_pty():
     from tests.vehicle_support import client
 
     master, slave = os.openpty()
-    vehicle = VehicleRuntime(VehicleConfig(links=(f"serial:{os.ttyname(slave)}:115200",), spawn=HOVER))
+    vehicle = VehicleRuntime(
+        VehicleConfig(links=(f"serial:{os.ttyname(slave)}:115200",), spawn=HOVER)
+    )
     thread = threading.Thread(target=vehicle.run, daemon=True)
     thread.start()
     try:

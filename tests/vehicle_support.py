@@ -19,10 +19,13 @@ from pymavlink import mavutil
 from sim.dialect import mavlink as qp
 from sim.dialect import register_with_mavutil
 from sim.runtime import VehicleConfig, VehicleRuntime
+from sim.vehicle import Spawn
 
 register_with_mavutil()
 
 CLIENT_SYSID = 255
+#: Today's tests start in the air; tests/test_vehicle_ground.py starts landed.
+HOVER = Spawn(kind="hover")
 CLIENT_COMPID = 190
 
 
@@ -60,7 +63,9 @@ def running_vehicle(
     """A vehicle in a thread sending to a fresh client socket; yields (vehicle, client)."""
     port = free_udp_port()
     conn = client(f"udpin:127.0.0.1:{port}")
-    cfg = replace(config or VehicleConfig(), links=(f"udpout:127.0.0.1:{port}",), **changes)
+    cfg = replace(
+        config or VehicleConfig(spawn=HOVER), links=(f"udpout:127.0.0.1:{port}",), **changes
+    )
     vehicle = VehicleRuntime(cfg)
     thread = threading.Thread(target=vehicle.run, name="vehicle", daemon=True)
     thread.start()

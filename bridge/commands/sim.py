@@ -46,11 +46,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="write accepted PARAM_SETs back to the --params file (atomically)",
     )
     parser.add_argument(
+        "--spawn",
+        choices=("landed", "hover"),
+        default="landed",
+        help="start landed and disarmed (default, as PX4 SITL) or armed in Hold with the "
+        "payload hanging at --spawn-altitude",
+    )
+    parser.add_argument(
         "--spawn-altitude",
         type=float,
         default=2.0,
         metavar="M",
-        help="payload altitude above the ground at spawn, m (default 2)",
+        help="--spawn hover: payload altitude above the ground, m (default 2)",
     )
     parser.add_argument(
         "--imu-noise",
@@ -106,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
         signing_key=load_signing_key(args.signing_key) if args.signing_key else None,
         tlog_path=Path(args.log) if args.log else None,
         write_back=args.write_params,
-        spawn=Spawn(payload_position_nwu_m=(0.0, 0.0, args.spawn_altitude)),
+        spawn=Spawn(kind=args.spawn, payload_position_nwu_m=(0.0, 0.0, args.spawn_altitude)),
         imu_noise_std=tuple(args.imu_noise) if args.imu_noise else None,
         seed=args.seed,
         duration_s=args.duration,
