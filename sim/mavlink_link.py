@@ -391,13 +391,17 @@ class UdpLink(Link):
         self.sock.setblocking(False)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
         self._by_peer: dict[Any, Channel] = {}
+        self._target: Any = None
         try:
             if spec.kind == "udpin":
                 self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
                 self.sock.bind((spec.host, spec.port))
             else:
-                self.sock.bind(("0.0.0.0" if spec.host != "127.0.0.1" else "127.0.0.1", 0))
                 target = (socket.gethostbyname(spec.host), spec.port)
+                # The reply socket listens on loopback only unless the peer is elsewhere.
+                loopback = target[0].startswith("127.")
+                self.sock.bind(("127.0.0.1" if loopback else "0.0.0.0", 0))
+                self._target = target
                 self._channel_for(target)
         except OSError as exc:
             self.sock.close()
@@ -407,16 +411,23 @@ class UdpLink(Link):
     def local_address(self) -> tuple[str, int]:
         return self.sock.getsockname()
 
-    def _channel_for(self, addr: Any) -> Channel:
+    def _channel_for(self, addr: Any, channel: Channel | None = None) -> Channel:
         ch = self._by_peer.get(addr)
         if ch is None:
-            if self.spec.kind == "udpin" and len(self._by_peer) >= MAX_UDP_PEERS:
-                oldest = min(self.channels, key=lambda c: c.last_rx_s)
+            if len(self._by_peer) >= MAX_UDP_PEERS:
+                evictable = [c for c in self.channels if c.peer != self._target]
+                oldest = min(evictable, key=lambda c: c.last_rx_s)
                 self.channels.remove(oldest)
                 del self._by_peer[oldest.peer]
-            ch = self._new_channel(addr, lambda buf, a=addr: self.sock.sendto(buf, a))
-            self._by_peer[addr] = ch
+            if channel is None:
+                channel = Channel(self, addr, self._writer(addr), self.src_system,
+                                  self.src_component)  # fmt: skip
+            self.channels.append(channel)
+            self._by_peer[addr] = ch = channel
         return ch
+
+    def _writer(self, addr: Any) -> Callable[[bytes], None]:
+        return lambda buf: self.sock.sendto(buf, addr)
 
     def filenos(self) -> list[int]:
         return [self.sock.fileno()]
@@ -432,8 +443,20 @@ class UdpLink(Link):
                 if exc.errno in (errno.ECONNREFUSED, errno.EHOSTUNREACH):
                     continue
                 raise
-            ch = self._channel_for(addr)
-            out.extend((m, ch) for m in ch.feed(data, datagram=True))
+            ch = self._by_peer.get(addr)
+            if ch is None:
+                # A new peer gets a channel (and the telemetry streams) only once it has sent
+                # a valid (and, with signing, correctly signed) packet: junk or forged traffic
+                # from spoofed addresses opens nothing.
+                candidate = Channel(self, addr, self._writer(addr), self.src_system,
+                                    self.src_component)  # fmt: skip
+                msgs = candidate.feed(data, datagram=True)
+                if not msgs:
+                    continue
+                ch = self._channel_for(addr, candidate)
+            else:
+                msgs = ch.feed(data, datagram=True)
+            out.extend((m, ch) for m in msgs)
         return out
 
     def close(self) -> None:

@@ -323,14 +323,6 @@ def test_the_bridge_in_its_default_configuration_binds_loopback_only(tmp_path):
     assert not beyond, f"bound beyond loopback: {beyond}"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="DEFECT: every new UDP source address gets a Channel and "
-    "the full telemetry streams, unbounded on udpout links (amplification towards "
-    "spoofed peers, memory): sim/mavlink_link.py UdpLink._channel_for should "
-    "create a channel only for the configured peer (udpout) or after a packet "
-    "passes parsing/signing, and cap udpout like udpin",
-)
 def test_unsigned_junk_from_many_ports_does_not_open_telemetry_streams():
     with running_vehicle(signing_key=KEY) as (vehicle, conn):
         dest = vehicle.links.links[0].local_address

@@ -15,10 +15,12 @@ from pathlib import Path
 
 import pytest
 
+from firmware_params import SCHEMA
 from sim.runtime import VehicleConfig, VehicleRuntime
 from tests.vehicle_support import HOVER, free_udp_port
 
-pytestmark = pytest.mark.slow
+# Real clients, as installed by the test extras; CI runs them (about a minute together).
+pytestmark = pytest.mark.clients
 
 
 def _free_tcp_port() -> int:
@@ -114,7 +116,7 @@ def test_mavproxy_connects_and_fetches_all_parameters(tmp_path):
                 if not line:
                     break
                 out.append(line)
-                done = "38 parameters" in line
+                done = f"{len(SCHEMA)} parameters" in line
     finally:
         proc.terminate()
         try:
@@ -124,4 +126,4 @@ def test_mavproxy_connects_and_fetches_all_parameters(tmp_path):
         vehicle.stop()
         thread.join(5)
     text = "".join(out)
-    assert "38 parameters" in text, text[-2000:]
+    assert f"{len(SCHEMA)} parameters" in text, text[-2000:]
