@@ -55,7 +55,7 @@ def fly_once(
     mission = work / "mission.json"
     mission.write_text(json.dumps({"kind": "step", "duration_s": duration_s}))
     sim = subprocess.Popen(
-        _cli("sim", "--link", f"udpout:127.0.0.1:{port}"),
+        _cli("sim", "--spawn", "hover", "--link", f"udpout:127.0.0.1:{port}"),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         cwd=ROOT,

@@ -65,6 +65,8 @@ def main() -> int:
             "-m",
             "bridge.cli",
             "sim",
+            "--spawn",
+            "hover",
             "--lockstep",
             "--link",
             f"udpout:127.0.0.1:{port}",

@@ -50,6 +50,8 @@ def main() -> int:
         "-m",
         "bridge.cli",
         "sim",
+        "--spawn",
+        "hover",
         "--link",
         f"udpout:127.0.0.1:{onboard}",
         "--link",

@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import time
 
+import numpy as np
 import pytest
 
 from sim.dialect import mavlink as qp
@@ -134,3 +135,26 @@ def test_arming_refused_in_offboard_without_a_signal_and_takeoff_below_the_cable
         assert ack.result == qp.MAV_RESULT_TEMPORARILY_REJECTED
         ack = command(conn, qp.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 6), ORIGIN_ALT_M + 0.3)
         assert ack.result == qp.MAV_RESULT_DENIED
+
+
+def test_hover_spawn_physics_is_bitwise_the_taut_only_integrator(plant):
+    """The Physics seam with a hover spawn: the same commands give the same states, bit for
+    bit, as sim.integrate.Integrator (no regression in the paper reproduction)."""
+    from sim.hold import HoldController, design_hold_gain
+    from sim.integrate import Integrator
+    from sim.model import hover
+    from sim.runtime import Physics
+
+    spawn = Spawn(kind="hover", payload_position_nwu_m=(0.0, 0.0, 2.0), yaw_rad=0.3)
+    physics = Physics(plant, spawn, 1e-3)
+    x0 = hover(plant, (0.0, 0.0, 2.0)).x0.copy()
+    x0[14] = 0.3
+    reference = Integrator(plant, x0, dt_s=1e-3)
+    ctl = HoldController(design_hold_gain(plant), plant.omega_max_rad_s, [0.3, -0.2, 2.4], 0.0)
+    for _ in range(1000):  # 4 s at 250 Hz: moves, turns, climbs
+        u = ctl.command(reference.x, 4e-3)
+        physics.step(u, 4)
+        reference.step(u, 4)
+        assert physics.integrator.cable_taut
+    assert np.array_equal(physics.x, reference.x)
+    assert not np.array_equal(reference.x, x0)

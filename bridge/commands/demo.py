@@ -54,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     cli = [sys.executable, "-m", "bridge.cli"]
-    sim_cmd = [*cli, "sim", "--link", f"udpout:127.0.0.1:{port}"]
+    sim_cmd = [*cli, "sim", "--spawn", "hover", "--link", f"udpout:127.0.0.1:{port}"]
     if args.lockstep:
         sim_cmd.append("--lockstep")
     if args.params:
