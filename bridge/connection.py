@@ -1,6 +1,6 @@
 """The bridge's side of the MAVLink link: connect, heartbeat, parameters, streams, modes, time.
 
-Everything here works with any pymavlink connection string (``udpin:0.0.0.0:14540``,
+Everything here works with any pymavlink connection string (``udpin:127.0.0.1:14540``,
 ``tcp:host:port``, ``/dev/ttyACM0``, ...), and every wait is bounded by a timeout that ends in
 a :class:`LinkError` telling the user what to check.
 

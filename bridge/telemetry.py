@@ -183,6 +183,18 @@ class Sample:
     received_s: float
 
 
+#: A telemetry timestamp this far behind the held one means the vehicle restarted, us.
+VEHICLE_RESTART_US = 5_000_000
+
+
+def _stamp_us(msg: Any) -> int:
+    """The vehicle's timestamp of a tracked message, us (time_usec or time_boot_ms)."""
+    t_usec = getattr(msg, "time_usec", None)
+    if t_usec is not None:
+        return int(t_usec)
+    return int(msg.time_boot_ms) * 1000
+
+
 @dataclass
 class TelemetryState:
     """Newest ATTITUDE, PAYLOAD_STATE and LOCAL_POSITION_NED, with arrival times.
@@ -199,6 +211,7 @@ class TelemetryState:
     system_id: int | None = None
     samples: dict[str, Sample] = field(default_factory=dict)
     rejected: int = 0
+    out_of_order: int = 0
 
     def update(self, msg: Any, received_s: float) -> bool:
         """Take ``msg`` if it is a tracked input with finite fields; return whether it was.
@@ -221,6 +234,14 @@ class TelemetryState:
         except TelemetryError:
             self.rejected += 1
             return False
+        held = self.samples.get(name)
+        if held is not None:
+            t_new, t_old = _stamp_us(msg), _stamp_us(held.message)
+            # Older or equal: a duplicated or reordered packet, never applied. A jump back by
+            # more than VEHICLE_RESTART_US is a rebooted vehicle and starts afresh.
+            if t_new <= t_old and t_old - t_new < VEHICLE_RESTART_US:
+                self.out_of_order += 1
+                return False
         self.samples[name] = Sample(msg, received_s)
         return True
 

@@ -96,15 +96,6 @@ def gains_cache(tmp_path_factory, airframe):
     return d
 
 
-JITTER_DEFECT = (
-    "DEFECT: telemetry reordered by jitter aborts the flight ('time went backwards' "
-    "from bridge/law.py): bridge/telemetry.py TelemetryState.update (used by "
-    "bridge/runner.py) should drop a PAYLOAD_STATE/ATTITUDE older than the sample "
-    "it holds (time_usec / time_boot_ms) and count it"
-)
-
-
-@pytest.mark.xfail(strict=True, reason=JITTER_DEFECT)
 def test_an_older_payload_state_arriving_late_does_not_replace_the_newer_one():
     from bridge.telemetry import TelemetryState
     from sim.dialect import mavlink as qp
@@ -115,6 +106,7 @@ def test_an_older_payload_state_arriving_late_does_not_replace_the_newer_one():
     def payload(t_us: int):
         values = [t_us] + [0.0] * (len(cls.fieldnames) - 1)
         values[cls.fieldnames.index("alpha")] = np.pi / 2
+        values[cls.fieldnames.index("taut")] = 1
         return dec.parse_buffer(bytes(cls(*values).pack(enc)))[0]
 
     tel = TelemetryState(max_age_s=1.0)
@@ -131,7 +123,6 @@ def test_the_step_completes_within_5_cm_at_20_percent_loss(tmp_path, gains_cache
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=JITTER_DEFECT)
 def test_the_step_completes_within_5_cm_at_10_ms_jitter(tmp_path, gains_cache):
     r = fly_through_proxy(tmp_path, gains_cache, FaultSpec(jitter_s=0.01, seed=1))
     assert r.returncode == 0 and r.reason == "mission complete", r

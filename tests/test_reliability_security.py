@@ -306,12 +306,6 @@ def test_the_vehicle_in_its_default_configuration_binds_loopback_only():
     assert not beyond, f"bound beyond loopback: {beyond}"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="DEFECT: 'quadpayload fly' listens on 0.0.0.0:14540 by "
-    "default (bridge/commands/fly.py --connect default udpin:0.0.0.0:14540); "
-    "default to udpin:127.0.0.1:14540 and document how to ask for 0.0.0.0",
-)
 def test_the_bridge_in_its_default_configuration_binds_loopback_only(tmp_path):
     found, proc = _sockets_of(cli("fly", "--heartbeat-timeout", "20", "--log", str(tmp_path)),
                               settle_s=2.0)  # fmt: skip

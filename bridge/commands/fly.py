@@ -9,8 +9,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--connect",
         metavar="URL",
-        default="udpin:0.0.0.0:14540",
-        help="pymavlink connection string (default udpin:0.0.0.0:14540)",
+        default="udpin:127.0.0.1:14540",
+        help="pymavlink connection string (default udpin:127.0.0.1:14540: loopback only; "
+        "give udpin:0.0.0.0:14540 to listen on every interface)",
     )
     parser.add_argument(
         "--design",

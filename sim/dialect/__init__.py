@@ -9,7 +9,7 @@ For pymavlink's ``mavutil`` connections, :func:`register_with_mavutil` makes the
 importable under the name mavutil looks for, so that::
 
     register_with_mavutil()
-    conn = mavutil.mavlink_connection("udpin:0.0.0.0:14540", dialect="quadpayload")
+    conn = mavutil.mavlink_connection("udpin:127.0.0.1:14540", dialect="quadpayload")
 
 decodes PAYLOAD_STATE like any common message.
 """
