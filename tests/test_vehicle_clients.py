@@ -127,3 +127,58 @@ def test_mavproxy_connects_and_fetches_all_parameters(tmp_path):
         thread.join(5)
     text = "".join(out)
     assert f"{len(SCHEMA)} parameters" in text, text[-2000:]
+
+
+def test_mavsdk_action_arm_takeoff_land_as_against_px4_sitl():
+    """MAVSDK's action API against the landed spawn: arm, takeoff (MIS_TAKEOFF_ALT set through
+    set_takeoff_altitude), land; the vehicle disarms by itself after landing."""
+    pytest.importorskip("mavsdk_grpc")
+    from mavsdk_grpc import System
+
+    port = free_udp_port()
+    results: dict = {}
+
+    async def session() -> None:
+        drone = System(port=_free_tcp_port())
+        try:
+            await asyncio.wait_for(drone.connect(system_address=f"udpin://127.0.0.1:{port}"), 30)
+
+            async def until(stream, condition):
+                async for item in stream:
+                    if condition(item):
+                        return item
+
+            await asyncio.wait_for(
+                until(drone.core.connection_state(), lambda s: s.is_connected), 30
+            )
+            results["in_air_at_start"] = await asyncio.wait_for(
+                until(drone.telemetry.in_air(), lambda _: True), 20
+            )
+            await asyncio.wait_for(drone.action.set_takeoff_altitude(2.0), 20)
+            await asyncio.wait_for(drone.action.arm(), 20)
+            await asyncio.wait_for(drone.action.takeoff(), 20)
+            results["climbed"] = await asyncio.wait_for(
+                until(drone.telemetry.position(), lambda p: p.relative_altitude_m > 1.9), 30
+            )
+            await asyncio.wait_for(drone.action.land(), 20)
+            results["disarmed"] = await asyncio.wait_for(
+                until(drone.telemetry.armed(), lambda a: not a), 40
+            )
+            results["in_air_at_end"] = await asyncio.wait_for(
+                until(drone.telemetry.in_air(), lambda _: True), 20
+            )
+        finally:
+            drone._stop_mavsdk_server()
+
+    vehicle = VehicleRuntime(VehicleConfig(links=(f"udpout:127.0.0.1:{port}",)))
+    thread = threading.Thread(target=vehicle.run, daemon=True)
+    thread.start()
+    try:
+        asyncio.run(asyncio.wait_for(session(), 180))
+    finally:
+        vehicle.stop()
+        thread.join(5)
+    assert results["in_air_at_start"] is False
+    assert results["climbed"].relative_altitude_m > 1.9
+    assert results["disarmed"] is False
+    assert results["in_air_at_end"] is False
