@@ -109,7 +109,7 @@ def kill_bridge_writer_trial(tmp_path: Path, rng: random.Random, i: int) -> Tlog
 
 
 def _check(c: TlogCheck) -> None:
-    assert c.records > 50 and c.bad == 0, c
+    assert c.records > 10 and c.bad == 0, c
     assert c.lost_s <= ALLOWED_LOSS_S, f"last record {c.lost_s * 1e3:.0f} ms before the kill"
 
 

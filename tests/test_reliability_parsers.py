@@ -112,12 +112,7 @@ def test_any_section_values_are_accepted_or_refused_with_a_design_config_error(s
 
 
 # ---------------------------------------------------------------------------- missions
-@pytest.mark.xfail(
-    strict=True,
-    reason="DEFECT: mission files with wrongly typed values raise "
-    "ValueError/TypeError instead of FlightError: bridge/runner.py "
-    "MissionSpec.from_arg/__post_init__ should validate every field",
-)
+# Regression: wrongly typed mission values used to raise ValueError/TypeError.
 @settings(max_examples=300, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])  # fmt: skip
 @given(
@@ -177,12 +172,7 @@ def test_the_robust_parser_never_raises_on_any_bytes(data):
 
 
 # ---------------------------------------------------------------------------- logs
-@pytest.mark.xfail(
-    strict=True,
-    reason="DEFECT: read_internals/read_events raise a bare "
-    "UnicodeDecodeError on a non-UTF-8 file: bridge/internals_log.py should catch "
-    "it and raise InternalsLogError naming the file",
-)
+# Regression: non-UTF-8 logs used to raise UnicodeDecodeError.
 @FAST
 @given(st.binary(max_size=300))
 def test_the_internals_and_event_readers_refuse_any_bytes_with_their_error(tmp_path_factory, data):
