@@ -57,9 +57,6 @@ SENDER_RESTART_US = 5_000_000
 MAX_SOURCES = 16
 #: Payload altitude of the ground plane (NWU z), m.
 GROUND_ALTITUDE_M = 0.0
-#: Land detection: payload within this height of the ground and slower than the speed below.
-LAND_DETECT_HEIGHT_M = 0.05
-LAND_DETECT_SPEED_M_S = 0.2
 
 #: Climb speed of a takeoff, m/s (within docs/ground.md's lift-off swing bound, <= 0.5).
 TAKEOFF_SPEED_M_S = 0.4

@@ -158,3 +158,30 @@ def test_hover_spawn_physics_is_bitwise_the_taut_only_integrator(plant):
         assert physics.integrator.cable_taut
     assert np.array_equal(physics.x, reference.x)
     assert not np.array_equal(reference.x, x0)
+
+
+def test_armed_on_the_ground_without_a_takeoff_disarms_after_com_disarm_prflt(plant, airframe):
+    from firmware_params import DEFAULT_PARAMS_PATH, read_params
+    from sim.hold import design_hold_gain
+    from sim.runtime import Physics
+    from sim.vehicle import FlightController
+
+    params = read_params(DEFAULT_PARAMS_PATH).params.replace(COM_DISARM_PRFLT=3.0)
+    spawn = Spawn(kind="landed")
+    physics = Physics(plant, spawn, 1e-3)
+    fc = FlightController(
+        design_hold_gain(plant),
+        airframe.omega_max_rad_s,
+        airframe.model_order,
+        params,
+        physics.x,
+        spawn,
+    )
+    assert fc.arm_disarm(True, False, 1.0) == qp.MAV_RESULT_ACCEPTED
+    # Armed in HOLD on the ground: the rotors stay still and the vehicle stays landed.
+    assert np.array_equal(fc.rotor_command(physics.x, 4e-3, physics.contact()), np.zeros(4))
+    fc.update(3.99, physics.x)
+    assert fc.armed
+    fc.update(4.0, physics.x)
+    assert not fc.armed
+    assert any("no takeoff" in e.text for e in fc.drain_events())
