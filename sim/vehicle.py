@@ -64,6 +64,10 @@ TAKEOFF_SPEED_M_S = 0.4
 LAND_FINAL_SPEED_M_S = 0.25
 #: The quad lands this far (horizontally) from the payload it set down, m.
 LAND_BESIDE_M = 0.3
+#: ... first descending to this height (quad centre), then moving aside, then landing, m.
+LAND_ASIDE_HEIGHT_M = 0.3
+#: Horizontal error below which the quad finishes the landing, m.
+LAND_ASIDE_TOL_M = 0.03
 #: The payload must hang (taut cable, off the ground) this long before the LQR takes over, s.
 HANDOVER_S = 0.5
 #: Takeoff ends (HOLD) when the payload is within this height of its target, m.
@@ -221,6 +225,7 @@ class FlightController:
         #: "lqr" (payload hangs: HoldController) or "quad" (quad-only law).
         self.phase = "quad" if landed else "lqr"
         self._quad: QuadOnlyController | None = None
+        self._aside = False
         self._hanging_s = 0.0
         self._plant = Plant.from_airframe(Airframe.from_params(params))
         self.events: list[Event] = []
@@ -556,6 +561,7 @@ class FlightController:
 
     def _quad_only(self, c: Contact, dt_s: float) -> np.ndarray:
         if self._quad is None:
+            self._aside = False
             target = np.array(c.quad_position_m[:2], dtype=float)
             yaw = float(c.euler_rad[2])
             if self.mode is Mode.LAND and c.payload_on_ground:
@@ -564,11 +570,17 @@ class FlightController:
                 r = float(np.hypot(d[0], d[1]))
                 u = d / r if r > 0.01 else np.array([-math.sin(yaw), math.cos(yaw)])
                 target = np.asarray(c.payload_position_m[:2], float) + LAND_BESIDE_M * u
+                self._aside = True
             self._quad = QuadOnlyController(self._plant, (target[0], target[1]), yaw)
             self._quad.vz_ref_m_s = {
                 Mode.TAKEOFF: TAKEOFF_SPEED_M_S,
                 Mode.LAND: -LAND_FINAL_SPEED_M_S,
             }.get(self.mode, 0.0)
+        if self._aside:
+            # Down to LAND_ASIDE_HEIGHT_M, aside (the slack cable reaches that far), then down.
+            err = float(np.hypot(*(self._quad.target_xy - c.quad_position_m[:2])))
+            low = c.quad_position_m[2] <= LAND_ASIDE_HEIGHT_M
+            self._quad.vz_ref_m_s = 0.0 if low and err > LAND_ASIDE_TOL_M else -LAND_FINAL_SPEED_M_S
         carried = self._plant.airframe.payload_mass_kg if c.hanging else 0.0
         return self._quad.command(
             c.quad_position_m, c.quad_velocity_m_s, c.euler_rad, c.euler_rate_rad_s, carried, dt_s

@@ -113,8 +113,8 @@ def test_arm_takeoff_hold_land_and_disarm_by_itself():
         assert pay.z == pytest.approx(0.0, abs=1e-6)  # set down, resting
         pos = recv(conn, "LOCAL_POSITION_NED", 1.0)
         assert -pos.z == pytest.approx(0.08, abs=0.01)  # the quad on its gear
-        # Beside the payload, not on it.
-        assert math.hypot(pos.x - pay.x, pos.y - pay.y) > 0.05
+        # Beside the payload (0.3 m aimed at), not on it.
+        assert math.hypot(pos.x - pay.x, pos.y - pay.y) == pytest.approx(0.3, abs=0.03)
 
 
 def test_arming_refused_in_the_air_and_disarm_in_the_air_refused_unless_forced():

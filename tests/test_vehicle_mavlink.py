@@ -297,8 +297,8 @@ def test_land_mode_lowers_the_payload_to_the_ground_and_disarms():
         assert hb is not None
         ess = recv(conn, "EXTENDED_SYS_STATE", 2.0)
         assert ess.landed_state == qp.MAV_LANDED_STATE_LANDING
-        # 2 m at 0.7 m/s, then COM_DISARM_LAND = 2 s.
-        text = recv(conn, "STATUSTEXT", 12.0, lambda m: "Disarmed by landing" in m.text)
+        # Payload 2 m at 0.7 m/s, the quad aside and down (~4.5 s), then COM_DISARM_LAND = 2 s.
+        text = recv(conn, "STATUSTEXT", 16.0, lambda m: "Disarmed by landing" in m.text)
         assert text is not None
         pay = recv(conn, "PAYLOAD_STATE", 1.0)
         assert pay.z == pytest.approx(0.0, abs=0.06)
