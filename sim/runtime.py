@@ -2,7 +2,7 @@
 
 :class:`VehicleRuntime` ties together the links (:mod:`sim.mavlink_link`), the parameter
 server, the flight-controller logic (:mod:`sim.vehicle`), the physics behind one seam
-(:class:`Physics`, around :class:`sim.integrate.Integrator`) and the telemetry streams, and
+(:class:`Physics`, around :class:`sim.hybrid.HybridIntegrator`) and the telemetry streams, and
 runs them on a real-time or a lockstep clock (:mod:`sim.clock`).
 
 Real time: the physics runs at 1 kHz paced by the wall clock; input is served while waiting
