@@ -129,6 +129,7 @@ def test_mavproxy_connects_and_fetches_all_parameters(tmp_path):
     assert f"{len(SCHEMA)} parameters" in text, text[-2000:]
 
 
+@pytest.mark.slow  # ~35 s of real-time flight: kept out of the default suite
 def test_mavsdk_action_arm_takeoff_land_as_against_px4_sitl():
     """MAVSDK's action API against the landed spawn: arm, takeoff (MIS_TAKEOFF_ALT set through
     set_takeoff_altitude), land; the vehicle disarms by itself after landing."""
