@@ -13,7 +13,15 @@ import pytest
 from sim.dialect import mavlink as qp
 from sim.runtime import VehicleConfig
 from sim.vehicle import Spawn
-from tests.vehicle_support import command, recv, running_vehicle
+from tests.vehicle_support import (
+    command,
+    drain,
+    recv,
+    running_vehicle,
+    send_motor,
+    set_mode,
+    stream_motors,
+)
 
 LANDED = VehicleConfig(spawn=Spawn(kind="landed", payload_offset_m=(0.1, 0.0)))
 CABLE_M = 0.5
@@ -129,8 +137,12 @@ def test_arming_refused_in_the_air_and_disarm_in_the_air_refused_unless_forced()
 
 
 def test_arming_refused_in_offboard_without_a_signal_and_takeoff_below_the_cable_refused():
-    with running_vehicle(LANDED) as (vehicle, conn):
-        vehicle.fc.mode = vehicle.fc.mode.OFFBOARD  # as left after an earlier offboard flight
+    with running_vehicle(LANDED) as (_, conn):
+        # OFFBOARD entered on the ground with a command stream, then the stream stops.
+        stream_motors(conn, [0.0] * 4, 1.5)
+        send_motor(conn, [0.0] * 4)
+        assert set_mode(conn, 6).result == qp.MAV_RESULT_ACCEPTED
+        drain(conn, time.monotonic() + 1.0)
         ack = command(conn, qp.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         assert ack.result == qp.MAV_RESULT_TEMPORARILY_REJECTED
         ack = command(conn, qp.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 6), ORIGIN_ALT_M + 0.3)
