@@ -82,6 +82,11 @@ class FlightConfig:
         Wall-clock limit for telemetry to arrive and for the pre-stream to complete, s.
     mode_timeout_s
         Wall-clock limit for the hand-back mode change to be acknowledged, s.
+    max_tilt_rad
+        Safety envelope: a quad tilt (angle of body z from vertical) beyond this ends the
+        flight with a hand-back, rad. The linear design is only valid near hover.
+    max_error_m
+        Safety envelope: a payload farther than this from the reference ends the flight, m.
     """
 
     design: str = "mixed"
@@ -91,8 +96,14 @@ class FlightConfig:
     pre_stream_s: float = 1.2
     start_timeout_s: float = 20.0
     mode_timeout_s: float = 1.0
+    max_tilt_rad: float = 0.8
+    max_error_m: float = 3.0
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.max_tilt_rad) and 0 < self.max_tilt_rad < math.pi / 2):
+            raise FlightError(f"--max-tilt must be within 0 .. 90 deg, got {self.max_tilt_rad}")
+        if not (math.isfinite(self.max_error_m) and self.max_error_m > 0):
+            raise FlightError(f"--max-error must be positive, got {self.max_error_m:g}")
         if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 2000.0):
             raise FlightError(f"--rate must be within 1 .. 2000 Hz, got {self.rate_hz:g}")
         if not (math.isfinite(self.max_age_s) and self.max_age_s > 0):
@@ -573,6 +584,7 @@ class Flight:
             raise _Stop("stale telemetry", str(exc)) from None
         t_m = self.mission_time_s
         sample = self._ref.sample(t_m)
+        self._check_envelope(t_m, x, sample.x_d)
         omega = self.law.update(t_m, x, sample)
         u = px4_command_from_model(omega, self.airframe)
         self._send(u)
@@ -586,6 +598,19 @@ class Flight:
                                  self.law.saturated)  # fmt: skip
         if t_m >= self._duration_s:
             raise _Stop("mission complete", f"mission complete after {t_m:.2f} s")
+
+    def _check_envelope(self, t_m: float, x: np.ndarray, x_d: np.ndarray) -> None:
+        """End the flight (hand-back) when the vehicle leaves the region the law is made for:
+        a diverging flight must never end as "mission complete"."""
+        tilt = math.acos(max(-1.0, min(1.0, math.cos(x[10]) * math.cos(x[12]))))
+        error = float(np.linalg.norm(x[[0, 2, 4]] - x_d[[0, 2, 4]]))
+        if tilt > self.config.max_tilt_rad:
+            raise _Stop("safety limit", f"tilt {math.degrees(tilt):.0f} deg beyond the "
+                        f"{math.degrees(self.config.max_tilt_rad):.0f} deg limit at "
+                        f"t = {t_m:.2f} s")  # fmt: skip
+        if error > self.config.max_error_m:
+            raise _Stop("safety limit", f"payload {error:.2f} m from the reference, beyond the "
+                        f"{self.config.max_error_m:g} m limit at t = {t_m:.2f} s")  # fmt: skip
 
     # -- live re-synthesis --------------------------------------------------------------
     def _on_param(self, msg: Any) -> None:

@@ -53,10 +53,16 @@ def run(args: argparse.Namespace) -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
+        gcs_port = _free_port()  # while ``port`` is held, so the two differ
     cli = [sys.executable, "-m", "bridge.cli"]
-    sim_cmd = [*cli, "sim", "--spawn", "hover", "--link", f"udpout:127.0.0.1:{port}"]
+    sim_cmd = [*cli, "sim", "--link", f"udpout:127.0.0.1:{port}"]
     if args.lockstep:
-        sim_cmd.append("--lockstep")
+        # Lockstep advances only on motor commands, so nothing could fly a takeoff: start in
+        # the air (armed, in Hold), as after one.
+        sim_cmd += ["--lockstep", "--spawn", "hover"]
+    else:
+        # PX4 SITL's flow: landed and disarmed; a ground station arms and takes off.
+        sim_cmd += ["--link", f"udpout:127.0.0.1:{gcs_port}"]
     if args.params:
         sim_cmd += ["--params", args.params]
     say(f"starting the simulated vehicle: {' '.join(sim_cmd[2:])}")
@@ -64,6 +70,8 @@ def run(args: argparse.Namespace) -> int:
     sim = subprocess.Popen(sim_cmd, stdout=sim_log, stderr=subprocess.STDOUT)
     flights = []
     try:
+        if not args.lockstep:
+            _take_off(gcs_port, say)
         for mission, end in (("step", "hold"), ("star", "land")):
             log_dir = out / mission
             cmd = [*cli, "fly", "--connect", f"udpin:127.0.0.1:{port}", "--design", args.design,
@@ -84,6 +92,8 @@ def run(args: argparse.Namespace) -> int:
             summary = log_tools.summarize(log_dir)
             figures = log_tools.plot(log_dir)
             flights.append((mission, end, summary, figures))
+        if not args.lockstep:
+            _wait_disarmed(gcs_port, say)
     finally:
         sim.terminate()
         try:
@@ -100,6 +110,75 @@ def run(args: argparse.Namespace) -> int:
     say(f"report: {report}")
     print(report)
     return 0
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _gcs(port: int):
+    from pymavlink import mavutil
+
+    from sim.dialect import register_with_mavutil
+
+    register_with_mavutil()
+    return mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="quadpayload",
+                                      source_system=255, source_component=190)  # fmt: skip
+
+
+def _take_off(port: int, say) -> None:
+    """Arm and take off as a ground station would (PX4 flow), then wait for Hold at altitude."""
+    import math
+    import time
+
+    from firmware_params import QuadPayloadError
+
+    conn = _gcs(port)
+    try:
+        if conn.wait_heartbeat(timeout=30) is None:
+            raise QuadPayloadError("no heartbeat from the simulated vehicle within 30 s")
+        mav = conn.mav
+        say("vehicle on the ground, disarmed: arming and taking off (MAV_CMD_NAV_TAKEOFF)")
+        mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+        time.sleep(0.5)
+        mav.command_long_send(1, 1, 22, 0, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+        deadline = time.monotonic() + 60.0
+        landed_state, mode = None, None
+        while time.monotonic() < deadline:
+            m = conn.recv_match(type=["HEARTBEAT", "EXTENDED_SYS_STATE"], blocking=True,
+                                timeout=0.5)  # fmt: skip
+            if m is None:
+                continue
+            if m.get_type() == "EXTENDED_SYS_STATE":
+                landed_state = m.landed_state
+            elif m.get_srcComponent() == 1:
+                mode = (m.custom_mode >> 16) & 0xFF, (m.custom_mode >> 24) & 0xFF
+            if landed_state == 2 and mode == (4, 3):  # IN_AIR, AUTO.LOITER
+                say("airborne with the payload hanging, in Hold: handing over to the bridge")
+                return
+        raise QuadPayloadError("the takeoff did not reach Hold in the air within 60 s")
+    finally:
+        conn.close()
+
+
+def _wait_disarmed(port: int, say) -> None:
+    import time
+
+    conn = _gcs(port)
+    try:
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline:
+            m = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+            if m is not None and m.get_srcComponent() == 1 and not m.base_mode & 128:
+                say("landed beside the payload and disarmed by itself")
+                return
+        say("warning: the vehicle had not disarmed 60 s after the landing began")
+    finally:
+        conn.close()
 
 
 def _report(flights: list, args: argparse.Namespace, out: object) -> str:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -51,6 +52,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--log", metavar="DIR", help="write flight.tlog, internals.csv, "
                         "events.jsonl and the gains here")  # fmt: skip
+    parser.add_argument(
+        "--max-tilt",
+        type=float,
+        default=math.degrees(0.8),
+        metavar="DEG",
+        help="safety envelope: hand back when the quad tilts more than this, deg (45.8)",
+    )
+    parser.add_argument(
+        "--max-error",
+        type=float,
+        default=3.0,
+        metavar="M",
+        help="safety envelope: hand back when the payload is farther from the reference, m (3)",
+    )
     parser.add_argument(
         "--max-age",
         type=float,
@@ -110,7 +125,8 @@ def run(args: argparse.Namespace) -> int:
     # more often than every 5 ms (the default) keeps the control loop's latency low meanwhile.
     sys.setswitchinterval(5e-4)
     config = runner.FlightConfig(design=args.design, rate_hz=args.rate, max_age_s=args.max_age,
-                                 end_action=args.end)  # fmt: skip
+                                 end_action=args.end, max_tilt_rad=math.radians(args.max_tilt),
+                                 max_error_m=args.max_error)  # fmt: skip
     mission = runner.MissionSpec.from_arg(args.mission)
     key = load_signing_key_file(args.signing_key) if args.signing_key else None
     log_dir = Path(args.log) if args.log else None
