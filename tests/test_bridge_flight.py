@@ -308,3 +308,28 @@ def test_signed_link_flies_and_an_unsigned_bridge_is_refused(tmp_path, gains_cac
     # without the key its commands (and its PARAM_REQUEST_LIST) are refused: it cannot start
     assert unsigned.returncode == 2
     assert "parameters incomplete" in unsigned.stderr or "refused" in unsigned.stderr
+
+
+def test_a_flight_leaving_the_safety_envelope_is_handed_back_not_completed(tmp_path, gains_cache):
+    # The step starts 1.7 m from its target: with a 0.5 m envelope the bridge must stop at
+    # once, hand back to HOLD and fail, never report "mission complete".
+    cache, _ = gains_cache
+    port = free_udp_port()
+    log_dir = tmp_path / "log"
+    with vehicle([port], "--lockstep", log_path=tmp_path / "sim.log"):
+        res = fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis",
+                  "--max-error", "0.5", "--max-age", "2.0")  # fmt: skip
+    assert res.returncode != 0, res.stderr[-500:]
+    assert "safety limit" in res.stderr or "beyond the 0.5 m limit" in res.stderr, res.stderr
+    assert "mission complete" not in res.stderr
+    (end,) = _events(log_dir, "end")
+    assert end["reason"] == "safety limit" and end["handed_back"]
+
+
+def test_the_safety_envelope_is_validated():
+    from bridge.runner import FlightConfig, FlightError
+
+    with pytest.raises(FlightError, match="max-tilt"):
+        FlightConfig(max_tilt_rad=2.0)
+    with pytest.raises(FlightError, match="max-error"):
+        FlightConfig(max_error_m=float("nan"))
