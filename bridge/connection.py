@@ -289,11 +289,14 @@ def command_long(
     conn: Any,
     command: int,
     params: Iterable[float] = (),
-    timeout_s: float = 3.0,
-    retries: int = 3,
+    timeout_s: float = 4.0,
+    retries: int = 8,
     on_message: Callable[[Any], None] | None = None,
 ) -> int:
     """Send COMMAND_LONG and wait for its COMMAND_ACK; resend on silence.
+
+    Eight tries of 0.5 s: on a link losing 30 % each way a round trip fails half the time, and
+    three tries left a start-up command unacknowledged one time in eight.
 
     Returns the MAV_RESULT (ACCEPTED = 0).
 

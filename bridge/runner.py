@@ -200,6 +200,8 @@ class MissionSpec:
             raise FlightError(f"mission file {path}: {exc.strerror}") from None
         except json.JSONDecodeError as exc:
             raise FlightError(f"mission file {path}: not JSON ({exc})") from None
+        except UnicodeDecodeError:
+            raise FlightError(f"mission file {path}: not a UTF-8 text file") from None
         if not isinstance(data, dict):
             raise FlightError(f"mission file {path}: expected a JSON object")
         allowed = set(cls.__dataclass_fields__)
