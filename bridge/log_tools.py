@@ -1,7 +1,7 @@
 """Metrics and paper-style figures from a flight's log directory.
 
 A log directory (written by ``quadpayload fly --log DIR``) holds ``internals.csv`` and
-``events.jsonl`` (:mod:`bridge.internals_log`) and ``flight.tlog`` (:mod:`bridge.tlog`).
+``events.jsonl`` (:mod:`bridge.internals_log`) and ``flight.tlog`` (:mod:`sim.tlog`).
 The metrics are computed from the internals alone (pure functions of the arrays), so the
 same code scores the in-process paper simulation and a flight through the bridge.
 """

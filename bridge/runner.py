@@ -39,12 +39,12 @@ from typing import Any
 import numpy as np
 
 from firmware_params import PHYSICS_PARAMS, Airframe, QuadPayloadError
+from sim.tlog import TlogWriter
 
 from . import connection as link
 from .internals_log import EVENTS_FILE, INTERNALS_FILE, EventLog, InternalsLog
 from .outputs import MotorCommandError, MotorOutput, px4_command_from_model
 from .telemetry import REQUIRED_INPUTS, TelemetryError, TelemetryState
-from .tlog import TlogWriter
 
 log = logging.getLogger(__name__)
 

@@ -26,17 +26,17 @@ import logging
 import os
 import select
 import socket
-import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any
 from urllib.parse import parse_qs
 
 from firmware_params import QuadPayloadError
 
 from .dialect import mavlink as mav
+from .tlog import TlogWriter
 
 log = logging.getLogger(__name__)
 
@@ -130,24 +130,6 @@ class LinkStats:
             + self.unsigned_refused
             + self.bad_signature_refused
         )
-
-
-class TlogWriter:
-    """A ``.tlog`` file: every packet, each preceded by its 8-byte big-endian UNIX time in us."""
-
-    def __init__(self, path: str | Path) -> None:
-        try:
-            # Unbuffered: each record reaches the OS in one write, so a killed process leaves
-            # every record written before it, never a buffered tail lost or half a record.
-            self._fh: BinaryIO = open(path, "wb", buffering=0)  # noqa: SIM115 - closed by close()
-        except OSError as exc:
-            raise LinkError(f"cannot open the log {path}: {exc.strerror}") from None
-
-    def write(self, packet: bytes | bytearray) -> None:
-        self._fh.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(packet))
-
-    def close(self) -> None:
-        self._fh.close()
 
 
 @dataclass
@@ -271,7 +253,7 @@ class Channel:
         self._out += buf
         self.link.stats.packets_tx += 1
         if self.link.tlog is not None:
-            self.link.tlog.write(buf)
+            self.link.tlog.write_packet(buf)
 
     def flush(self) -> None:
         """Write what :meth:`send` gathered."""
@@ -324,7 +306,7 @@ class Channel:
                 continue
             st.packets_rx += 1
             if self.link.tlog is not None:
-                self.link.tlog.write(m.get_msgbuf())
+                self.link.tlog.write_packet(m.get_msgbuf())
             good.append(m)
         return good
 

@@ -73,11 +73,11 @@ def kill_vehicle_trial(tmp_path: Path, rng: random.Random, i: int, mode: str = "
     return read_tlog(tlog, t_kill)
 
 
-#: A bridge-side writer: bridge.tlog.TlogWriter logging a 500 Hz packet stream.
+#: A bridge-side writer: sim.tlog.TlogWriter logging a 500 Hz packet stream.
 BRIDGE_WRITER = r"""
 import sys, time
 from sim.dialect import mavlink as qp
-from bridge.tlog import TlogWriter
+from sim.tlog import TlogWriter
 enc = qp.MAVLink(None, 255, 191)
 w = TlogWriter(sys.argv[1])
 print("writing", flush=True)

@@ -204,8 +204,8 @@ def test_the_internals_reader_refuses_any_text_with_its_error(tmp_path_factory, 
 def test_tlog_records_read_back_with_pymavlink_in_order(tmp_path_factory, samples):
     from pymavlink import mavutil
 
-    from bridge.tlog import TlogWriter
     from sim.dialect import register_with_mavutil
+    from sim.tlog import TlogWriter
 
     register_with_mavutil()
     p = tmp_path_factory.mktemp("tlog") / "t.tlog"

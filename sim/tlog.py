@@ -1,5 +1,8 @@
 """A ``.tlog`` of every MAVLink packet both ways, safe against a crash of the process.
 
+One writer for both sides: the simulated vehicle (``quadpayload sim --log``) and the bridge
+(``quadpayload fly --log``); it lives on the lower floor so both can use it.
+
 The format is the one QGroundControl, MAVProxy and pymavlink's ``mavlogdump.py`` read: for
 each packet an 8-byte big-endian timestamp (microseconds since the Unix epoch), then the raw
 packet as it went over the wire (signature included).
