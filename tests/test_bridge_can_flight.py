@@ -23,7 +23,7 @@ from tests.vehicle_support import client
 PERIOD_S = 0.004
 STEP = np.array([-1.0, 1.0, 1.0])  # the step mission's move, m (NWU)
 PROBE_STEPS = 200
-PROBE_BUDGET_S = 4.0  # over MAVLink the same steps take well under a second here
+PROBE_BUDGET_S = 8.0  # 40 ms a step: a loaded CI machine took 36; waiting on MAVLink only took 50-80
 
 
 
