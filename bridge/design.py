@@ -411,4 +411,26 @@ def load_design_config(path: str | Path | None = None) -> DesignConfig:
     try:
         return config_from_dict(data)
     except DesignConfigError as exc:
-        raise DesignConfigError(f"{path}: {exc}") from None
+        line = _line_of_error(text, str(exc))
+        where = f"{path}: line {line}" if line else str(path)
+        raise DesignConfigError(f"{where}: {exc}") from None
+
+
+def _line_of_error(text: str, message: str) -> int | None:
+    """The 1-based line of the key an error message names (``[section] key ...`` or
+    ``key ...``), found in the TOML text; None if it cannot be told."""
+    import re
+
+    m = re.match(r"\[(\w+)\]:? (?:\w+\.)?(\w+)", message) or re.match(r"()(\w+) ", message)
+    if m is None:
+        return None
+    section, key = m.group(1), m.group(2)
+    current = ""
+    for n, raw in enumerate(text.splitlines(), start=1):
+        line = raw.strip()
+        header = re.match(r"\[\s*([\w.]+)\s*\]$", line)
+        if header:
+            current = header.group(1)
+        elif current == section and re.match(rf"{re.escape(key)}\s*=", line):
+            return n
+    return None
