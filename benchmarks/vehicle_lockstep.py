@@ -17,18 +17,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from machine import cpu_steal_jiffies  # noqa: E402  (benchmarks/ is on sys.path)
 from pymavlink import mavutil  # noqa: E402
 
 from sim.dialect import register_with_mavutil  # noqa: E402
-
-
-def cpu_steal_jiffies() -> tuple[int, int]:
-    """(steal, total) jiffies from /proc/stat: time the hypervisor gave our vCPUs to others."""
-    try:
-        fields = [int(v) for v in open("/proc/stat").readline().split()[1:]]
-    except (OSError, ValueError):
-        return 0, 0
-    return (fields[7] if len(fields) > 7 else 0), sum(fields)
 
 
 def main() -> int:

@@ -23,14 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
-
-def cpu_steal_jiffies() -> tuple[int, int]:
-    """(steal, total) jiffies from /proc/stat: time the hypervisor gave our vCPUs to others."""
-    try:
-        fields = [int(v) for v in open("/proc/stat").readline().split()[1:]]
-    except (OSError, ValueError):
-        return 0, 0
-    return (fields[7] if len(fields) > 7 else 0), sum(fields)
+from machine import cpu_steal_jiffies  # noqa: E402  (benchmarks/ is on sys.path)
 
 
 def main() -> int:

@@ -39,6 +39,17 @@ def _why_not_engaged(bridge):
     return f"the bridge ended before engaging: {bridge.stderr.read()[-2000:]}"
 
 
+def _wait_engaged(bridge, log_dir, timeout_s: float, poll_s: float) -> None:
+    """Wait until the bridge logs its ``engaged`` event; fail saying why if it does not."""
+    deadline = time.monotonic() + timeout_s
+    engaged = []
+    while not engaged and time.monotonic() < deadline and bridge.poll() is None:
+        time.sleep(poll_s)
+        if (log_dir / "events.jsonl").exists():
+            engaged = _events(log_dir, "engaged")
+    assert engaged, _why_not_engaged(bridge)
+
+
 def _in_process(plant, K, x0, start, t_step_s, duration_s, omega_max):
     """The paper simulation of the same gains and reference, in this process."""
     from bridge.closed_loop import SimConfig, simulate
@@ -87,13 +98,7 @@ def test_vehicle_killed_mid_flight(tmp_path, gains_cache):
     with vehicle([port], log_path=tmp_path / "sim.log") as v:
         bridge = start_fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis")
         try:
-            deadline = time.monotonic() + 180
-            engaged = []
-            while not engaged and time.monotonic() < deadline and bridge.poll() is None:
-                time.sleep(0.2)
-                if (log_dir / "events.jsonl").exists():
-                    engaged = _events(log_dir, "engaged")
-            assert engaged, _why_not_engaged(bridge)
+            _wait_engaged(bridge, log_dir, timeout_s=180, poll_s=0.2)
             time.sleep(1.0)
             t_kill = time.time()
             v.kill()
@@ -161,13 +166,7 @@ def test_payload_mass_change_mid_flight_swaps_gains_bumplessly(tmp_path, gains_c
                                str(mission), "--max-age", "2.0")  # fmt: skip
             try:
                 wait_heartbeat(gcs, 30)
-                deadline = time.monotonic() + 90
-                engaged = []
-                while not engaged and time.monotonic() < deadline and bridge.poll() is None:
-                    time.sleep(0.1)
-                    if (log_dir / "events.jsonl").exists():
-                        engaged = _events(log_dir, "engaged")
-                assert engaged, _why_not_engaged(bridge)
+                _wait_engaged(bridge, log_dir, timeout_s=90, poll_s=0.1)
                 time.sleep(2.0)
                 gcs.mav.param_set_send(1, 1, b"QP_MASS_PAY", encode_param_value(0.08, 9), 9)
                 out, err = bridge.communicate(timeout=120)
@@ -260,13 +259,7 @@ def test_ctrl_c_hands_back_to_hold_and_says_so(tmp_path, gains_cache):
         with vehicle([port, gcs_port], log_path=tmp_path / "sim.log"):
             bridge = start_fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis")
             try:
-                deadline = time.monotonic() + 180
-                engaged = []
-                while not engaged and time.monotonic() < deadline and bridge.poll() is None:
-                    time.sleep(0.2)
-                    if (log_dir / "events.jsonl").exists():
-                        engaged = _events(log_dir, "engaged")
-                assert engaged, _why_not_engaged(bridge)
+                _wait_engaged(bridge, log_dir, timeout_s=180, poll_s=0.2)
                 time.sleep(1.0)
                 bridge.send_signal(signal.SIGINT)
                 out, err = bridge.communicate(timeout=20)
