@@ -23,8 +23,8 @@ from tests.vehicle_support import client
 PERIOD_S = 0.004
 STEP = np.array([-1.0, 1.0, 1.0])  # the step mission's move, m (NWU)
 PROBE_STEPS = 200
-PROBE_BUDGET_S = 8.0  # 40 ms a step: a loaded CI machine took 36; waiting on MAVLink only took 50-80
-
+# 40 ms a step: a loaded CI machine took 36; waiting on MAVLink only took 50-80.
+PROBE_BUDGET_S = 8.0
 
 
 def in_process(plant, K, x0, start, duration_s, omega_max):
