@@ -232,6 +232,7 @@ class FlightController:
         self.refused_motor_commands = 0
         self.applied_motor_commands = 0
         self.last_valid_u: np.ndarray | None = None
+        self._last_u_model: list[float] = []  # last_valid_u in model rotor order
         self.last_valid_s = -math.inf
         self._streak_start_s = -math.inf
         self.stale_motor_commands = 0
@@ -346,6 +347,7 @@ class FlightController:
             self._streak_start_s = now_s
         self.last_valid_s = now_s
         self.last_valid_u = np.array(values)
+        self._last_u_model = [values[i] for i in self.model_order]
         applied = self.armed and self.mode is Mode.OFFBOARD and not self.terminated
         if applied:
             self.applied_motor_commands += 1
@@ -369,6 +371,10 @@ class FlightController:
                 return mav.MAV_RESULT_DENIED
             if not self.on_ground and not force:
                 self._say(mav.MAV_SEVERITY_CRITICAL, "Arming denied: vehicle is not landed")
+                return mav.MAV_RESULT_TEMPORARILY_REJECTED
+            if self.mode is Mode.LAND and not force:
+                # PX4 arms only in modes that can take off or hold (not Land, RTL, Descend).
+                self._say(mav.MAV_SEVERITY_CRITICAL, "Arming denied: not possible in Land mode")
                 return mav.MAV_RESULT_TEMPORARILY_REJECTED
             if self.mode is Mode.OFFBOARD and not self.offboard_available(now_s) and not force:
                 self._say(mav.MAV_SEVERITY_CRITICAL, "Arming denied: no offboard signal")
@@ -528,7 +534,8 @@ class FlightController:
         if self.mode is Mode.OFFBOARD:
             if self.last_valid_u is None:
                 return np.zeros(4)
-            return self.last_valid_u[list(self.model_order)] * self.omega_max
+            om = self.omega_max
+            return np.array([u * om for u in self._last_u_model])
         if self.on_ground and self.mode is not Mode.TAKEOFF:
             return np.zeros(4)
         if contact is None:

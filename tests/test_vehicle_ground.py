@@ -149,6 +149,18 @@ def test_arming_refused_in_offboard_without_a_signal_and_takeoff_below_the_cable
         assert ack.result == qp.MAV_RESULT_DENIED
 
 
+def test_arming_refused_in_land_and_accepted_in_takeoff_as_px4_does():
+    with running_vehicle(LANDED) as (_, conn):
+        assert set_mode(conn, 4, 6).result == qp.MAV_RESULT_ACCEPTED  # AUTO.LAND
+        ack = command(conn, qp.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        assert ack.result == qp.MAV_RESULT_TEMPORARILY_REJECTED
+        hb = recv(conn, "HEARTBEAT", 5.0)
+        assert not hb.base_mode & qp.MAV_MODE_FLAG_SAFETY_ARMED
+        assert set_mode(conn, 4, 2).result == qp.MAV_RESULT_ACCEPTED  # AUTO.TAKEOFF
+        ack = command(conn, qp.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        assert ack.result == qp.MAV_RESULT_ACCEPTED
+
+
 def test_hover_spawn_physics_is_bitwise_the_taut_only_integrator(plant):
     """The Physics seam with a hover spawn: the same commands give the same states, bit for
     bit, as sim.integrate.Integrator (no regression in the paper reproduction)."""
