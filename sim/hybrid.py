@@ -682,6 +682,18 @@ class HybridIntegrator:
         """True while the paper's taut model is in use."""
         return self._taut
 
+    def cached_accelerations(self) -> np.ndarray | None:
+        """q'' (8) of the taut state at the current speeds and external force, read from the
+        stage the last step cached for the next one (no model evaluation); None when the
+        cache does not hold it (slack, after an event, inputs changed since, motor lag)."""
+        if not self._taut:
+            return None
+        out = np.empty(8)
+        ext = np.asarray(self.ext_force_n, dtype=float)
+        if slack.cached_accelerations(self._x, self.omega, ext, self._ws, out):
+            return out
+        return None
+
     @property
     def tension_n(self) -> float:
         """Cable tension, N (0 when slack)."""

@@ -217,6 +217,9 @@ class Physics:
         it = self.integrator
         if it.quad_on_ground:
             return np.zeros(8)
+        qdd = it.cached_accelerations()
+        if qdd is not None:
+            return qdd
         try:
             return accelerations(self.plant, self.x, self.omega, it.ext_force_n)
         except QuadPayloadError:
@@ -286,6 +289,8 @@ class VehicleRuntime:
             self.physics.x, config.dt_s * HOLD_DIVIDER, self.physics.contact()
         )
         self._tick = 0
+        self._status: tuple[tuple, tm.VehicleStatus | None] = ((), None)
+        self._px4_index: tuple[Airframe | None, np.ndarray] = (None, np.arange(4))
         self._text_id = 0
         self._next_esc_status_s = 0.0
         self._pending: deque = deque()
@@ -381,9 +386,12 @@ class VehicleRuntime:
         while not self._stop.is_set():
             if self.config.duration_s is not None and self.now_s >= self.config.duration_s - 1e-12:
                 break
+            if not self._pending:
+                # Usually the command is not there yet: sleep until it is (select returns
+                # at once if it is), then read it.
+                self._wait_for_input(0.2)
             got = self._service(until_motor=True)
             if not got:
-                self._wait_for_input(0.2)
                 if time.monotonic() - last_keepalive > 1.0:
                     # Paused on the client: keep clients' link timeouts from firing.
                     last_keepalive = time.monotonic()
@@ -430,9 +438,9 @@ class VehicleRuntime:
             x = self.physics.x
             fc.update(self.now_s, x)
             if m > 1 or self._tick % HOLD_DIVIDER == 0 or fc.mode is Mode.OFFBOARD:
-                self._rotor_cmd = fc.rotor_command(
-                    x, dt * (m if m > 1 else HOLD_DIVIDER), self.physics.contact()
-                )
+                # OFFBOARD drives the rotors from the command alone: no contact state needed.
+                contact = None if fc.mode is Mode.OFFBOARD else self.physics.contact()
+                self._rotor_cmd = fc.rotor_command(x, dt * (m if m > 1 else HOLD_DIVIDER), contact)
             elif not fc.armed or fc.terminated:
                 self._rotor_cmd = np.zeros(4)
             self.physics.step(self._rotor_cmd, m)
@@ -450,9 +458,11 @@ class VehicleRuntime:
         self._flush_events()
 
     def _omega_px4(self) -> np.ndarray:
-        out = np.empty(4)
-        out[list(self.airframe.model_order)] = self.physics.omega
-        return out
+        # PX4 motor i is model rotor argsort(model_order)[i].
+        af = self.airframe
+        if self._px4_index[0] is not af:
+            self._px4_index = (af, np.argsort(af.model_order))
+        return self.physics.omega[self._px4_index[1]]
 
     # ------------------------------------------------------------------ telemetry
     def _snapshot(self, with_accel: bool = True) -> tm.Snapshot:
@@ -461,14 +471,18 @@ class VehicleRuntime:
         if self.config.imu_noise_std is not None:
             sa, sg = self.config.imu_noise_std
             noise = np.concatenate([self._rng.normal(0, sa, 3), self._rng.normal(0, sg, 3)])
-        status = tm.VehicleStatus(
-            armed=self.fc.armed,
-            custom_mode=self.fc.custom_mode,
-            system_status=self.fc.system_status,
-            landed_state=self.fc.landed_state,
-            errors_comm=self.links.errors + (self.can.errors if self.can is not None else 0),
-            load_permille=0 if self.config.lockstep else self._load_permille,
+        fc = self.fc
+        key = (
+            fc.armed,
+            fc.custom_mode,
+            fc.system_status,
+            fc.landed_state,
+            self.links.errors + (self.can.errors if self.can is not None else 0),
+            0 if self.config.lockstep else self._load_permille,
         )
+        if self._status[0] != key:  # it rarely changes: build it only when it does
+            self._status = (key, tm.VehicleStatus(*key[:5], load_permille=key[5]))
+        status = self._status[1]
         return tm.Snapshot(
             time_s=self.now_s,
             x=self.physics.x.copy(),

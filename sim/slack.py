@@ -126,6 +126,28 @@ def update_landed(flags, st, dt, gp):
 
 
 @_njit
+def cached_accelerations(x, omega, ext, ws, qdd):
+    """q'' at (x, omega, ext) into qdd from the first stage :func:`taut_steps` cached for the
+    next step, when the cache belongs to exactly these inputs (then it is bitwise what
+    :func:`sim.kernels.checked_accelerations` gives). Returns False, qdd untouched, otherwise."""
+    cache = ws[W_CACHE:W_PREV]
+    if cache[C_VALID] != 1.0:
+        return False
+    for i in range(4):
+        if cache[C_OMEGA + i] != omega[i]:
+            return False
+    for i in range(3):
+        if cache[C_EXT + i] != ext[i]:
+            return False
+    for i in range(16):
+        if cache[C_X + i] != x[i]:
+            return False
+    for i in range(8):
+        qdd[i] = cache[C_K1 + 2 * i + 1]
+    return True
+
+
+@_njit
 def taut_steps(x, omega_cmd, omega, mixer, ext, p, dt, n_steps, lag_tau, omega_max, ws, track):
     """Advance the taut state x in place by up to n_steps RK4 steps; stop before an event.
 

@@ -14,8 +14,9 @@ payload travels in the dialect's PAYLOAD_STATE. Every message built from one
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -25,34 +26,48 @@ from .dialect import mavlink as mav
 EARTH_RADIUS_M = 6371000.0
 #: Flip between the paper frame (NWU / FLU) and MAVLink's (NED / FRD).
 P_FLIP = np.array([1.0, -1.0, -1.0])
+#: Earth's magnetic field near Zurich (PX4 SIH's default origin), NED, gauss.
+MAG_NED_GAUSS = (0.21, 0.016, 0.43)
 
 
 # --------------------------------------------------------------------------- kinematics
+def _rho(alpha: float, beta: float) -> tuple[float, float, float]:
+    sa, ca, sb, cb = math.sin(alpha), math.cos(alpha), math.sin(beta), math.cos(beta)
+    return -sb, -ca * cb, sa * cb
+
+
+def _rho_rate(alpha: float, beta: float, da: float, db: float) -> tuple[float, float, float]:
+    sa, ca, sb, cb = math.sin(alpha), math.cos(alpha), math.sin(beta), math.cos(beta)
+    return -cb * db, sa * cb * da + ca * sb * db, ca * cb * da - sa * sb * db
+
+
 def cable_direction(alpha: float, beta: float) -> np.ndarray:
     """rho (NWU), the unit vector from the payload to the attachment point."""
-    sa, ca, sb, cb = math.sin(alpha), math.cos(alpha), math.sin(beta), math.cos(beta)
-    return np.array([-sb, -ca * cb, sa * cb])
+    return np.array(_rho(alpha, beta))
 
 
 def cable_direction_rate(alpha: float, beta: float, da: float, db: float) -> np.ndarray:
     """d(rho)/dt (NWU), 1/s."""
+    return np.array(_rho_rate(alpha, beta, da, db))
+
+
+def _rho_accel(
+    alpha: float, beta: float, da: float, db: float, dda: float, ddb: float
+) -> tuple[float, float, float]:
     sa, ca, sb, cb = math.sin(alpha), math.cos(alpha), math.sin(beta), math.cos(beta)
-    return np.array([-cb * db, sa * cb * da + ca * sb * db, ca * cb * da - sa * sb * db])
+    s2 = da * da + db * db
+    return (
+        sb * db * db - cb * ddb,
+        ca * cb * s2 - 2.0 * sa * sb * da * db + sa * cb * dda + ca * sb * ddb,
+        -sa * cb * s2 - 2.0 * ca * sb * da * db + ca * cb * dda - sa * sb * ddb,
+    )
 
 
 def cable_direction_accel(
     alpha: float, beta: float, da: float, db: float, dda: float, ddb: float
 ) -> np.ndarray:
     """d^2(rho)/dt^2 (NWU), 1/s^2."""
-    sa, ca, sb, cb = math.sin(alpha), math.cos(alpha), math.sin(beta), math.cos(beta)
-    s2 = da * da + db * db
-    return np.array(
-        [
-            sb * db * db - cb * ddb,
-            ca * cb * s2 - 2.0 * sa * sb * da * db + sa * cb * dda + ca * sb * ddb,
-            -sa * cb * s2 - 2.0 * ca * sb * da * db + ca * cb * dda - sa * sb * ddb,
-        ]
-    )
+    return np.array(_rho_accel(alpha, beta, da, db, dda, ddb))
 
 
 def euler_rate_matrix(phi: float, theta: float) -> np.ndarray:
@@ -61,18 +76,30 @@ def euler_rate_matrix(phi: float, theta: float) -> np.ndarray:
     return np.array([[1.0, 0.0, -st], [0.0, cf, sf * ct], [0.0, -sf, cf * ct]])
 
 
-def rotation_nwu_flu(phi: float, theta: float, psi: float) -> np.ndarray:
-    """R = Rz(psi) Ry(theta) Rx(phi): body FLU -> world NWU."""
+def _rotation(phi: float, theta: float, psi: float) -> tuple[float, ...]:
+    """The 9 entries of :func:`rotation_nwu_flu`, row by row."""
     sf, cf = math.sin(phi), math.cos(phi)
     st, ct = math.sin(theta), math.cos(theta)
     sp, cp = math.sin(psi), math.cos(psi)
-    return np.array(
-        [
-            [cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf],
-            [sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf],
-            [-st, ct * sf, ct * cf],
-        ]
+    return (
+        cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf,
+        sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf,
+        -st, ct * sf, ct * cf,
+    )  # fmt: skip
+
+
+def _to_body(r: Sequence[float], v: Sequence[float]) -> tuple[float, float, float]:
+    """R^T v for R given by :func:`_rotation`: a world (NWU) vector in the body (FLU)."""
+    return (
+        r[0] * v[0] + r[3] * v[1] + r[6] * v[2],
+        r[1] * v[0] + r[4] * v[1] + r[7] * v[2],
+        r[2] * v[0] + r[5] * v[1] + r[8] * v[2],
     )
+
+
+def rotation_nwu_flu(phi: float, theta: float, psi: float) -> np.ndarray:
+    """R = Rz(psi) Ry(theta) Rx(phi): body FLU -> world NWU."""
+    return np.array(_rotation(phi, theta, psi)).reshape(3, 3)
 
 
 def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, ...]:
@@ -174,6 +201,39 @@ class Snapshot:
     def time_usec(self) -> int:
         return int(round(self.time_s * 1e6))
 
+    # Derived once per snapshot and shared by the messages built from it, in Python floats
+    # (numpy's per-call overhead on 3-vectors costs more than the arithmetic).
+    @cached_property
+    def _xl(self) -> list[float]:
+        return self.x.tolist()
+
+    @cached_property
+    def _rot(self) -> tuple[float, ...]:
+        x = self._xl
+        return _rotation(x[10], x[12], x[14])
+
+    @cached_property
+    def euler(self) -> tuple[float, float, float]:
+        """(roll, pitch, yaw), rad, MAVLink's convention (:func:`euler_ned`)."""
+        return euler_ned(self._xl)
+
+    @cached_property
+    def rates_frd(self) -> tuple[float, float, float]:
+        """Body rates (FRD), rad/s (:func:`body_rates_frd`)."""
+        return _body_rates_frd(self._xl)
+
+    @cached_property
+    def quad_position_ned(self) -> tuple[float, float, float]:
+        """The quad's position (NED), m."""
+        n, w, u = _quad_position_nwu(self._xl, self.cable_length_m)
+        return n, -w, -u
+
+    @cached_property
+    def quad_velocity_ned(self) -> tuple[float, float, float]:
+        """The quad's velocity (NED), m/s."""
+        n, w, u = _quad_velocity_nwu(self._xl, self.cable_length_m)
+        return n, -w, -u
+
     @property
     def time_boot_ms(self) -> int:
         return int(self.time_s * 1e3) & 0xFFFFFFFF
@@ -188,46 +248,76 @@ def payload_velocity_nwu(x: np.ndarray) -> np.ndarray:
     return np.array([x[1], x[3], x[5]])
 
 
+def _quad_position_nwu(x: Sequence[float], cable_length_m: float) -> tuple[float, float, float]:
+    r0, r1, r2 = _rho(x[6], x[8])
+    return x[0] + cable_length_m * r0, x[2] + cable_length_m * r1, x[4] + cable_length_m * r2
+
+
+def _quad_velocity_nwu(x: Sequence[float], cable_length_m: float) -> tuple[float, float, float]:
+    d0, d1, d2 = _rho_rate(x[6], x[8], x[7], x[9])
+    return x[1] + cable_length_m * d0, x[3] + cable_length_m * d1, x[5] + cable_length_m * d2
+
+
 def quad_position_nwu(x: np.ndarray, cable_length_m: float) -> np.ndarray:
     """xi_Q = xi_P + Lr rho, m (NWU)."""
-    return payload_position_nwu(x) + cable_length_m * cable_direction(x[6], x[8])
+    return np.array(_quad_position_nwu(x, cable_length_m))
 
 
 def quad_velocity_nwu(x: np.ndarray, cable_length_m: float) -> np.ndarray:
-    return payload_velocity_nwu(x) + cable_length_m * cable_direction_rate(x[6], x[8], x[7], x[9])
+    return np.array(_quad_velocity_nwu(x, cable_length_m))
+
+
+def _body_rates_frd(x: Sequence[float]) -> tuple[float, float, float]:
+    sf, cf = math.sin(x[10]), math.cos(x[10])
+    st, ct = math.sin(x[12]), math.cos(x[12])
+    dphi, dtheta, dpsi = float(x[11]), float(x[13]), float(x[15])
+    # W(phi, theta) [phi', theta', psi'] in FLU, then the flip to FRD.
+    return (
+        dphi - st * dpsi,
+        -(cf * dtheta + sf * ct * dpsi),
+        -(-sf * dtheta + cf * ct * dpsi),
+    )
 
 
 def body_rates_frd(x: np.ndarray) -> np.ndarray:
     """Body angular rates (FRD), rad/s: P W(phi, theta) [phi', theta', psi']."""
-    omega_flu = euler_rate_matrix(x[10], x[12]) @ np.array([x[11], x[13], x[15]])
-    return P_FLIP * omega_flu
+    return np.array(_body_rates_frd(x))
 
 
-def euler_ned(x: np.ndarray) -> tuple[float, float, float]:
+def euler_ned(x: Sequence[float]) -> tuple[float, float, float]:
     """(roll, pitch, yaw) in MAVLink's convention, yaw wrapped to [-pi, pi)."""
     return float(x[10]), float(-x[12]), wrap_pi(float(-x[14]))
 
 
+def _quad_acceleration_nwu(s: Snapshot) -> tuple[float, float, float]:
+    x, q, lr = s._xl, s.qdd.tolist(), s.cable_length_m
+    r0, r1, r2 = _rho_accel(x[6], x[8], x[7], x[9], q[3], q[4])
+    return q[0] + lr * r0, q[1] + lr * r1, q[2] + lr * r2
+
+
+def _specific_force_frd(s: Snapshot) -> tuple[float, float, float]:
+    a0, a1, a2 = _quad_acceleration_nwu(s)
+    f0, f1, f2 = _to_body(s._rot, (a0, a1, a2 + s.gravity_m_s2))
+    return f0, -f1, -f2
+
+
 def quad_acceleration_nwu(s: Snapshot) -> np.ndarray:
     """Quad acceleration (NWU), m/s^2: payload acceleration + Lr rho''."""
-    x, q = s.x, s.qdd
-    a_p = np.array([q[0], q[1], q[2]])
-    return a_p + s.cable_length_m * cable_direction_accel(x[6], x[8], x[7], x[9], q[3], q[4])
+    return np.array(_quad_acceleration_nwu(s))
 
 
 def specific_force_frd(s: Snapshot) -> np.ndarray:
     """What an accelerometer on the quad reads (FRD), m/s^2; (0, 0, -g) in hover."""
-    f_nwu = quad_acceleration_nwu(s) + np.array([0.0, 0.0, s.gravity_m_s2])
-    f_flu = rotation_nwu_flu(s.x[10], s.x[12], s.x[14]).T @ f_nwu
-    return P_FLIP * f_flu
+    return np.array(_specific_force_frd(s))
 
 
 def cable_tension_n(s: Snapshot) -> float:
     """Cable force on the payload along rho, N (negative would mean the cable pushes)."""
-    x, q = s.x, s.qdd
-    a_p = np.array([q[0], q[1], q[2]])
-    force = s.payload_mass_kg * (a_p + np.array([0.0, 0.0, s.gravity_m_s2])) - s.ext_force_n
-    return float(cable_direction(x[6], x[8]) @ force)
+    x, q, m, f = s.x, s.qdd, s.payload_mass_kg, s.ext_force_n
+    r0, r1, r2 = _rho(x[6], x[8])
+    return float(
+        r0 * (m * q[0] - f[0]) + r1 * (m * q[1] - f[1]) + r2 * (m * (q[2] + s.gravity_m_s2) - f[2])
+    )
 
 
 # --------------------------------------------------------------------------- messages
@@ -246,42 +336,37 @@ def heartbeat(s: Snapshot) -> mav.MAVLink_message:
 
 
 def attitude(s: Snapshot) -> mav.MAVLink_message:
-    roll, pitch, yaw = euler_ned(s.x)
-    p, q, r = body_rates_frd(s.x)
-    return mav.MAVLink_attitude_message(s.time_boot_ms, roll, pitch, yaw, p, q, r)
+    return mav.MAVLink_attitude_message(s.time_boot_ms, *s.euler, *s.rates_frd)
 
 
 def attitude_quaternion(s: Snapshot) -> mav.MAVLink_message:
-    w, qx, qy, qz = quaternion_from_euler(*euler_ned(s.x))
-    p, q, r = body_rates_frd(s.x)
+    w, qx, qy, qz = quaternion_from_euler(*s.euler)
     return mav.MAVLink_attitude_quaternion_message(
-        s.time_boot_ms, w, qx, qy, qz, p, q, r, [0.0, 0.0, 0.0, 0.0]
+        s.time_boot_ms, w, qx, qy, qz, *s.rates_frd, [0.0, 0.0, 0.0, 0.0]
     )
 
 
 def local_position_ned(s: Snapshot) -> mav.MAVLink_message:
-    pos = P_FLIP * quad_position_nwu(s.x, s.cable_length_m)
-    vel = P_FLIP * quad_velocity_nwu(s.x, s.cable_length_m)
-    return mav.MAVLink_local_position_ned_message(s.time_boot_ms, *pos, *vel)
+    return mav.MAVLink_local_position_ned_message(
+        s.time_boot_ms, *s.quad_position_ned, *s.quad_velocity_ned
+    )
 
 
 def odometry(s: Snapshot) -> mav.MAVLink_message:
     """ODOMETRY as PX4 sends it: pose in LOCAL_NED, velocity in BODY_FRD."""
-    pos = P_FLIP * quad_position_nwu(s.x, s.cable_length_m)
-    roll, pitch, yaw = euler_ned(s.x)
-    quat = quaternion_from_euler(roll, pitch, yaw)
-    v_flu = rotation_nwu_flu(s.x[10], s.x[12], s.x[14]).T @ quad_velocity_nwu(s.x, s.cable_length_m)
-    v_frd = P_FLIP * v_flu
-    rates = body_rates_frd(s.x)
+    quat = quaternion_from_euler(*s.euler)
+    vn, ve, vd = s.quad_velocity_ned
+    f, l, u = _to_body(s._rot, (vn, -ve, -vd))
+    v_frd = (f, -l, -u)
     nan21 = [math.nan] * 21
     return mav.MAVLink_odometry_message(
         s.time_usec,
         mav.MAV_FRAME_LOCAL_NED,
         mav.MAV_FRAME_BODY_FRD,
-        *pos,
+        *s.quad_position_ned,
         list(quat),
         *v_frd,
-        *rates,
+        *s.rates_frd,
         nan21,
         nan21,
         0,
@@ -291,11 +376,9 @@ def odometry(s: Snapshot) -> mav.MAVLink_message:
 
 
 def global_position_int(s: Snapshot) -> mav.MAVLink_message:
-    pos = P_FLIP * quad_position_nwu(s.x, s.cable_length_m)
-    vel = P_FLIP * quad_velocity_nwu(s.x, s.cable_length_m)
+    pos, vel = s.quad_position_ned, s.quad_velocity_ned
     lat, lon = local_to_geodetic(pos[0], pos[1], s.origin.lat_e7 * 1e-7, s.origin.lon_e7 * 1e-7)
-    _, _, yaw = euler_ned(s.x)
-    hdg = int(round(math.degrees(yaw) % 360.0 * 100)) % 36000
+    hdg = int(round(math.degrees(s.euler[2]) % 360.0 * 100)) % 36000
     return mav.MAVLink_global_position_int_message(
         s.time_boot_ms,
         int(round(lat * 1e7)),
@@ -325,16 +408,15 @@ def home_position(s: Snapshot) -> mav.MAVLink_message:
 
 
 def highres_imu(s: Snapshot) -> mav.MAVLink_message:
-    acc = specific_force_frd(s)
-    gyro = body_rates_frd(s.x)
+    acc = _specific_force_frd(s)
+    gyro = s.rates_frd
     if s.imu_noise is not None:
-        acc = acc + s.imu_noise[:3]
-        gyro = gyro + s.imu_noise[3:6]
-    # Earth's field near Zurich (NED, gauss) rotated into the body.
-    mag_ned = np.array([0.21, 0.016, 0.43])
-    r_ned_frd = P_FLIP[:, None] * rotation_nwu_flu(s.x[10], s.x[12], s.x[14]) * P_FLIP[None, :]
-    mag = r_ned_frd.T @ mag_ned
-    alt = s.origin.alt_m + quad_position_nwu(s.x, s.cable_length_m)[2]
+        acc = tuple(np.add(acc, s.imu_noise[:3]))
+        gyro = tuple(np.add(gyro, s.imu_noise[3:6]))
+    # Earth's field near Zurich (NED, gauss) rotated into the body (FRD).
+    m0, m1, m2 = _to_body(s._rot, (MAG_NED_GAUSS[0], -MAG_NED_GAUSS[1], -MAG_NED_GAUSS[2]))
+    mag = (m0, -m1, -m2)
+    alt = s.origin.alt_m - s.quad_position_ned[2]
     pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
     return mav.MAVLink_highres_imu_message(
         s.time_usec,
@@ -352,14 +434,16 @@ def highres_imu(s: Snapshot) -> mav.MAVLink_message:
 
 def payload_state(s: Snapshot) -> mav.MAVLink_message:
     """The dialect's PAYLOAD_STATE (payload position/velocity NED, cable angles, tension)."""
-    x = s.x
-    pos = P_FLIP * payload_position_nwu(x)
-    vel = P_FLIP * payload_velocity_nwu(x)
+    x = s._xl
     tension = cable_tension_n(s)
     return mav.MAVLink_payload_state_message(
         s.time_usec,
-        *pos,
-        *vel,
+        x[0],
+        -x[2],
+        -x[4],
+        x[1],
+        -x[3],
+        -x[5],
         x[6],
         x[8],
         x[7],
@@ -532,15 +616,21 @@ class StreamSchedule:
         if now_s + eps_s < self._earliest_s:
             return []  # the common case at 1 kHz: nothing due this tick
         out = []
+        earliest = math.inf
+        next_s = self._next_s
+        soon = now_s + eps_s
         for name, iv in self.interval_s.items():
             if iv is None:
                 continue
-            nxt = self._next_s[name]
-            if now_s + eps_s >= nxt:
+            nxt = next_s[name]
+            if soon >= nxt:
                 out.append(name)
                 nxt += iv
                 # After a pause (or an interval change) do not send a burst to catch up.
-                self._next_s[name] = nxt if nxt > now_s + eps_s - iv else now_s + iv
-        active = [t for n, t in self._next_s.items() if self.interval_s[n] is not None]
-        self._earliest_s = min(active) if active else math.inf
+                if not nxt > soon - iv:
+                    nxt = now_s + iv
+                next_s[name] = nxt
+            if nxt < earliest:
+                earliest = nxt
+        self._earliest_s = earliest
         return out

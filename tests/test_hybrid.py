@@ -55,6 +55,22 @@ class TestTautPhaseIsThePaperModel:
             assert np.array_equal(a.omega, b.omega)
         assert b.cable_taut and not b.events
 
+    def test_cached_accelerations_are_bitwise_the_model_and_only_for_their_inputs(self, plant):
+        rng = np.random.default_rng(3)
+        h = hover(plant, position_m=(0.0, 0.0, 3.0))
+        b = HybridIntegrator(plant, h.x0)
+        assert b.cached_accelerations() is None  # nothing stepped yet
+        for _ in range(20):
+            b.step(h.u0 + rng.normal(0.0, 3.0, 4), int(rng.integers(1, 6)))
+            cached = b.cached_accelerations()
+            assert cached is not None
+            assert np.array_equal(cached, accelerations(plant, b.x, b.omega, b.ext_force_n))
+        b.ext_force_n = np.array([0.1, 0.0, 0.0])  # the cache was made without this force
+        assert b.cached_accelerations() is None
+        lagged = HybridIntegrator(plant, h.x0, motor_lag_s=0.02)
+        lagged.step(h.u0 * 1.1, 3)  # cached for the next step's speeds, not the current ones
+        assert lagged.cached_accelerations() is None
+
     def test_writing_into_the_returned_state_takes_effect_as_with_the_taut_only_integrator(
         self, plant
     ):
