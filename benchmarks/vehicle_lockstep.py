@@ -1,15 +1,21 @@
 """Lockstep vehicle driven by a 250 Hz pymavlink command loop over loopback UDP.
 
 Runs ``quadpayload sim --lockstep`` in a subprocess; this script is the companion: for each
-step it reads the step's telemetry up to its PAYLOAD_STATE, then sends the next motor command
-(hover, then OFFBOARD). Prints vehicle time / wall time (goal: >= 10x real time).
+step it reads the step's telemetry up to its PAYLOAD_STATE (one blocking read per datagram,
+pymavlink's parser), then sends the next motor command (hover, then OFFBOARD). Prints vehicle
+time / wall time (goal: >= 10x real time).
 
-Usage: ``.venv/bin/python benchmarks/vehicle_lockstep.py [VEHICLE_SECONDS] [--rt]`` (default
-20; ``--rt`` runs vehicle and client under SCHED_FIFO priority 10, needs root).
+Vehicle and client take turns, so by default both are pinned to one CPU (``--cpu``, as a user
+would run them): the hand-over is then a context switch. ``--two-cores`` leaves them to the
+scheduler, where each hand-over wakes an idle vCPU (about 100 us here, see docs/vehicle.md).
+
+Usage: ``.venv/bin/python benchmarks/vehicle_lockstep.py [VEHICLE_SECONDS] [--two-cores]
+[--rt]`` (default 20 s; ``--rt`` runs both under SCHED_FIFO priority 10, needs root).
 """
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import time
@@ -27,10 +33,12 @@ def main() -> int:
     args = [a for a in sys.argv[1:] if not a.startswith("--")]
     vehicle_s = float(args[0]) if args else 20.0
     rt = "--rt" in sys.argv
+    pinned = "--two-cores" not in sys.argv
+    cpu = max(os.sched_getaffinity(0))
+    if pinned:
+        os.sched_setaffinity(0, {cpu})
     if rt:  # both sides under SCHED_FIFO, as PX4 SITL runs on Linux (needs root)
-        import os as _os
-
-        _os.sched_setscheduler(0, _os.SCHED_FIFO, _os.sched_param(10))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
     period = 0.004
     register_with_mavutil()
     import socket
@@ -42,7 +50,6 @@ def main() -> int:
         f"udpin:127.0.0.1:{port}", dialect="quadpayload", source_system=255, source_component=190
     )
     import json
-    import os
     import tempfile
 
     stats_path = Path(tempfile.mkdtemp()) / "stats.json"
@@ -67,10 +74,12 @@ def main() -> int:
             "--stats-json",
             str(stats_path),
             *(["--rt-priority", "10"] if rt else []),
+            *(["--cpu", str(cpu)] if pinned else []),
         ],
         cwd=Path(__file__).resolve().parents[1],
     )
     steal0 = cpu_steal_jiffies()
+    conn.port.settimeout(0.5)  # one blocking recvfrom per datagram, not poll + select
     try:
         steps = int(round(vehicle_s / period))
         u = [0.7, 0.7, 0.7, 0.7]
@@ -78,16 +87,21 @@ def main() -> int:
         t_start = None
         for k in range(steps):
             deadline = time.monotonic() + 30.0
-            while True:
-                m = conn.recv_match(blocking=True, timeout=1.0)
-                if m is None:
+            done = False
+            while not done:
+                try:
+                    data = conn.recv()  # blocks for one datagram (the port has a timeout)
+                except TimeoutError:
+                    data = b""
+                if not data:
                     if time.monotonic() > deadline or proc.poll() is not None:
                         print(f"no telemetry for step {k}", file=sys.stderr)
                         return 1
                     continue
-                received += 1
-                if m.get_type() == "PAYLOAD_STATE":
-                    break
+                for m in conn.mav.parse_buffer(data) or ():
+                    received += 1
+                    if m.get_type() == "PAYLOAD_STATE":
+                        done = True
             if k == 0:
                 t_start = time.monotonic()  # start-up (imports, JIT) excluded
                 c_start = time.process_time()
@@ -113,6 +127,8 @@ def main() -> int:
         print(f"CPU-bound speed-up       : {cpu_bound:.1f}x (if neither process waited for a core)")
         print(f"machine load average     : {os.getloadavg()[0]:.2f} (2 cores shared)")
         print(f"scheduling               : {'SCHED_FIFO 10 (both)' if rt else 'normal (CFS)'}")
+        where = f"both on CPU {cpu} (--cpu {cpu})" if pinned else "left to the scheduler"
+        print(f"placement                : {where}")
         steal1 = cpu_steal_jiffies()
         if steal1[1] > steal0[1]:
             frac = (steal1[0] - steal0[0]) / (steal1[1] - steal0[1])

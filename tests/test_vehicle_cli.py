@@ -76,3 +76,52 @@ def test_runs_for_a_duration_logs_a_tlog_and_writes_stats(tmp_path):
         stamps.append(m._timestamp)
     assert {"HEARTBEAT", "ATTITUDE", "PAYLOAD_STATE", "PARAM_REQUEST_READ", "PARAM_VALUE"} <= types
     assert stamps == sorted(stamps)
+
+
+class TestCpuPinning:
+    def test_cpu_lists_read_as_taskset_writes_them(self):
+        from bridge.commands.cpu import parse_cpu_list
+
+        assert parse_cpu_list("1") == (1,)
+        assert parse_cpu_list("0,2-3") == (0, 2, 3)
+        assert parse_cpu_list(" 3 , 1-2,1") == (1, 2, 3)
+
+    def test_bad_cpu_lists_are_refused_with_the_item(self):
+        import pytest
+
+        from bridge.commands.cpu import parse_cpu_list
+        from firmware_params import QuadPayloadError
+
+        for text, item in (("x", "'x'"), ("3-1", "'3-1'"), ("", "''"), ("1,-2", "'-2'")):
+            with pytest.raises(QuadPayloadError, match=item):
+                parse_cpu_list(text)
+
+    def test_a_cpu_this_process_may_not_use_is_one_clear_line(self):
+        import os
+
+        absent = max(os.sched_getaffinity(0)) + 1
+        res = _sim("--cpu", str(absent), "--duration", "0.1")
+        assert res.returncode == 2
+        lines = res.stderr.strip().splitlines()
+        assert len(lines) == 1 and f"CPU {absent} is not available" in lines[0]
+
+    def test_the_vehicle_runs_pinned_to_the_cpu_given(self):
+        import os
+        import time
+
+        cpu = max(os.sched_getaffinity(0))
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "bridge.cli", "sim", "--cpu", str(cpu), "--duration", "30",
+             "--link", f"udpout:127.0.0.1:{free_udp_port()}"],
+            stderr=subprocess.PIPE,
+        )  # fmt: skip
+        try:
+            deadline = time.monotonic() + 30.0
+            seen = os.sched_getaffinity(proc.pid)
+            while seen != {cpu} and time.monotonic() < deadline and proc.poll() is None:
+                time.sleep(0.05)
+                seen = os.sched_getaffinity(proc.pid)
+            assert seen == {cpu}
+        finally:
+            proc.kill()
+            proc.wait(10)

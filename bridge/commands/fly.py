@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import math
 
+from .cpu import add_cpu_argument, pin_to_cpus
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
@@ -87,6 +89,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="DIR",
         help="gains cache directory (default ~/.cache/quadpayload/gains)",
     )
+    add_cpu_argument(parser)
     parser.add_argument(
         "--rt-priority",
         type=int,
@@ -150,7 +153,9 @@ def run(args: argparse.Namespace) -> int:
         t0 = time.monotonic()
         executor = runner.resynthesis_worker(args.design, session.airframe)
         say(f"re-synthesis worker ready in {time.monotonic() - t0:.1f} s")
-    # After the synthesis: a CPU-bound solve must not run at real-time priority.
+    # After the synthesis and the worker's start: neither runs pinned or at real-time priority.
+    if args.cpu:
+        say(f"control loop pinned to CPU {','.join(map(str, pin_to_cpus(args.cpu)))}")
     if args.rt_priority:
         if not 1 <= args.rt_priority <= 99:
             raise runner.FlightError("--rt-priority must be within 1 .. 99")

@@ -11,6 +11,8 @@ import json
 import math
 from pathlib import Path
 
+from .cpu import add_cpu_argument, pin_to_cpus
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--params", metavar="FILE", help=".params file (default: shipped airframe)")
@@ -82,6 +84,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="run the loop under SCHED_FIFO priority N (1-99), as PX4 does on Linux; needs "
         "root or CAP_SYS_NICE",
     )
+    add_cpu_argument(parser)
     parser.add_argument(
         "--can-interface",
         metavar="NAME",
@@ -123,6 +126,8 @@ def run(args: argparse.Namespace) -> int:
     )
     if args.rt_priority is not None:
         _set_realtime_priority(args.rt_priority)
+    if args.cpu:
+        pin_to_cpus(args.cpu)
     try:
         vehicle = VehicleRuntime(config)
     except ValueError as exc:
