@@ -11,3 +11,27 @@ def cpu_steal_jiffies() -> tuple[int, int]:
     except (OSError, ValueError):
         return 0, 0
     return (fields[7] if len(fields) > 7 else 0), sum(fields)
+
+
+def bare_tick_lateness(seconds: float = 3.0, period_s: float = 1e-3) -> float:
+    """Share of ticks more than 1 ms late for a loop that only sleeps to each tick.
+
+    The floor any real-time loop on this machine starts from: what the OS and the hypervisor
+    add, with no work in the loop.
+    """
+    import select
+    import socket
+    import time
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:  # select() as the vehicle
+        sock.bind(("127.0.0.1", 0))
+        n = max(1, int(seconds / period_s))
+        late = 0
+        t0 = time.monotonic()
+        for k in range(1, n + 1):
+            due = t0 + k * period_s
+            while (remaining := due - time.monotonic()) > 0:
+                select.select([sock], [], [], remaining)
+            if time.monotonic() - due > 1e-3:
+                late += 1
+    return late / n

@@ -23,7 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from machine import cpu_steal_jiffies  # noqa: E402  (benchmarks/ is on sys.path)
+from machine import bare_tick_lateness, cpu_steal_jiffies  # noqa: E402  (benchmarks/ on sys.path)
 
 
 def main() -> int:
@@ -103,6 +103,11 @@ def main() -> int:
     if steal1[1] > steal0[1]:
         frac = (steal1[0] - steal0[0]) / (steal1[1] - steal0[1])
         print(f"CPU stolen by hypervisor  : {100 * frac:.0f} % of the vCPUs' time")
+    floor = bare_tick_lateness(3.0)
+    print(
+        f"bare 1 kHz sleep loop     : {100 * floor:.2f} % of ticks late by > 1 ms "
+        "(this machine's floor)"
+    )
     return 0
 
 
