@@ -87,6 +87,10 @@ class FlightConfig:
         flight with a hand-back, rad. The linear design is only valid near hover.
     max_error_m
         Safety envelope: a payload farther than this from the reference ends the flight, m.
+    arrival_tolerance_m
+        At the mission's end the payload must be within this of the reference, or the flight
+        ends "off target" (hand-back, exit 1) instead of "mission complete", m. A flight that
+        stayed inside the envelope can still have failed to track.
     """
 
     design: str = "mixed"
@@ -98,8 +102,13 @@ class FlightConfig:
     mode_timeout_s: float = 1.0
     max_tilt_rad: float = 0.8
     max_error_m: float = 3.0
+    arrival_tolerance_m: float = 0.25
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.arrival_tolerance_m) and self.arrival_tolerance_m > 0):
+            raise FlightError(
+                f"--arrival-tolerance must be positive, got {self.arrival_tolerance_m:g}"
+            )
         if not (math.isfinite(self.max_tilt_rad) and 0 < self.max_tilt_rad < math.pi / 2):
             raise FlightError(f"--max-tilt must be within 0 .. 90 deg, got {self.max_tilt_rad}")
         if not (math.isfinite(self.max_error_m) and self.max_error_m > 0):
@@ -355,8 +364,9 @@ class FlightOutcome:
     Attributes
     ----------
     reason
-        ``mission complete``, ``interrupted``, ``stale telemetry``, ``vehicle left OFFBOARD``
-        or ``error``.
+        ``mission complete``, ``off target`` (the mission's time ran out with the payload
+        beyond the arrival tolerance), ``safety limit``, ``interrupted``, ``stale telemetry``,
+        ``vehicle left OFFBOARD`` or ``error``.
     message
         One line for the user.
     handed_back
@@ -599,7 +609,13 @@ class Flight:
                                  self.gain_version, self.law.last_du,
                                  self.law.saturated)  # fmt: skip
         if t_m >= self._duration_s:
-            raise _Stop("mission complete", f"mission complete after {t_m:.2f} s")
+            error = float(np.linalg.norm(x[[0, 2, 4]] - sample.x_d[[0, 2, 4]]))
+            if error > self.config.arrival_tolerance_m:
+                raise _Stop("off target", f"mission ended after {t_m:.2f} s with the payload "
+                            f"{error:.2f} m from the reference (arrival tolerance "
+                            f"{self.config.arrival_tolerance_m:g} m)")  # fmt: skip
+            raise _Stop("mission complete", f"mission complete after {t_m:.2f} s, "
+                        f"{100 * error:.1f} cm from the reference")  # fmt: skip
 
     def _check_envelope(self, t_m: float, x: np.ndarray, x_d: np.ndarray) -> None:
         """End the flight (hand-back) when the vehicle leaves the region the law is made for:

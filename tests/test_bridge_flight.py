@@ -319,6 +319,22 @@ def test_a_flight_leaving_the_safety_envelope_is_handed_back_not_completed(tmp_p
     assert end["reason"] == "safety limit" and end["handed_back"]
 
 
+def test_a_mission_ending_beyond_the_arrival_tolerance_is_off_target_not_complete(
+    tmp_path, gains_cache
+):
+    # The lockstep step ends about 9 mm from its target: a 1 mm tolerance must fail it.
+    cache, _ = gains_cache
+    port = free_udp_port()
+    log_dir = tmp_path / "log"
+    with vehicle([port], "--lockstep", log_path=tmp_path / "sim.log"):
+        res = fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis",
+                  "--arrival-tolerance", "0.001", "--max-age", "2.0")  # fmt: skip
+    assert res.returncode == 1, res.stderr[-500:]
+    assert "arrival tolerance 0.001 m" in res.stderr and "mission complete" not in res.stderr
+    (end,) = _events(log_dir, "end")
+    assert end["reason"] == "off target" and end["handed_back"]
+
+
 def test_the_safety_envelope_is_validated():
     from bridge.runner import FlightConfig, FlightError
 
@@ -326,3 +342,5 @@ def test_the_safety_envelope_is_validated():
         FlightConfig(max_tilt_rad=2.0)
     with pytest.raises(FlightError, match="max-error"):
         FlightConfig(max_error_m=float("nan"))
+    with pytest.raises(FlightError, match="arrival-tolerance"):
+        FlightConfig(arrival_tolerance_m=0.0)

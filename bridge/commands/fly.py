@@ -69,6 +69,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="safety envelope: hand back when the payload is farther from the reference, m (3)",
     )
     parser.add_argument(
+        "--arrival-tolerance",
+        type=float,
+        default=0.25,
+        metavar="M",
+        help="the payload must end the mission within this of the reference, or the flight "
+        "ends 'off target' (exit 1), m (0.25)",
+    )
+    parser.add_argument(
         "--max-age",
         type=float,
         default=0.25,
@@ -129,7 +137,8 @@ def run(args: argparse.Namespace) -> int:
     sys.setswitchinterval(5e-4)
     config = runner.FlightConfig(design=args.design, rate_hz=args.rate, max_age_s=args.max_age,
                                  end_action=args.end, max_tilt_rad=math.radians(args.max_tilt),
-                                 max_error_m=args.max_error)  # fmt: skip
+                                 max_error_m=args.max_error,
+                                 arrival_tolerance_m=args.arrival_tolerance)  # fmt: skip
     mission = runner.MissionSpec.from_arg(args.mission)
     key = load_signing_key_file(args.signing_key) if args.signing_key else None
     log_dir = Path(args.log) if args.log else None
