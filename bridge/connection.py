@@ -325,10 +325,20 @@ def command_long(
 def set_message_interval(
     conn: Any, message_id: int, rate_hz: float, on_message: Callable[[Any], None] | None = None
 ) -> bool:
-    """Ask for ``message_id`` at ``rate_hz`` (SET_MESSAGE_INTERVAL); return whether accepted."""
+    """Ask for ``message_id`` at ``rate_hz`` (SET_MESSAGE_INTERVAL); return whether accepted.
+
+    Idempotent, so it is retried twice as long as other commands (16 tries of 0.5 s): at
+    50 % loss each way a round trip succeeds one time in four, and eight tries left one of the
+    start-up stream requests unacknowledged (docs/reliability.md, defect 15).
+    """
     interval_us = 1e6 / rate_hz if rate_hz > 0 else -1
     result = command_long(
-        conn, _MAV_CMD_SET_MESSAGE_INTERVAL, (message_id, interval_us), on_message=on_message
+        conn,
+        _MAV_CMD_SET_MESSAGE_INTERVAL,
+        (message_id, interval_us),
+        timeout_s=8.0,
+        retries=16,
+        on_message=on_message,
     )
     if result != _MAV_RESULT_ACCEPTED:
         log.warning("vehicle refused message %d at %g Hz (MAV_RESULT %d)", message_id,

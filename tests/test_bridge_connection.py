@@ -123,3 +123,46 @@ def test_missing_indices_are_requested_again():
     assert sorted(server.reads) == [3, 7, 20]
     assert got.values == values
     assert struct.pack("<i", got.values["SIH_LOC_LON0"][0]) == struct.pack("<i", 85455940)
+
+
+class _DeafCommandTaker:
+    """A vehicle end on a link that loses the first ``lost`` SET_MESSAGE_INTERVAL commands
+    (or their acks): it answers from the next one on."""
+
+    def __init__(self, port, lost):
+        self.conn = link.open_link(f"udpout:127.0.0.1:{port}", source_system=1,
+                                   source_component=1)  # fmt: skip
+        self.lost, self.seen = lost, 0
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        deadline = time.monotonic() + 30
+        while not self.stop.is_set() and time.monotonic() < deadline:
+            self.conn.mav.heartbeat_send(2, 12, 1, 0, 3)
+            msg = self.conn.recv_match(type="COMMAND_LONG", blocking=True, timeout=0.1)
+            if msg is None or msg.command != mav.MAV_CMD_SET_MESSAGE_INTERVAL:
+                continue
+            self.seen += 1
+            if self.seen > self.lost:
+                self.conn.mav.command_ack_send(msg.command, mav.MAV_RESULT_ACCEPTED)
+
+    def close(self):
+        self.stop.set()
+        self.thread.join(timeout=5)
+        self.conn.close()
+
+
+def test_a_stream_request_survives_nine_lost_round_trips():
+    # 50 % loss each way: a round trip succeeds one time in four; eight tries were too few.
+    port = free_udp_port()
+    conn = link.open_link(f"udpin:127.0.0.1:{port}")
+    taker = _DeafCommandTaker(port, lost=9)
+    try:
+        link.wait_heartbeat(conn, timeout_s=10)
+        assert link.set_message_interval(conn, mav.MAVLINK_MSG_ID_ATTITUDE, 250.0)
+    finally:
+        taker.close()
+        conn.close()
+    assert taker.seen == 10
