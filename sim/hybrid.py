@@ -364,6 +364,17 @@ class HybridIntegrator:
         self._events: deque[Event] = deque(maxlen=1000)
         self._warned = False
 
+    def set_plant(self, plant: Plant) -> None:
+        """Go on from the current state with another plant (a physics parameter changed):
+        its masses, geometry and rotor limit from the next step on. The rotor speeds are
+        clipped to the new limit, and the stage the taut kernel cached (computed with the
+        old plant) is dropped."""
+        self.plant = plant
+        self._p, self._mixer = plant.params, plant.mixer
+        self._omax = float(plant.omega_max_rad_s)
+        self.omega = np.clip(self.omega, 0.0, self._omax)
+        self._cache[slack.C_VALID] = 0.0
+
     def _check_above_ground(self, y: np.ndarray, tol_m: float = 0.0) -> None:
         if self.ground is None:
             return

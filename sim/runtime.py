@@ -202,11 +202,7 @@ class Physics:
 
     def set_plant(self, plant: Plant) -> None:
         """A physics parameter changed: same state, new masses/geometry from now on."""
-        it = self.integrator
-        # HybridIntegrator caches the plant's arrays; refresh them with the plant.
-        it.plant, it._p, it._mixer = plant, plant.params, plant.mixer
-        it._omax = float(plant.omega_max_rad_s)
-        it.omega = np.clip(it.omega, 0.0, plant.omega_max_rad_s)
+        self.integrator.set_plant(plant)
 
     def step(self, omega_cmd: np.ndarray, n_steps: int = 1) -> None:
         self.integrator.step(omega_cmd, n_steps)

@@ -71,6 +71,22 @@ class TestTautPhaseIsThePaperModel:
         lagged.step(h.u0 * 1.1, 3)  # cached for the next step's speeds, not the current ones
         assert lagged.cached_accelerations() is None
 
+    def test_a_new_plant_mid_flight_steps_as_a_fresh_integrator_of_it_would(self, plant):
+        import dataclasses
+
+        from sim.model import Plant
+
+        h = hover(plant, position_m=(0.0, 0.0, 3.0))
+        heavier = Plant.from_airframe(dataclasses.replace(plant.airframe, payload_mass_kg=0.08))
+        b = HybridIntegrator(plant, h.x0)
+        b.step(h.u0 * 1.01, 5)  # leaves a cached stage computed with the old plant
+        b.set_plant(heavier)
+        assert b.cached_accelerations() is None
+        fresh = HybridIntegrator(heavier, b.x.copy(), omega=b.omega.copy(), t_s=b.t_s)
+        b.step(h.u0 * 1.01, 7)
+        fresh.step(h.u0 * 1.01, 7)
+        assert np.array_equal(b.x, fresh.x)
+
     def test_writing_into_the_returned_state_takes_effect_as_with_the_taut_only_integrator(
         self, plant
     ):
