@@ -277,20 +277,36 @@ class TrackingLaw:
         self._t_last = t_s
         self.engaged = True
 
-    def set_gains(self, K: np.ndarray, t_s: float | None = None) -> None:
+    def set_gains(
+        self, K: np.ndarray, t_s: float | None = None, u_d_shift: np.ndarray | None = None
+    ) -> None:
         """Swap the gain without a jump in the command.
 
         The integral state is re-chosen so the new gain reproduces the last command as well
         as it can; what is left becomes a decaying offset. Before any update the gain is
         just replaced.
+
+        Parameters
+        ----------
+        K
+            The new gain (4, 19).
+        t_s
+            Time of the swap, s (default: the last update's).
+        u_d_shift
+            How the reference's feed-forward u_d changes with the swap (new minus old, 4,
+            rad/s), e.g. new hover speeds for a new payload mass: the matched part absorbs
+            it, so the command still does not jump.
         """
         K_new = check_gain(K)
+        shift = (
+            np.zeros(N_INPUTS) if u_d_shift is None else _checked(u_d_shift, N_INPUTS, "u_d_shift")
+        )
         if not self.engaged or self._t_last is None:
             self._K = K_new
             return
         t = self._t_last if t_s is None else float(t_s)
         e = self._ebar[:N_STATES]
-        old_du = self._K @ self._ebar + self.offset_rad_s(t)
+        old_du = self._K @ self._ebar + self.offset_rad_s(t) - shift
         z, r = self._match(K_new, e, old_du)
         self._K = K_new
         self._integral = z

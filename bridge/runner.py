@@ -26,6 +26,7 @@ logged. Gains are cached on disk, keyed by design and airframe hash.
 from __future__ import annotations
 
 import concurrent.futures
+import dataclasses
 import json
 import logging
 import math
@@ -481,6 +482,7 @@ class Flight:
         self.armed = False
         self._t0: float | None = None
         self._ref: Any = None
+        self._start_m: np.ndarray | None = None
         self._duration_s = 0.0
         self._pre_start_t: float | None = None
         self._last_heartbeat_sent = -math.inf
@@ -573,6 +575,7 @@ class Flight:
         x = self.telemetry.state(self.clock())
         start = x[[0, 2, 4]]
         self._ref, self._duration_s = self.mission.build(self.plant, start)
+        self._start_m = start
         self._t0 = self.vehicle_t_s
         from sim.model import hover
 
@@ -676,9 +679,26 @@ class Flight:
             return
         if result.airframe_hash != self.params.airframe().params_hash():
             return  # superseded by a later parameter change (its own synthesis is running)
-        self.law.set_gains(result.K, self.mission_time_s if self._t0 is not None else None)
+        # The reference's feed-forward (hover speeds) and the rotor limit follow the new
+        # airframe too; the swap absorbs the change of u_d, so the command does not jump.
+        from sim.model import Plant, hover
+
+        airframe = self._pending_airframe
+        plant = Plant.from_airframe(airframe)
+        t_m = self.mission_time_s if self._t0 is not None else None
+        shift = None
+        if self._ref is not None and t_m is not None:
+            new_ref, _ = self.mission.build(plant, self._start_m)
+            shift = new_ref.sample(t_m).u_d - self._ref.sample(t_m).u_d
+            self._ref = new_ref
+        self.law.set_gains(result.K, t_m, u_d_shift=shift)
+        self.law.config = dataclasses.replace(self.law.config,
+                                              omega_max_rad_s=airframe.omega_max_rad_s)  # fmt: skip
         self.gains = result
-        self.airframe = self._pending_airframe
+        self.airframe = airframe
+        self.plant = plant
+        self.hover_rad_s = hover(plant).u0
+        self.hover_px4 = px4_command_from_model(self.hover_rad_s, airframe)
         self.gain_version += 1
         self._event("gains_swapped", airframe_hash=result.airframe_hash, took_s=took,
                     from_cache=cached, version=self.gain_version)  # fmt: skip

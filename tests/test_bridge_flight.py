@@ -189,7 +189,19 @@ def test_payload_mass_change_mid_flight_swaps_gains_bumplessly(tmp_path, gains_c
     steps = np.abs(np.diff(d["omega"], axis=0))  # steps[i] = |omega[i+1] - omega[i]|
     jump = steps[k - 1].max()
     normal = steps[k - 26 : k - 1].max()  # the 100 ms (25 steps) before the swap
-    assert jump <= normal, f"swap jump {jump:.2f} rad/s > recent variation {normal:.2f} rad/s"
+    # 0.1 rad/s (1e-4 of the rotor range) is no bump: the settled loop varies by ~0.015.
+    limit = max(normal, 0.1)
+    assert jump <= limit, f"swap jump {jump:.3f} rad/s > {limit:.3f} rad/s"
+    # The feed-forward follows the new airframe: once settled, the feedback K ebar (du) holds
+    # nothing of the hover speeds' change (a stale u_d would leave it all in the integrators).
+    from firmware_params import DEFAULT_PARAMS_PATH, Airframe, read_params
+    from sim.model import Plant, hover
+
+    params = read_params(DEFAULT_PARAMS_PATH).params
+    old_u0 = hover(Plant.from_airframe(Airframe.from_params(params))).u0
+    heavier = params.replace(QP_MASS_PAY=0.08)
+    shift = np.abs(hover(Plant.from_airframe(Airframe.from_params(heavier))).u0 - old_u0).max()
+    assert np.abs(d["du"][-1]).max() < 0.1 * shift, (d["du"][-1], shift)
 
 
 @pytest.mark.slow  # 10 s to 4 min: the lockstep vehicle waits on UDP only (0.2 s) for CAN

@@ -142,6 +142,19 @@ class TestBumplessTransfer:
         # Same instant, same state: the new gain gives the same command.
         np.testing.assert_allclose(law.update(0.004 * 9, x, ref), u_before, atol=1e-9)
 
+    def test_a_gain_swap_with_new_hover_speeds_keeps_the_command(self, rng):
+        law = make_law(random_gain(rng))
+        x = hover_state((0.0, 0.0, 0.0))
+        old = ReferenceSample(hover_state((0.02, 0.0, 0.01)), U0)
+        new = ReferenceSample(old.x_d, U0 + np.array([12.0, 11.0, 12.5, 11.5]))  # heavier
+        for k in range(10):
+            u_before = law.update(0.004 * k, x, old)
+        law.set_gains(random_gain(rng, 20.0), u_d_shift=new.u_d - old.u_d)
+        np.testing.assert_allclose(law.update(0.004 * 9, x, new), u_before, atol=1e-9)
+        # and the offset that carries the shift decays: the new u_d takes over
+        later = law.offset_rad_s(0.004 * 9 + 10 * law.config.bumpless_tau_s)
+        assert np.all(np.abs(later) < 1e-3 * np.abs(new.u_d - old.u_d).max())
+
     def test_reset_forgets_integral_and_engagement(self, rng):
         law = make_law(random_gain(rng))
         ref = ReferenceSample(hover_state((1.0, 0.0, 0.0)), U0)
