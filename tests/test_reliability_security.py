@@ -62,12 +62,17 @@ def _forge(buf: bytes, donor: bytes, rng: random.Random) -> bytes:
     return bytes(b)
 
 
-def _send_paced(sock: socket.socket, dest, packets: list[bytes], burst: int = 50) -> None:
-    """Send with pauses, so the vehicle's socket buffer never overflows (each one counts)."""
+def _send_paced(sock: socket.socket, dest, packets: list[bytes], counted, burst: int = 50) -> None:
+    """Send in bursts, each once the vehicle has counted the one before (``counted()``), so
+    its socket buffer never overflows and each packet is seen. A fixed pause was not enough
+    when the machine stalled the vehicle's thread: 188 of 10,000 were lost to the buffer."""
+    base = counted()
     for i in range(0, len(packets), burst):
         for p in packets[i : i + burst]:
             sock.sendto(p, dest)
-        time.sleep(0.004)
+        deadline = time.monotonic() + 5.0
+        while counted() - base < i and time.monotonic() < deadline:
+            time.sleep(0.001)
 
 
 def _state(vehicle) -> tuple:
@@ -125,7 +130,7 @@ def _run_attack(n: int) -> dict[str, int]:
             drain(conn, time.monotonic() + 0.3)
             before, refused0 = _state(vehicle), _refused(vehicle)
             assert before == ("HOLD", True, False, True, 1.0)
-            _send_paced(attacker, dest, packets)
+            _send_paced(attacker, dest, packets, lambda: _refused(vehicle))
             drain(conn, time.monotonic() + 0.5)
             # Every bad packet was seen and refused; none changed anything.
             assert _state(vehicle) == before
