@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -34,28 +33,19 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bridge.internals_log import read_internals  # noqa: E402
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _cli(*args: str) -> list[str]:
-    return [sys.executable, "-m", "bridge.cli", *args]
+from tests.bridge_harness import cli, free_udp_port, stop_process  # noqa: E402
 
 
 def fly_once(
     rate_hz: float, duration_s: float, rt_priority: int, work: Path, vehicle_rt: int = 0
 ) -> dict:
     """One real-time flight at ``rate_hz``; the latency figures of its log."""
-    port = _free_port()
+    port = free_udp_port()
     log_dir = work / f"rate{int(rate_hz)}"
     mission = work / "mission.json"
     mission.write_text(json.dumps({"kind": "step", "duration_s": duration_s}))
     sim = subprocess.Popen(
-        _cli("sim", "--spawn", "hover", "--link", f"udpout:127.0.0.1:{port}"),
+        cli("sim", "--spawn", "hover", "--link", f"udpout:127.0.0.1:{port}"),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         cwd=ROOT,
@@ -79,14 +69,9 @@ def fly_once(
         ]
         if rt_priority:
             args += ["--rt-priority", str(rt_priority)]
-        res = subprocess.run(_cli(*args), capture_output=True, text=True, timeout=300, cwd=ROOT)
+        res = subprocess.run(cli(*args), capture_output=True, text=True, timeout=300, cwd=ROOT)
     finally:
-        sim.terminate()
-        try:
-            sim.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            sim.kill()
-            sim.wait(timeout=10)
+        stop_process(sim)
     if res.returncode != 0:
         return {"rate_hz": rate_hz, "error": res.stderr.strip().splitlines()[-1]}
     d = read_internals(log_dir / "internals.csv")

@@ -27,6 +27,7 @@ from machine import cpu_steal_jiffies  # noqa: E402  (benchmarks/ is on sys.path
 from pymavlink import mavutil  # noqa: E402
 
 from sim.dialect import register_with_mavutil  # noqa: E402
+from tests.bridge_harness import stop_process  # noqa: E402
 
 
 def main() -> int:
@@ -134,11 +135,7 @@ def main() -> int:
             frac = (steal1[0] - steal0[0]) / (steal1[1] - steal0[1])
             print(f"CPU stolen by hypervisor : {100 * frac:.0f} % of the vCPUs' time")
     finally:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_process(proc)
     return 0
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 from sim.dialect import mavlink as qp
-from tests.bridge_harness import cli
+from tests.bridge_harness import cli, stop_process
 from tests.vehicle_support import drain, running_vehicle
 
 KEY = bytes(range(32))
@@ -295,13 +295,7 @@ def _sockets_of(args: list[str], settle_s: float = 3.0, limit_s: float = 30.0):
             time.sleep(0.2)
         return seen or [], proc
     finally:
-        if proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(timeout=10)
+        stop_process(proc)
 
 
 def test_the_vehicle_in_its_default_configuration_binds_loopback_only():

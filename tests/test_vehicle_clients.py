@@ -6,7 +6,6 @@ from __future__ import annotations
 import asyncio
 import selectors
 import shutil
-import socket
 import subprocess
 import sys
 import threading
@@ -17,16 +16,11 @@ import pytest
 
 from firmware_params import SCHEMA
 from sim.runtime import VehicleConfig, VehicleRuntime
-from tests.vehicle_support import HOVER, free_udp_port
+from tests.bridge_harness import stop_process
+from tests.vehicle_support import HOVER, free_tcp_port, free_udp_port
 
 # Real clients, as installed by the test extras; CI runs them (about a minute together).
 pytestmark = pytest.mark.clients
-
-
-def _free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def test_mavsdk_connects_reads_telemetry_and_params_and_arms():
@@ -37,7 +31,7 @@ def test_mavsdk_connects_reads_telemetry_and_params_and_arms():
     results: dict = {}
 
     async def session() -> None:
-        drone = System(port=_free_tcp_port())
+        drone = System(port=free_tcp_port())
         try:
             await asyncio.wait_for(drone.connect(system_address=f"udpin://127.0.0.1:{port}"), 30)
 
@@ -118,11 +112,7 @@ def test_mavproxy_connects_and_fetches_all_parameters(tmp_path):
                 out.append(line)
                 done = f"{len(SCHEMA)} parameters" in line
     finally:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_process(proc)
         vehicle.stop()
         thread.join(5)
     text = "".join(out)
@@ -140,7 +130,7 @@ def test_mavsdk_action_arm_takeoff_land_as_against_px4_sitl():
     results: dict = {}
 
     async def session() -> None:
-        drone = System(port=_free_tcp_port())
+        drone = System(port=free_tcp_port())
         try:
             await asyncio.wait_for(drone.connect(system_address=f"udpin://127.0.0.1:{port}"), 30)
 

@@ -20,6 +20,7 @@ from sim.dialect import mavlink as qp
 from sim.dialect import register_with_mavutil
 from sim.runtime import VehicleConfig, VehicleRuntime
 from sim.vehicle import Spawn
+from tests.bridge_harness import free_udp_port as free_udp_port  # re-exported for the tests
 
 register_with_mavutil()
 
@@ -27,12 +28,6 @@ CLIENT_SYSID = 255
 #: Today's tests start in the air; tests/test_vehicle_ground.py starts landed.
 HOVER = Spawn(kind="hover")
 CLIENT_COMPID = 190
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def free_tcp_port() -> int:
