@@ -66,6 +66,9 @@ def fly_once(
             "--gains-cache",
             str(work / "cache"),
             "--no-resynthesis",
+            # Latency is measured here, not tracking: a 4 s step has not settled when it ends.
+            "--arrival-tolerance",
+            "3",
         ]
         if rt_priority:
             args += ["--rt-priority", str(rt_priority)]
