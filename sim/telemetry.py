@@ -14,13 +14,15 @@ payload travels in the dialect's PAYLOAD_STATE. Every message built from one
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from functools import cached_property
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 
 from .dialect import mavlink as mav
+
+T = TypeVar("T")
 
 #: Mean Earth radius PX4 uses for its local projection (CONSTANTS_RADIUS_OF_EARTH), m.
 EARTH_RADIUS_M = 6371000.0
@@ -136,6 +138,29 @@ def local_to_geodetic(
 
 
 # --------------------------------------------------------------------------- snapshot
+class _once(Generic[T]):
+    """A value computed on first access and stored on the instance (read-only afterwards).
+
+    What :func:`functools.cached_property` does from Python 3.12; 3.11's takes a lock on
+    every first access, which cost more than the arithmetic it caches here. Being a
+    non-data descriptor, the stored value shadows it, so later reads are plain attributes.
+    """
+
+    def __init__(self, func: Callable[[Any], T]) -> None:
+        self.func = func
+        self.name = func.__name__
+        self.__doc__ = func.__doc__
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __get__(self, obj: Any, owner: type | None = None) -> Any:
+        if obj is None:
+            return self
+        value = obj.__dict__[self.name] = self.func(obj)
+        return value
+
+
 @dataclass(frozen=True)
 class Origin:
     """Geodetic origin of the local frame (SIH_LOC_LAT0/LON0 in 1e-7 deg, SIH_LOC_H0 in m)."""
@@ -203,32 +228,36 @@ class Snapshot:
 
     # Derived once per snapshot and shared by the messages built from it, in Python floats
     # (numpy's per-call overhead on 3-vectors costs more than the arithmetic).
-    @cached_property
+    @_once
     def _xl(self) -> list[float]:
         return self.x.tolist()
 
-    @cached_property
+    @_once
+    def _ql(self) -> list[float]:
+        return self.qdd.tolist()
+
+    @_once
     def _rot(self) -> tuple[float, ...]:
         x = self._xl
         return _rotation(x[10], x[12], x[14])
 
-    @cached_property
+    @_once
     def euler(self) -> tuple[float, float, float]:
         """(roll, pitch, yaw), rad, MAVLink's convention (:func:`euler_ned`)."""
         return euler_ned(self._xl)
 
-    @cached_property
+    @_once
     def rates_frd(self) -> tuple[float, float, float]:
         """Body rates (FRD), rad/s (:func:`body_rates_frd`)."""
         return _body_rates_frd(self._xl)
 
-    @cached_property
+    @_once
     def quad_position_ned(self) -> tuple[float, float, float]:
         """The quad's position (NED), m."""
         n, w, u = _quad_position_nwu(self._xl, self.cable_length_m)
         return n, -w, -u
 
-    @cached_property
+    @_once
     def quad_velocity_ned(self) -> tuple[float, float, float]:
         """The quad's velocity (NED), m/s."""
         n, w, u = _quad_velocity_nwu(self._xl, self.cable_length_m)
@@ -290,7 +319,7 @@ def euler_ned(x: Sequence[float]) -> tuple[float, float, float]:
 
 
 def _quad_acceleration_nwu(s: Snapshot) -> tuple[float, float, float]:
-    x, q, lr = s._xl, s.qdd.tolist(), s.cable_length_m
+    x, q, lr = s._xl, s._ql, s.cable_length_m
     r0, r1, r2 = _rho_accel(x[6], x[8], x[7], x[9], q[3], q[4])
     return q[0] + lr * r0, q[1] + lr * r1, q[2] + lr * r2
 
@@ -313,11 +342,10 @@ def specific_force_frd(s: Snapshot) -> np.ndarray:
 
 def cable_tension_n(s: Snapshot) -> float:
     """Cable force on the payload along rho, N (negative would mean the cable pushes)."""
-    x, q, m, f = s.x, s.qdd, s.payload_mass_kg, s.ext_force_n
+    x, q, m = s._xl, s._ql, s.payload_mass_kg
+    f0, f1, f2 = s.ext_force_n.tolist()
     r0, r1, r2 = _rho(x[6], x[8])
-    return float(
-        r0 * (m * q[0] - f[0]) + r1 * (m * q[1] - f[1]) + r2 * (m * (q[2] + s.gravity_m_s2) - f[2])
-    )
+    return r0 * (m * q[0] - f0) + r1 * (m * q[1] - f1) + r2 * (m * (q[2] + s.gravity_m_s2) - f2)
 
 
 # --------------------------------------------------------------------------- messages
