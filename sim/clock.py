@@ -8,24 +8,36 @@ by one control period per motor command, as fast as the loop allows.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+#: Late ticks remembered with their due times (10 s of every tick late at 1 kHz).
+LATE_LOG_MAX = 10_000
 
 
 @dataclass
 class TickStats:
-    """Lateness of real-time ticks (how long after its due time each tick started)."""
+    """Lateness of real-time ticks (how long after its due time each tick started).
+
+    ``late_log`` keeps (due time on ``time.monotonic()``, s; lateness, s) of the first
+    ``LATE_LOG_MAX`` ticks late by more than 1 ms: the monotonic clock is the machine's, so
+    another process can tell whether it was held up at the same moments.
+    """
 
     ticks: int = 0
     late_1ms: int = 0
     max_late_s: float = 0.0
     total_late_s: float = 0.0
+    late_log: list[tuple[float, float]] = field(default_factory=list)
 
-    def record(self, late_s: float) -> None:
+    def record(self, late_s: float, due_s: float = math.nan) -> None:
         self.ticks += 1
         if late_s > 1e-3:
             self.late_1ms += 1
+            if len(self.late_log) < LATE_LOG_MAX:
+                self.late_log.append((due_s, late_s))
         if late_s > self.max_late_s:
             self.max_late_s = late_s
         self.total_late_s += max(late_s, 0.0)
@@ -41,6 +53,7 @@ class TickStats:
             "late_fraction": self.late_fraction,
             "max_late_ms": self.max_late_s * 1e3,
             "mean_late_ms": (self.total_late_s / self.ticks * 1e3) if self.ticks else 0.0,
+            "late_log_monotonic_s": [list(entry) for entry in self.late_log],
         }
 
 
@@ -78,11 +91,12 @@ class RealTimeClock:
                 break
             wait(remaining)
             service()
-        late = time.monotonic() - self.next_due
+        due = self.next_due
+        late = time.monotonic() - due
         if late > self.max_backlog_s:
             self._start = time.monotonic() - self._k * self.dt_s
             late = 0.0
-        self.stats.record(late)
+        self.stats.record(late, due)
         self._k += 1
 
 

@@ -352,6 +352,7 @@ class VehicleRuntime:
             self.close()
             self.counters["run_cpu_s"] = time.process_time() - cpu0
             self.counters["run_wall_s"] = time.monotonic() - wall0
+            self.counters["run_start_monotonic_s"] = wall0
         return self.stats()
 
     def close(self) -> None:

@@ -1,0 +1,49 @@
+"""Real-time pacing: how late each physics tick starts, and when the late ones were due."""
+
+from __future__ import annotations
+
+import time
+
+from sim.clock import LATE_LOG_MAX, RealTimeClock, TickStats
+
+
+def _no_input(timeout_s: float) -> None:
+    time.sleep(timeout_s)
+
+
+def test_a_stall_makes_the_ticks_due_during_it_late_and_logs_when_they_were_due():
+    clock = RealTimeClock(1e-3)
+    for _ in range(5):
+        clock.wait_for_tick(_no_input, lambda: None)
+    stall_start = time.monotonic()
+    time.sleep(0.006)  # the process is held up for 6 ms
+    stall_end = time.monotonic()
+    for _ in range(10):
+        clock.wait_for_tick(_no_input, lambda: None)
+    stats = clock.stats
+    assert stats.ticks == 15
+    assert len(stats.late_log) == stats.late_1ms
+    assert all(late_s > 1e-3 for _, late_s in stats.late_log)
+    # The ticks due in the first ~5 ms of the stall started only after it, and say so.
+    # (Ticks outside it may be late too on a busy machine: they are not counted here.)
+    in_stall = [(d, late) for d, late in stats.late_log if stall_start - 1e-3 < d < stall_end]
+    assert len(in_stall) >= 3
+    assert all(d + late >= stall_end - 1e-4 for d, late in in_stall)
+    assert stats.as_dict()["late_log_monotonic_s"] == [list(e) for e in stats.late_log]
+
+
+def test_the_late_log_is_bounded_but_the_count_is_not():
+    stats = TickStats()
+    for k in range(LATE_LOG_MAX + 50):
+        stats.record(0.002, due_s=float(k))
+    assert stats.late_1ms == LATE_LOG_MAX + 50
+    assert len(stats.late_log) == LATE_LOG_MAX
+    assert stats.late_log[-1] == (float(LATE_LOG_MAX - 1), 0.002)
+
+
+def test_on_time_ticks_are_counted_not_logged():
+    stats = TickStats()
+    for _ in range(100):
+        stats.record(0.0002, due_s=1.0)
+    assert (stats.ticks, stats.late_1ms, stats.late_log) == (100, 0, [])
+    assert stats.max_late_s == 0.0002
