@@ -80,10 +80,16 @@ class RealTimeClock:
     def next_due(self) -> float:
         return self._start + self._k * self.dt_s
 
-    def wait_for_tick(self, wait: Callable[[float], None], service: Callable[[], None]) -> None:
-        """Return when the next tick is due, serving I/O while waiting.
+    def wait_for_tick(
+        self, wait: Callable[[float], None], service: Callable[[], None], max_ticks: int = 1
+    ) -> int:
+        """Return when the next tick is due, serving I/O while waiting; the number of ticks
+        to run now.
 
         ``wait(timeout_s)`` blocks until input or the timeout; ``service()`` handles input.
+        After a stall more than one tick is overdue: up to ``max_ticks`` of them are handed
+        out at once (each one's lateness recorded), so the caller can run them as one batch
+        and be back on schedule sooner than tick by tick.
         """
         while True:
             remaining = self.next_due - time.monotonic()
@@ -91,13 +97,18 @@ class RealTimeClock:
                 break
             wait(remaining)
             service()
-        due = self.next_due
-        late = time.monotonic() - due
-        if late > self.max_backlog_s:
-            self._start = time.monotonic() - self._k * self.dt_s
-            late = 0.0
-        self.stats.record(late, due)
-        self._k += 1
+        now = time.monotonic()
+        if now - self.next_due > self.max_backlog_s:
+            self._start = now - self._k * self.dt_s
+        n = 0
+        while n < max_ticks:
+            due = self.next_due
+            if n and due > now:
+                break
+            self.stats.record(max(now - due, 0.0), due)
+            self._k += 1
+            n += 1
+        return n
 
 
 class LockstepClock:

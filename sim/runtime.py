@@ -71,6 +71,10 @@ log = logging.getLogger(__name__)
 DEFAULT_LINKS: tuple[str, ...] = ("udpout:127.0.0.1:14540", "udpout:127.0.0.1:14550?mode=normal")
 #: Physics ticks per onboard Hold/Land controller update (250 Hz at 1 kHz physics).
 HOLD_DIVIDER = 4
+#: After a stall, real time runs up to this many overdue physics ticks as one batch (one
+#: input pass and one telemetry pass, not one per tick): 10 ms, so offboard loss is still
+#: noticed within 10 ms of its deadline.
+CATCH_UP_MAX_TICKS = 10
 #: PX4 v1.14.0 release, as AUTOPILOT_VERSION encodes it (major, minor, patch, type).
 FLIGHT_SW_VERSION = (1 << 24) | (14 << 16) | (0 << 8) | 255
 CAPABILITIES = (
@@ -369,9 +373,9 @@ class VehicleRuntime:
         while not self._stop.is_set():
             if self.config.duration_s is not None and self.now_s >= self.config.duration_s:
                 break
-            clock.wait_for_tick(self.links.wait, self._service)
+            n = clock.wait_for_tick(self.links.wait, self._service, CATCH_UP_MAX_TICKS)
             self._service()
-            self._advance(1)
+            self._advance(n)
             self._emit_telemetry()
             self.links.flush()
 
@@ -416,11 +420,12 @@ class VehicleRuntime:
 
     # ------------------------------------------------------------------ physics
     def _advance(self, n_ticks: int) -> None:
-        """Advance the physics ``n_ticks`` steps (1 in real time, a period in lockstep).
+        """Advance the physics ``n_ticks`` steps (1 in real time, or the ticks overdue after a
+        stall; a period in lockstep).
 
-        Rotor commands are held over chunks: one tick in real time (the hold controller
-        updating every ``HOLD_DIVIDER`` ticks), the whole period in lockstep under OFFBOARD
-        (the command is constant over it), ``HOLD_DIVIDER`` ticks otherwise.
+        Rotor commands are held over chunks: one tick (the hold controller updating every
+        ``HOLD_DIVIDER`` ticks) when ``n_ticks`` is 1, all of them under OFFBOARD (the
+        command is constant over them), ``HOLD_DIVIDER`` ticks otherwise.
         """
         dt = self.config.dt_s
         done = 0

@@ -47,3 +47,28 @@ def test_on_time_ticks_are_counted_not_logged():
         stats.record(0.0002, due_s=1.0)
     assert (stats.ticks, stats.late_1ms, stats.late_log) == (100, 0, [])
     assert stats.max_late_s == 0.0002
+
+
+def test_after_a_stall_the_overdue_ticks_are_handed_out_as_one_batch_each_one_recorded():
+    clock = RealTimeClock(1e-3)
+    clock.wait_for_tick(_no_input, lambda: None, max_ticks=10)
+    time.sleep(0.0065)  # ticks 1..6 fall due meanwhile
+    n = clock.wait_for_tick(_no_input, lambda: None, max_ticks=10)
+    assert 6 <= n <= 10
+    assert clock.stats.ticks == 1 + n
+    # Each overdue tick counts on its own: the batch does not hide how late it ran.
+    assert clock.stats.late_1ms >= 5
+    # Back on schedule: the next tick is not yet due.
+    assert clock.next_due > time.monotonic() - 1e-3
+
+
+def test_a_batch_is_at_most_max_ticks_and_one_tick_comes_when_on_schedule():
+    clock = RealTimeClock(1e-3)
+    time.sleep(0.02)
+    assert clock.wait_for_tick(_no_input, lambda: None, max_ticks=10) == 10
+    assert clock.wait_for_tick(_no_input, lambda: None, max_ticks=10) == 10
+    while clock.next_due < time.monotonic():  # drain the rest of the backlog
+        clock.wait_for_tick(_no_input, lambda: None, max_ticks=10)
+    # On schedule, ticks come one at a time (more only if this machine stalls meanwhile).
+    batches = [clock.wait_for_tick(_no_input, lambda: None, max_ticks=10) for _ in range(20)]
+    assert batches.count(1) >= 15
