@@ -302,14 +302,28 @@ class VehicleRuntime:
         self._stop = threading.Event()
 
     def _warm_up(self, plant: Plant, x0: np.ndarray) -> None:
-        """Load the compiled kernels now, not on the first real-time tick."""
+        """Load the compiled kernels now, not on the first real-time tick.
+
+        Each kernel is loaded per argument types, so the scratch physics goes through the
+        very calls the loop makes (a hover and a ground spawn, one tick and a period,
+        q'' from the step cache and from the model) rather than similar ones.
+        """
         scratch = Integrator(plant, x0.copy(), dt_s=self.config.dt_s)
         scratch.step(hover(plant).u0, 1)
+        u0 = hover(plant).u0
+        for spawn in (Spawn(kind="hover"), Spawn(kind="landed", payload_offset_m=(0.1, 0.0))):
+            physics = Physics(plant, spawn, self.config.dt_s)
+            physics.step(u0, 1)
+            physics.step(u0 * 1.2, HOLD_DIVIDER)
+            physics.accelerations()
+            physics.contact()
         ground = HybridIntegrator.on_ground(
             plant, payload_offset_m=(0.1, 0.0), dt_s=self.config.dt_s
         )
-        ground.step(hover(plant).u0 * 1.2, 300)  # slack, lift-off and taut kernels
-        accelerations(plant, x0, hover(plant).u0)
+        ground.step(u0 * 1.2, 300)  # slack, lift-off and taut kernels
+        accelerations(plant, x0, u0)
+        x = scratch.x
+        accelerations(plant, x, u0, np.zeros(3))
 
     # ------------------------------------------------------------------ parameters
     def _validate_params(self, candidate: ParamSet) -> None:
@@ -367,9 +381,10 @@ class VehicleRuntime:
             self.can.close()
 
     def _run_realtime(self) -> None:
+        self._emit_telemetry()  # before the clock starts: the first batch is the largest
+        self.links.flush()
         clock = RealTimeClock(self.config.dt_s)
         self.rt_clock = clock
-        self._emit_telemetry()
         while not self._stop.is_set():
             if self.config.duration_s is not None and self.now_s >= self.config.duration_s:
                 break

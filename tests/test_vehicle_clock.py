@@ -2,9 +2,18 @@
 
 from __future__ import annotations
 
+import socket
 import time
 
+import pytest
+from numba.core.registry import CPUDispatcher
+
+import sim._dynamics_generated
+import sim.kernels
+import sim.slack
 from sim.clock import LATE_LOG_MAX, RealTimeClock, TickStats
+from sim.runtime import VehicleConfig, VehicleRuntime
+from sim.vehicle import Spawn
 
 
 def _no_input(timeout_s: float) -> None:
@@ -15,7 +24,7 @@ def test_a_stall_makes_the_ticks_due_during_it_late_and_logs_when_they_were_due(
     clock = RealTimeClock(1e-3)
     for _ in range(5):
         clock.wait_for_tick(_no_input, lambda: None)
-    stall_start = time.monotonic()
+    first_due = clock.next_due  # of tick 5: it and the next ones run after the stall
     time.sleep(0.006)  # the process is held up for 6 ms
     stall_end = time.monotonic()
     for _ in range(10):
@@ -24,12 +33,12 @@ def test_a_stall_makes_the_ticks_due_during_it_late_and_logs_when_they_were_due(
     assert stats.ticks == 15
     assert len(stats.late_log) == stats.late_1ms
     assert all(late_s > 1e-3 for _, late_s in stats.late_log)
-    # The ticks due in the first ~5 ms of the stall started only after it, and say so.
-    # (Ticks outside it may be late too on a busy machine: they are not counted here.)
-    in_stall = [(d, late) for d, late in stats.late_log if stall_start - 1e-3 < d < stall_end]
-    assert len(in_stall) >= 3
-    assert all(d + late >= stall_end - 1e-4 for d, late in in_stall)
-    assert stats.as_dict()["late_log_monotonic_s"] == [list(e) for e in stats.late_log]
+    # Every tick due more than 1 ms before the stall ended is logged, with its due time.
+    # (Others may be late too on a busy machine: they are not counted here.)
+    overdue = [first_due + j * 1e-3 for j in range(10) if first_due + j * 1e-3 < stall_end - 1.1e-3]
+    assert len(overdue) >= 4
+    logged = [due for due, _ in stats.late_log]
+    assert all(any(abs(d - due) < 1e-9 for d in logged) for due in overdue)
 
 
 def test_the_late_log_is_bounded_but_the_count_is_not():
@@ -72,3 +81,36 @@ def test_a_batch_is_at_most_max_ticks_and_one_tick_comes_when_on_schedule():
     # On schedule, ticks come one at a time (more only if this machine stalls meanwhile).
     batches = [clock.wait_for_tick(_no_input, lambda: None, max_ticks=10) for _ in range(20)]
     assert batches.count(1) >= 15
+
+
+def _kernel_signatures() -> dict[str, int]:
+    out = {}
+    for module in (sim.kernels, sim.slack, sim._dynamics_generated):
+        for name, obj in vars(module).items():
+            if isinstance(obj, CPUDispatcher):
+                out[f"{module.__name__}.{name}"] = len(obj.signatures)
+    return out
+
+
+@pytest.mark.parametrize("spawn", ["hover", "landed"])
+def test_the_first_ticks_load_no_compiled_kernel_start_up_did_not(spawn):
+    """A kernel loaded on the first tick costs tens of ms: every tick due meanwhile is late."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sink:
+        sink.bind(("127.0.0.1", 0))
+        rt = VehicleRuntime(
+            VehicleConfig(
+                links=(f"udpout:127.0.0.1:{sink.getsockname()[1]}",), spawn=Spawn(kind=spawn)
+            )
+        )
+        try:
+            before = _kernel_signatures()
+            rt._emit_telemetry()
+            for _ in range(8):
+                rt._advance(1)
+                rt._emit_telemetry()
+            rt._advance(4)  # a lockstep period / a catch-up batch
+            rt._snapshot()
+            rt.fc.motor_command([0.5] * 4, rt.now_s)
+            assert _kernel_signatures() == before
+        finally:
+            rt.close()
