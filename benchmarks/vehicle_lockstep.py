@@ -23,7 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from machine import cpu_steal_jiffies  # noqa: E402  (benchmarks/ is on sys.path)
+from machine import cpu_steal_jiffies, steal_fraction  # noqa: E402  (benchmarks/ on sys.path)
 from pymavlink import mavutil  # noqa: E402
 
 from sim.dialect import register_with_mavutil  # noqa: E402
@@ -79,7 +79,7 @@ def main() -> int:
         ],
         cwd=Path(__file__).resolve().parents[1],
     )
-    steal0 = cpu_steal_jiffies()
+    steal0 = cpu_steal_jiffies(cpu if pinned else None)
     conn.port.settimeout(0.5)  # one blocking recvfrom per datagram, not poll + select
     try:
         steps = int(round(vehicle_s / period))
@@ -120,8 +120,7 @@ def main() -> int:
         print(f"speed-up                 : {sim_s / wall:.1f}x real time (goal >= 10x)")
         print(f"messages per step        : {received / steps:.2f}")
         print(
-            f"vehicle CPU per step     : {stats['run_cpu_s'] / steps * 1e6:.0f} us "
-            "(start-up included)"
+            f"vehicle CPU per step     : {stats['run_cpu_s'] / steps * 1e6:.0f} us (its run loop)"
         )
         print(f"client CPU per step      : {client_cpu / steps * 1e6:.0f} us")
         cpu_bound = period / ((stats["run_cpu_s"] + client_cpu) / steps)
@@ -130,10 +129,10 @@ def main() -> int:
         print(f"scheduling               : {'SCHED_FIFO 10 (both)' if rt else 'normal (CFS)'}")
         where = f"both on CPU {cpu} (--cpu {cpu})" if pinned else "left to the scheduler"
         print(f"placement                : {where}")
-        steal1 = cpu_steal_jiffies()
-        if steal1[1] > steal0[1]:
-            frac = (steal1[0] - steal0[0]) / (steal1[1] - steal0[1])
-            print(f"CPU stolen by hypervisor : {100 * frac:.0f} % of the vCPUs' time")
+        frac = steal_fraction(steal0, cpu_steal_jiffies(cpu if pinned else None))
+        if frac is not None:  # from the vehicle's start: a little start-up included
+            whose = f"CPU {cpu}'s" if pinned else "the vCPUs'"
+            print(f"CPU stolen by hypervisor : {100 * frac:.0f} % of {whose} time")
     finally:
         stop_process(proc)
     return 0
