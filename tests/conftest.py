@@ -30,3 +30,22 @@ def plant(airframe):
     from sim.model import Plant
 
     return Plant.from_airframe(airframe)
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Compile the vehicle's kernels once, here, before any test starts a vehicle process.
+
+    numba keeps them on disk (``cache=True``), so every ``quadpayload sim`` a test starts
+    then loads them in milliseconds. On a fresh checkout the first vehicle would otherwise
+    compile them itself, 15-30 s on a loaded 2-core machine, inside that test's wait for its
+    first telemetry.
+    """
+    import socket
+
+    from sim.runtime import VehicleConfig, VehicleRuntime
+    from sim.vehicle import Spawn
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sink:
+        sink.bind(("127.0.0.1", 0))
+        link = f"udpout:127.0.0.1:{sink.getsockname()[1]}"
+        VehicleRuntime(VehicleConfig(links=(link,), spawn=Spawn(kind="hover"))).close()
