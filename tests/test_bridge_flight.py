@@ -63,12 +63,18 @@ def _in_process(plant, K, x0, start, t_step_s, duration_s, omega_max):
     return simulate(plant, law, ref, cfg, x0=x0)
 
 
-def test_lockstep_step_matches_the_in_process_simulation(tmp_path, gains_cache, plant, airframe):
-    cache, result = gains_cache
+def _fly_lockstep(tmp_path, cache, *extra: str):
+    """Fly the mixed design's step against a lockstep vehicle; (result, log directory)."""
     port = free_udp_port()
     log_dir = tmp_path / "log"
     with vehicle([port], "--lockstep", log_path=tmp_path / "sim.log"):
-        res = fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis", "--max-age", "2")
+        res = fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis", *extra)
+    return res, log_dir
+
+
+def test_lockstep_step_matches_the_in_process_simulation(tmp_path, gains_cache, plant, airframe):
+    cache, result = gains_cache
+    res, log_dir = _fly_lockstep(tmp_path, cache, "--max-age", "2")
     assert res.returncode == 0, res.stderr
     assert "mission complete" in res.stderr and "vehicle switched to HOLD" in res.stderr
     d = read_internals(log_dir / "internals.csv")
@@ -319,11 +325,7 @@ def test_a_flight_leaving_the_safety_envelope_is_handed_back_not_completed(tmp_p
     # The step starts 1.7 m from its target: with a 0.5 m envelope the bridge must stop at
     # once, hand back to HOLD and fail, never report "mission complete".
     cache, _ = gains_cache
-    port = free_udp_port()
-    log_dir = tmp_path / "log"
-    with vehicle([port], "--lockstep", log_path=tmp_path / "sim.log"):
-        res = fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis",
-                  "--max-error", "0.5", "--max-age", "2.0")  # fmt: skip
+    res, log_dir = _fly_lockstep(tmp_path, cache, "--max-error", "0.5", "--max-age", "2.0")
     assert res.returncode != 0, res.stderr[-500:]
     assert "safety limit" in res.stderr or "beyond the 0.5 m limit" in res.stderr, res.stderr
     assert "mission complete" not in res.stderr
@@ -336,11 +338,9 @@ def test_a_mission_ending_beyond_the_arrival_tolerance_is_off_target_not_complet
 ):
     # The lockstep step ends about 9 mm from its target: a 1 mm tolerance must fail it.
     cache, _ = gains_cache
-    port = free_udp_port()
-    log_dir = tmp_path / "log"
-    with vehicle([port], "--lockstep", log_path=tmp_path / "sim.log"):
-        res = fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis",
-                  "--arrival-tolerance", "0.001", "--max-age", "2.0")  # fmt: skip
+    res, log_dir = _fly_lockstep(
+        tmp_path, cache, "--arrival-tolerance", "0.001", "--max-age", "2.0"
+    )
     assert res.returncode == 1, res.stderr[-500:]
     assert "arrival tolerance 0.001 m" in res.stderr and "mission complete" not in res.stderr
     (end,) = _events(log_dir, "end")
