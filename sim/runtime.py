@@ -308,22 +308,18 @@ class VehicleRuntime:
         very calls the loop makes (a hover and a ground spawn, one tick and a period,
         q'' from the step cache and from the model) rather than similar ones.
         """
-        scratch = Integrator(plant, x0.copy(), dt_s=self.config.dt_s)
-        scratch.step(hover(plant).u0, 1)
+        dt = self.config.dt_s
         u0 = hover(plant).u0
+        Integrator(plant, x0.copy(), dt_s=dt).step(u0, 1)
         for spawn in (Spawn(kind="hover"), Spawn(kind="landed", payload_offset_m=(0.1, 0.0))):
-            physics = Physics(plant, spawn, self.config.dt_s)
+            physics = Physics(plant, spawn, dt)
             physics.step(u0, 1)
             physics.step(u0 * 1.2, HOLD_DIVIDER)
             physics.accelerations()
             physics.contact()
-        ground = HybridIntegrator.on_ground(
-            plant, payload_offset_m=(0.1, 0.0), dt_s=self.config.dt_s
-        )
-        ground.step(u0 * 1.2, 300)  # slack, lift-off and taut kernels
+        physics.step(u0 * 1.2, 300)  # the ground spawn on through lift-off (slack flight)
         accelerations(plant, x0, u0)
-        x = scratch.x
-        accelerations(plant, x, u0, np.zeros(3))
+        accelerations(plant, x0, u0, np.zeros(3))
 
     # ------------------------------------------------------------------ parameters
     def _validate_params(self, candidate: ParamSet) -> None:

@@ -16,13 +16,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Generic, TypeVar
+from typing import Any
 
 import numpy as np
 
 from .dialect import mavlink as mav
-
-T = TypeVar("T")
 
 #: Mean Earth radius PX4 uses for its local projection (CONSTANTS_RADIUS_OF_EARTH), m.
 EARTH_RADIUS_M = 6371000.0
@@ -138,7 +136,7 @@ def local_to_geodetic(
 
 
 # --------------------------------------------------------------------------- snapshot
-class _once(Generic[T]):
+class _once:
     """A value computed on first access and stored on the instance (read-only afterwards).
 
     What :func:`functools.cached_property` does from Python 3.12; 3.11's takes a lock on
@@ -146,7 +144,7 @@ class _once(Generic[T]):
     non-data descriptor, the stored value shadows it, so later reads are plain attributes.
     """
 
-    def __init__(self, func: Callable[[Any], T]) -> None:
+    def __init__(self, func: Callable[[Any], Any]) -> None:
         self.func = func
         self.name = func.__name__
         self.__doc__ = func.__doc__
