@@ -65,12 +65,6 @@ def tick_probe(seconds: float, period_s: float = 1e-3) -> tuple[int, list[tuple[
     return n, late
 
 
-def bare_tick_lateness(seconds: float = 3.0, period_s: float = 1e-3) -> float:
-    """Share of :func:`tick_probe`'s ticks more than 1 ms late."""
-    n, late = tick_probe(seconds, period_s)
-    return len(late) / n
-
-
 def shared_late_ticks(
     late: Sequence[Sequence[float]], probe_late: Sequence[Sequence[float]], window_s: float = 1e-3
 ) -> int:
