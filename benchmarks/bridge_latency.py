@@ -32,7 +32,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bridge.internals_log import read_internals  # noqa: E402
+from quadpayload.bridge.flight.internals_log import read_internals  # noqa: E402
 from tests.bridge_harness import cli, free_udp_port, stop_process  # noqa: E402
 
 
@@ -97,8 +97,8 @@ def resynthesis_time() -> dict:
     worker process, as ``quadpayload fly`` does it."""
     import dataclasses
 
-    from bridge.runner import GainsCache, resynthesis_worker
-    from firmware_params import Airframe
+    from quadpayload.bridge.flight.gains_cache import GainsCache, resynthesis_worker
+    from quadpayload.firmware_params import Airframe
 
     af = Airframe.paper()
     t0 = time.monotonic()

@@ -8,7 +8,7 @@ Prints, in microseconds:
 - for comparison, dronecan's own encoder/decoder on the same messages.
 
 Run: ``.venv/bin/python benchmarks/can_latency.py [--n 5000] [--interface qp_udp]``
-(``qp_udp``: the loopback-UDP interface of :mod:`sim.can_udp`, the one that crosses processes;
+(``qp_udp``: the loopback-UDP interface of :mod:`quadpayload.sim.wire.can_udp`, the one that crosses processes;
 both ends still run in this process, each on its own port.)
 """
 
@@ -20,8 +20,8 @@ import time
 
 import numpy as np
 
-from bridge.outputs_can import CanMotorOutput
-from sim.can_esc import EscBus
+from quadpayload.bridge.flight.outputs_can import CanMotorOutput
+from quadpayload.sim.vehicle.can_esc import EscBus
 
 
 def stats_us(samples_s: list[float]) -> str:
@@ -171,7 +171,7 @@ def dronecan_reference(n: int) -> None:
     except ImportError:
         print("dronecan not installed: no reference figures")
         return
-    from sim.can_esc import (
+    from quadpayload.sim.vehicle.can_esc import (
         ESC_STATUS,
         RAW_COMMAND,
         EscStatus,

@@ -3,7 +3,7 @@
 Prints CPU time (process time, ns) per physics step, best of several interleaved repetitions
 (the machine is shared: process time and the best run are the least disturbed), for the taut
 phase at hover (the speed goal: at most 30 %
-more than :class:`sim.integrate.Integrator`), with ``n_steps`` per call of 1000 (bulk) and
+more than :class:`quadpayload.sim.plant.integrate.Integrator`), with ``n_steps`` per call of 1000 (bulk) and
 1 (a 1 kHz lockstep caller, Python call overhead included), with energy bookkeeping, and for
 the slack phase (landed; payload falling). Then the peak swing angle at lift-off for a
 collective-only climb from the ground (docs/ground.md).
@@ -19,10 +19,10 @@ import time
 
 import numpy as np
 
-from firmware_params import Airframe
-from sim.hybrid import BodyState, HybridIntegrator
-from sim.integrate import Integrator
-from sim.model import Plant, hover
+from quadpayload.firmware_params import Airframe
+from quadpayload.sim.plant.hybrid import BodyState, HybridIntegrator
+from quadpayload.sim.plant.integrate import Integrator
+from quadpayload.sim.plant.model import Plant, hover
 
 
 def per_step_ns(make, omegas, n_steps: int, calls: int) -> float:

@@ -11,10 +11,10 @@ import time
 
 import numpy as np
 
-from firmware_params import Airframe
-from sim import kernels
-from sim.integrate import Integrator
-from sim.model import Plant, accelerations, hover
+from quadpayload.firmware_params import Airframe
+from quadpayload.sim.plant import kernels
+from quadpayload.sim.plant.integrate import Integrator
+from quadpayload.sim.plant.model import Plant, accelerations, hover
 
 
 def _median_us(fn, repeat: int = 20000) -> float:
@@ -49,7 +49,7 @@ def main() -> None:
 
     print(f"q'' via compiled kernel (from Python): median {_median_us(kernel_call):.2f} us")
     print(
-        f"q'' via sim.model.accelerations (validated API): median "
+        f"q'' via quadpayload.sim.plant.model.accelerations (validated API): median "
         f"{_median_us(lambda: accelerations(plant, x, omega)):.2f} us"
     )
 

@@ -29,7 +29,7 @@ def main() -> int:
     parser.add_argument("--repeat", type=int, default=3, help="number of runs (default 3)")
     args = parser.parse_args()
     exe = Path(sys.executable).with_name("quadpayload")
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "bridge.cli"]
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "quadpayload.bridge.cli"]
     walls = []
     cpus = []
     with tempfile.TemporaryDirectory() as tmp:

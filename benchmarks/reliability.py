@@ -73,8 +73,8 @@ def ordering(n_s: float = 20.0) -> dict:
     import threading
     from dataclasses import replace
 
-    from bridge.proxy import FaultProxy, FaultSpec
-    from sim.runtime import VehicleConfig, VehicleRuntime
+    from quadpayload.bridge.tools.proxy import FaultProxy, FaultSpec
+    from quadpayload.sim.vehicle.runtime import VehicleConfig, VehicleRuntime
     from tests.bridge_harness import free_udp_port
     from tests.vehicle_support import client
 
@@ -197,8 +197,8 @@ def logs(n: int = 50, n_fly: int = 5) -> dict:
 
 
 def _gains_cache() -> Path:
-    from bridge.runner import GainsCache
-    from firmware_params import Airframe
+    from quadpayload.bridge.flight.gains_cache import GainsCache
+    from quadpayload.firmware_params import Airframe
 
     d = Path(tempfile.gettempdir()) / "quadpayload-reliability-gains"
     GainsCache(d).get("mixed", Airframe.paper())
@@ -209,7 +209,7 @@ def kill_fly_trial(tmp: Path, rng: random.Random, i: int):
     """A flying ``quadpayload fly`` SIGKILLed at a random moment after engagement."""
     import signal
 
-    from bridge.internals_log import read_events
+    from quadpayload.bridge.flight.internals_log import read_events
     from tests.bridge_harness import free_udp_port, start_fly, vehicle
     from tests.test_reliability_logs import read_tlog
 
@@ -235,7 +235,7 @@ def kill_fly_trial(tmp: Path, rng: random.Random, i: int):
 
 
 def curve() -> dict:
-    from bridge.proxy import FaultSpec
+    from quadpayload.bridge.tools.proxy import FaultSpec
     from tests.test_reliability_link import STEP_TOLERANCE_M, fly_through_proxy
 
     cache = _gains_cache()

@@ -14,7 +14,7 @@ Levers measured (each row changes one thing against "default"):
   for H2, the symmetric bounded-real LMI with its w block, a separate X > 0), built fresh.
 - ``scs``: the default path with SCS instead of Clarabel (its result is certified or refused).
 - ``qdldl``: the default path with Clarabel's own defaults (qdldl LDL, all threads) instead of
-  the settings in ``bridge.synthesis._CLARABEL_OPTS`` (faer LDL, one thread, no iterative
+  the settings in ``quadpayload.bridge.control.lmi_problem.CLARABEL_OPTS`` (faer LDL, one thread, no iterative
   refinement).
 - ``refine``: the default path with Clarabel's iterative refinement switched back on.
 
@@ -40,20 +40,21 @@ import time
 
 import numpy as np
 
-from bridge import synthesis
-from bridge.design import DesignConfig
-from bridge.synthesis import SynthesisError, _scaled, synthesize
-from bridge.tracking import extended_model
-from firmware_params import Airframe
+from quadpayload.bridge.control import lmi_problem
+from quadpayload.bridge.control.design import DesignConfig
+from quadpayload.bridge.control.lmi_problem import scaled
+from quadpayload.bridge.control.synthesis import SynthesisError, synthesize
+from quadpayload.bridge.control.tracking import extended_model
+from quadpayload.firmware_params import Airframe
 
 
 def naive_solve(design: str, model, cfg: DesignConfig, gamma: float) -> tuple[float, float, str]:
     """Straightforward cvxpy formulation (no scaling, no structure, no parameters)."""
     import cvxpy as cp
 
-    s = _scaled(model, cfg, scale=False)
+    s = scaled(model, cfg, scale=False)
     n, m = 19, 4
-    from bridge.tracking import weighted_output
+    from quadpayload.bridge.control.tracking import weighted_output
 
     z2, zi = weighted_output(cfg.h2), weighted_output(cfg.hinf)
     A, B1, B2 = s.A, s.B1, s.B2
@@ -99,9 +100,9 @@ def behaviour_table() -> None:
     import importlib.util
     from pathlib import Path
 
-    from bridge import certificates as cert
-    from bridge.tracking import weighted_output
-    from sim.model import Plant
+    from quadpayload.bridge.control import certificates as cert
+    from quadpayload.bridge.control.tracking import weighted_output
+    from quadpayload.sim.plant.model import Plant
 
     path = Path(__file__).resolve().parents[1] / "tests" / "test_synthesis_paper.py"
     spec = importlib.util.spec_from_file_location("synthesis_paper", path)
@@ -165,11 +166,11 @@ def main() -> None:
                 continue
             rows = []
             note = ""
-            saved_opts = dict(synthesis._CLARABEL_OPTS)
+            saved_opts = dict(lmi_problem.CLARABEL_OPTS)
             if lever == "qdldl":
-                synthesis._CLARABEL_OPTS.clear()
+                lmi_problem.CLARABEL_OPTS.clear()
             elif lever == "refine":
-                synthesis._CLARABEL_OPTS["iterative_refinement_enable"] = True
+                lmi_problem.CLARABEL_OPTS["iterative_refinement_enable"] = True
             for k in range(args.repeat + 1):
                 c0 = time.process_time()
                 t0 = time.perf_counter()
@@ -211,7 +212,7 @@ def main() -> None:
                     "refine",
                 ):
                     rows.append((wall, cpu, canon, solve))  # first cached run builds the cache
-            synthesis._CLARABEL_OPTS.update(saved_opts)
+            lmi_problem.CLARABEL_OPTS.update(saved_opts)
             med = [statistics.median(r[i] for r in rows) for i in range(4)]
             print(
                 f"{design:<7}{lever:<10}{med[0]:>10.3f}{med[1]:>8.3f}{med[2]:>10.3f}{med[3]:>10.3f}"

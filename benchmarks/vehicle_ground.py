@@ -6,11 +6,11 @@ beside the payload the quad lands, for payload offsets 0 to 0.2 m (spawn landed,
 
 import math
 
-from firmware_params import DEFAULT_PARAMS_PATH, Airframe, read_params
-from sim.hold import design_hold_gain
-from sim.model import Plant
-from sim.runtime import Physics
-from sim.vehicle import FlightController, Mode, Spawn
+from quadpayload.firmware_params import DEFAULT_PARAMS_PATH, Airframe, read_params
+from quadpayload.sim.plant.model import Plant
+from quadpayload.sim.vehicle.flight_controller import FlightController, Mode, Spawn
+from quadpayload.sim.vehicle.hold import design_hold_gain
+from quadpayload.sim.vehicle.runtime import Physics
 
 pf = read_params(DEFAULT_PARAMS_PATH).params
 af = Airframe.from_params(pf)

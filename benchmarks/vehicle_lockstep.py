@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from machine import cpu_steal_jiffies, steal_fraction  # noqa: E402  (benchmarks/ on sys.path)
 from pymavlink import mavutil  # noqa: E402
 
-from sim.dialect import register_with_mavutil  # noqa: E402
+from quadpayload.sim.wire.dialect import register_with_mavutil  # noqa: E402
 from tests.bridge_harness import stop_process  # noqa: E402
 
 
@@ -63,7 +63,7 @@ def main() -> int:
                 else []
             ),
             "-m",
-            "bridge.cli",
+            "quadpayload.bridge.cli",
             "sim",
             "--spawn",
             "hover",

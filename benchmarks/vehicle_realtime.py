@@ -59,7 +59,7 @@ def main() -> int:
     cmd = [
         sys.executable,
         "-m",
-        "bridge.cli",
+        "quadpayload.bridge.cli",
         "sim",
         "--spawn",
         "hover",

@@ -21,9 +21,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from sim.dialect import mavlink as mav  # noqa: E402
-from sim.runtime import VehicleConfig, VehicleRuntime  # noqa: E402
-from sim.vehicle import Spawn  # noqa: E402
+from quadpayload.sim.vehicle.flight_controller import Spawn  # noqa: E402
+from quadpayload.sim.vehicle.runtime import VehicleConfig, VehicleRuntime  # noqa: E402
+from quadpayload.sim.wire.dialect import mavlink as mav  # noqa: E402
 
 #: Steps in HOLD before OFFBOARD is asked for (PX4 wants 1 s of commands first).
 HOLD_STEPS = 300

@@ -1,6 +1,6 @@
 """``quadpayload``: one command line for both sides (vehicle and bridge).
 
-Each subcommand lives in its own module under :mod:`bridge.commands` exposing
+Each subcommand lives in its own module under :mod:`quadpayload.bridge.commands` exposing
 ``add_arguments(parser)`` and ``run(args) -> int``. Those modules import their heavy
 dependencies inside ``run`` so that ``quadpayload --help`` stays fast.
 """
@@ -13,19 +13,46 @@ import logging
 import os
 import sys
 
-from firmware_params import QuadPayloadError
+from quadpayload.firmware_params import QuadPayloadError
 
 #: name -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("bridge.commands.demo", "the main job: a demonstration on the simulated vehicle"),
-    "fly": ("bridge.commands.fly", "the companion bridge: fly a mission on a PX4/MAVLink vehicle"),
-    "linearize": ("bridge.commands.linearize", "print the hover equilibrium and linearization"),
-    "log": ("bridge.commands.log", "metrics table and figures of a flight's log directory"),
-    "paper": ("bridge.commands.paper", "the paper's Section 4: step test, Figs. 3-7, star, report"),
-    "proxy": ("bridge.commands.proxy", "fault-injection UDP proxy: loss, delay, jitter, cut"),
-    "params": ("bridge.commands.params", "check a .params file, or print the parameter table"),
-    "synth": ("bridge.commands.synth", "synthesize H2 / H-infinity / mixed / LQR gains"),
-    "sim": ("bridge.commands.sim", "run the simulated PX4-like vehicle (MAVLink + physics)"),
+    "demo": (
+        "quadpayload.bridge.commands.demo",
+        "the main job: a demonstration on the simulated vehicle",
+    ),
+    "fly": (
+        "quadpayload.bridge.commands.fly",
+        "the companion bridge: fly a mission on a PX4/MAVLink vehicle",
+    ),
+    "linearize": (
+        "quadpayload.bridge.commands.linearize",
+        "print the hover equilibrium and linearization",
+    ),
+    "log": (
+        "quadpayload.bridge.commands.log",
+        "metrics table and figures of a flight's log directory",
+    ),
+    "paper": (
+        "quadpayload.bridge.commands.paper",
+        "the paper's Section 4: step test, Figs. 3-7, star, report",
+    ),
+    "proxy": (
+        "quadpayload.bridge.commands.proxy",
+        "fault-injection UDP proxy: loss, delay, jitter, cut",
+    ),
+    "params": (
+        "quadpayload.bridge.commands.params",
+        "check a .params file, or print the parameter table",
+    ),
+    "synth": (
+        "quadpayload.bridge.commands.synth",
+        "synthesize H2 / H-infinity / mixed / LQR gains",
+    ),
+    "sim": (
+        "quadpayload.bridge.commands.sim",
+        "run the simulated PX4-like vehicle (MAVLink + physics)",
+    ),
 }
 
 

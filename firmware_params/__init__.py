@@ -1,8 +1,13 @@
 """Airframe parameters shared by the simulated vehicle and the bridge (bottom floor)."""
 
-from .airframe import DEFAULT_PARAMS_PATH, Airframe, Rotor
-from .errors import ModelError, ParamFileError, QuadPayloadError, SingularConfigurationError
-from .paramfile import (
+from quadpayload.firmware_params.airframe import DEFAULT_PARAMS_PATH, Airframe, Rotor
+from quadpayload.firmware_params.errors import (
+    ModelError,
+    ParamFileError,
+    QuadPayloadError,
+    SingularConfigurationError,
+)
+from quadpayload.firmware_params.paramfile import (
     ParamFile,
     ParamSet,
     atomic_write_text,
@@ -11,7 +16,7 @@ from .paramfile import (
     render_params,
     write_params,
 )
-from .schema import PHYSICS_PARAMS, SCHEMA, ParamSpec, ParamType
+from quadpayload.firmware_params.schema import PHYSICS_PARAMS, SCHEMA, ParamSpec, ParamType
 
 __all__ = [
     "DEFAULT_PARAMS_PATH",

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ParamFileError
-from .paramfile import ParamSet, read_params
-from .schema import PHYSICS_PARAMS
+from quadpayload.firmware_params.errors import ParamFileError
+from quadpayload.firmware_params.paramfile import ParamSet, read_params
+from quadpayload.firmware_params.schema import PHYSICS_PARAMS
 
 #: Path of the shipped airframe that reproduces the paper.
 DEFAULT_PARAMS_PATH = Path(__file__).with_name("quad_plus_paper.params")

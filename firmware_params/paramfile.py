@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ParamFileError
-from .schema import MAX_NAME_LENGTH, SCHEMA, ParamSpec, ParamType
+from quadpayload.firmware_params.errors import ParamFileError
+from quadpayload.firmware_params.schema import MAX_NAME_LENGTH, SCHEMA, ParamSpec, ParamType
 
 HEADER_LINE = "# Vehicle-Id Component-Id Name Value Type"
 

@@ -1,4 +1,6 @@
-"""The stand-in for hardware: plant model, integration and (later) the simulated vehicle.
+"""The simulated side: the plant (:mod:`quadpayload.sim.plant`), the wire formats
+(:mod:`quadpayload.sim.wire`), both shared with the bridge, and the simulated vehicle
+(:mod:`quadpayload.sim.vehicle`).
 
 ``sim`` never imports ``bridge``.
 """

@@ -25,7 +25,7 @@ def free_udp_port() -> int:
 
 
 def cli(*args: str) -> list[str]:
-    return [sys.executable, "-m", "bridge.cli", *args]
+    return [sys.executable, "-m", "quadpayload.bridge.cli", *args]
 
 
 def stop_process(proc: subprocess.Popen, timeout_s: float = 10.0) -> None:
@@ -86,7 +86,7 @@ def start_fly(port: int, log_dir: Path, cache: Path, *extra: str) -> subprocess.
 
 
 _DUMP = (
-    "import runpy, sys; from bridge.connection import project_dialect; project_dialect(); "
+    "import runpy, sys; from quadpayload.bridge.flight.connection import project_dialect; project_dialect(); "
     "sys.argv = ['mavlogdump.py', '--dialect', 'quadpayload'] + sys.argv[1:]; "
     f"runpy.run_path({str(MAVLOGDUMP)!r}, run_name='__main__')"
 )

@@ -20,14 +20,14 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 
 @pytest.fixture(scope="session")
 def airframe():
-    from firmware_params import Airframe
+    from quadpayload.firmware_params import Airframe
 
     return Airframe.paper()
 
 
 @pytest.fixture(scope="session")
 def plant(airframe):
-    from sim.model import Plant
+    from quadpayload.sim.plant.model import Plant
 
     return Plant.from_airframe(airframe)
 
@@ -42,8 +42,8 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     """
     import socket
 
-    from sim.runtime import VehicleConfig, VehicleRuntime
-    from sim.vehicle import Spawn
+    from quadpayload.sim.vehicle.flight_controller import Spawn
+    from quadpayload.sim.vehicle.runtime import VehicleConfig, VehicleRuntime
 
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sink:
         sink.bind(("127.0.0.1", 0))

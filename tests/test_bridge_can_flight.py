@@ -3,7 +3,7 @@
 The vehicle is ``quadpayload sim --lockstep --can-interface qp_udp`` in its own process; the
 bridge is ``quadpayload fly --output can --can-interface qp_udp`` in another. Telemetry and
 the mode commands travel over MAVLink (loopback UDP), the motor commands as DroneCAN
-esc.RawCommand over the ``qp_udp`` interface (:mod:`sim.can_udp`, loopback UDP too).
+esc.RawCommand over the ``qp_udp`` interface (:mod:`quadpayload.sim.wire.can_udp`, loopback UDP too).
 """
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ import time
 import numpy as np
 import pytest
 
-from bridge.internals_log import read_internals
-from bridge.outputs_can import CanMotorOutput
-from bridge.runner import GainsCache
+from quadpayload.bridge.flight.gains_cache import GainsCache
+from quadpayload.bridge.flight.internals_log import read_internals
+from quadpayload.bridge.flight.outputs_can import CanMotorOutput
 from tests.bridge_harness import fly, free_udp_port, mavlogdump, vehicle
 from tests.test_can_udp import free_port_range
 from tests.vehicle_support import client
@@ -29,9 +29,9 @@ PROBE_BUDGET_S = 8.0
 
 def in_process(plant, K, x0, start, duration_s, omega_max):
     """The paper simulation of the same gains and step, in this process (float commands)."""
-    from bridge.closed_loop import SimConfig, simulate
-    from bridge.law import LawConfig, TrackingLaw
-    from bridge.reference import StepReference
+    from quadpayload.bridge.analysis.closed_loop import SimConfig, simulate
+    from quadpayload.bridge.control.law import LawConfig, TrackingLaw
+    from quadpayload.bridge.control.reference import StepReference
 
     ref = StepReference(plant, target_m=tuple(start + STEP), start_m=tuple(start),
                         t_step_s=0.5, duration_s=duration_s)  # fmt: skip

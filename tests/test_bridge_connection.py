@@ -8,9 +8,9 @@ import time
 
 import pytest
 
-from bridge import connection as link
-from firmware_params import DEFAULT_PARAMS_PATH, Airframe, read_params
-from sim.dialect import quadpayload as mav
+from quadpayload.bridge.flight import connection as link
+from quadpayload.firmware_params import DEFAULT_PARAMS_PATH, Airframe, read_params
+from quadpayload.sim.wire.dialect import quadpayload as mav
 from tests.bridge_harness import free_udp_port, vehicle
 
 

@@ -14,8 +14,8 @@ import time
 import numpy as np
 import pytest
 
-from bridge.internals_log import read_events, read_internals
-from bridge.runner import GainsCache
+from quadpayload.bridge.flight.gains_cache import GainsCache
+from quadpayload.bridge.flight.internals_log import read_events, read_internals
 from tests.bridge_harness import cli, fly, free_udp_port, mavlogdump, start_fly, vehicle
 
 STEP = np.array([-1.0, 1.0, 1.0])
@@ -52,9 +52,9 @@ def _wait_engaged(bridge, log_dir, timeout_s: float, poll_s: float) -> None:
 
 def _in_process(plant, K, x0, start, t_step_s, duration_s, omega_max):
     """The paper simulation of the same gains and reference, in this process."""
-    from bridge.closed_loop import SimConfig, simulate
-    from bridge.law import LawConfig, TrackingLaw
-    from bridge.reference import StepReference
+    from quadpayload.bridge.analysis.closed_loop import SimConfig, simulate
+    from quadpayload.bridge.control.law import LawConfig, TrackingLaw
+    from quadpayload.bridge.control.reference import StepReference
 
     ref = StepReference(plant, target_m=tuple(start + STEP), start_m=tuple(start),
                         t_step_s=t_step_s, duration_s=duration_s)  # fmt: skip
@@ -156,7 +156,7 @@ def test_real_time_step_at_250_hz_completes_with_latency_logged(tmp_path, gains_
 
 @pytest.mark.slow  # ~45 s: a 20 s mission plus the worker's preparation
 def test_payload_mass_change_mid_flight_swaps_gains_bumplessly(tmp_path, gains_cache):
-    from bridge.connection import encode_param_value, open_link, wait_heartbeat
+    from quadpayload.bridge.flight.connection import encode_param_value, open_link, wait_heartbeat
 
     cache, _ = gains_cache
     port, gcs_port = free_udp_port(), free_udp_port()
@@ -200,8 +200,8 @@ def test_payload_mass_change_mid_flight_swaps_gains_bumplessly(tmp_path, gains_c
     assert jump <= limit, f"swap jump {jump:.3f} rad/s > {limit:.3f} rad/s"
     # The feed-forward follows the new airframe: once settled, the feedback K ebar (du) holds
     # nothing of the hover speeds' change (a stale u_d would leave it all in the integrators).
-    from firmware_params import DEFAULT_PARAMS_PATH, Airframe, read_params
-    from sim.model import Plant, hover
+    from quadpayload.firmware_params import DEFAULT_PARAMS_PATH, Airframe, read_params
+    from quadpayload.sim.plant.model import Plant, hover
 
     params = read_params(DEFAULT_PARAMS_PATH).params
     old_u0 = hover(Plant.from_airframe(Airframe.from_params(params))).u0
@@ -221,10 +221,13 @@ def test_can_output_flies_the_lockstep_step_to_the_same_result(tmp_path, gains_c
     """
     import threading
 
-    from bridge import runner
-    from bridge.outputs_can import CanMotorOutput
-    from sim.runtime import VehicleConfig, VehicleRuntime
-    from sim.vehicle import Spawn
+    from quadpayload.bridge.flight.config import FlightConfig
+    from quadpayload.bridge.flight.flight import Flight
+    from quadpayload.bridge.flight.mission import MissionSpec
+    from quadpayload.bridge.flight.outputs_can import CanMotorOutput
+    from quadpayload.bridge.flight.session import connect
+    from quadpayload.sim.vehicle.flight_controller import Spawn
+    from quadpayload.sim.vehicle.runtime import VehicleConfig, VehicleRuntime
 
     cache, result = gains_cache
     port = free_udp_port()
@@ -236,13 +239,13 @@ def test_can_output_flies_the_lockstep_step_to_the_same_result(tmp_path, gains_c
     thread = threading.Thread(target=veh.run, daemon=True)
     thread.start()
     try:
-        session = runner.connect(f"udpin:127.0.0.1:{port}", 250.0, 30.0, log_dir)
+        session = connect(f"udpin:127.0.0.1:{port}", 250.0, 30.0, log_dir)
         gains, cached = GainsCache(cache).get("mixed", session.airframe)
         assert cached
         out = CanMotorOutput("virtual", channel, 1, airframe=session.airframe)
         try:
-            flight = runner.Flight(session.conn, session.params, gains, runner.MissionSpec(),
-                                   out, runner.FlightConfig(max_age_s=2.0), log_dir,
+            flight = Flight(session.conn, session.params, gains, MissionSpec(),
+                                   out, FlightConfig(max_age_s=2.0), log_dir,
                                    resynthesize=False)  # fmt: skip
             outcome = flight.run()
         finally:
@@ -267,7 +270,7 @@ def test_can_output_flies_the_lockstep_step_to_the_same_result(tmp_path, gains_c
 def test_ctrl_c_hands_back_to_hold_and_says_so(tmp_path, gains_cache):
     import signal
 
-    from bridge.connection import mode_name, open_link, wait_heartbeat
+    from quadpayload.bridge.flight.connection import mode_name, open_link, wait_heartbeat
 
     cache, _ = gains_cache
     port, gcs_port = free_udp_port(), free_udp_port()
@@ -348,7 +351,7 @@ def test_a_mission_ending_beyond_the_arrival_tolerance_is_off_target_not_complet
 
 
 def test_the_safety_envelope_is_validated():
-    from bridge.runner import FlightConfig, FlightError
+    from quadpayload.bridge.flight.config import FlightConfig, FlightError
 
     with pytest.raises(FlightError, match="max-tilt"):
         FlightConfig(max_tilt_rad=2.0)

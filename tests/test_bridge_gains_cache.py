@@ -6,14 +6,14 @@ import dataclasses
 
 import numpy as np
 
-from bridge.runner import GainsCache
+from quadpayload.bridge.flight.gains_cache import GainsCache
 
 
 class _Counting:
     """The real synthesis, counted (the cache must call it only on a miss)."""
 
     def __init__(self):
-        from bridge.synthesis import synthesize
+        from quadpayload.bridge.control.synthesis import synthesize
 
         self.synthesize = synthesize
         self.calls = []

@@ -10,8 +10,8 @@ import sys
 import numpy as np
 import pytest
 
-from bridge import log_tools
-from bridge.internals_log import (
+from quadpayload.bridge.analysis import log_tools
+from quadpayload.bridge.flight.internals_log import (
     COLUMNS,
     EVENTS_FILE,
     INTERNALS_FILE,
@@ -127,7 +127,7 @@ def _data(t, x, x_d, omega=None, sat=None):
 
 
 class TestMetrics:
-    """The log is scored with the paper report's metrics (bridge.metrics)."""
+    """The log is scored with the paper report's metrics (quadpayload.bridge.analysis.metrics)."""
 
     def test_second_order_step_matches_its_closed_form(self):
         zeta, wn = 0.5, 4.0
@@ -194,7 +194,10 @@ class TestMetrics:
 
 def _cli(*args):
     return subprocess.run(
-        [sys.executable, "-m", "bridge.cli", *args], capture_output=True, text=True, timeout=120
+        [sys.executable, "-m", "quadpayload.bridge.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
 
 
@@ -227,7 +230,7 @@ class TestLogCommand:
         assert s["end_reason"] == "mission complete"
         assert s["latency_median_ms"] == pytest.approx(0.2)
         assert s["overshoot"] == pytest.approx(0.163, abs=1e-3)
-        from bridge.metrics import StepMetrics
+        from quadpayload.bridge.analysis.metrics import StepMetrics
 
         assert set(StepMetrics.__dataclass_fields__) <= set(s)
         assert s == json.loads(json.dumps(log_tools.summarize(log_dir)))

@@ -7,7 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from bridge.runner import FlightError, MissionSpec
+from quadpayload.bridge.flight.config import FlightError
+from quadpayload.bridge.flight.mission import MissionSpec
 
 
 def _file(tmp_path, data):

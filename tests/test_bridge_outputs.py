@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from bridge.connection import open_link
-from bridge.outputs import (
+from quadpayload.bridge.flight.connection import open_link
+from quadpayload.bridge.flight.outputs import (
     MavlinkMotorOutput,
     MotorCommandError,
     MotorOutput,

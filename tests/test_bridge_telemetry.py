@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from bridge import telemetry as tm
-from sim.dialect import quadpayload as mavlink2
+from quadpayload.bridge.flight import telemetry as tm
+from quadpayload.sim.wire.dialect import quadpayload as mavlink2
 
 P = np.diag([1.0, -1.0, -1.0])
 

@@ -15,7 +15,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sim.tlog import TlogError, TlogWriter
+from quadpayload.sim.wire.tlog import TlogError, TlogWriter
 
 MAVLOGDUMP = Path(sys.executable).parent / "mavlogdump.py"
 
@@ -102,7 +102,7 @@ _WRITER = textwrap.dedent(
     """
     import sys, time
     from pymavlink.dialects.v20 import common
-    from sim.tlog import TlogWriter
+    from quadpayload.sim.wire.tlog import TlogWriter
     mav = common.MAVLink(None, srcSystem=1, srcComponent=1)
     w = TlogWriter(sys.argv[1])
     print("ready", flush=True)

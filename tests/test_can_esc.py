@@ -16,10 +16,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bridge.outputs import MotorCommandError, MotorOutput
-from bridge.outputs_can import CanMotorOutput
-from firmware_params import DEFAULT_PARAMS_PATH, Airframe, QuadPayloadError, read_params
-from sim.can_esc import (
+from quadpayload.bridge.flight.outputs import MotorCommandError, MotorOutput
+from quadpayload.bridge.flight.outputs_can import CanMotorOutput
+from quadpayload.firmware_params import DEFAULT_PARAMS_PATH, Airframe, QuadPayloadError, read_params
+from quadpayload.sim.vehicle.can_esc import (
     ESC_STATUS,
     NODE_STATUS,
     PRIORITY_COMMAND,

@@ -23,10 +23,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bridge.outputs_can import CanMotorOutput
-from firmware_params import Airframe, QuadPayloadError
-from sim.can_esc import CanBusConfigError, EscBus
-from sim.can_udp import (
+from quadpayload.bridge.flight.outputs_can import CanMotorOutput
+from quadpayload.firmware_params import Airframe, QuadPayloadError
+from quadpayload.sim.vehicle.can_esc import CanBusConfigError, EscBus
+from quadpayload.sim.wire.can_udp import (
     DEFAULT_PARTICIPANTS,
     MAGIC,
     UdpLoopbackBus,
@@ -306,7 +306,7 @@ bus.shutdown()
 
     ESC = """
 import json, sys, time
-from sim.can_esc import EscBus
+from quadpayload.sim.vehicle.can_esc import EscBus
 n = int(sys.argv[2])
 got = []
 with EscBus("qp_udp", sys.argv[1], node_id=20) as esc:
@@ -428,7 +428,7 @@ class TestRefusals:
     def test_corrupted_command_datagrams_never_reach_the_esc_bus(self):
         """Every truncation and a wrong magic or length byte of a RawCommand frame is refused
         by the interface; the intact frame, sent last, is the one command that arrives."""
-        from sim.can_esc import (
+        from quadpayload.sim.vehicle.can_esc import (
             PRIORITY_COMMAND,
             RAW_COMMAND,
             encode_raw_command,
@@ -579,7 +579,7 @@ class TestWithADronecanNode:
 
 
 def test_python_can_finds_the_interface_by_name():
-    assert can.interfaces.BACKENDS["qp_udp"] == ("sim.can_udp", "UdpLoopbackBus")
+    assert can.interfaces.BACKENDS["qp_udp"] == ("quadpayload.sim.wire.can_udp", "UdpLoopbackBus")
     base = free_port_range(2)
     with can.Bus(interface="qp_udp", channel=str(base)) as bus:
         assert isinstance(bus, UdpLoopbackBus)

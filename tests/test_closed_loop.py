@@ -1,7 +1,7 @@
-"""Specification of the in-process closed loop (bridge.closed_loop) with a real plant.
+"""Specification of the in-process closed loop (quadpayload.bridge.analysis.closed_loop) with a real plant.
 
-The gain here is an LQR computed independently of bridge.synthesis (scipy's Riccati
-solver on the 19-state extended model built from sim.model.linearize), so these tests pin
+The gain here is an LQR computed independently of quadpayload.bridge.control.synthesis (scipy's Riccati
+solver on the 19-state extended model built from quadpayload.sim.plant.model.linearize), so these tests pin
 down the simulator and the law, not a particular synthesis.
 """
 
@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from bridge.closed_loop import SimConfig, SimConfigError, simulate
-from bridge.law import LawConfig, TrackingLaw
-from bridge.reference import StepReference
-from sim.model import hover, linearize
+from quadpayload.bridge.analysis.closed_loop import SimConfig, SimConfigError, simulate
+from quadpayload.bridge.control.law import LawConfig, TrackingLaw
+from quadpayload.bridge.control.reference import StepReference
+from quadpayload.sim.plant.model import hover, linearize
 
 
 @pytest.fixture(scope="module")
@@ -53,10 +53,10 @@ def test_hover_reference_keeps_the_plant_in_hover(plant, lqr_gain):
 
 @pytest.fixture(scope="module", params=["lqr", "mixed"])
 def any_gain(request, airframe, lqr_gain):
-    """The local LQR gain, and the paper's mixed design from bridge.synthesis."""
+    """The local LQR gain, and the paper's mixed design from quadpayload.bridge.control.synthesis."""
     if request.param == "lqr":
         return lqr_gain
-    from bridge.synthesis import synthesize
+    from quadpayload.bridge.control.synthesis import synthesize
 
     return synthesize("mixed", airframe).K
 

@@ -8,12 +8,12 @@ import pytest
 
 sp = pytest.importorskip("sympy")
 
-from sim import derivation  # noqa: E402
+from quadpayload.sim.plant import derivation  # noqa: E402
 
 
 def test_generated_module_is_what_the_derivation_produces():
     assert derivation.GENERATED_PATH.read_text() == derivation.generate_source(), (
-        "sim/_dynamics_generated.py is stale: run `python -m sim.derivation`"
+        "sim/plant/_dynamics_generated.py is stale: run `python -m quadpayload.sim.plant.derivation`"
     )
 
 

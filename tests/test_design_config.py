@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bridge.design import (
+from quadpayload.bridge.control.design import (
     DEFAULT_DESIGN_PATH,
     EXTENDED_STATE_NAMES,
     Constraints,
@@ -15,8 +15,8 @@ from bridge.design import (
     config_from_dict,
     load_design_config,
 )
-from bridge.tracking import constraint_output, extended_model, weighted_output
-from firmware_params import QuadPayloadError
+from quadpayload.bridge.control.tracking import constraint_output, extended_model, weighted_output
+from quadpayload.firmware_params import QuadPayloadError
 
 
 def test_shipped_default_file_equals_the_dataclass_defaults():

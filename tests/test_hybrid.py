@@ -10,11 +10,17 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim import kernels, slack
-from sim.contact import cable_jerk
-from sim.hybrid import BodyState, HybridIntegrator, bodies_to_paper, taut_to_bodies
-from sim.integrate import Integrator
-from sim.model import accelerations, hover
+from quadpayload.sim.plant import cable_kernels as slack
+from quadpayload.sim.plant import kernels
+from quadpayload.sim.plant.contact import cable_jerk
+from quadpayload.sim.plant.hybrid import (
+    BodyState,
+    HybridIntegrator,
+    bodies_to_paper,
+    taut_to_bodies,
+)
+from quadpayload.sim.plant.integrate import Integrator
+from quadpayload.sim.plant.model import accelerations, hover
 
 
 def collective(plant, thrust_n: float) -> np.ndarray:
@@ -74,7 +80,7 @@ class TestTautPhaseIsThePaperModel:
     def test_a_new_plant_mid_flight_steps_as_a_fresh_integrator_of_it_would(self, plant):
         import dataclasses
 
-        from sim.model import Plant
+        from quadpayload.sim.plant.model import Plant
 
         h = hover(plant, position_m=(0.0, 0.0, 3.0))
         heavier = Plant.from_airframe(dataclasses.replace(plant.airframe, payload_mass_kg=0.08))

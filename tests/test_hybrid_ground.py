@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from firmware_params import ModelError
-from sim.contact import ContactError, GroundParams
-from sim.hybrid import BodyState, HybridIntegrator
-from sim.model import hover
+from quadpayload.firmware_params import ModelError
+from quadpayload.sim.plant.contact import ContactError, GroundParams
+from quadpayload.sim.plant.hybrid import BodyState, HybridIntegrator
+from quadpayload.sim.plant.model import hover
 
 GEAR = GroundParams().gear_height_m
 

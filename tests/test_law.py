@@ -1,4 +1,4 @@
-"""Specification of the tracking law u = u_d + K ebar (bridge.law)."""
+"""Specification of the tracking law u = u_d + K ebar (quadpayload.bridge.control.law)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from bridge.law import LawConfig, LawError, TrackingLaw, state_error
-from bridge.reference import ReferenceSample
+from quadpayload.bridge.control.law import LawConfig, LawError, TrackingLaw, state_error
+from quadpayload.bridge.control.reference import ReferenceSample
 
 OMEGA_MAX = 1000.0
 U0 = np.full(4, 700.0)

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from sim.model import linearize, state_derivative
+from quadpayload.sim.plant.model import linearize, state_derivative
 
 # 1-based (row, column) -> value as printed in the paper (two significant figures).
 PAPER_A = {
@@ -107,7 +107,7 @@ def test_linearization_matches_finite_differences_of_the_nonlinear_model(plant, 
 
 def test_cli_prints_the_linearization_as_json():
     out = subprocess.run(
-        [sys.executable, "-m", "bridge.cli", "linearize", "--json"],
+        [sys.executable, "-m", "quadpayload.bridge.cli", "linearize", "--json"],
         capture_output=True,
         text=True,
         timeout=120,
@@ -124,7 +124,7 @@ def test_cli_reports_a_broken_params_file_in_one_line(tmp_path):
     bad = tmp_path / "bad.params"
     bad.write_text("1\t1\tQP_MASS_PAY\tabc\t9\n")
     out = subprocess.run(
-        [sys.executable, "-m", "bridge.cli", "linearize", "--params", str(bad)],
+        [sys.executable, "-m", "quadpayload.bridge.cli", "linearize", "--params", str(bad)],
         capture_output=True,
         text=True,
         timeout=120,

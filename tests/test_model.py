@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from firmware_params import ModelError, SingularConfigurationError
-from sim import kernels
-from sim.integrate import Integrator, saturate_rotors
-from sim.model import N_STATES, accelerations, energy, hover, state_derivative
+from quadpayload.firmware_params import ModelError, SingularConfigurationError
+from quadpayload.sim.plant import kernels
+from quadpayload.sim.plant.integrate import Integrator, saturate_rotors
+from quadpayload.sim.plant.model import accelerations, energy, hover, state_derivative
+from quadpayload.sim.plant.state import N_STATES
 from tests import newton_euler
 
 PAPER_KF = 3.0e-6

@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from bridge import metrics as M
+from quadpayload.bridge.analysis import metrics as M
 
 # -- metric functions on responses with known figures -------------------------------------
 
@@ -76,7 +76,7 @@ class TestStepFigures:
 
 @pytest.fixture(scope="module")
 def paper_run(tmp_path_factory):
-    from bridge.paper import run_paper
+    from quadpayload.bridge.analysis.paper import run_paper
 
     out = tmp_path_factory.mktemp("paper")
     messages: list[str] = []
@@ -176,7 +176,7 @@ class TestOutputs:
 
 
 def test_cli_refuses_a_bad_design_file_with_one_line(tmp_path, capsys):
-    from bridge.cli import main
+    from quadpayload.bridge.cli import main
 
     bad = tmp_path / "bad.toml"
     bad.write_text("mixed_gamma = [\n")
@@ -203,11 +203,11 @@ def test_cli_refuses_a_bad_design_file_with_one_line(tmp_path, capsys):
     ],
 )
 def test_step_with_30_ms_motor_lag_and_input_noise_still_reaches_the_target(airframe, design):
-    from bridge.closed_loop import SimConfig, simulate
-    from bridge.law import LawConfig, TrackingLaw
-    from bridge.reference import StepReference
-    from bridge.synthesis import synthesize
-    from sim.model import Plant
+    from quadpayload.bridge.analysis.closed_loop import SimConfig, simulate
+    from quadpayload.bridge.control.law import LawConfig, TrackingLaw
+    from quadpayload.bridge.control.reference import StepReference
+    from quadpayload.bridge.control.synthesis import synthesize
+    from quadpayload.sim.plant.model import Plant
 
     plant = Plant.from_airframe(airframe)
     K = synthesize(design, airframe).K

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware_params import (
+from quadpayload.firmware_params import (
     DEFAULT_PARAMS_PATH,
     SCHEMA,
     Airframe,
@@ -21,8 +21,8 @@ from firmware_params import (
     render_params,
     write_params,
 )
-from firmware_params.paramfile import ParamFile
-from firmware_params.schema import render_markdown_table
+from quadpayload.firmware_params.paramfile import ParamFile
+from quadpayload.firmware_params.schema import render_markdown_table
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "parameters.md"
 

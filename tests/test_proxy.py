@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from bridge.proxy import (
+from quadpayload.bridge.tools.proxy import (
     FaultProxy,
     FaultSpec,
     ProxyError,

@@ -1,4 +1,4 @@
-"""Specification of the references (bridge.reference): the paper's step and the star."""
+"""Specification of the references (quadpayload.bridge.control.reference): the paper's step and the star."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from bridge.reference import (
+from quadpayload.bridge.control.reference import (
     ReferenceError,
     StarReference,
     StepReference,
@@ -16,7 +16,7 @@ from bridge.reference import (
     smoothstep,
     tabulate,
 )
-from sim.model import hover, state_derivative
+from quadpayload.sim.plant.model import hover, state_derivative
 
 
 class TestStep:

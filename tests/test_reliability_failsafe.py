@@ -3,7 +3,7 @@ companion killed with SIGKILL, the companion frozen with SIGSTOP.
 
 The vehicle runs in this process (real time, 1 kHz physics) behind a UDP-in link; the
 companion is a separate process streaming SET_ACTUATOR_CONTROL_TARGET at 250 Hz and asking
-for OFFBOARD; between them sits :class:`bridge.proxy.FaultProxy`. Delays are measured on the
+for OFFBOARD; between them sits :class:`quadpayload.bridge.tools.proxy.FaultProxy`. Delays are measured on the
 vehicle's own clock: from the last motor command it accepted (``fc.last_valid_s``) to the
 tick at which it left OFFBOARD (noted in its own loop), and on the wall clock from the fault
 to the moment the test saw the mode change. The default run does one trial of each; benchmarks/
@@ -24,10 +24,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bridge.proxy import FaultProxy, FaultSpec
-from firmware_params import DEFAULT_PARAMS_PATH
-from sim.runtime import VehicleConfig, VehicleRuntime
-from sim.vehicle import Mode, Spawn
+from quadpayload.bridge.tools.proxy import FaultProxy, FaultSpec
+from quadpayload.firmware_params import DEFAULT_PARAMS_PATH
+from quadpayload.sim.vehicle.flight_controller import Mode, Spawn
+from quadpayload.sim.vehicle.runtime import VehicleConfig, VehicleRuntime
 from tests.bridge_harness import ROOT, free_udp_port
 
 LOSS_T_S = 1.0  # COM_OF_LOSS_T of the shipped airframe
@@ -40,7 +40,7 @@ ROLL_BIAS = 0.0001
 #: is moving when the fault comes), OFFBOARD requested every 0.5 s after 1.3 s.
 STREAMER = r"""
 import os, sys, time
-from sim.dialect import register_with_mavutil
+from quadpayload.sim.wire.dialect import register_with_mavutil
 register_with_mavutil()
 from pymavlink import mavutil
 url, u, rate, bias = sys.argv[1], float(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4])

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from firmware_params import Airframe, QuadPayloadError, read_params
-from firmware_params.paramfile import atomic_write_text
+from quadpayload.firmware_params import Airframe, QuadPayloadError, read_params
+from quadpayload.firmware_params.paramfile import atomic_write_text
 from tests.bridge_harness import ROOT, cli, free_udp_port
 
 CORPUS = Path(__file__).parent / "corpus"
@@ -29,10 +29,10 @@ def _load(kind: str, path: Path) -> object:
     if kind == "params":
         return Airframe.from_params(read_params(path).params)
     if kind == "design":
-        from bridge.design import load_design_config
+        from quadpayload.bridge.control.design import load_design_config
 
         return load_design_config(path)
-    from bridge.runner import MissionSpec
+    from quadpayload.bridge.flight.mission import MissionSpec
 
     return MissionSpec.from_arg(str(path))
 
@@ -83,7 +83,7 @@ def test_the_cli_prints_one_line_and_exits_2(args):
         a for a in args if a.startswith(str(CORPUS))))]).name in lines[0]  # fmt: skip
 
 
-# Regression: a bad mission value used to give a traceback from fly (fixed in bridge/runner.py).
+# Regression: a bad mission value used to give a traceback from fly (fixed in bridge/flight/mission.py).
 def test_the_cli_refuses_a_bad_mission_offset_in_one_line():
     res = subprocess.run(cli("fly", "--mission", str(CORPUS / "m07_offset_string.json"),
                              "--connect", f"udpin:127.0.0.1:{free_udp_port()}",
@@ -95,7 +95,7 @@ def test_the_cli_refuses_a_bad_mission_offset_in_one_line():
 # ---------------------------------------------------------------------------- atomic writes
 _WRITER = """
 import sys
-from firmware_params.paramfile import atomic_write_text
+from quadpayload.firmware_params.paramfile import atomic_write_text
 path, n = sys.argv[1], int(sys.argv[2])
 i = 0
 atomic_write_text(path, "generation 1\\n" * n)

@@ -21,8 +21,8 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from sim.dialect import mavlink as qp
-from sim.runtime import MOTOR_MESSAGES, VehicleRuntime
+from quadpayload.sim.vehicle.runtime import MOTOR_MESSAGES, VehicleRuntime
+from quadpayload.sim.wire.dialect import mavlink as qp
 from tests.vehicle_support import drain, recv, running_vehicle
 
 #: Every message the vehicle handles.
@@ -213,8 +213,8 @@ def test_every_handled_message_id_is_in_the_fuzz_set():
 def fuzz_bridge(n: int, seed: int = 0) -> dict[str, int]:
     """Random, mutated and valid packets into the bridge's own MAVLink connection and its
     telemetry state; a genuine heartbeat and a genuine PAYLOAD_STATE still get through."""
-    from bridge.connection import open_link, recv_until
-    from bridge.telemetry import TelemetryError, TelemetryState
+    from quadpayload.bridge.flight.connection import open_link, recv_until
+    from quadpayload.bridge.flight.telemetry import TelemetryError, TelemetryState
     from tests.bridge_harness import free_udp_port
 
     rng = random.Random(seed)

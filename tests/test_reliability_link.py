@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bridge.proxy import FaultProxy, FaultSpec
+from quadpayload.bridge.tools.proxy import FaultProxy, FaultSpec
 from tests.bridge_harness import fly, free_udp_port, vehicle
 from tests.vehicle_support import drain, running_vehicle
 
@@ -63,7 +63,7 @@ def fly_through_proxy(tmp_path: Path, cache: Path, spec: FaultSpec) -> FlightRes
     """The mixed design's step (real time, 250 Hz) with the proxy between vehicle and bridge."""
     import json
 
-    from bridge.internals_log import read_internals
+    from quadpayload.bridge.flight.internals_log import read_internals
 
     bridge_port = free_udp_port()
     log_dir = tmp_path / f"loss{spec.loss:g}_jitter{spec.jitter_s * 1e3:g}"
@@ -89,7 +89,7 @@ def fly_through_proxy(tmp_path: Path, cache: Path, spec: FaultSpec) -> FlightRes
 
 @pytest.fixture(scope="module")
 def gains_cache(tmp_path_factory, airframe):
-    from bridge.runner import GainsCache
+    from quadpayload.bridge.flight.gains_cache import GainsCache
 
     d = tmp_path_factory.mktemp("gains")
     GainsCache(d).get("mixed", airframe)
@@ -97,8 +97,8 @@ def gains_cache(tmp_path_factory, airframe):
 
 
 def test_an_older_payload_state_arriving_late_does_not_replace_the_newer_one():
-    from bridge.telemetry import TelemetryState
-    from sim.dialect import mavlink as qp
+    from quadpayload.bridge.flight.telemetry import TelemetryState
+    from quadpayload.sim.wire.dialect import mavlink as qp
 
     cls = qp.MAVLink_payload_state_message
     enc, dec = qp.MAVLink(None, 1, 1), qp.MAVLink(None, 255, 190)

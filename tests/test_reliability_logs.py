@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from sim.dialect import register_with_mavutil
+from quadpayload.sim.wire.dialect import register_with_mavutil
 from tests.bridge_harness import ROOT, cli, free_udp_port, mavlogdump
 
 register_with_mavutil()
@@ -73,11 +73,11 @@ def kill_vehicle_trial(tmp_path: Path, rng: random.Random, i: int, mode: str = "
     return read_tlog(tlog, t_kill)
 
 
-#: A bridge-side writer: sim.tlog.TlogWriter logging a 500 Hz packet stream.
+#: A bridge-side writer: quadpayload.sim.wire.tlog.TlogWriter logging a 500 Hz packet stream.
 BRIDGE_WRITER = r"""
 import sys, time
-from sim.dialect import mavlink as qp
-from sim.tlog import TlogWriter
+from quadpayload.sim.wire.dialect import mavlink as qp
+from quadpayload.sim.wire.tlog import TlogWriter
 enc = qp.MAVLink(None, 255, 191)
 w = TlogWriter(sys.argv[1])
 print("writing", flush=True)

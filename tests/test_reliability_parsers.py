@@ -15,9 +15,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from firmware_params import DEFAULT_PARAMS_PATH, ParamFileError, QuadPayloadError
-from firmware_params.paramfile import parse_params, render_params
-from sim.dialect import mavlink as qp
+from quadpayload.firmware_params import DEFAULT_PARAMS_PATH, ParamFileError, QuadPayloadError
+from quadpayload.firmware_params.paramfile import parse_params, render_params
+from quadpayload.sim.wire.dialect import mavlink as qp
 
 FAST = settings(max_examples=150, deadline=None,
                 suppress_health_check=[HealthCheck.function_scoped_fixture])  # fmt: skip
@@ -86,7 +86,7 @@ def test_render_then_parse_gives_the_same_parameters(m_quad, m_pay, length):
 @FAST
 @given(_json)
 def test_any_data_is_a_design_config_or_a_design_config_error(data):
-    from bridge.design import DesignConfig, DesignConfigError, config_from_dict
+    from quadpayload.bridge.control.design import DesignConfig, DesignConfigError, config_from_dict
 
     try:
         cfg = config_from_dict(data)
@@ -103,7 +103,7 @@ def test_any_data_is_a_design_config_or_a_design_config_error(data):
                        st.floats() | st.integers() | st.text(max_size=3)
                        | st.lists(st.floats(), max_size=20), max_size=3))  # fmt: skip
 def test_any_section_values_are_accepted_or_refused_with_a_design_config_error(section, values):
-    from bridge.design import DesignConfigError, config_from_dict
+    from quadpayload.bridge.control.design import DesignConfigError, config_from_dict
 
     try:
         config_from_dict({section: values})
@@ -125,7 +125,7 @@ def test_any_section_values_are_accepted_or_refused_with_a_design_config_error(s
     )
 )
 def test_any_mission_object_is_a_mission_or_a_flight_error(tmp_path_factory, data):
-    from bridge.runner import MissionSpec
+    from quadpayload.bridge.flight.mission import MissionSpec
 
     path = tmp_path_factory.mktemp("m") / "m.json"
     path.write_text(json.dumps(data))
@@ -176,7 +176,11 @@ def test_the_robust_parser_never_raises_on_any_bytes(data):
 @FAST
 @given(st.binary(max_size=300))
 def test_the_internals_and_event_readers_refuse_any_bytes_with_their_error(tmp_path_factory, data):
-    from bridge.internals_log import InternalsLogError, read_events, read_internals
+    from quadpayload.bridge.flight.internals_log import (
+        InternalsLogError,
+        read_events,
+        read_internals,
+    )
 
     p = tmp_path_factory.mktemp("log") / "internals.csv"
     p.write_bytes(data)
@@ -190,7 +194,11 @@ def test_the_internals_and_event_readers_refuse_any_bytes_with_their_error(tmp_p
 @FAST
 @given(st.text(max_size=300))
 def test_the_internals_reader_refuses_any_text_with_its_error(tmp_path_factory, text):
-    from bridge.internals_log import InternalsLogError, read_events, read_internals
+    from quadpayload.bridge.flight.internals_log import (
+        InternalsLogError,
+        read_events,
+        read_internals,
+    )
 
     p = tmp_path_factory.mktemp("log") / "internals.csv"
     p.write_text(text)
@@ -204,8 +212,8 @@ def test_the_internals_reader_refuses_any_text_with_its_error(tmp_path_factory, 
 def test_tlog_records_read_back_with_pymavlink_in_order(tmp_path_factory, samples):
     from pymavlink import mavutil
 
-    from sim.dialect import register_with_mavutil
-    from sim.tlog import TlogWriter
+    from quadpayload.sim.wire.dialect import register_with_mavutil
+    from quadpayload.sim.wire.tlog import TlogWriter
 
     register_with_mavutil()
     p = tmp_path_factory.mktemp("tlog") / "t.tlog"

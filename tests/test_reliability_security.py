@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from sim.dialect import mavlink as qp
+from quadpayload.sim.wire.dialect import mavlink as qp
 from tests.bridge_harness import cli, stop_process
 from tests.vehicle_support import drain, running_vehicle
 
@@ -209,8 +209,10 @@ def _key_file(tmp_path: Path, mode: int) -> Path:
 
 
 def test_a_key_file_of_mode_0600_is_accepted_by_vehicle_and_bridge(tmp_path):
-    from bridge.outputs import load_signing_key_file
-    from sim.mavlink_link import load_signing_key  # what ``sim --signing-key`` calls
+    from quadpayload.bridge.flight.outputs import load_signing_key_file
+    from quadpayload.sim.vehicle.mavlink_link import (
+        load_signing_key,  # what ``sim --signing-key`` calls
+    )
 
     p = _key_file(tmp_path, 0o600)
     assert load_signing_key_file(p) == KEY
@@ -219,7 +221,10 @@ def test_a_key_file_of_mode_0600_is_accepted_by_vehicle_and_bridge(tmp_path):
 
 @pytest.mark.parametrize("mode", [0o644, 0o640, 0o604])
 def test_the_vehicle_refuses_a_key_file_readable_by_others(tmp_path, mode):
-    from sim.mavlink_link import LinkError, load_signing_key  # what ``sim --signing-key`` calls
+    from quadpayload.sim.vehicle.mavlink_link import (  # what ``sim --signing-key`` calls
+        LinkError,
+        load_signing_key,
+    )
 
     with pytest.raises(LinkError, match="chmod 600"):
         load_signing_key(_key_file(tmp_path, mode))
@@ -227,7 +232,7 @@ def test_the_vehicle_refuses_a_key_file_readable_by_others(tmp_path, mode):
 
 @pytest.mark.parametrize("mode", [0o644, 0o640, 0o604])
 def test_the_bridge_refuses_a_key_file_readable_by_others(tmp_path, mode):
-    from bridge.outputs import SigningKeyError, load_signing_key_file
+    from quadpayload.bridge.flight.outputs import SigningKeyError, load_signing_key_file
 
     p = _key_file(tmp_path, mode)
     assert stat.S_IMODE(p.stat().st_mode) == mode

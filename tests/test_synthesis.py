@@ -9,9 +9,15 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from bridge import certificates as cert
-from bridge.design import EXTENDED_STATE_NAMES, Constraints, DecayRates, DesignConfig, Weights
-from bridge.synthesis import (
+from quadpayload.bridge.control import certificates as cert
+from quadpayload.bridge.control.design import (
+    EXTENDED_STATE_NAMES,
+    Constraints,
+    DecayRates,
+    DesignConfig,
+    Weights,
+)
+from quadpayload.bridge.control.synthesis import (
     CertificateFailedError,
     DesignResult,
     GainsFileError,
@@ -20,8 +26,8 @@ from bridge.synthesis import (
     check_result,
     synthesize,
 )
-from bridge.tracking import extended_model, weighted_output
-from firmware_params import QuadPayloadError
+from quadpayload.bridge.control.tracking import extended_model, weighted_output
+from quadpayload.firmware_params import QuadPayloadError
 
 DESIGNS = ("h2", "hinf", "mixed", "lqr")
 N_YAW_RATE = EXTENDED_STATE_NAMES.index("dpsi")
@@ -412,7 +418,7 @@ def test_decoupled_blocks_cost_at_most_1e_4_of_the_full_bound(airframe, model, d
 
 
 def test_synth_command_prints_the_table_and_writes_loadable_gains(tmp_path, capsys, airframe):
-    from bridge.cli import main
+    from quadpayload.bridge.cli import main
 
     out = tmp_path / "gains.json"
     assert main(["synth", "--design", "h2", "-o", str(out)]) == 0
@@ -424,7 +430,7 @@ def test_synth_command_prints_the_table_and_writes_loadable_gains(tmp_path, caps
 
 
 def test_synth_command_reports_an_infeasible_gamma_in_one_line(capsys):
-    from bridge.cli import main
+    from quadpayload.bridge.cli import main
 
     assert main(["synth", "--design", "mixed", "--gamma", "0.02"]) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -1,7 +1,7 @@
 """The default design configuration reproduces the paper's Section 4 qualitatively.
 
 The step: payload from (0, 0, 0) to (-1, 1, 1) m (world, z up), u = u0 + K ebar, checked on
-the linear closed loop (matrix exponential) and on the nonlinear plant (sim.integrate).
+the linear closed loop (matrix exponential) and on the nonlinear plant (quadpayload.sim.plant.integrate).
 Rise time is the 10-90 % rise of each axis, averaged over the three axes (the responses
 overshoot, so a rise time of the distance to go would depend on where the overshoot
 happens to cross 90 %).
@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from bridge import certificates as cert
-from bridge.design import DesignConfig
-from bridge.synthesis import synthesize
-from bridge.tracking import extended_model, step_initial_error, weighted_output
+from quadpayload.bridge.control import certificates as cert
+from quadpayload.bridge.control.design import DesignConfig
+from quadpayload.bridge.control.synthesis import synthesize
+from quadpayload.bridge.control.tracking import extended_model, step_initial_error, weighted_output
 
 TARGET_M = (-1.0, 1.0, 1.0)
 DURATION_S = 20.0
@@ -40,8 +40,8 @@ def linear_step(model, K, dt_s=0.01):
 
 def nonlinear_step(plant, K, dt_s=1e-3):
     """Same step on the nonlinear plant, control at every physics step (1 kHz)."""
-    from sim.integrate import Integrator
-    from sim.model import hover
+    from quadpayload.sim.plant.integrate import Integrator
+    from quadpayload.sim.plant.model import hover
 
     h = hover(plant)
     xd = hover(plant, TARGET_M).x0

@@ -10,9 +10,9 @@ import uuid
 import numpy as np
 import pytest
 
-from bridge.outputs_can import CanMotorOutput
-from sim.dialect import mavlink as qp
-from sim.runtime import VehicleConfig, VehicleRuntime
+from quadpayload.bridge.flight.outputs_can import CanMotorOutput
+from quadpayload.sim.vehicle.runtime import VehicleConfig, VehicleRuntime
+from quadpayload.sim.wire.dialect import mavlink as qp
 from tests.vehicle_support import HOVER, client, drain, free_udp_port, recv, set_mode
 
 

@@ -13,7 +13,7 @@ from tests.vehicle_support import client, free_udp_port, recv
 
 def _sim(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "bridge.cli", "sim", *args],
+        [sys.executable, "-m", "quadpayload.bridge.cli", "sim", *args],
         capture_output=True,
         text=True,
         timeout=timeout,
@@ -44,7 +44,7 @@ def test_runs_for_a_duration_logs_a_tlog_and_writes_stats(tmp_path):
         [
             sys.executable,
             "-m",
-            "bridge.cli",
+            "quadpayload.bridge.cli",
             "sim",
             "--link",
             f"udpout:127.0.0.1:{port}",
@@ -80,7 +80,7 @@ def test_runs_for_a_duration_logs_a_tlog_and_writes_stats(tmp_path):
 
 class TestCpuPinning:
     def test_cpu_lists_read_as_taskset_writes_them(self):
-        from bridge.commands.cpu import parse_cpu_list
+        from quadpayload.bridge.commands.cpu import parse_cpu_list
 
         assert parse_cpu_list("1") == (1,)
         assert parse_cpu_list("0,2-3") == (0, 2, 3)
@@ -89,8 +89,8 @@ class TestCpuPinning:
     def test_bad_cpu_lists_are_refused_with_the_item(self):
         import pytest
 
-        from bridge.commands.cpu import parse_cpu_list
-        from firmware_params import QuadPayloadError
+        from quadpayload.bridge.commands.cpu import parse_cpu_list
+        from quadpayload.firmware_params import QuadPayloadError
 
         for text, item in (("x", "'x'"), ("3-1", "'3-1'"), ("", "''"), ("1,-2", "'-2'")):
             with pytest.raises(QuadPayloadError, match=item):
@@ -111,7 +111,7 @@ class TestCpuPinning:
 
         cpu = max(os.sched_getaffinity(0))
         proc = subprocess.Popen(
-            [sys.executable, "-m", "bridge.cli", "sim", "--cpu", str(cpu), "--duration", "30",
+            [sys.executable, "-m", "quadpayload.bridge.cli", "sim", "--cpu", str(cpu), "--duration", "30",
              "--link", f"udpout:127.0.0.1:{free_udp_port()}"],
             stderr=subprocess.PIPE,
         )  # fmt: skip

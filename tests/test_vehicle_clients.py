@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from firmware_params import SCHEMA
-from sim.runtime import VehicleConfig, VehicleRuntime
+from quadpayload.firmware_params import SCHEMA
+from quadpayload.sim.vehicle.runtime import VehicleConfig, VehicleRuntime
 from tests.bridge_harness import stop_process
 from tests.vehicle_support import HOVER, free_tcp_port, free_udp_port
 

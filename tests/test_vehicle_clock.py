@@ -8,12 +8,12 @@ import time
 import pytest
 from numba.core.registry import CPUDispatcher
 
-import sim._dynamics_generated
-import sim.kernels
-import sim.slack
-from sim.clock import LATE_LOG_MAX, RealTimeClock, TickStats
-from sim.runtime import VehicleConfig, VehicleRuntime
-from sim.vehicle import Spawn
+import quadpayload.sim.plant._dynamics_generated
+import quadpayload.sim.plant.cable_kernels
+import quadpayload.sim.plant.kernels
+from quadpayload.sim.vehicle.clock import LATE_LOG_MAX, RealTimeClock, TickStats
+from quadpayload.sim.vehicle.flight_controller import Spawn
+from quadpayload.sim.vehicle.runtime import VehicleConfig, VehicleRuntime
 
 
 def _no_input(timeout_s: float) -> None:
@@ -85,7 +85,11 @@ def test_a_batch_is_at_most_max_ticks_and_one_tick_comes_when_on_schedule():
 
 def _kernel_signatures() -> dict[str, int]:
     out = {}
-    for module in (sim.kernels, sim.slack, sim._dynamics_generated):
+    for module in (
+        quadpayload.sim.plant.kernels,
+        quadpayload.sim.plant.cable_kernels,
+        quadpayload.sim.plant._dynamics_generated,
+    ):
         for name, obj in vars(module).items():
             if isinstance(obj, CPUDispatcher):
                 out[f"{module.__name__}.{name}"] = len(obj.signatures)

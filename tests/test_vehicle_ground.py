@@ -10,9 +10,9 @@ import time
 import numpy as np
 import pytest
 
-from sim.dialect import mavlink as qp
-from sim.runtime import VehicleConfig
-from sim.vehicle import Spawn
+from quadpayload.sim.vehicle.flight_controller import Spawn
+from quadpayload.sim.vehicle.runtime import VehicleConfig
+from quadpayload.sim.wire.dialect import mavlink as qp
 from tests.vehicle_support import (
     command,
     drain,
@@ -163,11 +163,11 @@ def test_arming_refused_in_land_and_accepted_in_takeoff_as_px4_does():
 
 def test_hover_spawn_physics_is_bitwise_the_taut_only_integrator(plant):
     """The Physics seam with a hover spawn: the same commands give the same states, bit for
-    bit, as sim.integrate.Integrator (no regression in the paper reproduction)."""
-    from sim.hold import HoldController, design_hold_gain
-    from sim.integrate import Integrator
-    from sim.model import hover
-    from sim.runtime import Physics
+    bit, as quadpayload.sim.plant.integrate.Integrator (no regression in the paper reproduction)."""
+    from quadpayload.sim.plant.integrate import Integrator
+    from quadpayload.sim.plant.model import hover
+    from quadpayload.sim.vehicle.hold import HoldController, design_hold_gain
+    from quadpayload.sim.vehicle.runtime import Physics
 
     spawn = Spawn(kind="hover", payload_position_nwu_m=(0.0, 0.0, 2.0), yaw_rad=0.3)
     physics = Physics(plant, spawn, 1e-3)
@@ -185,10 +185,10 @@ def test_hover_spawn_physics_is_bitwise_the_taut_only_integrator(plant):
 
 
 def test_armed_on_the_ground_without_a_takeoff_disarms_after_com_disarm_prflt(plant, airframe):
-    from firmware_params import DEFAULT_PARAMS_PATH, read_params
-    from sim.hold import design_hold_gain
-    from sim.runtime import Physics
-    from sim.vehicle import FlightController
+    from quadpayload.firmware_params import DEFAULT_PARAMS_PATH, read_params
+    from quadpayload.sim.vehicle.flight_controller import FlightController
+    from quadpayload.sim.vehicle.hold import design_hold_gain
+    from quadpayload.sim.vehicle.runtime import Physics
 
     params = read_params(DEFAULT_PARAMS_PATH).params.replace(COM_DISARM_PRFLT=3.0)
     spawn = Spawn(kind="landed")

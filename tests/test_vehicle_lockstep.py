@@ -7,8 +7,8 @@ import time
 
 import numpy as np
 
-from sim.dialect import mavlink as qp
-from sim.runtime import VehicleConfig, VehicleRuntime
+from quadpayload.sim.vehicle.runtime import VehicleConfig, VehicleRuntime
+from quadpayload.sim.wire.dialect import mavlink as qp
 from tests.vehicle_support import HOVER, client, free_udp_port, recv, send_motor
 
 PERIOD_S = 0.004

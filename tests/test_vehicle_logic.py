@@ -10,13 +10,18 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from firmware_params import DEFAULT_PARAMS_PATH, ParamType, read_params
-from sim.dialect import mavlink as qp
-from sim.hold import HoldController, design_hold_gain, rotate_state_yaw
-from sim.integrate import Integrator
-from sim.model import hover
-from sim.param_server import ParamRefused, ParamServer, decode_bytewise, encode_bytewise
-from sim.vehicle import FlightController, Mode, Spawn
+from quadpayload.firmware_params import DEFAULT_PARAMS_PATH, ParamType, read_params
+from quadpayload.sim.plant.integrate import Integrator
+from quadpayload.sim.plant.model import hover
+from quadpayload.sim.vehicle.flight_controller import FlightController, Mode, Spawn
+from quadpayload.sim.vehicle.hold import HoldController, design_hold_gain, rotate_state_yaw
+from quadpayload.sim.vehicle.param_server import (
+    ParamRefused,
+    ParamServer,
+    decode_bytewise,
+    encode_bytewise,
+)
+from quadpayload.sim.wire.dialect import mavlink as qp
 
 
 @pytest.fixture()
@@ -59,7 +64,7 @@ class TestHold:
         x = np.zeros(16)
         x[6], x[8], x[7], x[9] = 1.3, 0.2, 0.4, -0.3
         xr = rotate_state_yaw(x, 0.7)
-        from sim.telemetry import cable_direction
+        from quadpayload.sim.vehicle.telemetry import cable_direction
 
         c, s = math.cos(0.7), math.sin(0.7)
         rz = np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]])
@@ -147,8 +152,8 @@ class TestParamServer:
         assert server.params["QP_CABLE_LEN"] == pytest.approx(0.5)
 
     def test_physics_validation_refuses_an_airframe_that_cannot_hover(self, plant):
-        from firmware_params import Airframe
-        from sim.model import Plant
+        from quadpayload.firmware_params import Airframe
+        from quadpayload.sim.plant.model import Plant
 
         def validate(p):
             hover(Plant.from_airframe(Airframe.from_params(p)))

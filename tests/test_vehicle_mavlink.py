@@ -10,8 +10,8 @@ import time
 import numpy as np
 import pytest
 
-from firmware_params import Airframe
-from sim.dialect import mavlink as qp
+from quadpayload.firmware_params import Airframe
+from quadpayload.sim.wire.dialect import mavlink as qp
 from tests.vehicle_support import command, recv, running_vehicle, set_mode
 
 HOLD_CUSTOM_MODE = (4 << 16) | (3 << 24)

@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from sim.dialect import mavlink as qp
+from quadpayload.sim.wire.dialect import mavlink as qp
 from tests.vehicle_support import (
     drain,
     recv,

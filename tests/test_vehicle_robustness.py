@@ -8,8 +8,8 @@ import time
 import numpy as np
 import pytest
 
-from sim.dialect import mavlink as qp
-from sim.mavlink_link import LinkError, load_signing_key, parse_link_url
+from quadpayload.sim.vehicle.mavlink_link import LinkError, load_signing_key, parse_link_url
+from quadpayload.sim.wire.dialect import mavlink as qp
 from tests.vehicle_support import (
     HOVER,
     command,
@@ -215,13 +215,13 @@ def test_bad_link_urls_say_what_is_expected(url):
 
 
 def test_tcp_server_link_serves_a_pymavlink_client():
-    from sim.runtime import VehicleConfig
+    from quadpayload.sim.vehicle.runtime import VehicleConfig
     from tests.vehicle_support import client, free_tcp_port
 
     port = free_tcp_port()
     import threading
 
-    from sim.runtime import VehicleRuntime
+    from quadpayload.sim.vehicle.runtime import VehicleRuntime
 
     vehicle = VehicleRuntime(VehicleConfig(links=(f"tcpin:127.0.0.1:{port}",), spawn=HOVER))
     thread = threading.Thread(target=vehicle.run, daemon=True)
@@ -242,7 +242,7 @@ def test_serial_link_over_a_pty():
     import select
     import threading
 
-    from sim.runtime import VehicleConfig, VehicleRuntime
+    from quadpayload.sim.vehicle.runtime import VehicleConfig, VehicleRuntime
     from tests.vehicle_support import client
 
     master, slave = os.openpty()

@@ -10,9 +10,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.quaternion import Quaternion
 
-from sim import telemetry as tm
-from sim.integrate import Integrator
-from sim.model import Plant, accelerations, hover
+from quadpayload.sim.plant.integrate import Integrator
+from quadpayload.sim.plant.model import Plant, accelerations, hover
+from quadpayload.sim.vehicle import telemetry as tm
 
 angles = st.floats(-1.2, 1.2)
 rates = st.floats(-3.0, 3.0)

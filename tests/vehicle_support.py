@@ -16,10 +16,10 @@ from typing import Any
 
 from pymavlink import mavutil
 
-from sim.dialect import mavlink as qp
-from sim.dialect import register_with_mavutil
-from sim.runtime import VehicleConfig, VehicleRuntime
-from sim.vehicle import Spawn
+from quadpayload.sim.vehicle.flight_controller import Spawn
+from quadpayload.sim.vehicle.runtime import VehicleConfig, VehicleRuntime
+from quadpayload.sim.wire.dialect import mavlink as qp
+from quadpayload.sim.wire.dialect import register_with_mavutil
 from tests.bridge_harness import free_udp_port as free_udp_port  # re-exported for the tests
 
 register_with_mavutil()

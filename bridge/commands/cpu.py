@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from firmware_params import QuadPayloadError
+from quadpayload.firmware_params import QuadPayloadError
 
 
 def add_cpu_argument(parser: argparse.ArgumentParser) -> None:

@@ -41,8 +41,8 @@ def run(args: argparse.Namespace) -> int:
     import sys
     from pathlib import Path
 
-    from bridge import log_tools
-    from firmware_params import QuadPayloadError
+    from quadpayload.bridge.analysis import log_tools
+    from quadpayload.firmware_params import QuadPayloadError
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -54,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
         gcs_port = _free_port()  # while ``port`` is held, so the two differ
-    cli = [sys.executable, "-m", "bridge.cli"]
+    cli = [sys.executable, "-m", "quadpayload.bridge.cli"]
     sim_cmd = [*cli, "sim", "--link", f"udpout:127.0.0.1:{port}"]
     if args.lockstep:
         # Lockstep advances only on motor commands, so nothing could fly a takeoff: start in
@@ -123,7 +123,7 @@ def _free_port() -> int:
 def _gcs(port: int):
     from pymavlink import mavutil
 
-    from sim.dialect import register_with_mavutil
+    from quadpayload.sim.wire.dialect import register_with_mavutil
 
     register_with_mavutil()
     return mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="quadpayload",
@@ -135,7 +135,7 @@ def _take_off(port: int, say) -> None:
     import math
     import time
 
-    from firmware_params import QuadPayloadError
+    from quadpayload.firmware_params import QuadPayloadError
 
     conn = _gcs(port)
     try:

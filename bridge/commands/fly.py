@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from .cpu import add_cpu_argument, pin_to_cpus
+from quadpayload.bridge.commands.cpu import add_cpu_argument, pin_to_cpus
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -126,8 +126,13 @@ def run(args: argparse.Namespace) -> int:
     import time
     from pathlib import Path
 
-    from bridge import runner
-    from bridge.outputs import MavlinkMotorOutput, load_signing_key_file
+    from quadpayload.bridge.flight.config import GAINS_FILE, FlightConfig, FlightError
+    from quadpayload.bridge.flight.flight import Flight
+    from quadpayload.bridge.flight.gains_cache import GainsCache, resynthesis_worker
+    from quadpayload.bridge.flight.mission import MissionSpec
+    from quadpayload.bridge.flight.outputs import MavlinkMotorOutput, load_signing_key_file
+    from quadpayload.bridge.flight.priority import set_realtime_priority
+    from quadpayload.bridge.flight.session import connect
 
     def say(line: str) -> None:
         print(f"quadpayload fly: {line}", file=sys.stderr, flush=True)
@@ -135,18 +140,18 @@ def run(args: argparse.Namespace) -> int:
     # A background re-synthesis holds the GIL in pure-Python stretches; switching threads
     # more often than every 5 ms (the default) keeps the control loop's latency low meanwhile.
     sys.setswitchinterval(5e-4)
-    config = runner.FlightConfig(design=args.design, rate_hz=args.rate, max_age_s=args.max_age,
+    config = FlightConfig(design=args.design, rate_hz=args.rate, max_age_s=args.max_age,
                                  end_action=args.end, max_tilt_rad=math.radians(args.max_tilt),
                                  max_error_m=args.max_error,
                                  arrival_tolerance_m=args.arrival_tolerance)  # fmt: skip
-    mission = runner.MissionSpec.from_arg(args.mission)
+    mission = MissionSpec.from_arg(args.mission)
     key = load_signing_key_file(args.signing_key) if args.signing_key else None
     log_dir = Path(args.log) if args.log else None
     if log_dir is not None:
         log_dir.mkdir(parents=True, exist_ok=True)
-    session = runner.connect(args.connect, config.rate_hz, args.heartbeat_timeout, log_dir,
+    session = connect(args.connect, config.rate_hz, args.heartbeat_timeout, log_dir,
                              key, say)  # fmt: skip
-    cache = runner.GainsCache(args.gains_cache)
+    cache = GainsCache(args.gains_cache)
     say(f"gains: {args.design} design for airframe {session.airframe.params_hash()[:16]} ...")
     gains, cached = cache.get(args.design, session.airframe)
     say(
@@ -155,23 +160,23 @@ def run(args: argparse.Namespace) -> int:
         else f"gains synthesized and cached in {cache.path(args.design, session.airframe)}"
     )
     if log_dir is not None:
-        gains.save(log_dir / runner.GAINS_FILE)
+        gains.save(log_dir / GAINS_FILE)
     executor = None
     if not args.no_resynthesis:
         say("preparing live re-synthesis in a worker process (builds the LMI problem once) ...")
         t0 = time.monotonic()
-        executor = runner.resynthesis_worker(args.design, session.airframe)
+        executor = resynthesis_worker(args.design, session.airframe)
         say(f"re-synthesis worker ready in {time.monotonic() - t0:.1f} s")
     # After the synthesis and the worker's start: neither runs pinned or at real-time priority.
     if args.cpu:
         say(f"control loop pinned to CPU {','.join(map(str, pin_to_cpus(args.cpu)))}")
     if args.rt_priority:
         if not 1 <= args.rt_priority <= 99:
-            raise runner.FlightError("--rt-priority must be within 1 .. 99")
-        if runner.set_realtime_priority(args.rt_priority):
+            raise FlightError("--rt-priority must be within 1 .. 99")
+        if set_realtime_priority(args.rt_priority):
             say(f"control loop at SCHED_FIFO priority {args.rt_priority}")
     if args.output == "can":
-        from bridge.outputs_can import CanMotorOutput
+        from quadpayload.bridge.flight.outputs_can import CanMotorOutput
 
         output = CanMotorOutput(args.can_interface, args.can_channel, args.can_node_id,
                                 airframe=session.airframe)  # fmt: skip
@@ -179,7 +184,7 @@ def run(args: argparse.Namespace) -> int:
         output = MavlinkMotorOutput(session.conn, session.conn.target_system,
                                     session.conn.target_component)  # fmt: skip
     try:
-        flight = runner.Flight(session.conn, session.params, gains, mission, output, config,
+        flight = Flight(session.conn, session.params, gains, mission, output, config,
                                log_dir, cache, say,
                                resynthesize=not args.no_resynthesis,
                                executor=executor)  # fmt: skip

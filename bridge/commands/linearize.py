@@ -19,8 +19,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from firmware_params import DEFAULT_PARAMS_PATH, Airframe
-    from sim.model import STATE_NAMES, Plant, linearize
+    from quadpayload.firmware_params import DEFAULT_PARAMS_PATH, Airframe
+    from quadpayload.sim.plant.model import Plant, linearize
+    from quadpayload.sim.plant.state import STATE_NAMES
 
     airframe = Airframe.from_file(args.params or DEFAULT_PARAMS_PATH)
     lin = linearize(Plant.from_airframe(airframe))

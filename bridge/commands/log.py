@@ -19,7 +19,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bridge import log_tools
+    from quadpayload.bridge.analysis import log_tools
 
     if args.log_command == "summary":
         summary = log_tools.summarize(args.dir)

@@ -66,9 +66,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bridge.closed_loop import SimConfig
-    from bridge.paper import PaperConfig, run_paper
-    from firmware_params import DEFAULT_PARAMS_PATH, Airframe
+    from quadpayload.bridge.analysis.closed_loop import SimConfig
+    from quadpayload.bridge.analysis.paper import PaperConfig, run_paper
+    from quadpayload.firmware_params import DEFAULT_PARAMS_PATH, Airframe
 
     start = time.perf_counter()
 
@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
     )
     design_config = None
     if args.design:
-        from bridge.design import load_design_config
+        from quadpayload.bridge.control.design import load_design_config
 
         design_config = load_design_config(args.design)
     config = PaperConfig(sim=sim, star_segment_s=args.star_segment, design_config=design_config)

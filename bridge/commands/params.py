@@ -12,8 +12,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from firmware_params import Airframe, read_params
-    from firmware_params.schema import render_markdown_table
+    from quadpayload.firmware_params import Airframe, read_params
+    from quadpayload.firmware_params.schema import render_markdown_table
 
     if args.table or not args.file:
         sys.stdout.write(render_markdown_table())

@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
     import sys
     from pathlib import Path
 
-    from bridge.proxy import FaultProxy, FaultSpec, parse_address, stats_table
+    from quadpayload.bridge.tools.proxy import FaultProxy, FaultSpec, parse_address, stats_table
 
     spec = FaultSpec(
         loss=args.loss,

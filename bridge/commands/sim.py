@@ -11,7 +11,7 @@ import json
 import math
 from pathlib import Path
 
-from .cpu import add_cpu_argument, pin_to_cpus
+from quadpayload.bridge.commands.cpu import add_cpu_argument, pin_to_cpus
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -97,10 +97,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import logging
 
-    from firmware_params import QuadPayloadError
-    from sim.mavlink_link import load_signing_key
-    from sim.runtime import DEFAULT_LINKS, VehicleConfig, VehicleRuntime
-    from sim.vehicle import Spawn
+    from quadpayload.firmware_params import QuadPayloadError
+    from quadpayload.sim.vehicle.flight_controller import Spawn
+    from quadpayload.sim.vehicle.mavlink_link import load_signing_key
+    from quadpayload.sim.vehicle.runtime import DEFAULT_LINKS, VehicleConfig, VehicleRuntime
 
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise QuadPayloadError("--duration must be a positive number of seconds")
@@ -148,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
 def _set_realtime_priority(priority: int) -> None:
     import os
 
-    from firmware_params import QuadPayloadError
+    from quadpayload.firmware_params import QuadPayloadError
 
     if not 1 <= priority <= 99:
         raise QuadPayloadError("--rt-priority must be 1..99")

@@ -17,7 +17,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--config",
         metavar="TOML",
-        help="design configuration (default: bridge/designs/default.toml values)",
+        help="design configuration (default: bridge/control/designs/default.toml values)",
     )
     g = parser.add_mutually_exclusive_group()
     g.add_argument("--gamma", type=float, help="H-infinity bound (hinf, mixed)")
@@ -29,10 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from firmware_params import DEFAULT_PARAMS_PATH, Airframe
-
-    from ..design import load_design_config
-    from ..synthesis import synthesize
+    from quadpayload.bridge.control.design import load_design_config
+    from quadpayload.bridge.control.synthesis import synthesize
+    from quadpayload.firmware_params import DEFAULT_PARAMS_PATH, Airframe
 
     airframe = Airframe.from_file(args.params or DEFAULT_PARAMS_PATH)
     config = load_design_config(args.config)

@@ -1,0 +1,558 @@
+"""The flight: telemetry -> state -> law -> motor commands, from engagement to hand-back.
+
+One thread runs the loop; every control step is triggered by the telemetry that closes a
+vehicle tick (PAYLOAD_STATE, sent after ATTITUDE of the same instant), so the law always runs
+on the newest state and the loop latency is measured from that message's arrival to the
+command leaving. The law's time is the vehicle's (PAYLOAD_STATE ``time_usec``), which makes
+the loop deterministic in lockstep and correct in real time.
+
+Phases:
+
+1. **pre-stream**: hover commands (the airframe's hover speeds, PX4 order) on every tick, for
+   ``pre_stream_s`` of vehicle time (PX4 accepts OFFBOARD only after > 2 Hz for 1 s);
+2. **OFFBOARD** (and arm, if the vehicle is not armed);
+3. **engaged**: the law takes over bumplessly (its first command equals the hover command
+   being applied) and flies the mission, with feed-forward from the mission reference;
+4. **hand-back**: at mission end, on Ctrl-C, on an error or on a stale input the commands
+   stop and the vehicle is switched to Hold (or Land); the outcome says which and why. If the
+   vehicle does not confirm, its own offboard-loss failsafe (COM_OF_LOSS_T) takes over: the
+   rotors are never left on the last command.
+
+A PARAM_VALUE that changes a physics parameter starts a re-synthesis in a background thread;
+its gains are swapped in bumplessly (:meth:`quadpayload.bridge.control.law.TrackingLaw.set_gains`) and the swap is
+logged. Gains are cached on disk, keyed by design and airframe hash.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from quadpayload.bridge.flight import connection as link
+from quadpayload.bridge.flight.config import (
+    FlightConfig,
+    FlightError,
+)
+from quadpayload.bridge.flight.gains_cache import GainsCache
+from quadpayload.bridge.flight.internals_log import (
+    EVENTS_FILE,
+    INTERNALS_FILE,
+    EventLog,
+    InternalsLog,
+)
+from quadpayload.bridge.flight.mission import MissionSpec
+from quadpayload.bridge.flight.outputs import MotorCommandError, MotorOutput, px4_command_from_model
+from quadpayload.bridge.flight.priority import normal_priority
+from quadpayload.bridge.flight.telemetry import REQUIRED_INPUTS, TelemetryError, TelemetryState
+from quadpayload.firmware_params import PHYSICS_PARAMS, Airframe, QuadPayloadError
+
+log = logging.getLogger(__name__)
+
+_MAV_MODE_FLAG_SAFETY_ARMED = 128
+
+
+@dataclass(frozen=True)
+class HoverSample:
+    """A reference sample holding hover at one point (what the vehicle does when engaged)."""
+
+    x_d: np.ndarray
+    u_d: np.ndarray
+
+
+# ------------------------------------------------------------------------------- outcome
+@dataclass
+class FlightOutcome:
+    """How a flight ended.
+
+    Attributes
+    ----------
+    reason
+        ``mission complete``, ``off target`` (the mission's time ran out with the payload
+        beyond the arrival tolerance), ``safety limit``, ``interrupted``, ``stale telemetry``,
+        ``vehicle left OFFBOARD`` or ``error``.
+    message
+        One line for the user.
+    handed_back
+        Whether the vehicle acknowledged the end mode (Hold / Land).
+    steps
+        Control steps flown.
+    gain_swaps
+        Live re-synthesis swaps.
+    """
+
+    reason: str
+    message: str
+    handed_back: bool
+    steps: int
+    gain_swaps: int = 0
+    latency_s: list[float] = field(default_factory=list, repr=False)
+
+    @property
+    def ok(self) -> bool:
+        return self.reason == "mission complete" and self.handed_back
+
+
+class _Stop(Exception):
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+        self.message = message
+
+
+# -------------------------------------------------------------------------------- flight
+class Flight:
+    """One flight over an open, target-set connection.
+
+    Parameters
+    ----------
+    conn
+        pymavlink connection (:func:`quadpayload.bridge.flight.connection.open_link` + ``wait_heartbeat``).
+    params
+        The vehicle's parameters (:func:`quadpayload.bridge.flight.connection.fetch_params`).
+    gains
+        DesignResult for the vehicle's airframe.
+    mission
+        What to fly.
+    output
+        Motor-command sink (MAVLink or CAN).
+    config
+        Rates, limits, end action.
+    log_dir
+        Where ``internals.csv`` and ``events.jsonl`` go (None: no logs).
+    cache
+        Gains cache for live re-synthesis (None: re-synthesis without a cache).
+    say
+        Where user-facing lines go (the CLI prints them; default: the logger).
+    clock
+        Monotonic wall clock, s.
+    resynthesize
+        Re-synthesize and swap the gains when a physics parameter changes (default).
+    executor
+        Where re-synthesis runs: by default a thread; :func:`resynthesis_worker` gives a
+        separate process, which does not compete with the loop for the GIL.
+    """
+
+    def __init__(
+        self,
+        conn: Any,
+        params: link.VehicleParams,
+        gains: Any,
+        mission: MissionSpec,
+        output: MotorOutput,
+        config: FlightConfig,
+        log_dir: str | Path | None = None,
+        cache: GainsCache | None = None,
+        say: Callable[[str], None] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        resynthesize: bool = True,
+        executor: concurrent.futures.Executor | None = None,
+    ) -> None:
+        from quadpayload.bridge.control.law import LawConfig, TrackingLaw
+        from quadpayload.sim.plant.model import Plant, hover
+
+        self.conn = conn
+        self.params = params
+        self.airframe = params.airframe()
+        if gains.airframe_hash != self.airframe.params_hash():
+            raise FlightError("the gains were synthesized for another airframe; re-synthesize")
+        self.gains = gains
+        self.mission = mission
+        self.output = output
+        self.config = config
+        self.cache = cache or GainsCache(synthesize=None)
+        self.say = say or log.warning
+        self.clock = clock
+        self.resynthesize = resynthesize
+        self.plant = Plant.from_airframe(self.airframe)
+        self.hover_rad_s = hover(self.plant).u0
+        self.hover_px4 = px4_command_from_model(self.hover_rad_s, self.airframe)
+        self.law = TrackingLaw(gains.K, LawConfig(omega_max_rad_s=self.airframe.omega_max_rad_s))
+        self.telemetry = TelemetryState(max_age_s=config.max_age_s,
+                                        system_id=conn.target_system)  # fmt: skip
+        self.internals: InternalsLog | None = None
+        self.events: EventLog | None = None
+        if log_dir is not None:
+            self.internals = InternalsLog(Path(log_dir) / INTERNALS_FILE)
+            self.events = EventLog(Path(log_dir) / EVENTS_FILE)
+        self.phase = "idle"
+        self.steps = 0
+        self.gain_version = 0
+        self.latency_s: list[float] = []
+        self.vehicle_t_s: float | None = None
+        self.mode = ""
+        self.armed = False
+        self._t0: float | None = None
+        self._ref: Any = None
+        self._start_m: np.ndarray | None = None
+        self._duration_s = 0.0
+        self._pre_start_t: float | None = None
+        self._last_heartbeat_sent = -math.inf
+        self._last_cmd_px4 = self.hover_px4
+        self._last_send_s = -math.inf
+        self._own_executor = executor is None
+        self._executor = executor or concurrent.futures.ThreadPoolExecutor(
+            1, thread_name_prefix="resynth", initializer=normal_priority
+        )
+        self._pending: concurrent.futures.Future | None = None
+        self._pending_started = 0.0
+        self._stop: _Stop | None = None
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Run the mission and law code once, off the clock: the first real step must not pay
+        for imports and JIT compilation (it would arrive hundreds of ms late)."""
+        from quadpayload.bridge.control.law import LawConfig, TrackingLaw
+        from quadpayload.sim.plant.model import hover
+
+        h = hover(self.plant, (0.0, 0.0, 1.0))
+        ref, duration = self.mission.build(self.plant, h.x0[[0, 2, 4]])
+        law = TrackingLaw(self.gains.K, LawConfig(omega_max_rad_s=self.airframe.omega_max_rad_s))
+        law.engage(0.0, h.x0, HoverSample(h.x0, h.u0), h.u0)
+        for t in (0.0, 0.5 * duration, duration):
+            px4_command_from_model(law.update(t, h.x0, ref.sample(t)), self.airframe)
+
+    # -- events -------------------------------------------------------------------------
+    def _event(self, event: str, **fields: Any) -> None:
+        t = self.mission_time_s if self._t0 is not None else (self.vehicle_t_s or 0.0)
+        if self.events is not None:
+            self.events.write(t, event, wall_time_s=time.time(), **fields)
+        log.info("%s %s", event, fields)
+
+    @property
+    def mission_time_s(self) -> float:
+        if self._t0 is None or self.vehicle_t_s is None:
+            return 0.0
+        return self.vehicle_t_s - self._t0
+
+    # -- message handling ---------------------------------------------------------------
+    def handle(self, msg: Any) -> None:
+        """Take one received message: telemetry, heartbeat, parameters, timesync; step."""
+        now = self.clock()
+        kind = msg.get_type()
+        if kind == "BAD_DATA" or msg.get_srcSystem() != self.conn.target_system:
+            return
+        if kind == "HEARTBEAT":
+            if msg.get_srcComponent() == self.conn.target_component:
+                self.mode = link.mode_name(msg)
+                self.armed = bool(msg.base_mode & _MAV_MODE_FLAG_SAFETY_ARMED)
+                if self.phase == "engaged" and self.mode != "offboard":
+                    self._stop = _Stop(
+                        "vehicle left OFFBOARD",
+                        f"the vehicle left OFFBOARD (now {self.mode.upper()})",
+                    )
+            return
+        if kind == "TIMESYNC":
+            link.answer_timesync(self.conn, msg)
+            return
+        if kind == "PARAM_VALUE":
+            self._on_param(msg)
+            return
+        if not self.telemetry.update(msg, now):
+            return
+        if kind == "PAYLOAD_STATE":
+            self.vehicle_t_s = msg.time_usec * 1e-6
+            self._on_tick(now)
+
+    def _on_tick(self, arrived: float) -> None:
+        if self.phase == "prestream":
+            if self._pre_start_t is None:
+                self._pre_start_t = self.vehicle_t_s
+            self._send(self.hover_px4)
+        elif self.phase == "offboard":
+            self._send(self.hover_px4)
+        elif self.phase == "engage":
+            self._engage()
+            self._control_step(arrived)
+        elif self.phase == "engaged":
+            self._control_step(arrived)
+
+    def _send(self, u_px4: np.ndarray) -> None:
+        self.output.send(u_px4)
+        self._last_cmd_px4 = u_px4
+        self._last_send_s = self.clock()
+
+    def _engage(self) -> None:
+        x = self.telemetry.state(self.clock())
+        start = x[[0, 2, 4]]
+        self._ref, self._duration_s = self.mission.build(self.plant, start)
+        self._start_m = start
+        self._t0 = self.vehicle_t_s
+        from quadpayload.sim.plant.model import hover
+
+        h = hover(self.plant, tuple(float(v) for v in start))
+        from quadpayload.bridge.flight.outputs import model_speeds_from_px4
+
+        omega_now = model_speeds_from_px4(self._last_cmd_px4, self.airframe)
+        self.law.engage(0.0, x, HoverSample(h.x0, h.u0), omega_now)
+        self.phase = "engaged"
+        self._event("engaged", start_m=start, mission=self.mission.kind,
+                    duration_s=self._duration_s, design=self.gains.design,
+                    airframe_hash=self.gains.airframe_hash)  # fmt: skip
+        self.say(f"engaged: flying the {self.mission.kind} mission ({self._duration_s:g} s) "
+                 f"with the {self.gains.design} design")  # fmt: skip
+
+    def _control_step(self, arrived: float) -> None:
+        now = self.clock()
+        try:
+            x = self.telemetry.state(now)
+        except TelemetryError as exc:
+            raise _Stop("stale telemetry", str(exc)) from None
+        t_m = self.mission_time_s
+        sample = self._ref.sample(t_m)
+        self._check_envelope(t_m, x, sample.x_d)
+        omega = self.law.update(t_m, x, sample)
+        u = px4_command_from_model(omega, self.airframe)
+        self._send(u)
+        sent = self.clock()
+        latency = sent - arrived
+        self.latency_s.append(latency)
+        self.steps += 1
+        if self.internals is not None:
+            self.internals.write(t_m, x, sample.x_d, self.law.last_ebar, omega, latency,
+                                 self.gain_version, self.law.last_du,
+                                 self.law.saturated)  # fmt: skip
+        if t_m >= self._duration_s:
+            error = float(np.linalg.norm(x[[0, 2, 4]] - sample.x_d[[0, 2, 4]]))
+            if error > self.config.arrival_tolerance_m:
+                raise _Stop("off target", f"mission ended after {t_m:.2f} s with the payload "
+                            f"{error:.2f} m from the reference (arrival tolerance "
+                            f"{self.config.arrival_tolerance_m:g} m)")  # fmt: skip
+            raise _Stop("mission complete", f"mission complete after {t_m:.2f} s, "
+                        f"{100 * error:.1f} cm from the reference")  # fmt: skip
+
+    def _check_envelope(self, t_m: float, x: np.ndarray, x_d: np.ndarray) -> None:
+        """End the flight (hand-back) when the vehicle leaves the region the law is made for:
+        a diverging flight must never end as "mission complete"."""
+        tilt = math.acos(max(-1.0, min(1.0, math.cos(x[10]) * math.cos(x[12]))))
+        error = float(np.linalg.norm(x[[0, 2, 4]] - x_d[[0, 2, 4]]))
+        if tilt > self.config.max_tilt_rad:
+            raise _Stop("safety limit", f"tilt {math.degrees(tilt):.0f} deg beyond the "
+                        f"{math.degrees(self.config.max_tilt_rad):.0f} deg limit at "
+                        f"t = {t_m:.2f} s")  # fmt: skip
+        if error > self.config.max_error_m:
+            raise _Stop("safety limit", f"payload {error:.2f} m from the reference, beyond the "
+                        f"{self.config.max_error_m:g} m limit at t = {t_m:.2f} s")  # fmt: skip
+
+    # -- live re-synthesis --------------------------------------------------------------
+    def _on_param(self, msg: Any) -> None:
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+        name = name.rstrip("\x00")
+        if name not in PHYSICS_PARAMS:
+            return
+        value = link.decode_param_value(msg)
+        old = self.params.values.get(name)
+        if old is not None and old[0] == value:
+            return
+        values = dict(self.params.values)
+        values[name] = (value, int(msg.param_type))
+        try:
+            new_params = link.VehicleParams(values)
+            airframe = new_params.airframe()
+        except QuadPayloadError as exc:
+            self._event("param_rejected", name=name, value=value, error=str(exc))
+            return
+        self.params = new_params
+        self._event("param_changed", name=name, old=None if old is None else old[0],
+                    value=value, airframe_hash=airframe.params_hash())  # fmt: skip
+        if not self.resynthesize:
+            self.say(f"{name} changed to {value:g}; live re-synthesis is off: gains kept")
+            return
+        self.say(f"{name} changed to {value:g}: re-synthesizing the {self.gains.design} gains")
+        self._start_resynthesis(airframe)
+
+    def _start_resynthesis(self, airframe: Airframe) -> None:
+        # A newer change supersedes a running one: its result is checked against the airframe.
+        self._pending = self._executor.submit(self.cache.get, self.gains.design, airframe)
+        self._pending_started = self.clock()
+        self._pending_airframe = airframe
+
+    def _poll_resynthesis(self) -> None:
+        if self._pending is None or not self._pending.done():
+            return
+        future, self._pending = self._pending, None
+        took = self.clock() - self._pending_started
+        try:
+            result, cached = future.result()
+        except Exception as exc:  # noqa: BLE001 - any failure keeps the old, valid gains
+            self._event("resynthesis_failed", error=str(exc), took_s=took)
+            self.say(f"re-synthesis failed, keeping the current gains: {exc}")
+            return
+        if result.airframe_hash != self.params.airframe().params_hash():
+            return  # superseded by a later parameter change (its own synthesis is running)
+        # The reference's feed-forward (hover speeds) and the rotor limit follow the new
+        # airframe too; the swap absorbs the change of u_d, so the command does not jump.
+        from quadpayload.sim.plant.model import Plant, hover
+
+        airframe = self._pending_airframe
+        plant = Plant.from_airframe(airframe)
+        t_m = self.mission_time_s if self._t0 is not None else None
+        shift = None
+        if self._ref is not None and t_m is not None:
+            new_ref, _ = self.mission.build(plant, self._start_m)
+            shift = new_ref.sample(t_m).u_d - self._ref.sample(t_m).u_d
+            self._ref = new_ref
+        self.law.set_gains(result.K, t_m, u_d_shift=shift)
+        self.law.config = dataclasses.replace(self.law.config,
+                                              omega_max_rad_s=airframe.omega_max_rad_s)  # fmt: skip
+        self.gains = result
+        self.airframe = airframe
+        self.plant = plant
+        self.hover_rad_s = hover(plant).u0
+        self.hover_px4 = px4_command_from_model(self.hover_rad_s, airframe)
+        self.gain_version += 1
+        self._event("gains_swapped", airframe_hash=result.airframe_hash, took_s=took,
+                    from_cache=cached, version=self.gain_version)  # fmt: skip
+        self.say(f"gains swapped (re-synthesis took {took:.2f} s)")
+
+    # -- the loop -----------------------------------------------------------------------
+    def _pump(self, until: Callable[[], bool], timeout_s: float, what: str) -> None:
+        """Receive and handle messages until ``until()`` holds; bounded by ``timeout_s``."""
+        deadline = self.clock() + timeout_s
+        while True:
+            if self._stop is not None:
+                stop, self._stop = self._stop, None
+                raise stop
+            if until():
+                return
+            now = self.clock()
+            if now > deadline:
+                raise FlightError(f"{what}: nothing after {timeout_s:g} s")
+            self._housekeeping(now)
+            msg = self.conn.recv_match(blocking=True, timeout=0.005)
+            if msg is not None:
+                self.handle(msg)
+
+    def _housekeeping(self, now: float) -> None:
+        if now - self._last_heartbeat_sent >= 1.0:
+            # MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, state ACTIVE
+            self.conn.mav.heartbeat_send(18, 8, 0, 0, 4)
+            self._last_heartbeat_sent = now
+        self._poll_resynthesis()
+        if (
+            self.phase == "prestream"
+            and "PAYLOAD_STATE" not in self.telemetry.samples
+            and now - self._last_send_s > 0.1
+        ):
+            # No tick yet: a lockstep vehicle may be waiting for a command before its first
+            # tick. Only until the first tick: after it, one command answers each tick, as an
+            # extra one would queue up in a lockstep vehicle and delay every later command.
+            self._send(self.hover_px4)
+        if self.phase in ("engaged", "engage", "prestream", "offboard"):
+            # Inputs not received yet are the start timeout's business, not staleness.
+            present = tuple(n for n in REQUIRED_INPUTS if n in self.telemetry.samples)
+            try:
+                self.telemetry.check(now, required=present)
+            except TelemetryError as exc:
+                raise _Stop("stale telemetry", str(exc)) from None
+
+    def _request_offboard(self, attempts: int = 3) -> None:
+        """DO_SET_MODE OFFBOARD; on a refusal keep streaming hover for another pre-stream
+        period and ask again (a vehicle whose clock ran late may not count the streak yet)."""
+        for attempt in range(1, attempts + 1):
+            try:
+                self._command(link.set_mode, "offboard", armed=True)
+                return
+            except link.CommandRefusedError as exc:
+                if attempt == attempts:
+                    raise
+                self._event("mode_refused", mode="offboard", attempt=attempt, error=str(exc))
+                t_start = self.vehicle_t_s or 0.0
+                self._pump(
+                    lambda t_start=t_start: (self.vehicle_t_s or 0.0) - t_start
+                    >= self.config.pre_stream_s,
+                    self.config.start_timeout_s, "streaming hover commands before OFFBOARD",
+                )  # fmt: skip
+
+    def _drain(self, max_messages: int = 100_000) -> None:
+        """Drop what queued up before the flight (e.g. during the synthesis): old telemetry
+        would otherwise look fresh, as its age counts from when it is read."""
+        for _ in range(max_messages):
+            if self.conn.recv_match(blocking=False) is None:
+                return
+
+    def _command(self, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> None:
+        fn(self.conn, *args, on_message=self.handle, **kwargs)
+        if self._stop is not None:
+            stop, self._stop = self._stop, None
+            raise stop
+
+    def run(self) -> FlightOutcome:
+        """Fly: pre-stream, OFFBOARD, engage, mission, hand-back. Never raises for a stop;
+        returns the outcome (a :class:`FlightError` before engagement is raised)."""
+        cfg = self.config
+        self._drain()
+        try:
+            self.phase = "prestream"
+            self._pump(lambda: bool(self.telemetry.samples.get("PAYLOAD_STATE")),
+                       cfg.start_timeout_s, "waiting for telemetry")  # fmt: skip
+            self._pump(
+                lambda: self._pre_start_t is not None and self.vehicle_t_s is not None
+                and self.vehicle_t_s - self._pre_start_t >= cfg.pre_stream_s,
+                cfg.start_timeout_s, "streaming hover commands before OFFBOARD",
+            )  # fmt: skip
+            self._event("prestream_done", hover_u=self.hover_px4)
+            self.phase = "offboard"
+            self._request_offboard()
+            self._event("mode", mode="offboard")
+            if not self.armed:
+                self._command(link.arm, True)
+                self._event("armed")
+            self.phase = "engage"
+            self._pump(lambda: self._stop is not None, math.inf, "flying")
+        except _Stop as stop:
+            return self._finish(stop.reason, stop.message)
+        except KeyboardInterrupt:
+            return self._finish("interrupted", "interrupted (Ctrl-C)")
+        except (TelemetryError, MotorCommandError) as exc:
+            return self._finish("error", str(exc))
+        except FlightError as exc:
+            if self.phase in ("engaged", "engage"):
+                return self._finish("error", str(exc))
+            self._finish("error", str(exc))
+            raise
+        except QuadPayloadError as exc:
+            return self._finish("error", str(exc))
+        return self._finish("error", "flight loop ended unexpectedly")
+
+    def _finish(self, reason: str, message: str) -> FlightOutcome:
+        was = self.phase
+        self.phase = "done"
+        handed_back = False
+        action = self.config.end_action
+        if was in ("offboard", "engage", "engaged"):
+            try:
+                link.set_mode(self.conn, action, armed=True, on_message=self._handle_quiet,
+                              timeout_s=self.config.mode_timeout_s)  # fmt: skip
+                handed_back = True
+                tail = f"vehicle switched to {action.upper()}"
+            except QuadPayloadError as exc:
+                tail = (f"the vehicle did not confirm {action.upper()} ({exc}); its offboard-"
+                        "loss failsafe (COM_OF_LOSS_T, COM_OBL_RC_ACT) takes over as the "
+                        "commands have stopped")  # fmt: skip
+        else:
+            tail = "the vehicle was never in OFFBOARD"
+            handed_back = True
+        self._event("end", reason=reason, message=message, handed_back=handed_back,
+                    end_action=action, steps=self.steps)  # fmt: skip
+        self.say(f"{message}; {tail}")
+        if self._own_executor:
+            self._executor.shutdown(wait=False, cancel_futures=True)
+        for f in (self.internals, self.events):
+            if f is not None:
+                f.close()
+        return FlightOutcome(reason, f"{message}; {tail}", handed_back, self.steps,
+                             self.gain_version, self.latency_s)  # fmt: skip
+
+    def _handle_quiet(self, msg: Any) -> None:
+        """During hand-back: keep telemetry and heartbeats, send no motor commands."""
+        if msg.get_type() == "HEARTBEAT" and msg.get_srcSystem() == self.conn.target_system:
+            self.mode = link.mode_name(msg)

@@ -1,0 +1,1 @@
+"""Tools beside the flight path: the fault-injection UDP proxy."""

@@ -1,0 +1,170 @@
+"""Compiled (numba) kernels of the plant: accelerations and fixed-step RK4.
+
+Kept apart from :mod:`quadpayload.sim.plant.model` so the Python-facing API stays readable; these functions
+take plain arrays only. numba was chosen over a hand-written C extension because it compiles
+the generated straight-line code of :mod:`quadpayload.sim.plant._dynamics_generated` as it is, with no build
+step and no compiler at install time, and caches the machine code on disk (``cache=True``).
+
+Status codes: 0 ok, 1 singular M(q) (cos beta = 0 or cos theta = 0), 2 non-finite state
+after a step, 3 non-finite input.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from quadpayload.sim.plant import _dynamics_generated as gen
+
+OK, SINGULAR, NONFINITE, NONFINITE_INPUT = 0, 1, 2, 3
+SINGULAR_COS = 1e-9
+
+_njit = numba.njit(cache=True, nogil=True)
+
+mass_and_forces = _njit(gen.mass_and_forces)
+energy = _njit(gen.energy)
+hover_jacobians = _njit(gen.hover_jacobians)
+
+
+@_njit
+def _cholesky_solve(A, b, n):
+    """Solve A y = b in place (b <- y) for symmetric positive definite A (n x n)."""
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= A[j, k] * A[j, k]
+        if s <= 0.0:
+            return False
+        d = math.sqrt(s)
+        A[j, j] = d
+        for i in range(j + 1, n):
+            t = A[i, j]
+            for k in range(j):
+                t -= A[i, k] * A[j, k]
+            A[i, j] = t / d
+    for i in range(n):
+        t = b[i]
+        for k in range(i):
+            t -= A[i, k] * b[k]
+        b[i] = t / A[i, i]
+    for i in range(n - 1, -1, -1):
+        t = b[i]
+        for k in range(i + 1, n):
+            t -= A[k, i] * b[k]
+        b[i] = t / A[i, i]
+    return True
+
+
+@_njit
+def wrench_from_speeds(omega, mixer, wrench):
+    """Body wrench (FLU, 6) from rotor speeds (model order) through the 6x4 mixer."""
+    for r in range(6):
+        acc = 0.0
+        for i in range(4):
+            acc += mixer[r, i] * omega[i] * omega[i]
+        wrench[r] = acc
+
+
+@_njit
+def accelerations(x, wrench, ext, p, qdd, M11, M22):
+    """q'' (8) at state x for a body wrench and payload force; returns a status code."""
+    if abs(math.cos(x[8])) < SINGULAR_COS or abs(math.cos(x[12])) < SINGULAR_COS:
+        return SINGULAR
+    mass_and_forces(x, wrench, ext, p, M11, M22, qdd)
+    b1 = qdd[0:5]
+    b2 = qdd[5:8]
+    if not _cholesky_solve(M11, b1, 5) or not _cholesky_solve(M22, b2, 3):
+        return SINGULAR
+    return OK
+
+
+@_njit
+def derivative(x, omega, mixer, ext, p, dx, wrench, qdd, M11, M22):
+    """State derivative (paper order) into dx; returns a status code."""
+    wrench_from_speeds(omega, mixer, wrench)
+    status = accelerations(x, wrench, ext, p, qdd, M11, M22)
+    for i in range(8):
+        dx[2 * i] = x[2 * i + 1]
+        dx[2 * i + 1] = qdd[i]
+    return status
+
+
+@_njit
+def _all_finite(v):
+    for i in range(v.shape[0]):
+        if not math.isfinite(v[i]):
+            return False
+    return True
+
+
+@_njit
+def rk4_steps(x, omega_cmd, omega, mixer, ext, p, dt, n_steps, lag_tau, omega_max):
+    """Advance x (in place) by n_steps fixed RK4 steps of dt seconds.
+
+    ``omega_cmd`` is saturated to [0, omega_max]; a non-finite command or external force is
+    refused (status 3) before anything moves. Rotor speeds ``omega`` (in place) follow the
+    command through a first-order lag of time constant ``lag_tau`` (exact discrete update once
+    per step; 0 means no lag) and are held constant within a step. Returns (status, steps_done).
+    """
+    if not (_all_finite(omega_cmd) and _all_finite(ext)):
+        return NONFINITE_INPUT, 0
+    cmd = np.empty(4)
+    for i in range(4):
+        cmd[i] = min(max(omega_cmd[i], 0.0), omega_max)
+    n = 16
+    k1 = np.empty(n)
+    k2 = np.empty(n)
+    k3 = np.empty(n)
+    k4 = np.empty(n)
+    xt = np.empty(n)
+    wrench = np.empty(6)
+    qdd = np.empty(8)
+    M11 = np.empty((5, 5))
+    M22 = np.empty((3, 3))
+    decay = math.exp(-dt / lag_tau) if lag_tau > 0.0 else 0.0
+    for step in range(n_steps):
+        for i in range(4):
+            omega[i] = cmd[i] + (omega[i] - cmd[i]) * decay
+        s = derivative(x, omega, mixer, ext, p, k1, wrench, qdd, M11, M22)
+        if s != OK:
+            return s, step
+        for i in range(n):
+            xt[i] = x[i] + 0.5 * dt * k1[i]
+        s = derivative(xt, omega, mixer, ext, p, k2, wrench, qdd, M11, M22)
+        if s != OK:
+            return s, step
+        for i in range(n):
+            xt[i] = x[i] + 0.5 * dt * k2[i]
+        s = derivative(xt, omega, mixer, ext, p, k3, wrench, qdd, M11, M22)
+        if s != OK:
+            return s, step
+        for i in range(n):
+            xt[i] = x[i] + dt * k3[i]
+        s = derivative(xt, omega, mixer, ext, p, k4, wrench, qdd, M11, M22)
+        if s != OK:
+            return s, step
+        finite = True
+        for i in range(n):
+            x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+            if not math.isfinite(x[i]):
+                finite = False
+        if not finite:
+            return NONFINITE, step
+    return OK, n_steps
+
+
+@_njit
+def checked_accelerations(x, omega, ext, mixer, p):
+    """q'' with input checks, allocating its own work space: returns (status, qdd).
+
+    Status 3 means a non-finite input (state, rotor speeds or external force).
+    """
+    qdd = np.zeros(8)
+    if not (_all_finite(x) and _all_finite(omega) and _all_finite(ext)):
+        return NONFINITE_INPUT, qdd
+    wrench = np.empty(6)
+    wrench_from_speeds(omega, mixer, wrench)
+    status = accelerations(x, wrench, ext, p, qdd, np.empty((5, 5)), np.empty((3, 3)))
+    return status, qdd

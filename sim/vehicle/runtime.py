@@ -1,0 +1,901 @@
+"""The simulated vehicle's loop: links -> flight controller -> physics -> telemetry.
+
+:class:`VehicleRuntime` ties together the links (:mod:`quadpayload.sim.vehicle.mavlink_link`), the parameter
+server, the flight-controller logic (:mod:`quadpayload.sim.vehicle.flight_controller`), the physics behind one seam
+(:class:`Physics`, around :class:`quadpayload.sim.plant.hybrid.HybridIntegrator`) and the telemetry streams, and
+runs them on a real-time or a lockstep clock (:mod:`quadpayload.sim.vehicle.clock`).
+
+Real time: the physics runs at 1 kHz paced by the wall clock; input is served while waiting
+for the next tick; the onboard Hold/Land controller runs every ``HOLD_DIVIDER`` ticks.
+
+Lockstep: the telemetry of step k (all streams due at its vehicle time, PAYLOAD_STATE last)
+is sent, then the vehicle waits for motor command k (SET_ACTUATOR_CONTROL_TARGET or
+HIL_ACTUATOR_CONTROLS on any link, whether applied or not), then advances the physics by one
+control period. Everything depends only on the messages received, so two runs of the same
+command sequence give identical telemetry.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from quadpayload.firmware_params import (
+    DEFAULT_PARAMS_PATH,
+    Airframe,
+    ParamFile,
+    ParamSet,
+    QuadPayloadError,
+    read_params,
+)
+from quadpayload.sim.plant.hybrid import HybridIntegrator
+from quadpayload.sim.plant.integrate import Integrator
+from quadpayload.sim.plant.model import Plant, accelerations, hover
+from quadpayload.sim.vehicle import telemetry as tm
+from quadpayload.sim.vehicle.clock import LockstepClock, RealTimeClock
+from quadpayload.sim.vehicle.flight_controller import (
+    FORCE_DISARM_MAGIC,
+    Contact,
+    Event,
+    FlightController,
+    Mode,
+    Spawn,
+    decode_custom_mode,
+)
+from quadpayload.sim.vehicle.hold import HoldGain, design_hold_gain
+from quadpayload.sim.vehicle.mavlink_link import (
+    Channel,
+    Link,
+    LinkSet,
+    Signing,
+    TlogWriter,
+    open_link,
+    parse_link_url,
+)
+from quadpayload.sim.vehicle.param_server import ParamRefused, ParamServer, param_id_text
+from quadpayload.sim.wire.dialect import mavlink as mav
+
+log = logging.getLogger(__name__)
+
+#: The onboard (companion) link and the GCS link PX4 SITL opens.
+DEFAULT_LINKS: tuple[str, ...] = ("udpout:127.0.0.1:14540", "udpout:127.0.0.1:14550?mode=normal")
+#: Physics ticks per onboard Hold/Land controller update (250 Hz at 1 kHz physics).
+HOLD_DIVIDER = 4
+#: After a stall, real time runs up to this many overdue physics ticks as one batch (one
+#: input pass and one telemetry pass, not one per tick): 10 ms, so offboard loss is still
+#: noticed within 10 ms of its deadline.
+CATCH_UP_MAX_TICKS = 10
+#: PX4 v1.14.0 release, as AUTOPILOT_VERSION encodes it (major, minor, patch, type).
+FLIGHT_SW_VERSION = (1 << 24) | (14 << 16) | (0 << 8) | 255
+CAPABILITIES = (
+    mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | mav.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
+)
+#: esc.Status period on the CAN bus, s (vehicle time).
+ESC_STATUS_PERIOD_S = 0.02
+#: Messages that carry motor commands (lockstep advances one period per message).
+MOTOR_MESSAGES = ("SET_ACTUATOR_CONTROL_TARGET", "HIL_ACTUATOR_CONTROLS")
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """Everything ``quadpayload sim`` can set.
+
+    Attributes
+    ----------
+    params_path
+        ``.params`` file (the shipped airframe if None).
+    links
+        Link URLs (see :mod:`quadpayload.sim.vehicle.mavlink_link`).
+    lockstep
+        Lockstep clock instead of real time.
+    lockstep_period_s
+        Vehicle time advanced per motor command in lockstep, s.
+    signing_key
+        32-byte MAVLink 2 signing key, or None.
+    tlog_path
+        Write every packet both ways to this ``.tlog``.
+    write_back
+        Write accepted PARAM_SETs back to ``params_path`` atomically.
+    spawn
+        Start condition.
+    imu_noise_std
+        (accel m/s^2, gyro rad/s) standard deviations of HIGHRES_IMU noise, or None.
+    seed
+        Seed of the noise generator.
+    dt_s
+        Physics step, s.
+    duration_s
+        Stop after this much vehicle time (None: run until stopped).
+    can_interface, can_channel, can_node_id
+        Take motor commands from a CAN bus too (python-can interface and channel, DroneCAN
+        node id of the ESC side), see :class:`quadpayload.sim.vehicle.can_esc.EscBus`.
+    """
+
+    params_path: Path | None = None
+    links: tuple[str, ...] = DEFAULT_LINKS
+    lockstep: bool = False
+    lockstep_period_s: float = 0.004
+    signing_key: bytes | None = None
+    tlog_path: Path | None = None
+    write_back: bool = False
+    spawn: Spawn = field(default_factory=Spawn)
+    imu_noise_std: tuple[float, float] | None = None
+    seed: int = 0
+    dt_s: float = 1e-3
+    duration_s: float | None = None
+    can_interface: str | None = None
+    can_channel: str | None = None
+    can_node_id: int = 20
+
+
+class Physics:
+    """The seam around the integrator: the hybrid slack/taut cable + ground model.
+
+    :class:`quadpayload.sim.plant.hybrid.HybridIntegrator` with the ground at z = 0. A hover spawn starts
+    taut, so until an event occurs it is bitwise the taut-only
+    :class:`quadpayload.sim.plant.integrate.Integrator`; a landed spawn starts with both bodies at rest on the
+    ground and the cable slack.
+    """
+
+    def __init__(self, plant: Plant, spawn: Spawn, dt_s: float) -> None:
+        if spawn.kind == "hover":
+            x0 = hover(plant, spawn.payload_position_nwu_m).x0.copy()
+            x0[14] = spawn.yaw_rad
+            self.integrator = HybridIntegrator(plant, x0, dt_s=dt_s, omega=hover(plant).u0)
+        else:
+            self.integrator = HybridIntegrator.on_ground(
+                plant,
+                quad_xy_m=spawn.quad_xy_m,
+                payload_offset_m=spawn.payload_offset_m,
+                yaw_rad=spawn.yaw_rad,
+                dt_s=dt_s,
+            )
+        self.dt_s = dt_s
+
+    @property
+    def plant(self) -> Plant:
+        return self.integrator.plant
+
+    @property
+    def t_s(self) -> float:
+        return self.integrator.t_s
+
+    @property
+    def x(self) -> np.ndarray:
+        """Paper state (exact while taut; best effort while slack, see quadpayload.sim.plant.hybrid)."""
+        return self.integrator.x
+
+    @property
+    def omega(self) -> np.ndarray:
+        return self.integrator.omega
+
+    @property
+    def landed(self) -> bool:
+        """The quad's landed detector (quadpayload.sim.plant.hybrid)."""
+        return self.integrator.landed
+
+    @property
+    def cable_distance_m(self) -> float:
+        return self.integrator.cable_distance_m
+
+    def contact(self) -> Contact:
+        it = self.integrator
+        b = it._body_array()
+        return Contact(
+            quad_position_m=b[0:3].copy(),
+            quad_velocity_m_s=b[3:6].copy(),
+            euler_rad=b[6:9].copy(),
+            euler_rate_rad_s=b[9:12].copy(),
+            payload_position_m=b[12:15].copy(),
+            cable_taut=it.cable_taut,
+            payload_on_ground=it.payload_on_ground,
+        )
+
+    def set_plant(self, plant: Plant) -> None:
+        """A physics parameter changed: same state, new masses/geometry from now on."""
+        self.integrator.set_plant(plant)
+
+    def step(self, omega_cmd: np.ndarray, n_steps: int = 1) -> None:
+        self.integrator.step(omega_cmd, n_steps)
+
+    def accelerations(self) -> np.ndarray:
+        """Generalized accelerations of the paper state (taut model). On the ground zero;
+        while slack in the air, the taut formula at the best-effort state (approximate)."""
+        it = self.integrator
+        if it.quad_on_ground:
+            return np.zeros(8)
+        qdd = it.cached_accelerations()
+        if qdd is not None:
+            return qdd
+        try:
+            return accelerations(self.plant, self.x, self.omega, it.ext_force_n)
+        except QuadPayloadError:
+            return np.zeros(8)
+
+
+class VehicleRuntime:
+    """The simulated PX4-like vehicle (see the module docstring).
+
+    Raises
+    ------
+    QuadPayloadError
+        From construction, for a broken ``.params`` file, a bad link URL, a port in use.
+    """
+
+    def __init__(self, config: VehicleConfig = VehicleConfig()) -> None:
+        self.config = config
+        path = config.params_path or DEFAULT_PARAMS_PATH
+        pfile: ParamFile = read_params(path)
+        self.sys_id = int(pfile.params["MAV_SYS_ID"])
+        self.comp_id = int(pfile.params["MAV_COMP_ID"])
+        self.airframe = Airframe.from_params(pfile.params)
+        plant = Plant.from_airframe(self.airframe)
+        self.gain: HoldGain = design_hold_gain(plant)
+        self.physics = Physics(plant, config.spawn, config.dt_s)
+        x0 = self.physics.x.copy()
+        self.params = ParamServer(
+            pfile,
+            path if config.write_back else None,
+            validate=self._validate_params,
+            on_change=self._params_changed,
+        )
+        self.fc = FlightController(
+            self.gain,
+            self.airframe.omega_max_rad_s,
+            self.airframe.model_order,
+            pfile.params,
+            x0,
+            config.spawn,
+        )
+        self.origin = _origin(pfile.params)
+        self._rng = np.random.default_rng(config.seed)
+        self.tlog = TlogWriter(config.tlog_path) if config.tlog_path else None
+        signing = None
+        self.links = LinkSet()
+        try:
+            for i, url in enumerate(config.links):
+                spec = parse_link_url(url)
+                if config.signing_key is not None:
+                    signing = Signing(config.signing_key, link_id=i)
+                self.links.links.append(
+                    open_link(spec, self.sys_id, self.comp_id, signing=signing, tlog=self.tlog)
+                )
+        except QuadPayloadError:
+            self.links.close()
+            raise
+        every_tick = ("ATTITUDE", "PAYLOAD_STATE") if config.lockstep else ()
+        self.schedules: dict[Link, tm.StreamSchedule] = {
+            link: tm.StreamSchedule(tm.RATE_TABLES[link.spec.mode], every_tick)
+            for link in self.links.links
+        }
+        self._warm_up(plant, x0)
+        self.can = None
+        if config.can_interface:
+            self.can = _open_can(config)
+        self._rotor_cmd = self.fc.rotor_command(
+            self.physics.x, config.dt_s * HOLD_DIVIDER, self.physics.contact()
+        )
+        self._tick = 0
+        self._status: tuple[tuple, tm.VehicleStatus | None] = ((), None)
+        self._px4_index: tuple[Airframe | None, np.ndarray] = (None, np.arange(4))
+        self._text_id = 0
+        self._next_esc_status_s = 0.0
+        self._pending: deque = deque()
+        self._unix_start_us = int(time.time() * 1e6)
+        self._cpu_mark = (time.process_time(), time.monotonic())
+        self._load_permille = 0
+        self.rt_clock: RealTimeClock | None = None
+        self.counters: dict[str, float] = {"motor_messages": 0, "steps": 0, "unhandled": 0}
+        self._stop = threading.Event()
+
+    def _warm_up(self, plant: Plant, x0: np.ndarray) -> None:
+        """Load the compiled kernels now, not on the first real-time tick.
+
+        Each kernel is loaded per argument types, so the scratch physics goes through the
+        very calls the loop makes (a hover and a ground spawn, one tick and a period,
+        q'' from the step cache and from the model) rather than similar ones.
+        """
+        dt = self.config.dt_s
+        u0 = hover(plant).u0
+        Integrator(plant, x0.copy(), dt_s=dt).step(u0, 1)
+        for spawn in (Spawn(kind="hover"), Spawn(kind="landed", payload_offset_m=(0.1, 0.0))):
+            physics = Physics(plant, spawn, dt)
+            physics.step(u0, 1)
+            physics.step(u0 * 1.2, HOLD_DIVIDER)
+            physics.accelerations()
+            physics.contact()
+        physics.step(u0 * 1.2, 300)  # the ground spawn on through lift-off (slack flight)
+        accelerations(plant, x0, u0)
+        accelerations(plant, x0, u0, np.zeros(3))
+
+    # ------------------------------------------------------------------ parameters
+    def _validate_params(self, candidate: ParamSet) -> None:
+        af = Airframe.from_params(candidate)
+        plant = Plant.from_airframe(af)
+        hover(plant)
+        design_hold_gain(plant)
+
+    def _params_changed(self, params: ParamSet, name: str) -> None:
+        self.fc.params = params
+        if name.startswith(("QP_", "CA_")):
+            self.airframe = Airframe.from_params(params)
+            plant = Plant.from_airframe(self.airframe)
+            self.gain = design_hold_gain(plant)
+            self.physics.set_plant(plant)
+            self.fc.set_gain(self.gain, self.airframe.omega_max_rad_s, self.physics.x)
+            self._say(mav.MAV_SEVERITY_INFO, f"{name} changed: physics updated")
+        elif name.startswith("SIH_LOC"):
+            self.origin = _origin(params)
+        elif name in ("MAV_SYS_ID", "MAV_COMP_ID"):
+            self._say(mav.MAV_SEVERITY_INFO, f"{name} takes effect after a restart")
+
+    # ------------------------------------------------------------------ time
+    @property
+    def now_s(self) -> float:
+        return self._tick * self.config.dt_s
+
+    # ------------------------------------------------------------------ run
+    def stop(self) -> None:
+        """Ask the loop to end (thread-safe)."""
+        self._stop.set()
+
+    def run(self, stop: threading.Event | None = None) -> dict[str, Any]:
+        """Run until stopped or ``duration_s``; return :meth:`stats`. Closes the links."""
+        if stop is not None:
+            self._stop = stop
+        cpu0, wall0 = time.process_time(), time.monotonic()
+        try:
+            if self.config.lockstep:
+                self._run_lockstep()
+            else:
+                self._run_realtime()
+        finally:
+            self.close()
+            self.counters["run_cpu_s"] = time.process_time() - cpu0
+            self.counters["run_wall_s"] = time.monotonic() - wall0
+            self.counters["run_start_monotonic_s"] = wall0
+        return self.stats()
+
+    def close(self) -> None:
+        self.links.close()
+        if self.tlog is not None:
+            self.tlog.close()
+        if self.can is not None:
+            self.can.close()
+
+    def _run_realtime(self) -> None:
+        self._emit_telemetry()  # before the clock starts: the first batch is the largest
+        self.links.flush()
+        clock = RealTimeClock(self.config.dt_s)
+        self.rt_clock = clock
+        while not self._stop.is_set():
+            if self.config.duration_s is not None and self.now_s >= self.config.duration_s:
+                break
+            n = clock.wait_for_tick(self.links.wait, self._service, CATCH_UP_MAX_TICKS)
+            self._service()
+            self._advance(n)
+            self._emit_telemetry()
+            self.links.flush()
+
+    def _run_lockstep(self) -> None:
+        clock = LockstepClock(self.config.dt_s, self.config.lockstep_period_s)
+        self._emit_telemetry()
+        self.links.flush()
+        last_keepalive = time.monotonic()
+        while not self._stop.is_set():
+            if self.config.duration_s is not None and self.now_s >= self.config.duration_s - 1e-12:
+                break
+            if not self._pending:
+                # Usually the command is not there yet: sleep until it is (select returns
+                # at once if it is), then read it.
+                self._wait_for_input(0.2)
+            got = self._service(until_motor=True)
+            if not got:
+                if time.monotonic() - last_keepalive > 1.0:
+                    # Paused on the client: keep clients' link timeouts from firing.
+                    last_keepalive = time.monotonic()
+                    self._broadcast(tm.heartbeat(self._snapshot(with_accel=False)))
+                    self.links.flush()
+                continue
+            self._advance(clock.steps_per_period)
+            self._emit_telemetry()
+            self.links.flush()
+
+    def _wait_for_input(self, timeout_s: float) -> None:
+        """Sleep until a MAVLink link or the CAN bus has input, or ``timeout_s`` passes.
+
+        A CAN bus without a descriptor (python-can's virtual bus) cannot be waited on, so
+        the wait is cut to 1 ms and the caller polls again.
+        """
+        if self.can is None:
+            self.links.wait(timeout_s)
+            return
+        fd = self.can.fileno()
+        if fd is None:
+            self.links.wait(min(timeout_s, 1e-3))
+        else:
+            self.links.wait(timeout_s, extra_fds=(fd,))
+
+    # ------------------------------------------------------------------ physics
+    def _advance(self, n_ticks: int) -> None:
+        """Advance the physics ``n_ticks`` steps (1 in real time, or the ticks overdue after a
+        stall; a period in lockstep).
+
+        Rotor commands are held over chunks: one tick (the hold controller updating every
+        ``HOLD_DIVIDER`` ticks) when ``n_ticks`` is 1, all of them under OFFBOARD (the
+        command is constant over them), ``HOLD_DIVIDER`` ticks otherwise.
+        """
+        dt = self.config.dt_s
+        done = 0
+        while done < n_ticks:
+            fc = self.fc
+            if n_ticks == 1:
+                m = 1
+            elif fc.mode is Mode.OFFBOARD or not fc.armed or fc.terminated:
+                m = n_ticks - done
+            else:
+                m = min(HOLD_DIVIDER, n_ticks - done)
+            x = self.physics.x
+            fc.update(self.now_s, x)
+            if m > 1 or self._tick % HOLD_DIVIDER == 0 or fc.mode is Mode.OFFBOARD:
+                # OFFBOARD drives the rotors from the command alone: no contact state needed.
+                contact = None if fc.mode is Mode.OFFBOARD else self.physics.contact()
+                self._rotor_cmd = fc.rotor_command(x, dt * (m if m > 1 else HOLD_DIVIDER), contact)
+            elif not fc.armed or fc.terminated:
+                self._rotor_cmd = np.zeros(4)
+            self.physics.step(self._rotor_cmd, m)
+            self._tick += m
+            done += m
+            landed = self.physics.landed
+            if landed and not fc.on_ground:
+                fc.touch_down(self.now_s)
+            elif not landed and fc.on_ground:
+                fc.lift_off()
+        self.counters["steps"] += 1
+        if self.can is not None and self.now_s + 1e-9 >= self._next_esc_status_s:
+            self._next_esc_status_s = self.now_s + ESC_STATUS_PERIOD_S
+            self.can.publish_status(self._omega_px4())
+        self._flush_events()
+
+    def _omega_px4(self) -> np.ndarray:
+        # PX4 motor i is model rotor argsort(model_order)[i].
+        af = self.airframe
+        if self._px4_index[0] is not af:
+            self._px4_index = (af, np.argsort(af.model_order))
+        return self.physics.omega[self._px4_index[1]]
+
+    # ------------------------------------------------------------------ telemetry
+    def _snapshot(self, with_accel: bool = True) -> tm.Snapshot:
+        af = self.airframe
+        noise = None
+        if self.config.imu_noise_std is not None:
+            sa, sg = self.config.imu_noise_std
+            noise = np.concatenate([self._rng.normal(0, sa, 3), self._rng.normal(0, sg, 3)])
+        fc = self.fc
+        key = (
+            fc.armed,
+            fc.custom_mode,
+            fc.system_status,
+            fc.landed_state,
+            self.links.errors + (self.can.errors if self.can is not None else 0),
+            0 if self.config.lockstep else self._load_permille,
+        )
+        if self._status[0] != key:  # it rarely changes: build it only when it does
+            self._status = (key, tm.VehicleStatus(*key[:5], load_permille=key[5]))
+        status = self._status[1]
+        return tm.Snapshot(
+            time_s=self.now_s,
+            x=self.physics.x.copy(),
+            qdd=self.physics.accelerations() if with_accel else np.zeros(8),
+            u_px4=self._omega_px4() / af.omega_max_rad_s,
+            # Slack: the quad is the actual distance from the payload along the best-effort
+            # cable direction, so the quad's telemetry positions stay exact.
+            cable_length_m=self.physics.cable_distance_m,
+            payload_mass_kg=af.payload_mass_kg,
+            gravity_m_s2=af.gravity_m_s2,
+            origin=self.origin,
+            ext_force_n=self.physics.integrator.ext_force_n.copy(),
+            unix_time_us=0 if self.config.lockstep else self._unix_start_us + self.now_s_us,
+            status=status,
+            imu_noise=noise,
+        )
+
+    @property
+    def now_s_us(self) -> int:
+        return int(round(self.now_s * 1e6))
+
+    def _emit_telemetry(self) -> None:
+        now = self.now_s
+        due = {link: sched.due(now) for link, sched in self.schedules.items()}
+        if not any(due.values()):
+            return
+        if self._tick % 1000 == 0:
+            self._update_load()
+        snap = self._snapshot()
+        built: dict[str, mav.MAVLink_message] = {}
+        for link, names in due.items():
+            for name in names:
+                msg = built.get(name)
+                if msg is None:
+                    msg = built[name] = tm.BUILDERS[name](snap)
+                link.broadcast(msg)
+
+    def _update_load(self) -> None:
+        cpu, wall = time.process_time(), time.monotonic()
+        c0, w0 = self._cpu_mark
+        if wall > w0:
+            self._load_permille = int(min(1000, 1000 * (cpu - c0) / (wall - w0)))
+        self._cpu_mark = (cpu, wall)
+
+    def _say(self, severity: int, text: str) -> None:
+        self.fc.events.append(_event(severity, text))
+
+    def _flush_events(self) -> None:
+        if not self.fc.events:
+            return
+        for ev in self.fc.drain_events():
+            for msg in statustext_messages(ev.severity, ev.text, self._next_text_id()):
+                self._broadcast(msg)
+
+    def _next_text_id(self) -> int:
+        self._text_id = self._text_id % 65535 + 1
+        return self._text_id
+
+    def _broadcast(self, msg: mav.MAVLink_message) -> None:
+        self.links.broadcast(msg)
+
+    # ------------------------------------------------------------------ input
+    def _service(self, until_motor: bool = False) -> bool:
+        """Handle waiting input. With ``until_motor``, stop after the first motor command
+        (the rest waits for the next lockstep step) and say whether one came."""
+        if not self._pending:
+            self._pending.extend(self.links.poll())
+            if self.can is not None:
+                for u in self.can.poll():
+                    self._pending.append((_CanCommand(u), None))
+        got = False
+        while self._pending:
+            msg, ch = self._pending.popleft()
+            is_motor = self._handle(msg, ch)
+            self._flush_events()
+            if is_motor and until_motor:
+                got = True
+                break
+        self.links.flush()  # replies leave at once
+        return got
+
+    def _handle(self, msg: Any, ch: Channel | None) -> bool:
+        """Dispatch one message; True if it was a motor command."""
+        mtype = msg.get_type()
+        if mtype in MOTOR_MESSAGES or mtype == "CAN_ESC_RAW":
+            if mtype == "SET_ACTUATOR_CONTROL_TARGET" and not self._for_me(
+                msg.target_system, msg.target_component
+            ):
+                return False
+            self.counters["motor_messages"] += 1
+            stale_before = self.fc.stale_motor_commands
+            source = (msg.get_srcSystem(), msg.get_srcComponent()) if ch is not None else None
+            applied = self.fc.motor_command(
+                msg.controls, self.now_s, getattr(msg, "time_usec", 0), source
+            )
+            if self.fc.stale_motor_commands != stale_before:
+                return False  # a duplicated or reordered packet is not a new command step
+            if applied and not self.config.lockstep:
+                self._rotor_cmd = self.fc.rotor_command(
+                    self.physics.x, self.config.dt_s, self.physics.contact()
+                )
+            return True
+        handler = self._HANDLERS.get(mtype)
+        if handler is not None:
+            handler(self, msg, ch)
+        return False
+
+    def _for_me(self, target_system: int, target_component: int) -> bool:
+        return target_system in (0, self.sys_id) and target_component in (0, self.comp_id)
+
+    # -- parameters
+    def _on_param_request_list(self, msg: Any, ch: Channel) -> None:
+        if not self._for_me(msg.target_system, msg.target_component):
+            return
+        for r in self.params.all_replies():
+            ch.send(_param_value(r))
+
+    def _on_param_request_read(self, msg: Any, ch: Channel) -> None:
+        if not self._for_me(msg.target_system, msg.target_component):
+            return
+        r = self.params.read(param_id_text(msg.param_id), int(msg.param_index))
+        if r is not None:
+            ch.send(_param_value(r))
+
+    def _on_param_set(self, msg: Any, ch: Channel) -> None:
+        if not self._for_me(msg.target_system, msg.target_component):
+            return
+        name = param_id_text(msg.param_id)
+        try:
+            reply = self.params.set(name, float(msg.param_value), int(msg.param_type))
+        except ParamRefused as exc:
+            if name in self.params.names:
+                ch.send(_param_value(self.params.reply_for(name)))
+            self._say(mav.MAV_SEVERITY_WARNING, f"Param refused: {exc}")
+            self._flush_events()
+            return
+        out = _param_value(reply)
+        for link in self.links.links:  # PX4 announces a change on every link
+            link.broadcast(out)
+
+    # -- commands
+    def _on_command_long(self, msg: Any, ch: Channel) -> None:
+        params = (
+            msg.param1,
+            msg.param2,
+            msg.param3,
+            msg.param4,
+            msg.param5,
+            msg.param6,
+            msg.param7,
+        )
+        self._command(msg, ch, int(msg.command), params)
+
+    def _on_command_int(self, msg: Any, ch: Channel) -> None:
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
+        self._command(msg, ch, int(msg.command), params)
+
+    def _command(self, msg: Any, ch: Channel, command: int, p: Sequence[float]) -> None:
+        if not self._for_me(msg.target_system, msg.target_component):
+            return
+        after: list[mav.MAVLink_message] = []
+        try:
+            result = self._run_command(command, p, after, ch)
+        except (ValueError, OverflowError):  # NaN/inf where an integer is needed
+            result = mav.MAV_RESULT_DENIED
+        hdr = msg.get_header()
+        ch.send(
+            mav.MAVLink_command_ack_message(command, result, 0, 0, hdr.srcSystem, hdr.srcComponent)
+        )
+        for m in after:
+            ch.send(m)
+        self._flush_events()
+
+    def _run_command(self, command: int, p: Sequence[float], after: list, ch: Channel) -> int:
+        fc, x, now = self.fc, self.physics.x, self.now_s
+        if command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
+            if p[0] not in (0.0, 1.0):
+                return mav.MAV_RESULT_DENIED
+            return fc.arm_disarm(p[0] == 1.0, p[1] == FORCE_DISARM_MAGIC, now)
+        if command == mav.MAV_CMD_DO_SET_MODE:
+            if not int(p[0]) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                return mav.MAV_RESULT_UNSUPPORTED
+            # Clients (MAVSDK) send NaN for parameters they leave unset: PX4 reads them as 0.
+            mode = decode_custom_mode(int(p[1]), _int_or_zero(p[2]))
+            if mode is None:
+                return mav.MAV_RESULT_UNSUPPORTED
+            return fc.set_mode(mode, x, now)
+        if command == mav.MAV_CMD_NAV_LAND:
+            return fc.set_mode(Mode.LAND, x, now)
+        if command == mav.MAV_CMD_NAV_TAKEOFF:
+            # PX4: param7 is the altitude AMSL; NaN means MIS_TAKEOFF_ALT above home.
+            alt = float(p[6])
+            rel = (
+                float(self.params.params["MIS_TAKEOFF_ALT"])
+                if math.isnan(alt)
+                else alt - self.origin.alt_m
+            )
+            return fc.takeoff(rel, x, now)
+        if command == mav.MAV_CMD_NAV_LOITER_UNLIM:
+            return fc.set_mode(Mode.HOLD, x, now)
+        if command == mav.MAV_CMD_DO_FLIGHTTERMINATION:
+            if p[0] > 0.5:
+                fc.terminated = True
+                fc.events.append(_event(mav.MAV_SEVERITY_EMERGENCY, "Flight termination active"))
+            return mav.MAV_RESULT_ACCEPTED
+        if command == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self._set_interval(ch.link, int(p[0]), float(p[1]))
+        if command == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
+            name = tm.STREAM_NAMES.get(int(p[0]))
+            if name is None:
+                return mav.MAV_RESULT_UNSUPPORTED
+            sched = self.schedules[ch.link]
+            after.append(mav.MAVLink_message_interval_message(int(p[0]), sched.interval_us(name)))
+            return mav.MAV_RESULT_ACCEPTED
+        if command == mav.MAV_CMD_REQUEST_MESSAGE:
+            m = self._one_message(int(p[0]))
+            if m is None:
+                return mav.MAV_RESULT_UNSUPPORTED
+            after.append(m)
+            return mav.MAV_RESULT_ACCEPTED
+        if command == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            after.append(self._autopilot_version())
+            return mav.MAV_RESULT_ACCEPTED
+        self.counters["unhandled"] += 1
+        return mav.MAV_RESULT_UNSUPPORTED
+
+    def _set_interval(self, link: Link, msg_id: int, interval_us: float) -> int:
+        name = tm.STREAM_NAMES.get(msg_id)
+        if name is None or not math.isfinite(interval_us) or interval_us < -1:
+            return mav.MAV_RESULT_DENIED if name is not None else mav.MAV_RESULT_UNSUPPORTED
+        # PX4 keeps rates per link; this sets them on the link the command came in on.
+        sched = self.schedules[link]
+        if interval_us == 0:
+            sched.reset(name, self.now_s)
+        elif interval_us == -1:
+            sched.set_interval(name, None, self.now_s)
+        else:
+            sched.set_interval(name, interval_us * 1e-6, self.now_s)
+        return mav.MAV_RESULT_ACCEPTED
+
+    def _one_message(self, msg_id: int) -> mav.MAVLink_message | None:
+        if msg_id == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return self._autopilot_version()
+        name = tm.STREAM_NAMES.get(msg_id)
+        if name is None:
+            return None
+        return tm.BUILDERS[name](self._snapshot())
+
+    def _autopilot_version(self) -> mav.MAVLink_message:
+        import hashlib
+
+        digest = hashlib.sha256(f"quadpayload-sim-{self.sys_id}".encode()).digest()
+        uid = int.from_bytes(digest[:8], "little") & 0x7FFFFFFFFFFFFFFF
+        return mav.MAVLink_autopilot_version_message(
+            CAPABILITIES,
+            FLIGHT_SW_VERSION,
+            0,
+            0,
+            0,
+            [0] * 8,
+            [0] * 8,
+            [0] * 8,
+            0,
+            0,
+            uid,
+            list(digest[8:26]),
+        )
+
+    # -- the rest
+    def _on_timesync(self, msg: Any, ch: Channel) -> None:
+        if msg.tc1 == 0:
+            ch.send(mav.MAVLink_timesync_message(int(self.now_s * 1e9), msg.ts1))
+
+    def _on_set_mode(self, msg: Any, ch: Channel) -> None:
+        if msg.target_system not in (0, self.sys_id):
+            return
+        mode = None
+        if msg.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            mode = decode_custom_mode(
+                (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
+            )
+        result = (
+            mav.MAV_RESULT_UNSUPPORTED
+            if mode is None
+            else self.fc.set_mode(mode, self.physics.x, self.now_s)
+        )
+        hdr = msg.get_header()
+        ch.send(
+            mav.MAVLink_command_ack_message(
+                mav.MAV_CMD_DO_SET_MODE, result, 0, 0, hdr.srcSystem, hdr.srcComponent
+            )
+        )
+        self._flush_events()
+
+    def _on_file_transfer_protocol(self, msg: Any, ch: Channel) -> None:
+        """MAVFTP is not offered: NAK every request at once so clients fall back quickly."""
+        if msg.target_system not in (0, self.sys_id) or msg.target_component not in (
+            0,
+            self.comp_id,
+        ):
+            return
+        req = bytes(msg.payload)
+        seq = int.from_bytes(req[0:2], "little")
+        session, opcode = req[2], req[3]
+        nak = bytearray(251)
+        nak[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
+        nak[2] = session
+        nak[3] = 129  # NAK
+        nak[4] = 1  # data size
+        nak[5] = opcode  # the request being answered
+        nak[12] = 9  # kErrUnknownCommand
+        hdr = msg.get_header()
+        ch.send(
+            mav.MAVLink_file_transfer_protocol_message(
+                0, hdr.srcSystem, hdr.srcComponent, list(nak)
+            )
+        )
+
+    _HANDLERS: dict[str, Callable[[VehicleRuntime, Any, Channel], None]] = {}
+
+    # ------------------------------------------------------------------ report
+    def stats(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "vehicle_time_s": self.now_s,
+            "mode": self.fc.mode.name,
+            "armed": self.fc.armed,
+            "refused_motor_commands": self.fc.refused_motor_commands,
+            "stale_motor_commands": self.fc.stale_motor_commands,
+            "applied_motor_commands": self.fc.applied_motor_commands,
+            **self.counters,
+            "links": {link.spec.url: vars(link.stats).copy() for link in self.links.links},
+        }
+        if self.rt_clock is not None:
+            out["ticks"] = self.rt_clock.stats.as_dict()
+        return out
+
+
+VehicleRuntime._HANDLERS = {
+    "PARAM_REQUEST_LIST": VehicleRuntime._on_param_request_list,
+    "PARAM_REQUEST_READ": VehicleRuntime._on_param_request_read,
+    "PARAM_SET": VehicleRuntime._on_param_set,
+    "COMMAND_LONG": VehicleRuntime._on_command_long,
+    "COMMAND_INT": VehicleRuntime._on_command_int,
+    "TIMESYNC": VehicleRuntime._on_timesync,
+    "SET_MODE": VehicleRuntime._on_set_mode,
+    "FILE_TRANSFER_PROTOCOL": VehicleRuntime._on_file_transfer_protocol,
+}
+
+
+def _int_or_zero(value: float) -> int:
+    return 0 if math.isnan(value) else int(value)
+
+
+def _param_value(r: Any) -> mav.MAVLink_message:
+    return mav.MAVLink_param_value_message(r.name.encode(), r.wire_value, r.ptype, r.count, r.index)
+
+
+def _event(severity: int, text: str) -> Event:
+    return Event(severity, text)
+
+
+def statustext_messages(severity: int, text: str, text_id: int) -> list[mav.MAVLink_message]:
+    """STATUSTEXT for ``text``: one message up to 50 characters, else 50-character chunks
+    sharing ``text_id`` (MAVLink 2 chunking; the last chunk is NUL-terminated)."""
+    raw = text.encode("ascii", errors="replace")
+    if len(raw) <= 50:
+        return [mav.MAVLink_statustext_message(severity, raw)]
+    chunks = [raw[i : i + 50] for i in range(0, len(raw), 50)]
+    if len(chunks[-1]) == 50:
+        chunks.append(b"")
+    return [
+        mav.MAVLink_statustext_message(severity, c, text_id, seq) for seq, c in enumerate(chunks)
+    ]
+
+
+def _origin(params: ParamSet) -> tm.Origin:
+    return tm.Origin(
+        int(params["SIH_LOC_LAT0"]), int(params["SIH_LOC_LON0"]), float(params["SIH_LOC_H0"])
+    )
+
+
+class _CanCommand:
+    """A motor command from the CAN bus, shaped like the MAVLink ones for the dispatcher."""
+
+    def __init__(self, u: np.ndarray) -> None:
+        self.controls = list(np.asarray(u, dtype=float))
+
+    @staticmethod
+    def get_type() -> str:
+        return "CAN_ESC_RAW"
+
+
+def _open_can(config: VehicleConfig) -> Any:
+    try:
+        from quadpayload.sim.vehicle.can_esc import EscBus
+    except ImportError as exc:
+        raise QuadPayloadError(
+            f"the CAN ESC side is not available ({exc}); run without --can-interface"
+        ) from None
+    return EscBus(
+        interface=config.can_interface,
+        channel=config.can_channel or "qp0",
+        node_id=config.can_node_id,
+    )

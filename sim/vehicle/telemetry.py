@@ -1,0 +1,656 @@
+"""Paper-frame plant state -> MAVLink telemetry: pure functions, plus the stream schedule.
+
+Frames (DESIGN.md): the plant lives in the paper frame (world NWU, body FLU); MAVLink in
+NED / FRD. Both flips are P = diag(1, -1, -1), so ``p_ned = P p_nwu`` and
+``(roll, pitch, yaw) = (phi, -theta, -psi)``. ATTITUDE's rates are body rates (FRD),
+``P W(phi, theta) [phi', theta', psi']`` with W of the paper's eq. (1), not Euler-angle rates.
+
+LOCAL_POSITION_NED, ODOMETRY and GLOBAL_POSITION_INT describe the quadcopter, at
+``xi_Q = xi_P + Lr rho`` with ``rho = [-sin b, -cos a cos b, sin a cos b]`` (NWU); the
+payload travels in the dialect's PAYLOAD_STATE. Every message built from one
+:class:`Snapshot` carries the same physics instant.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from quadpayload.sim.wire.dialect import mavlink as mav
+
+#: Mean Earth radius PX4 uses for its local projection (CONSTANTS_RADIUS_OF_EARTH), m.
+EARTH_RADIUS_M = 6371000.0
+#: Flip between the paper frame (NWU / FLU) and MAVLink's (NED / FRD).
+P_FLIP = np.array([1.0, -1.0, -1.0])
+#: Earth's magnetic field near Zurich (PX4 SIH's default origin), NED, gauss.
+MAG_NED_GAUSS = (0.21, 0.016, 0.43)
+
+
+# --------------------------------------------------------------------------- kinematics
+def _rho(alpha: float, beta: float) -> tuple[float, float, float]:
+    sa, ca, sb, cb = math.sin(alpha), math.cos(alpha), math.sin(beta), math.cos(beta)
+    return -sb, -ca * cb, sa * cb
+
+
+def _rho_rate(alpha: float, beta: float, da: float, db: float) -> tuple[float, float, float]:
+    sa, ca, sb, cb = math.sin(alpha), math.cos(alpha), math.sin(beta), math.cos(beta)
+    return -cb * db, sa * cb * da + ca * sb * db, ca * cb * da - sa * sb * db
+
+
+def cable_direction(alpha: float, beta: float) -> np.ndarray:
+    """rho (NWU), the unit vector from the payload to the attachment point."""
+    return np.array(_rho(alpha, beta))
+
+
+def cable_direction_rate(alpha: float, beta: float, da: float, db: float) -> np.ndarray:
+    """d(rho)/dt (NWU), 1/s."""
+    return np.array(_rho_rate(alpha, beta, da, db))
+
+
+def _rho_accel(
+    alpha: float, beta: float, da: float, db: float, dda: float, ddb: float
+) -> tuple[float, float, float]:
+    sa, ca, sb, cb = math.sin(alpha), math.cos(alpha), math.sin(beta), math.cos(beta)
+    s2 = da * da + db * db
+    return (
+        sb * db * db - cb * ddb,
+        ca * cb * s2 - 2.0 * sa * sb * da * db + sa * cb * dda + ca * sb * ddb,
+        -sa * cb * s2 - 2.0 * ca * sb * da * db + ca * cb * dda - sa * sb * ddb,
+    )
+
+
+def cable_direction_accel(
+    alpha: float, beta: float, da: float, db: float, dda: float, ddb: float
+) -> np.ndarray:
+    """d^2(rho)/dt^2 (NWU), 1/s^2."""
+    return np.array(_rho_accel(alpha, beta, da, db, dda, ddb))
+
+
+def _rotation(phi: float, theta: float, psi: float) -> tuple[float, ...]:
+    """The 9 entries of :func:`rotation_nwu_flu`, row by row."""
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    sp, cp = math.sin(psi), math.cos(psi)
+    return (
+        cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf,
+        sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf,
+        -st, ct * sf, ct * cf,
+    )  # fmt: skip
+
+
+def _to_body(r: Sequence[float], v: Sequence[float]) -> tuple[float, float, float]:
+    """R^T v for R given by :func:`_rotation`: a world (NWU) vector in the body (FLU)."""
+    return (
+        r[0] * v[0] + r[3] * v[1] + r[6] * v[2],
+        r[1] * v[0] + r[4] * v[1] + r[7] * v[2],
+        r[2] * v[0] + r[5] * v[1] + r[8] * v[2],
+    )
+
+
+def rotation_nwu_flu(phi: float, theta: float, psi: float) -> np.ndarray:
+    """R = Rz(psi) Ry(theta) Rx(phi): body FLU -> world NWU."""
+    return np.array(_rotation(phi, theta, psi)).reshape(3, 3)
+
+
+def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, ...]:
+    """(w, x, y, z) of the Z-Y-X Euler angles (MAVLink convention, Hamilton)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+
+
+def wrap_pi(angle: float) -> float:
+    """Angle wrapped to [-pi, pi)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def local_to_geodetic(
+    north_m: float, east_m: float, lat0_deg: float, lon0_deg: float
+) -> tuple[float, float]:
+    """PX4's azimuthal-equidistant projection (map_projection_reproject), degrees."""
+    lat0, lon0 = math.radians(lat0_deg), math.radians(lon0_deg)
+    x, y = north_m / EARTH_RADIUS_M, east_m / EARTH_RADIUS_M
+    c = math.hypot(x, y)
+    if c == 0.0:
+        return lat0_deg, lon0_deg
+    sin_c, cos_c = math.sin(c), math.cos(c)
+    lat = math.asin(cos_c * math.sin(lat0) + x * sin_c * math.cos(lat0) / c)
+    lon = lon0 + math.atan2(y * sin_c, c * math.cos(lat0) * cos_c - x * math.sin(lat0) * sin_c)
+    return math.degrees(lat), math.degrees(lon)
+
+
+# --------------------------------------------------------------------------- snapshot
+class _once:
+    """A value computed on first access and stored on the instance (read-only afterwards).
+
+    What :func:`functools.cached_property` does from Python 3.12; 3.11's takes a lock on
+    every first access, which cost more than the arithmetic it caches here. Being a
+    non-data descriptor, the stored value shadows it, so later reads are plain attributes.
+    """
+
+    def __init__(self, func: Callable[[Any], Any]) -> None:
+        self.func = func
+        self.name = func.__name__
+        self.__doc__ = func.__doc__
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __get__(self, obj: Any, owner: type | None = None) -> Any:
+        if obj is None:
+            return self
+        value = obj.__dict__[self.name] = self.func(obj)
+        return value
+
+
+@dataclass(frozen=True)
+class Origin:
+    """Geodetic origin of the local frame (SIH_LOC_LAT0/LON0 in 1e-7 deg, SIH_LOC_H0 in m)."""
+
+    lat_e7: int = 473977420
+    lon_e7: int = 85455940
+    alt_m: float = 489.4
+
+
+@dataclass(frozen=True)
+class VehicleStatus:
+    """What the flight-controller logic reports alongside the physics (for status messages)."""
+
+    armed: bool = True
+    custom_mode: int = 0
+    system_status: int = mav.MAV_STATE_ACTIVE
+    landed_state: int = mav.MAV_LANDED_STATE_IN_AIR
+    errors_comm: int = 0
+    drop_rate_comm: int = 0
+    load_permille: int = 0
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """One physics instant, everything telemetry needs.
+
+    Attributes
+    ----------
+    time_s
+        Vehicle time since boot, s.
+    x
+        Plant state (16, paper order and frame).
+    qdd
+        Generalized accelerations (8) at this instant, from the plant model.
+    u_px4
+        Normalized rotor speeds (omega / omega_max) per PX4 motor.
+    cable_length_m, payload_mass_kg, gravity_m_s2
+        From the airframe (for the quad's position and the cable tension).
+    ext_force_n
+        External force on the payload, N, world NWU.
+    unix_time_us
+        Wall-clock UNIX time for SYSTEM_TIME (0 when unknown, e.g. in lockstep).
+    status
+        Flight-controller status.
+    imu_noise
+        Optional additive noise [accel (3, m/s^2), gyro (3, rad/s)] on HIGHRES_IMU.
+    """
+
+    time_s: float
+    x: np.ndarray
+    qdd: np.ndarray
+    u_px4: np.ndarray
+    cable_length_m: float
+    payload_mass_kg: float
+    gravity_m_s2: float
+    origin: Origin = field(default_factory=Origin)
+    ext_force_n: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    unix_time_us: int = 0
+    status: VehicleStatus = field(default_factory=VehicleStatus)
+    imu_noise: np.ndarray | None = None
+
+    @property
+    def time_usec(self) -> int:
+        return int(round(self.time_s * 1e6))
+
+    # Derived once per snapshot and shared by the messages built from it, in Python floats
+    # (numpy's per-call overhead on 3-vectors costs more than the arithmetic).
+    @_once
+    def _xl(self) -> list[float]:
+        return self.x.tolist()
+
+    @_once
+    def _ql(self) -> list[float]:
+        return self.qdd.tolist()
+
+    @_once
+    def _rot(self) -> tuple[float, ...]:
+        x = self._xl
+        return _rotation(x[10], x[12], x[14])
+
+    @_once
+    def euler(self) -> tuple[float, float, float]:
+        """(roll, pitch, yaw), rad, MAVLink's convention (:func:`euler_ned`)."""
+        return euler_ned(self._xl)
+
+    @_once
+    def rates_frd(self) -> tuple[float, float, float]:
+        """Body rates (FRD), rad/s (:func:`body_rates_frd`)."""
+        return _body_rates_frd(self._xl)
+
+    @_once
+    def quad_position_ned(self) -> tuple[float, float, float]:
+        """The quad's position (NED), m."""
+        n, w, u = _quad_position_nwu(self._xl, self.cable_length_m)
+        return n, -w, -u
+
+    @_once
+    def quad_velocity_ned(self) -> tuple[float, float, float]:
+        """The quad's velocity (NED), m/s."""
+        n, w, u = _quad_velocity_nwu(self._xl, self.cable_length_m)
+        return n, -w, -u
+
+    @property
+    def time_boot_ms(self) -> int:
+        return int(self.time_s * 1e3) & 0xFFFFFFFF
+
+
+# --------------------------------------------------------------------------- derived
+def payload_position_nwu(x: np.ndarray) -> np.ndarray:
+    return np.array([x[0], x[2], x[4]])
+
+
+def payload_velocity_nwu(x: np.ndarray) -> np.ndarray:
+    return np.array([x[1], x[3], x[5]])
+
+
+def _quad_position_nwu(x: Sequence[float], cable_length_m: float) -> tuple[float, float, float]:
+    r0, r1, r2 = _rho(x[6], x[8])
+    return x[0] + cable_length_m * r0, x[2] + cable_length_m * r1, x[4] + cable_length_m * r2
+
+
+def _quad_velocity_nwu(x: Sequence[float], cable_length_m: float) -> tuple[float, float, float]:
+    d0, d1, d2 = _rho_rate(x[6], x[8], x[7], x[9])
+    return x[1] + cable_length_m * d0, x[3] + cable_length_m * d1, x[5] + cable_length_m * d2
+
+
+def quad_position_nwu(x: np.ndarray, cable_length_m: float) -> np.ndarray:
+    """xi_Q = xi_P + Lr rho, m (NWU)."""
+    return np.array(_quad_position_nwu(x, cable_length_m))
+
+
+def quad_velocity_nwu(x: np.ndarray, cable_length_m: float) -> np.ndarray:
+    return np.array(_quad_velocity_nwu(x, cable_length_m))
+
+
+def _body_rates_frd(x: Sequence[float]) -> tuple[float, float, float]:
+    sf, cf = math.sin(x[10]), math.cos(x[10])
+    st, ct = math.sin(x[12]), math.cos(x[12])
+    dphi, dtheta, dpsi = float(x[11]), float(x[13]), float(x[15])
+    # W(phi, theta) [phi', theta', psi'] in FLU, then the flip to FRD.
+    return (
+        dphi - st * dpsi,
+        -(cf * dtheta + sf * ct * dpsi),
+        -(-sf * dtheta + cf * ct * dpsi),
+    )
+
+
+def body_rates_frd(x: np.ndarray) -> np.ndarray:
+    """Body angular rates (FRD), rad/s: P W(phi, theta) [phi', theta', psi']."""
+    return np.array(_body_rates_frd(x))
+
+
+def euler_ned(x: Sequence[float]) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) in MAVLink's convention, yaw wrapped to [-pi, pi)."""
+    return float(x[10]), float(-x[12]), wrap_pi(float(-x[14]))
+
+
+def _quad_acceleration_nwu(s: Snapshot) -> tuple[float, float, float]:
+    x, q, lr = s._xl, s._ql, s.cable_length_m
+    r0, r1, r2 = _rho_accel(x[6], x[8], x[7], x[9], q[3], q[4])
+    return q[0] + lr * r0, q[1] + lr * r1, q[2] + lr * r2
+
+
+def _specific_force_frd(s: Snapshot) -> tuple[float, float, float]:
+    a0, a1, a2 = _quad_acceleration_nwu(s)
+    f0, f1, f2 = _to_body(s._rot, (a0, a1, a2 + s.gravity_m_s2))
+    return f0, -f1, -f2
+
+
+def quad_acceleration_nwu(s: Snapshot) -> np.ndarray:
+    """Quad acceleration (NWU), m/s^2: payload acceleration + Lr rho''."""
+    return np.array(_quad_acceleration_nwu(s))
+
+
+def specific_force_frd(s: Snapshot) -> np.ndarray:
+    """What an accelerometer on the quad reads (FRD), m/s^2; (0, 0, -g) in hover."""
+    return np.array(_specific_force_frd(s))
+
+
+def cable_tension_n(s: Snapshot) -> float:
+    """Cable force on the payload along rho, N (negative would mean the cable pushes)."""
+    x, q, m = s._xl, s._ql, s.payload_mass_kg
+    f0, f1, f2 = s.ext_force_n.tolist()
+    r0, r1, r2 = _rho(x[6], x[8])
+    return r0 * (m * q[0] - f0) + r1 * (m * q[1] - f1) + r2 * (m * (q[2] + s.gravity_m_s2) - f2)
+
+
+# --------------------------------------------------------------------------- messages
+def heartbeat(s: Snapshot) -> mav.MAVLink_message:
+    base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    if s.status.armed:
+        base |= mav.MAV_MODE_FLAG_SAFETY_ARMED
+    return mav.MAVLink_heartbeat_message(
+        mav.MAV_TYPE_QUADROTOR,
+        mav.MAV_AUTOPILOT_PX4,
+        base,
+        s.status.custom_mode,
+        s.status.system_status,
+        3,
+    )
+
+
+def attitude(s: Snapshot) -> mav.MAVLink_message:
+    return mav.MAVLink_attitude_message(s.time_boot_ms, *s.euler, *s.rates_frd)
+
+
+def attitude_quaternion(s: Snapshot) -> mav.MAVLink_message:
+    w, qx, qy, qz = quaternion_from_euler(*s.euler)
+    return mav.MAVLink_attitude_quaternion_message(
+        s.time_boot_ms, w, qx, qy, qz, *s.rates_frd, [0.0, 0.0, 0.0, 0.0]
+    )
+
+
+def local_position_ned(s: Snapshot) -> mav.MAVLink_message:
+    return mav.MAVLink_local_position_ned_message(
+        s.time_boot_ms, *s.quad_position_ned, *s.quad_velocity_ned
+    )
+
+
+def odometry(s: Snapshot) -> mav.MAVLink_message:
+    """ODOMETRY as PX4 sends it: pose in LOCAL_NED, velocity in BODY_FRD."""
+    quat = quaternion_from_euler(*s.euler)
+    vn, ve, vd = s.quad_velocity_ned
+    f, l, u = _to_body(s._rot, (vn, -ve, -vd))
+    v_frd = (f, -l, -u)
+    nan21 = [math.nan] * 21
+    return mav.MAVLink_odometry_message(
+        s.time_usec,
+        mav.MAV_FRAME_LOCAL_NED,
+        mav.MAV_FRAME_BODY_FRD,
+        *s.quad_position_ned,
+        list(quat),
+        *v_frd,
+        *s.rates_frd,
+        nan21,
+        nan21,
+        0,
+        mav.MAV_ESTIMATOR_TYPE_NAIVE,
+        100,
+    )
+
+
+def global_position_int(s: Snapshot) -> mav.MAVLink_message:
+    pos, vel = s.quad_position_ned, s.quad_velocity_ned
+    lat, lon = local_to_geodetic(pos[0], pos[1], s.origin.lat_e7 * 1e-7, s.origin.lon_e7 * 1e-7)
+    hdg = int(round(math.degrees(s.euler[2]) % 360.0 * 100)) % 36000
+    return mav.MAVLink_global_position_int_message(
+        s.time_boot_ms,
+        int(round(lat * 1e7)),
+        int(round(lon * 1e7)),
+        int(round((s.origin.alt_m - pos[2]) * 1e3)),
+        int(round(-pos[2] * 1e3)),
+        *(_clamp_int16(v * 100.0) for v in vel),
+        hdg,
+    )
+
+
+def home_position(s: Snapshot) -> mav.MAVLink_message:
+    """Home at the local origin (where PX4 SIH starts), 0 m above it."""
+    return mav.MAVLink_home_position_message(
+        s.origin.lat_e7,
+        s.origin.lon_e7,
+        int(round(s.origin.alt_m * 1e3)),
+        0.0,
+        0.0,
+        0.0,
+        [1.0, 0.0, 0.0, 0.0],
+        0.0,
+        0.0,
+        0.0,
+        s.time_usec,
+    )
+
+
+def highres_imu(s: Snapshot) -> mav.MAVLink_message:
+    acc = _specific_force_frd(s)
+    gyro = s.rates_frd
+    if s.imu_noise is not None:
+        acc = tuple(np.add(acc, s.imu_noise[:3]))
+        gyro = tuple(np.add(gyro, s.imu_noise[3:6]))
+    # Earth's field near Zurich (NED, gauss) rotated into the body (FRD).
+    m0, m1, m2 = _to_body(s._rot, (MAG_NED_GAUSS[0], -MAG_NED_GAUSS[1], -MAG_NED_GAUSS[2]))
+    mag = (m0, -m1, -m2)
+    alt = s.origin.alt_m - s.quad_position_ned[2]
+    pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
+    return mav.MAVLink_highres_imu_message(
+        s.time_usec,
+        *acc,
+        *gyro,
+        *mag,
+        pressure_hpa,
+        0.0,
+        alt,
+        25.0,
+        0x1FFF,
+        0,
+    )
+
+
+def payload_state(s: Snapshot) -> mav.MAVLink_message:
+    """The dialect's PAYLOAD_STATE (payload position/velocity NED, cable angles, tension)."""
+    x = s._xl
+    tension = cable_tension_n(s)
+    return mav.MAVLink_payload_state_message(
+        s.time_usec,
+        x[0],
+        -x[2],
+        -x[4],
+        x[1],
+        -x[3],
+        -x[5],
+        x[6],
+        x[8],
+        x[7],
+        x[9],
+        abs(tension),
+        1 if tension > 0.0 else 0,
+    )
+
+
+_SENSORS = (
+    mav.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | mav.MAV_SYS_STATUS_SENSOR_GPS
+    | mav.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | mav.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | mav.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    | mav.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+    | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | mav.MAV_SYS_STATUS_AHRS
+)
+
+
+def sys_status(s: Snapshot) -> mav.MAVLink_message:
+    """SYS_STATUS; errors_comm counts the dropped (malformed, bad-CRC, unknown) packets."""
+    return mav.MAVLink_sys_status_message(
+        _SENSORS,
+        _SENSORS,
+        _SENSORS,
+        s.status.load_permille,
+        16200,
+        -1,
+        -1,
+        min(s.status.drop_rate_comm, 10000),
+        min(s.status.errors_comm, 0xFFFF),
+        0,
+        0,
+        0,
+        0,
+    )
+
+
+def extended_sys_state(s: Snapshot) -> mav.MAVLink_message:
+    return mav.MAVLink_extended_sys_state_message(
+        mav.MAV_VTOL_STATE_UNDEFINED, s.status.landed_state
+    )
+
+
+def system_time(s: Snapshot) -> mav.MAVLink_message:
+    return mav.MAVLink_system_time_message(s.unix_time_us, s.time_boot_ms)
+
+
+def actuator_output_status(s: Snapshot) -> mav.MAVLink_message:
+    """Normalized rotor speeds (omega / QP_OMEGA_MAX) per PX4 motor in actuator[0..3]."""
+    outputs = [0.0] * 32
+    outputs[: len(s.u_px4)] = [float(u) for u in s.u_px4]
+    return mav.MAVLink_actuator_output_status_message(s.time_usec, (1 << len(s.u_px4)) - 1, outputs)
+
+
+def _clamp_int16(value: float) -> int:
+    return max(-32768, min(32767, int(round(value))))
+
+
+#: Message name -> builder, in the order a batch is sent (PAYLOAD_STATE last: it closes a
+#: lockstep step's telemetry).
+BUILDERS = {
+    "HEARTBEAT": heartbeat,
+    "SYS_STATUS": sys_status,
+    "EXTENDED_SYS_STATE": extended_sys_state,
+    "SYSTEM_TIME": system_time,
+    "HOME_POSITION": home_position,
+    "HIGHRES_IMU": highres_imu,
+    "ATTITUDE": attitude,
+    "ATTITUDE_QUATERNION": attitude_quaternion,
+    "LOCAL_POSITION_NED": local_position_ned,
+    "ODOMETRY": odometry,
+    "GLOBAL_POSITION_INT": global_position_int,
+    "ACTUATOR_OUTPUT_STATUS": actuator_output_status,
+    "PAYLOAD_STATE": payload_state,
+}
+
+#: Message name -> MAVLink id, for SET_MESSAGE_INTERVAL / REQUEST_MESSAGE.
+STREAM_IDS: dict[str, int] = {name: getattr(mav, f"MAVLINK_MSG_ID_{name}") for name in BUILDERS}
+STREAM_NAMES: dict[int, str] = {v: k for k, v in STREAM_IDS.items()}
+
+#: PX4's onboard-mode default rates, Hz (the companion link).
+ONBOARD_RATES_HZ: dict[str, float] = {
+    "HEARTBEAT": 1.0,
+    "SYS_STATUS": 5.0,
+    "EXTENDED_SYS_STATE": 5.0,
+    "SYSTEM_TIME": 1.0,
+    "HOME_POSITION": 0.5,
+    "HIGHRES_IMU": 50.0,
+    "ATTITUDE": 100.0,
+    "ATTITUDE_QUATERNION": 50.0,
+    "LOCAL_POSITION_NED": 30.0,
+    "ODOMETRY": 30.0,
+    "GLOBAL_POSITION_INT": 50.0,
+    "ACTUATOR_OUTPUT_STATUS": 10.0,
+    "PAYLOAD_STATE": 50.0,
+}
+
+#: PX4's normal-mode (ground station) default rates, Hz; 0 = not streamed.
+NORMAL_RATES_HZ: dict[str, float] = {
+    "HEARTBEAT": 1.0,
+    "SYS_STATUS": 1.0,
+    "EXTENDED_SYS_STATE": 1.0,
+    "SYSTEM_TIME": 1.0,
+    "HOME_POSITION": 0.5,
+    "HIGHRES_IMU": 0.0,
+    "ATTITUDE": 15.0,
+    "ATTITUDE_QUATERNION": 0.0,
+    "LOCAL_POSITION_NED": 1.0,
+    "ODOMETRY": 0.0,
+    "GLOBAL_POSITION_INT": 5.0,
+    "ACTUATOR_OUTPUT_STATUS": 1.0,
+    "PAYLOAD_STATE": 5.0,
+}
+
+RATE_TABLES: dict[str, Mapping[str, float]] = {
+    "onboard": ONBOARD_RATES_HZ,
+    "normal": NORMAL_RATES_HZ,
+}
+
+
+class StreamSchedule:
+    """Which streams are due at a vehicle time, per link (PX4 keeps rates per link).
+
+    Intervals are in seconds of vehicle time; an interval of 0 means "every tick"; ``None``
+    means off. Due times advance by whole intervals, so the long-run rate is exact even when
+    the tick period does not divide the interval.
+
+    Parameters
+    ----------
+    defaults_hz
+        Default rate of each stream, Hz (0 = off).
+    every_tick
+        Streams sent at every tick by default (lockstep's per-step state).
+    """
+
+    def __init__(self, defaults_hz: Mapping[str, float], every_tick: Iterable[str] = ()) -> None:
+        self._defaults: dict[str, float | None] = {}
+        for name in BUILDERS:
+            hz = defaults_hz.get(name, 0.0)
+            self._defaults[name] = (1.0 / hz) if hz > 0 else None
+        for name in every_tick:
+            self._defaults[name] = 0.0
+        self.interval_s: dict[str, float | None] = dict(self._defaults)
+        self._next_s: dict[str, float] = {name: 0.0 for name in BUILDERS}
+        self._earliest_s = 0.0
+
+    def set_interval(self, name: str, interval_s: float | None, now_s: float) -> None:
+        """Set a stream's interval (None = off); the next sample goes out at once."""
+        self.interval_s[name] = interval_s
+        self._next_s[name] = now_s
+        self._earliest_s = min(self._earliest_s, now_s)
+
+    def reset(self, name: str, now_s: float) -> None:
+        """Back to the default interval."""
+        self.set_interval(name, self._defaults[name], now_s)
+
+    def interval_us(self, name: str) -> int:
+        """MESSAGE_INTERVAL's encoding: -1 off, else microseconds."""
+        iv = self.interval_s[name]
+        return -1 if iv is None else int(round(iv * 1e6))
+
+    def due(self, now_s: float, eps_s: float = 1e-9) -> list[str]:
+        """Streams due at ``now_s`` (in batch order); advances their next due time."""
+        if now_s + eps_s < self._earliest_s:
+            return []  # the common case at 1 kHz: nothing due this tick
+        out = []
+        earliest = math.inf
+        next_s = self._next_s
+        soon = now_s + eps_s
+        for name, iv in self.interval_s.items():
+            if iv is None:
+                continue
+            nxt = next_s[name]
+            if soon >= nxt:
+                out.append(name)
+                nxt += iv
+                # After a pause (or an interval change) do not send a burst to catch up.
+                if not nxt > soon - iv:
+                    nxt = now_s + iv
+                next_s[name] = nxt
+            if nxt < earliest:
+                earliest = nxt
+        self._earliest_s = earliest
+        return out
