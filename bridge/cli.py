@@ -17,6 +17,10 @@ from quadpayload.firmware_params import QuadPayloadError
 
 #: name -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "campaign": (
+        "quadpayload.bridge.commands.campaign",
+        "Monte Carlo robustness campaign: success rate, where it fails, on many workers",
+    ),
     "demo": (
         "quadpayload.bridge.commands.demo",
         "the main job: a demonstration on the simulated vehicle",

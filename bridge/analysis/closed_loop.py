@@ -1,4 +1,5 @@
-"""In-process closed loop: the plant (:class:`quadpayload.sim.plant.integrate.Integrator`) and the tracking law.
+"""In-process closed loop: the plant (:class:`quadpayload.sim.plant.integrate.Integrator`, or
+:class:`quadpayload.sim.plant.hybrid.HybridIntegrator`) and the tracking law.
 
 The physics runs with fixed RK4 steps at ``physics_rate_hz``; the law runs at
 ``control_rate_hz`` and its command is held (zero-order hold) for the physics steps between
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -21,6 +23,7 @@ import numpy as np
 from quadpayload.bridge.control.law import TrackingLaw
 from quadpayload.bridge.control.reference import Reference, ReferenceSample, tabulate
 from quadpayload.firmware_params import ModelError, QuadPayloadError
+from quadpayload.sim.plant.hybrid import HybridIntegrator
 from quadpayload.sim.plant.integrate import Integrator
 from quadpayload.sim.plant.model import Plant
 from quadpayload.sim.plant.state import N_INPUTS, N_STATES
@@ -53,6 +56,15 @@ class SimConfig:
         Seed of the noise generator.
     wind_force_n
         Constant world-frame force on the payload, N (paper frame).
+    loop_delay_s
+        Delay from the state the law reads to the instant its command reaches the rotors, s
+        (sensing plus computation plus link), rounded to whole physics steps; until the first
+        command arrives the rotors hold their initial speeds. 0: the command applies at once.
+    hybrid_cable
+        Fly the hybrid plant (:class:`quadpayload.sim.plant.hybrid.HybridIntegrator`, no
+        ground): the cable may
+        go slack and taut again. While it stays taut the trajectory is bitwise that of the
+        taut-only model (False, the paper's hypothesis).
     """
 
     duration_s: float = 20.0
@@ -62,13 +74,15 @@ class SimConfig:
     noise_std_rad_s: float = 0.0
     seed: int = 0
     wind_force_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    loop_delay_s: float = 0.0
+    hybrid_cable: bool = False
 
     def __post_init__(self) -> None:
         for name in ("duration_s", "physics_rate_hz", "control_rate_hz"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise SimConfigError(f"{name} must be positive and finite, got {value}")
-        for name in ("motor_lag_s", "noise_std_rad_s"):
+        for name in ("motor_lag_s", "noise_std_rad_s", "loop_delay_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise SimConfigError(f"{name} must be >= 0, got {value}")
@@ -86,6 +100,11 @@ class SimConfig:
     def substeps(self) -> int:
         """Physics steps per control period."""
         return int(round(self.physics_rate_hz / self.control_rate_hz))
+
+    @property
+    def delay_steps(self) -> int:
+        """The loop delay in whole physics steps."""
+        return int(round(self.loop_delay_s * self.physics_rate_hz))
 
     @property
     def n_updates(self) -> int:
@@ -117,6 +136,11 @@ class Trajectory:
         Extended error of each update (n, 19).
     saturated
         Rotors the law clipped (n, 4, bool).
+    events
+        Cable and contact events of the hybrid plant
+        (:class:`quadpayload.sim.plant.hybrid.Event`), in order; empty for the taut-only plant.
+    stopped
+        Why the ``stop`` callback ended the run early ("" when it ran to the end).
     """
 
     t_s: np.ndarray
@@ -128,6 +152,8 @@ class Trajectory:
     du: np.ndarray
     ebar: np.ndarray
     saturated: np.ndarray
+    events: tuple = ()
+    stopped: str = ""
 
     @property
     def position_m(self) -> np.ndarray:
@@ -146,6 +172,7 @@ def simulate(
     config: SimConfig,
     x0: np.ndarray | None = None,
     progress: Callable[[float], None] | None = None,
+    stop: Callable[[float, np.ndarray, np.ndarray], str | None] | None = None,
 ) -> Trajectory:
     """Run the closed loop and return the trajectory at the control rate.
 
@@ -164,6 +191,10 @@ def simulate(
         else to x_d(0).
     progress
         Called with the completed fraction (0..1) about ten times during the run.
+    stop
+        Called at every update with (t_s, x, x_d) after the law's update; a returned string
+        ends the run there (e.g. a safety envelope, as the bridge's flight ends at one): the
+        trajectory then stops at that sample and :attr:`Trajectory.stopped` says why.
 
     Raises
     ------
@@ -176,16 +207,29 @@ def simulate(
     x_d_tab, u_d_tab = tabulate(reference, t)
     if x0 is None:
         x0 = getattr(reference, "initial_state", x_d_tab[0])
-    integ = Integrator(
-        plant,
-        np.asarray(x0, dtype=float),
-        dt_s=1.0 / config.physics_rate_hz,
-        motor_lag_s=config.motor_lag_s,
-        omega=u_d_tab[0].copy(),
-    )
+    x0 = np.asarray(x0, dtype=float)
+    dt_p = 1.0 / config.physics_rate_hz
+    if config.hybrid_cable:
+        integ = HybridIntegrator(
+            plant,
+            x0,
+            dt_s=dt_p,
+            motor_lag_s=config.motor_lag_s,
+            omega=u_d_tab[0].copy(),
+            ground=None,
+        )
+    else:
+        integ = Integrator(
+            plant, x0, dt_s=dt_p, motor_lag_s=config.motor_lag_s, omega=u_d_tab[0].copy()
+        )
     integ.ext_force_n = np.asarray(config.wind_force_n, dtype=float).copy()
     rng = np.random.default_rng(config.seed)
     omega_max = plant.omega_max_rad_s
+    substeps = config.substeps
+    delay = config.delay_steps
+    # Commands on their way to the rotors: (physics step at which each takes effect, command).
+    pending: deque[tuple[int, np.ndarray]] = deque()
+    current = np.clip(u_d_tab[0], 0.0, omega_max)
 
     x = np.empty((n, N_STATES))
     cmd = np.empty((n, N_INPUTS))
@@ -195,6 +239,7 @@ def simulate(
     sat = np.empty((n, N_INPUTS), dtype=bool)
     law.reset()
     report_every = max(1, n // 10)
+    stopped = ""
     for k in range(n):
         x[k] = integ.x
         ref = ReferenceSample(x_d_tab[k], u_d_tab[k])
@@ -205,15 +250,57 @@ def simulate(
         u = cmd[k]
         if config.noise_std_rad_s > 0:
             u = u + rng.normal(0.0, config.noise_std_rad_s, N_INPUTS)
-        applied[k] = np.clip(u, 0.0, omega_max)
+        # np.minimum(np.maximum(...)) is np.clip's arithmetic at a third of its call overhead
+        # (this runs at every update of every campaign run).
+        u = np.minimum(np.maximum(u, 0.0), omega_max)
+        if delay == 0:
+            applied[k] = u
+        else:
+            pending.append((k * substeps + delay, u))
+            while pending and pending[0][0] <= k * substeps:
+                current = pending.popleft()[1]
+            applied[k] = current
         if k == n - 1:
             break
+        if stop is not None:
+            reason = stop(float(t[k]), x[k], x_d_tab[k])
+            if reason:
+                stopped, n = str(reason), k + 1
+                break
         try:
-            integ.step(applied[k], config.substeps)
+            if delay == 0:
+                integ.step(applied[k], substeps)
+            else:
+                current = _step_delayed(integ, pending, current, k * substeps, substeps)
         except ModelError as exc:
             raise ModelError(f"at t = {t[k]:.3f} s: {exc}") from exc
         if progress is not None and (k + 1) % report_every == 0:
             progress((k + 1) / n)
     if progress is not None:
         progress(1.0)
-    return Trajectory(t, x, x_d_tab, u_d_tab, cmd, applied, du, ebar, sat)
+    events = tuple(integ.events) if config.hybrid_cable else ()
+    if stopped:
+        t, x, x_d_tab, u_d_tab = t[:n], x[:n], x_d_tab[:n], u_d_tab[:n]
+        cmd, applied, du, ebar, sat = cmd[:n], applied[:n], du[:n], ebar[:n], sat[:n]
+    return Trajectory(t, x, x_d_tab, u_d_tab, cmd, applied, du, ebar, sat, events, stopped)
+
+
+def _step_delayed(
+    integ: Integrator | HybridIntegrator,
+    pending: deque[tuple[int, np.ndarray]],
+    current: np.ndarray,
+    start: int,
+    substeps: int,
+) -> np.ndarray:
+    """Advance one control period of ``substeps`` physics steps from physics step ``start``,
+    switching to each pending command at the step it arrives (``current`` is in effect at
+    ``start``; the commands that arrive are consumed from ``pending``). Returns the command
+    in effect at the end."""
+    s, end = start, start + substeps
+    while s < end:
+        while pending and pending[0][0] <= s:
+            current = pending.popleft()[1]
+        nxt = min(end, pending[0][0]) if pending else end
+        integ.step(current, nxt - s)
+        s = nxt
+    return current

@@ -1,0 +1,94 @@
+"""The closed loop's campaign hooks: loop delay, hybrid cable, early stop.
+
+Each is checked against an independent computation: a hand-rolled loop that holds every
+command back by the delay, the taut-only plant, and a truncation of the full run. The gain
+is an LQR from scipy's Riccati solver (as in test_closed_loop.py), not a synthesis.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from quadpayload.bridge.analysis.closed_loop import SimConfig, SimConfigError, simulate
+from quadpayload.bridge.control.law import LawConfig, TrackingLaw
+from quadpayload.bridge.control.reference import ReferenceSample, StepReference, tabulate
+from quadpayload.sim.plant.integrate import Integrator
+from quadpayload.sim.plant.model import linearize
+from quadpayload.sim.plant.state import ZP
+
+
+@pytest.fixture(scope="module")
+def gain(plant):
+    lin = linearize(plant)
+    Abar = np.zeros((19, 19))
+    Abar[:16, :16] = lin.A
+    Abar[16 + np.arange(3), [0, 2, 4]] = 1.0
+    Bu = np.vstack([lin.B, np.zeros((3, 4))])
+    Q = np.diag(np.r_[np.ones(16), np.ones(3)])
+    R = np.eye(4) * 1e-4
+    P = sla.solve_continuous_are(Abar, Bu, Q, R)
+    return np.linalg.solve(R, Bu.T @ P)
+
+
+def _step(plant, duration_s):
+    return StepReference(plant, target_m=(-1.0, 1.0, 1.0), duration_s=duration_s)
+
+
+def test_loop_delay_holds_each_command_back_by_the_delay(plant, gain):
+    """6 ms at 1 kHz: each command reaches the rotors 6 physics steps after its update,
+    i.e. 2 steps into the period after next; the rotors hold hover until the first arrives."""
+    cfg = SimConfig(duration_s=1.0, loop_delay_s=0.006)
+    ref = _step(plant, 1.0)
+    traj = simulate(plant, TrackingLaw(gain, LawConfig(plant.omega_max_rad_s)), ref, cfg)
+
+    law = TrackingLaw(gain, LawConfig(plant.omega_max_rad_s))
+    n, S, D = cfg.n_updates, cfg.substeps, 6
+    t = np.arange(n) * (1.0 / cfg.control_rate_hz)
+    x_d, u_d = tabulate(ref, t)
+    integ = Integrator(plant, ref.initial_state, dt_s=1e-3, omega=u_d[0].copy())
+    cmds, xs = [], []
+    hover = np.clip(u_d[0], 0, plant.omega_max_rad_s)
+    for k in range(n):
+        xs.append(integ.x.copy())
+        cmds.append(law.update(t[k], integ.x, ReferenceSample(x_d[k], u_d[k])))
+        if k == n - 1:
+            break
+        for s in range(k * S, (k + 1) * S):
+            j = (s - D) // S  # the newest update whose command has arrived by step s
+            integ.step(hover if j < 0 else cmds[j], 1)
+    np.testing.assert_array_equal(traj.x, np.array(xs))
+
+
+def test_zero_delay_and_hybrid_cable_leave_the_paper_step_bitwise(plant, gain):
+    ref = _step(plant, 3.0)
+    law = TrackingLaw(gain, LawConfig(plant.omega_max_rad_s))
+    base = simulate(plant, law, ref, SimConfig(duration_s=3.0))
+    hyb = simulate(plant, law, ref, SimConfig(duration_s=3.0, hybrid_cable=True, loop_delay_s=0.0))
+    np.testing.assert_array_equal(base.x, hyb.x)
+    np.testing.assert_array_equal(base.omega_applied, hyb.omega_applied)
+    assert hyb.events == () and hyb.stopped == ""
+
+
+def test_stop_ends_the_run_at_the_first_sample_it_names(plant, gain):
+    ref = _step(plant, 3.0)
+    law = TrackingLaw(gain, LawConfig(plant.omega_max_rad_s))
+    full = simulate(plant, law, ref, SimConfig(duration_s=3.0))
+    seen = []
+
+    def stop(t_s, x, x_d):
+        seen.append(t_s)
+        return "far" if x[ZP] > 0.5 else None  # zP above half the step's climb
+
+    cut = simulate(plant, law, ref, SimConfig(duration_s=3.0), stop=stop)
+    k = int(np.flatnonzero(full.x[:, ZP] > 0.5)[0])
+    assert cut.stopped == "far"
+    assert len(cut.t_s) == k + 1 == len(seen)
+    np.testing.assert_array_equal(cut.x, full.x[: k + 1])
+    np.testing.assert_array_equal(cut.omega_cmd, full.omega_cmd[: k + 1])
+
+
+def test_negative_delay_is_refused():
+    with pytest.raises(SimConfigError, match="loop_delay_s"):
+        SimConfig(loop_delay_s=-0.001)
