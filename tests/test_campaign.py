@@ -335,3 +335,36 @@ def test_cli_runs_and_resumes_a_campaign(tmp_path, gains_file, capsys):
     assert "--resume" in capsys.readouterr().err
     assert cli.main(["campaign", "--resume", str(out), "--workers", "1"]) == 0
     assert len((out / store.RUNS).read_text().splitlines()) == 5
+
+
+@pytest.mark.slow  # a real Ctrl-C to a real pool: start-up, runs and a resume, ~30 s here
+def test_ctrl_c_keeps_the_finished_runs_and_resume_finishes_them(tmp_path, gains_file):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "c"
+    argv = [sys.executable, "-m", "quadpayload.bridge.cli", "campaign", "--design",
+            str(gains_file), "--runs", "60", "--seed", "8", "--out", str(out), "--duration",
+            "4", "--workers", "2"]  # fmt: skip
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    runs = out / store.RUNS
+    while time.monotonic() < deadline and proc.poll() is None:
+        if runs.exists() and len(runs.read_text().splitlines()) > 3:
+            break
+        time.sleep(0.02)
+    assert proc.poll() is None, "the campaign ended before it could be interrupted"
+    os.kill(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130
+    assert f"--resume {out}" in err
+    kept = session.Campaign.open(out).rows()
+    assert 3 <= len(kept) < 60
+    assert cli.main(["campaign", "--resume", str(out), "--workers", "2"]) == 0
+
+    whole = tmp_path / "whole"
+    assert cli.main([*argv[3:11], str(whole), *argv[12:]]) == 0
+    assert _table(out) == _table(whole)

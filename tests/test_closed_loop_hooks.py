@@ -1,4 +1,4 @@
-"""The closed loop's campaign hooks: loop delay, hybrid cable, early stop.
+"""The closed loop's campaign hooks: loop delay, hybrid cable, early stop, compiled loop.
 
 Each is checked against an independent computation: a hand-rolled loop that holds every
 command back by the delay, the taut-only plant, and a truncation of the full run. The gain
@@ -11,12 +11,18 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from quadpayload.bridge.analysis.closed_loop import SimConfig, SimConfigError, simulate
+from quadpayload.bridge.analysis.closed_loop import (
+    Envelope,
+    SimConfig,
+    SimConfigError,
+    simulate,
+    simulate_compiled,
+)
 from quadpayload.bridge.control.law import LawConfig, TrackingLaw
 from quadpayload.bridge.control.reference import ReferenceSample, StepReference, tabulate
 from quadpayload.sim.plant.integrate import Integrator
 from quadpayload.sim.plant.model import linearize
-from quadpayload.sim.plant.state import ZP
+from quadpayload.sim.plant.state import ALPHA, DALPHA, ZP
 
 
 @pytest.fixture(scope="module")
@@ -92,3 +98,53 @@ def test_stop_ends_the_run_at_the_first_sample_it_names(plant, gain):
 def test_negative_delay_is_refused():
     with pytest.raises(SimConfigError, match="loop_delay_s"):
         SimConfig(loop_delay_s=-0.001)
+
+
+def _assert_same(a, b):
+    for name in ("t_s", "x", "x_d", "u_d", "omega_cmd", "omega_applied", "du", "ebar", "saturated"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert a.stopped == b.stopped and a.events == b.events
+
+
+@pytest.mark.parametrize(
+    "cfg",
+    [
+        SimConfig(duration_s=4.0),
+        SimConfig(duration_s=4.0, hybrid_cable=True, motor_lag_s=0.03, loop_delay_s=0.007),
+        SimConfig(duration_s=2.0, noise_std_rad_s=20.0, seed=3, loop_delay_s=0.004),
+    ],
+    ids=["paper", "lag-delay-hybrid", "noise"],
+)
+def test_compiled_loop_is_the_python_loop_bitwise(plant, gain, cfg):
+    ref = _step(plant, cfg.duration_s)
+    law = TrackingLaw(gain, LawConfig(plant.omega_max_rad_s))
+    env = Envelope(0.8, 3.0)
+    x0 = ref.initial_state
+    x0[ALPHA] += 0.1
+    _assert_same(
+        simulate_compiled(plant, law, ref, cfg, x0=x0, envelope=env),
+        simulate(plant, law, ref, cfg, x0=x0, stop=env),
+    )
+
+
+def test_compiled_loop_stops_at_the_envelope_as_the_python_loop(plant, gain):
+    ref = _step(plant, 3.0)
+    law = TrackingLaw(gain, LawConfig(plant.omega_max_rad_s))
+    env = Envelope(0.2, 3.0)  # the step tilts the quad beyond 0.2 rad
+    fast = simulate_compiled(plant, law, ref, SimConfig(duration_s=3.0), envelope=env)
+    assert fast.stopped == "tilt" and fast.t_s[-1] < 3.0
+    _assert_same(fast, simulate(plant, law, ref, SimConfig(duration_s=3.0), stop=env))
+
+
+def test_compiled_loop_hands_a_slackening_cable_to_the_hybrid_plant(plant, gain):
+    """A cable thrown up by an initial swing of 1 rad goes slack: the compiled loop gives the
+    run to the Python path, whose hybrid plant records the slack phase."""
+    cfg = SimConfig(duration_s=2.0, hybrid_cable=True)
+    ref = _step(plant, 2.0)
+    law = TrackingLaw(gain, LawConfig(plant.omega_max_rad_s))
+    x0 = ref.initial_state
+    x0[ALPHA] += 1.0
+    x0[DALPHA] = 8.0
+    slow = simulate(plant, law, ref, cfg, x0=x0)
+    assert any("slack" in e.kind for e in slow.events)
+    _assert_same(simulate_compiled(plant, law, ref, cfg, x0=x0), slow)

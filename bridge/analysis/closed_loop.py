@@ -26,7 +26,7 @@ from quadpayload.firmware_params import ModelError, QuadPayloadError
 from quadpayload.sim.plant.hybrid import HybridIntegrator
 from quadpayload.sim.plant.integrate import Integrator
 from quadpayload.sim.plant.model import Plant
-from quadpayload.sim.plant.state import N_INPUTS, N_STATES
+from quadpayload.sim.plant.state import N_INPUTS, N_STATES, PAYLOAD_POSITION, PHI, THETA
 
 log = logging.getLogger(__name__)
 
@@ -304,3 +304,91 @@ def _step_delayed(
         integ.step(current, nxt - s)
         s = nxt
     return current
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """A safety envelope as a ``stop`` condition: the first sample where the quad tilts beyond
+    ``max_tilt_rad`` ("tilt") or the payload is farther than ``max_error_m`` from the
+    reference ("error") ends the run, as the bridge's flight hands back there."""
+
+    max_tilt_rad: float
+    max_error_m: float
+
+    def __call__(self, t_s: float, x: np.ndarray, x_d: np.ndarray) -> str | None:
+        # cos(tilt) = cos(phi) cos(theta) for Z-Y-X angles: the angle of body z from vertical.
+        if math.cos(x[PHI]) * math.cos(x[THETA]) < math.cos(self.max_tilt_rad):
+            return "tilt"
+        e2 = sum((x[i] - x_d[i]) ** 2 for i in PAYLOAD_POSITION)
+        if e2 > self.max_error_m**2:
+            return "error"
+        return None
+
+
+#: Below this fraction of the hanging payload's weight the compiled loop hands a run to the
+#: Python path, whose hybrid plant decides whether the cable goes slack (a margin, so the
+#: two paths never disagree about an event at rounding level or through the motor lag).
+SLACK_MARGIN = 0.1
+
+
+def simulate_compiled(
+    plant: Plant,
+    law: TrackingLaw,
+    reference: Reference,
+    config: SimConfig,
+    x0: np.ndarray | None = None,
+    envelope: Envelope | None = None,
+) -> Trajectory:
+    """:func:`simulate` (with ``stop=envelope``) as one compiled loop: the same trajectory,
+    bitwise, at about a third of the cost (:mod:`.closed_loop_kernel`).
+
+    Runs whose cable tension comes within :data:`SLACK_MARGIN` of zero (with
+    ``hybrid_cable``), or whose plant or law breaks down, are flown again by :func:`simulate`,
+    so slack phases, events and errors are exactly its. The law object is only read (its
+    gain and limits); it is left reset, not advanced.
+    """
+    from quadpayload.bridge.analysis import closed_loop_kernel as ck
+
+    n = config.n_updates
+    t = np.arange(n) * (1.0 / config.control_rate_hz)
+    x_d_tab, u_d_tab = tabulate(reference, t)
+    if x0 is None:
+        x0 = getattr(reference, "initial_state", x_d_tab[0])
+    x = np.array(x0, dtype=float)
+    if x.shape != (N_STATES,) or not np.all(np.isfinite(x)):
+        raise ModelError(f"initial state must be 16 finite values, got shape {x.shape}")
+    omega = np.array(u_d_tab[0], dtype=float)
+    use_noise = config.noise_std_rad_s > 0
+    noise = (
+        np.random.default_rng(config.seed).normal(0.0, config.noise_std_rad_s, (n, N_INPUTS))
+        if use_noise
+        else np.zeros((1, N_INPUTS))
+    )
+    ext = np.asarray(config.wind_force_n, dtype=float).copy()
+    p = plant.params
+    tension_min = SLACK_MARGIN * p[0] * p[3] if config.hybrid_cable else -math.inf
+    tilt = envelope.max_tilt_rad if envelope is not None else math.pi
+    err = envelope.max_error_m if envelope is not None else math.inf
+    out_x = np.empty((n, N_STATES))
+    out_cmd = np.empty((n, N_INPUTS))
+    out_applied = np.empty((n, N_INPUTS))
+    out_du = np.empty((n, N_INPUTS))
+    out_ebar = np.empty((n, N_STATES + 3))
+    out_sat = np.empty((n, N_INPUTS), dtype=np.bool_)
+    law.reset()
+    lc = law.config
+    status, rows = ck.run(
+        law.K, x, omega, x_d_tab, u_d_tab, t, noise, use_noise, plant.mixer, ext, p,
+        1.0 / config.physics_rate_hz, config.substeps, config.delay_steps,
+        float(config.motor_lag_s), plant.omega_max_rad_s, lc.omega_min_rad_s,
+        lc.omega_max_rad_s, lc.max_dt_s, math.cos(tilt), err * err, tension_min,
+        out_x, out_cmd, out_applied, out_du, out_ebar, out_sat,
+    )  # fmt: skip
+    if status not in (ck.DONE, ck.STOP_TILT, ck.STOP_ERROR):
+        return simulate(plant, law, reference, config, x0=x0, stop=envelope)
+    stopped = {ck.DONE: "", ck.STOP_TILT: "tilt", ck.STOP_ERROR: "error"}[status]
+    k = rows
+    return Trajectory(
+        t[:k], out_x[:k], x_d_tab[:k], u_d_tab[:k], out_cmd[:k], out_applied[:k],
+        out_du[:k], out_ebar[:k], out_sat[:k], (), stopped,
+    )  # fmt: skip

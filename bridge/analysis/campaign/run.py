@@ -17,7 +17,12 @@ from typing import Any
 import numpy as np
 
 from quadpayload.bridge.analysis.campaign.space import CampaignError
-from quadpayload.bridge.analysis.closed_loop import SimConfig, Trajectory, simulate
+from quadpayload.bridge.analysis.closed_loop import (
+    Envelope,
+    SimConfig,
+    Trajectory,
+    simulate_compiled,
+)
 from quadpayload.bridge.analysis.metrics import cable_angle, settling_time, step_progress
 from quadpayload.bridge.control.law import LawConfig, LawError, TrackingLaw
 from quadpayload.bridge.flight.config import FlightConfig
@@ -168,26 +173,9 @@ def simulate_run(
     )
     true_plant = Plant.from_airframe(true_airframe(af, params))
     law = TrackingLaw(setup.K, LawConfig(af.omega_max_rad_s))
-    envelope = _Envelope(setup.criteria.max_tilt_rad, setup.criteria.max_error_m)
-    return simulate(true_plant, law, reference, sim, x0=x0, stop=envelope), reference, x0
-
-
-@dataclass(frozen=True)
-class _Envelope:
-    """The bridge's safety envelope as a stop condition: a flight ends at the first sample
-    beyond it (``fly`` hands back there), so a run does too."""
-
-    max_tilt_rad: float
-    max_error_m: float
-
-    def __call__(self, t_s: float, x: np.ndarray, x_d: np.ndarray) -> str | None:
-        # cos(tilt) = cos(phi) cos(theta) for Z-Y-X angles: the angle of body z from vertical.
-        if math.cos(x[st.PHI]) * math.cos(x[st.THETA]) < math.cos(self.max_tilt_rad):
-            return "tilt"
-        dx, dy, dz = (x[i] - x_d[i] for i in st.PAYLOAD_POSITION)
-        if dx * dx + dy * dy + dz * dz > self.max_error_m**2:
-            return "error"
-        return None
+    envelope = Envelope(setup.criteria.max_tilt_rad, setup.criteria.max_error_m)
+    traj = simulate_compiled(true_plant, law, reference, sim, x0=x0, envelope=envelope)
+    return traj, reference, x0
 
 
 def _longest_true_run_s(flags: np.ndarray, dt: float) -> float:

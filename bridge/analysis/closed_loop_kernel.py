@@ -1,0 +1,91 @@
+"""The closed loop of :func:`quadpayload.bridge.analysis.closed_loop.simulate` as one compiled
+(numba) loop, for runs the law reads the true state in (campaigns).
+
+Same arithmetic, same calls: the law's kernel (:func:`quadpayload.bridge.control.law._law_step`,
+what :meth:`TrackingLaw.update` runs), the plant's RK4 kernel
+(:func:`quadpayload.sim.plant.kernels.rk4_steps`, what the integrators run), the same zero-order
+hold, saturation, input noise (drawn up front: numpy's generator gives the same numbers) and
+loop delay. What it saves is the Python around them, about two thirds of a run's time.
+
+It flies the taut cable and checks the tension after every physics step; it stops and reports
+when the tension comes near zero (the hybrid plant would then go slack), when the plant or the
+law refuses a state, or at the envelope. The caller flies the run again on the Python path
+for anything but the envelope, so the result is always the Python path's.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from quadpayload.bridge.control.law import _law_step
+from quadpayload.sim.plant import kernels
+from quadpayload.sim.plant.cable_kernels import taut_tension
+from quadpayload.sim.plant.state import PHI, THETA, XP, YP, ZP
+
+#: Status codes of :func:`run`.
+DONE, STOP_TILT, STOP_ERROR, NEAR_SLACK, LAW_FAILED, PLANT_FAILED = 0, 1, 2, 3, 4, 5
+
+
+@numba.njit(cache=True, nogil=True)
+def run(
+    K, x, omega, x_d, u_d, t, noise, use_noise, mixer, ext, p, dt_p, substeps, delay, lag_tau,
+    omega_max, lo, hi, max_dt, cos_max_tilt, max_error2, tension_min,
+    out_x, out_cmd, out_applied, out_du, out_ebar, out_sat,
+):  # fmt: skip
+    """Fly the closed loop; fill the out_* arrays row by row. Returns (status, rows filled).
+
+    x and omega are advanced in place. ``delay`` is in physics steps; the command of update j
+    reaches the rotors at physics step j * substeps + delay, the initial rotor speeds hold
+    before the first one arrives (as ``simulate`` does).
+    """
+    n = t.shape[0]
+    integral = np.zeros(3)
+    offset = np.zeros(4)
+    ebar = np.empty(19)
+    du = np.empty(4)
+    u = np.empty(4)
+    sent = np.empty((n, 4))
+    first = np.empty(4)
+    for i in range(4):
+        first[i] = min(max(u_d[0, i], 0.0), omega_max)
+    t_last = t[0]
+    for k in range(n):
+        out_x[k] = x
+        dt = min(t[k] - t_last, max_dt)
+        status, _ = _law_step(K, x, x_d[k], u_d[k], offset, integral, dt, lo, hi, ebar, du, u)
+        if status != 0:
+            return LAW_FAILED, k
+        t_last = t[k]
+        for i in range(19):
+            out_ebar[k, i] = ebar[i]
+        for i in range(4):
+            out_du[k, i] = du[i]
+            out_sat[k, i] = u[i] > hi or u[i] < lo
+            c = min(max(u[i], lo), hi)
+            out_cmd[k, i] = c
+            if use_noise:
+                c = c + noise[k, i]
+            sent[k, i] = min(max(c, 0.0), omega_max)
+        j = (k * substeps - delay) // substeps
+        for i in range(4):
+            out_applied[k, i] = sent[j, i] if j >= 0 else first[i]
+        if k == n - 1:
+            break
+        if math.cos(x[PHI]) * math.cos(x[THETA]) < cos_max_tilt:
+            return STOP_TILT, k + 1
+        e2 = (x[XP] - x_d[k, XP]) ** 2 + (x[YP] - x_d[k, YP]) ** 2 + (x[ZP] - x_d[k, ZP]) ** 2
+        if e2 > max_error2:
+            return STOP_ERROR, k + 1
+        for s in range(k * substeps, (k + 1) * substeps):
+            j = (s - delay) // substeps
+            cmd = sent[j] if j >= 0 else first
+            status, _ = kernels.rk4_steps(x, cmd, omega, mixer, ext, p, dt_p, 1, lag_tau, omega_max)
+            if status != kernels.OK:
+                return PLANT_FAILED, k + 1
+            status, tension = taut_tension(x, omega, mixer, ext, p)
+            if status != kernels.OK or tension < tension_min:
+                return NEAR_SLACK, k + 1
+    return DONE, n
