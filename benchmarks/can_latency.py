@@ -171,7 +171,7 @@ def dronecan_reference(n: int) -> None:
     except ImportError:
         print("dronecan not installed: no reference figures")
         return
-    from quadpayload.sim.vehicle.can_esc import (
+    from quadpayload.sim.wire.dronecan import (
         ESC_STATUS,
         RAW_COMMAND,
         EscStatus,

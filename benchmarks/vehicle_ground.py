@@ -10,7 +10,7 @@ from quadpayload.firmware_params import DEFAULT_PARAMS_PATH, Airframe, read_para
 from quadpayload.sim.plant.model import Plant
 from quadpayload.sim.vehicle.flight_controller import FlightController, Mode, Spawn
 from quadpayload.sim.vehicle.hold import design_hold_gain
-from quadpayload.sim.vehicle.runtime import Physics
+from quadpayload.sim.vehicle.physics import Physics
 
 pf = read_params(DEFAULT_PARAMS_PATH).params
 af = Airframe.from_params(pf)

@@ -19,14 +19,14 @@ from hypothesis import strategies as st
 from quadpayload.bridge.flight.outputs import MotorCommandError, MotorOutput
 from quadpayload.bridge.flight.outputs_can import CanMotorOutput
 from quadpayload.firmware_params import DEFAULT_PARAMS_PATH, Airframe, QuadPayloadError, read_params
-from quadpayload.sim.vehicle.can_esc import (
+from quadpayload.sim.vehicle.can_esc import EscBus
+from quadpayload.sim.wire.dronecan import (
     ESC_STATUS,
     NODE_STATUS,
     PRIORITY_COMMAND,
     RAW_COMMAND,
     CanBusConfigError,
     DroneCanError,
-    EscBus,
     EscStatus,
     MotorCommandRefusedError,
     TransferReceiver,

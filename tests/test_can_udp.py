@@ -25,7 +25,7 @@ from hypothesis import strategies as st
 
 from quadpayload.bridge.flight.outputs_can import CanMotorOutput
 from quadpayload.firmware_params import Airframe, QuadPayloadError
-from quadpayload.sim.vehicle.can_esc import CanBusConfigError, EscBus
+from quadpayload.sim.vehicle.can_esc import EscBus
 from quadpayload.sim.wire.can_udp import (
     DEFAULT_PARTICIPANTS,
     MAGIC,
@@ -36,6 +36,7 @@ from quadpayload.sim.wire.can_udp import (
     encode_frame,
     parse_channel,
 )
+from quadpayload.sim.wire.dronecan import CanBusConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 HEADER = struct.Struct("!BBIB")
@@ -428,7 +429,7 @@ class TestRefusals:
     def test_corrupted_command_datagrams_never_reach_the_esc_bus(self):
         """Every truncation and a wrong magic or length byte of a RawCommand frame is refused
         by the interface; the intact frame, sent last, is the one command that arrives."""
-        from quadpayload.sim.vehicle.can_esc import (
+        from quadpayload.sim.wire.dronecan import (
             PRIORITY_COMMAND,
             RAW_COMMAND,
             encode_raw_command,

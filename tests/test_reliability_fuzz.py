@@ -21,12 +21,12 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from quadpayload.sim.vehicle.runtime import MOTOR_MESSAGES, VehicleRuntime
+from quadpayload.sim.vehicle.runtime import MOTOR_MESSAGES, SERVICE_MESSAGES
 from quadpayload.sim.wire.dialect import mavlink as qp
 from tests.vehicle_support import drain, recv, running_vehicle
 
 #: Every message the vehicle handles.
-VEHICLE_MESSAGES: tuple[str, ...] = tuple(sorted({*MOTOR_MESSAGES, *VehicleRuntime._HANDLERS}))
+VEHICLE_MESSAGES: tuple[str, ...] = tuple(sorted({*MOTOR_MESSAGES, *SERVICE_MESSAGES}))
 #: Every message the bridge reads.
 BRIDGE_MESSAGES = ("HEARTBEAT", "ATTITUDE", "PAYLOAD_STATE", "LOCAL_POSITION_NED", "PARAM_VALUE",
                    "COMMAND_ACK", "TIMESYNC", "STATUSTEXT", "SYS_STATUS", "ACTUATOR_OUTPUT_STATUS",

@@ -210,7 +210,7 @@ def _key_file(tmp_path: Path, mode: int) -> Path:
 
 def test_a_key_file_of_mode_0600_is_accepted_by_vehicle_and_bridge(tmp_path):
     from quadpayload.bridge.flight.outputs import load_signing_key_file
-    from quadpayload.sim.vehicle.mavlink_link import (
+    from quadpayload.sim.wire.signing import (
         load_signing_key,  # what ``sim --signing-key`` calls
     )
 
@@ -221,7 +221,7 @@ def test_a_key_file_of_mode_0600_is_accepted_by_vehicle_and_bridge(tmp_path):
 
 @pytest.mark.parametrize("mode", [0o644, 0o640, 0o604])
 def test_the_vehicle_refuses_a_key_file_readable_by_others(tmp_path, mode):
-    from quadpayload.sim.vehicle.mavlink_link import (  # what ``sim --signing-key`` calls
+    from quadpayload.sim.wire.signing import (  # what ``sim --signing-key`` calls
         LinkError,
         load_signing_key,
     )

@@ -113,7 +113,7 @@ def test_the_first_ticks_load_no_compiled_kernel_start_up_did_not(spawn):
                 rt._advance(1)
                 rt._emit_telemetry()
             rt._advance(4)  # a lockstep period / a catch-up batch
-            rt._snapshot()
+            rt.snapshot()
             rt.fc.motor_command([0.5] * 4, rt.now_s)
             assert _kernel_signatures() == before
         finally:

@@ -167,7 +167,7 @@ def test_hover_spawn_physics_is_bitwise_the_taut_only_integrator(plant):
     from quadpayload.sim.plant.integrate import Integrator
     from quadpayload.sim.plant.model import hover
     from quadpayload.sim.vehicle.hold import HoldController, design_hold_gain
-    from quadpayload.sim.vehicle.runtime import Physics
+    from quadpayload.sim.vehicle.physics import Physics
 
     spawn = Spawn(kind="hover", payload_position_nwu_m=(0.0, 0.0, 2.0), yaw_rad=0.3)
     physics = Physics(plant, spawn, 1e-3)
@@ -188,7 +188,7 @@ def test_armed_on_the_ground_without_a_takeoff_disarms_after_com_disarm_prflt(pl
     from quadpayload.firmware_params import DEFAULT_PARAMS_PATH, read_params
     from quadpayload.sim.vehicle.flight_controller import FlightController
     from quadpayload.sim.vehicle.hold import design_hold_gain
-    from quadpayload.sim.vehicle.runtime import Physics
+    from quadpayload.sim.vehicle.physics import Physics
 
     params = read_params(DEFAULT_PARAMS_PATH).params.replace(COM_DISARM_PRFLT=3.0)
     spawn = Spawn(kind="landed")

@@ -8,8 +8,9 @@ import time
 import numpy as np
 import pytest
 
-from quadpayload.sim.vehicle.mavlink_link import LinkError, load_signing_key, parse_link_url
+from quadpayload.sim.vehicle.mavlink_link import parse_link_url
 from quadpayload.sim.wire.dialect import mavlink as qp
+from quadpayload.sim.wire.signing import LinkError, load_signing_key
 from tests.vehicle_support import (
     HOVER,
     command,

@@ -99,8 +99,8 @@ def run(args: argparse.Namespace) -> int:
 
     from quadpayload.firmware_params import QuadPayloadError
     from quadpayload.sim.vehicle.flight_controller import Spawn
-    from quadpayload.sim.vehicle.mavlink_link import load_signing_key
     from quadpayload.sim.vehicle.runtime import DEFAULT_LINKS, VehicleConfig, VehicleRuntime
+    from quadpayload.sim.wire.signing import load_signing_key
 
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise QuadPayloadError("--duration must be a positive number of seconds")

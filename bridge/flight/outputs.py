@@ -112,7 +112,7 @@ def load_signing_key_file(path: str | Path) -> bytes:
     The very rules (and loader) of the simulated vehicle's ``--signing-key``, so both sides
     read a key file alike; a file readable by group or others is refused (``chmod 600``).
     """
-    from quadpayload.sim.vehicle.mavlink_link import LinkError, load_signing_key
+    from quadpayload.sim.wire.signing import LinkError, load_signing_key
 
     try:
         return load_signing_key(path)

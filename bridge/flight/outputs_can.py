@@ -1,7 +1,8 @@
 """Motor commands to the ESCs over CAN: DroneCAN ``esc.RawCommand`` through python-can.
 
-The companion side of the CAN motor path (the vehicle side and the wire format are in
-:mod:`quadpayload.sim.vehicle.can_esc`). It plays the flight controller's role on the bus: it broadcasts one
+The companion side of the CAN motor path (the vehicle side is
+:mod:`quadpayload.sim.vehicle.can_esc`, the wire format :mod:`quadpayload.sim.wire.dronecan`).
+It plays the flight controller's role on the bus: it broadcasts one
 RawCommand per control step (``cmd = round(u * 8191)``, index n = PX4 motor n + 1), a
 NodeStatus every second, and reads back the ESCs' esc.Status rotor speeds.
 
@@ -22,19 +23,18 @@ import numpy as np
 
 from quadpayload.bridge.flight.outputs import MotorCommandError
 from quadpayload.firmware_params import Airframe
-from quadpayload.sim.vehicle.can_esc import (
+from quadpayload.sim.wire.dronecan import (
     ESC_STATUS,
     PRIORITY_COMMAND,
     RAW_COMMAND,
     CanBusConfigError,
-    DroneCanNode,
     MalformedTransferError,
     MotorCommandRefusedError,
-    check_node_id,
     command_to_raw,
     decode_esc_status,
     encode_raw_command,
 )
+from quadpayload.sim.wire.dronecan_node import DroneCanNode, check_node_id
 
 __all__ = ["CanMotorCommandError", "CanMotorOutput"]
 
@@ -60,7 +60,7 @@ class CanMotorOutput(DroneCanNode):
     esc_node_id
         If given, only esc.Status from this node is read; others are counted in ``ignored``.
     kwargs
-        See :class:`quadpayload.sim.vehicle.can_esc.DroneCanNode` (``bus``, ``rx_budget_s``, python-can options).
+        See :class:`quadpayload.sim.wire.dronecan_node.DroneCanNode` (``bus``, ``rx_budget_s``, python-can options).
 
     Examples
     --------
@@ -114,7 +114,7 @@ class CanMotorOutput(DroneCanNode):
         ------
         CanMotorCommandError
             (a :class:`quadpayload.bridge.flight.outputs.MotorCommandError`, as every sink raises, and a
-            :class:`quadpayload.sim.vehicle.can_esc.MotorCommandRefusedError`) if the vector has the wrong length
+            :class:`quadpayload.sim.wire.dronecan.MotorCommandRefusedError`) if the vector has the wrong length
             or any value is non-finite or outside [0, 1]; nothing is sent then.
         """
         self._check_open()

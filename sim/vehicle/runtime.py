@@ -18,11 +18,10 @@ command sequence give identical telemetry.
 from __future__ import annotations
 
 import logging
-import math
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,34 +36,39 @@ from quadpayload.firmware_params import (
     QuadPayloadError,
     read_params,
 )
-from quadpayload.sim.plant.hybrid import HybridIntegrator
 from quadpayload.sim.plant.integrate import Integrator
 from quadpayload.sim.plant.model import Plant, accelerations, hover
 from quadpayload.sim.vehicle import telemetry as tm
 from quadpayload.sim.vehicle.clock import LockstepClock, RealTimeClock
 from quadpayload.sim.vehicle.flight_controller import (
-    FORCE_DISARM_MAGIC,
-    Contact,
     Event,
     FlightController,
     Mode,
     Spawn,
-    decode_custom_mode,
 )
 from quadpayload.sim.vehicle.hold import HoldGain, design_hold_gain
 from quadpayload.sim.vehicle.mavlink_link import (
     Channel,
     Link,
     LinkSet,
-    Signing,
-    TlogWriter,
     open_link,
     parse_link_url,
 )
-from quadpayload.sim.vehicle.param_server import ParamRefused, ParamServer, param_id_text
+from quadpayload.sim.vehicle.param_server import ParamServer
+from quadpayload.sim.vehicle.physics import Physics
+from quadpayload.sim.vehicle.services.commands import CommandService
+from quadpayload.sim.vehicle.services.ftp import FtpService
+from quadpayload.sim.vehicle.services.params import ParamService
+from quadpayload.sim.vehicle.services.statustext import statustext_messages
+from quadpayload.sim.vehicle.services.timesync import TimesyncService
 from quadpayload.sim.wire.dialect import mavlink as mav
+from quadpayload.sim.wire.signing import Signing
+from quadpayload.sim.wire.tlog import TlogWriter
 
 log = logging.getLogger(__name__)
+
+#: Marks a CAN motor command in the input queue (its controls take the channel's place).
+_CAN = object()
 
 #: The onboard (companion) link and the GCS link PX4 SITL opens.
 DEFAULT_LINKS: tuple[str, ...] = ("udpout:127.0.0.1:14540", "udpout:127.0.0.1:14550?mode=normal")
@@ -74,18 +78,14 @@ HOLD_DIVIDER = 4
 #: input pass and one telemetry pass, not one per tick): 10 ms, so offboard loss is still
 #: noticed within 10 ms of its deadline.
 CATCH_UP_MAX_TICKS = 10
-#: PX4 v1.14.0 release, as AUTOPILOT_VERSION encodes it (major, minor, patch, type).
-FLIGHT_SW_VERSION = (1 << 24) | (14 << 16) | (0 << 8) | 255
-CAPABILITIES = (
-    mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-    | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-    | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-    | mav.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
-)
 #: esc.Status period on the CAN bus, s (vehicle time).
 ESC_STATUS_PERIOD_S = 0.02
 #: Messages that carry motor commands (lockstep advances one period per message).
 MOTOR_MESSAGES = ("SET_ACTUATOR_CONTROL_TARGET", "HIL_ACTUATOR_CONTROLS")
+#: The vehicle's MAVLink services (one module each in :mod:`quadpayload.sim.vehicle.services`).
+SERVICES = (ParamService, CommandService, TimesyncService, FtpService)
+#: Every message a service handles.
+SERVICE_MESSAGES: tuple[str, ...] = tuple(m for service in SERVICES for m in service.MESSAGES)
 
 
 @dataclass(frozen=True)
@@ -138,91 +138,6 @@ class VehicleConfig:
     can_interface: str | None = None
     can_channel: str | None = None
     can_node_id: int = 20
-
-
-class Physics:
-    """The seam around the integrator: the hybrid slack/taut cable + ground model.
-
-    :class:`quadpayload.sim.plant.hybrid.HybridIntegrator` with the ground at z = 0. A hover spawn starts
-    taut, so until an event occurs it is bitwise the taut-only
-    :class:`quadpayload.sim.plant.integrate.Integrator`; a landed spawn starts with both bodies at rest on the
-    ground and the cable slack.
-    """
-
-    def __init__(self, plant: Plant, spawn: Spawn, dt_s: float) -> None:
-        if spawn.kind == "hover":
-            x0 = hover(plant, spawn.payload_position_nwu_m).x0.copy()
-            x0[14] = spawn.yaw_rad
-            self.integrator = HybridIntegrator(plant, x0, dt_s=dt_s, omega=hover(plant).u0)
-        else:
-            self.integrator = HybridIntegrator.on_ground(
-                plant,
-                quad_xy_m=spawn.quad_xy_m,
-                payload_offset_m=spawn.payload_offset_m,
-                yaw_rad=spawn.yaw_rad,
-                dt_s=dt_s,
-            )
-        self.dt_s = dt_s
-
-    @property
-    def plant(self) -> Plant:
-        return self.integrator.plant
-
-    @property
-    def t_s(self) -> float:
-        return self.integrator.t_s
-
-    @property
-    def x(self) -> np.ndarray:
-        """Paper state (exact while taut; best effort while slack, see quadpayload.sim.plant.hybrid)."""
-        return self.integrator.x
-
-    @property
-    def omega(self) -> np.ndarray:
-        return self.integrator.omega
-
-    @property
-    def landed(self) -> bool:
-        """The quad's landed detector (quadpayload.sim.plant.hybrid)."""
-        return self.integrator.landed
-
-    @property
-    def cable_distance_m(self) -> float:
-        return self.integrator.cable_distance_m
-
-    def contact(self) -> Contact:
-        it = self.integrator
-        b = it._body_array()
-        return Contact(
-            quad_position_m=b[0:3].copy(),
-            quad_velocity_m_s=b[3:6].copy(),
-            euler_rad=b[6:9].copy(),
-            euler_rate_rad_s=b[9:12].copy(),
-            payload_position_m=b[12:15].copy(),
-            cable_taut=it.cable_taut,
-            payload_on_ground=it.payload_on_ground,
-        )
-
-    def set_plant(self, plant: Plant) -> None:
-        """A physics parameter changed: same state, new masses/geometry from now on."""
-        self.integrator.set_plant(plant)
-
-    def step(self, omega_cmd: np.ndarray, n_steps: int = 1) -> None:
-        self.integrator.step(omega_cmd, n_steps)
-
-    def accelerations(self) -> np.ndarray:
-        """Generalized accelerations of the paper state (taut model). On the ground zero;
-        while slack in the air, the taut formula at the best-effort state (approximate)."""
-        it = self.integrator
-        if it.quad_on_ground:
-            return np.zeros(8)
-        qdd = it.cached_accelerations()
-        if qdd is not None:
-            return qdd
-        try:
-            return accelerations(self.plant, self.x, self.omega, it.ext_force_n)
-        except QuadPayloadError:
-            return np.zeros(8)
 
 
 class VehicleRuntime:
@@ -299,6 +214,9 @@ class VehicleRuntime:
         self.rt_clock: RealTimeClock | None = None
         self.counters: dict[str, float] = {"motor_messages": 0, "steps": 0, "unhandled": 0}
         self._stop = threading.Event()
+        self._handlers: dict[str, Callable[[Any, Channel], None]] = {}
+        for service in SERVICES:
+            self._handlers.update(service(self).handlers())
 
     def _warm_up(self, plant: Plant, x0: np.ndarray) -> None:
         """Load the compiled kernels now, not on the first real-time tick.
@@ -335,11 +253,11 @@ class VehicleRuntime:
             self.gain = design_hold_gain(plant)
             self.physics.set_plant(plant)
             self.fc.set_gain(self.gain, self.airframe.omega_max_rad_s, self.physics.x)
-            self._say(mav.MAV_SEVERITY_INFO, f"{name} changed: physics updated")
+            self.say(mav.MAV_SEVERITY_INFO, f"{name} changed: physics updated")
         elif name.startswith("SIH_LOC"):
             self.origin = _origin(params)
         elif name in ("MAV_SYS_ID", "MAV_COMP_ID"):
-            self._say(mav.MAV_SEVERITY_INFO, f"{name} takes effect after a restart")
+            self.say(mav.MAV_SEVERITY_INFO, f"{name} takes effect after a restart")
 
     # ------------------------------------------------------------------ time
     @property
@@ -406,7 +324,7 @@ class VehicleRuntime:
                 if time.monotonic() - last_keepalive > 1.0:
                     # Paused on the client: keep clients' link timeouts from firing.
                     last_keepalive = time.monotonic()
-                    self._broadcast(tm.heartbeat(self._snapshot(with_accel=False)))
+                    self._broadcast(tm.heartbeat(self.snapshot(with_accel=False)))
                     self.links.flush()
                 continue
             self._advance(clock.steps_per_period)
@@ -467,7 +385,7 @@ class VehicleRuntime:
         if self.can is not None and self.now_s + 1e-9 >= self._next_esc_status_s:
             self._next_esc_status_s = self.now_s + ESC_STATUS_PERIOD_S
             self.can.publish_status(self._omega_px4())
-        self._flush_events()
+        self.flush_events()
 
     def _omega_px4(self) -> np.ndarray:
         # PX4 motor i is model rotor argsort(model_order)[i].
@@ -477,7 +395,7 @@ class VehicleRuntime:
         return self.physics.omega[self._px4_index[1]]
 
     # ------------------------------------------------------------------ telemetry
-    def _snapshot(self, with_accel: bool = True) -> tm.Snapshot:
+    def snapshot(self, with_accel: bool = True) -> tm.Snapshot:
         af = self.airframe
         noise = None
         if self.config.imu_noise_std is not None:
@@ -523,7 +441,7 @@ class VehicleRuntime:
             return
         if self._tick % 1000 == 0:
             self._update_load()
-        snap = self._snapshot()
+        snap = self.snapshot()
         built: dict[str, mav.MAVLink_message] = {}
         for link, names in due.items():
             for name in names:
@@ -539,10 +457,10 @@ class VehicleRuntime:
             self._load_permille = int(min(1000, 1000 * (cpu - c0) / (wall - w0)))
         self._cpu_mark = (cpu, wall)
 
-    def _say(self, severity: int, text: str) -> None:
-        self.fc.events.append(_event(severity, text))
+    def say(self, severity: int, text: str) -> None:
+        self.fc.events.append(Event(severity, text))
 
-    def _flush_events(self) -> None:
+    def flush_events(self) -> None:
         if not self.fc.events:
             return
         for ev in self.fc.drain_events():
@@ -563,13 +481,15 @@ class VehicleRuntime:
         if not self._pending:
             self._pending.extend(self.links.poll())
             if self.can is not None:
-                for u in self.can.poll():
-                    self._pending.append((_CanCommand(u), None))
+                self._pending.extend((_CAN, u) for u in self.can.poll())
         got = False
         while self._pending:
             msg, ch = self._pending.popleft()
-            is_motor = self._handle(msg, ch)
-            self._flush_events()
+            if msg is _CAN:
+                is_motor = self._motor_command(list(map(float, ch)), 0, None)
+            else:
+                is_motor = self._handle(msg, ch)
+            self.flush_events()
             if is_motor and until_motor:
                 got = True
                 break
@@ -577,243 +497,37 @@ class VehicleRuntime:
         return got
 
     def _handle(self, msg: Any, ch: Channel | None) -> bool:
-        """Dispatch one message; True if it was a motor command."""
+        """Dispatch one MAVLink message; True if it was a motor command."""
         mtype = msg.get_type()
-        if mtype in MOTOR_MESSAGES or mtype == "CAN_ESC_RAW":
-            if mtype == "SET_ACTUATOR_CONTROL_TARGET" and not self._for_me(
+        if mtype in MOTOR_MESSAGES:
+            if mtype == "SET_ACTUATOR_CONTROL_TARGET" and not self.for_me(
                 msg.target_system, msg.target_component
             ):
                 return False
-            self.counters["motor_messages"] += 1
-            stale_before = self.fc.stale_motor_commands
             source = (msg.get_srcSystem(), msg.get_srcComponent()) if ch is not None else None
-            applied = self.fc.motor_command(
-                msg.controls, self.now_s, getattr(msg, "time_usec", 0), source
-            )
-            if self.fc.stale_motor_commands != stale_before:
-                return False  # a duplicated or reordered packet is not a new command step
-            if applied and not self.config.lockstep:
-                self._rotor_cmd = self.fc.rotor_command(
-                    self.physics.x, self.config.dt_s, self.physics.contact()
-                )
-            return True
-        handler = self._HANDLERS.get(mtype)
+            return self._motor_command(msg.controls, getattr(msg, "time_usec", 0), source)
+        handler = self._handlers.get(mtype)
         if handler is not None:
-            handler(self, msg, ch)
+            handler(msg, ch)
         return False
 
-    def _for_me(self, target_system: int, target_component: int) -> bool:
+    def _motor_command(self, controls: Any, time_usec: int, source: tuple | None) -> bool:
+        """A motor command from MAVLink (``source`` = (system, component)) or the CAN bus
+        (``source`` None); True unless it was a duplicated or reordered packet."""
+        self.counters["motor_messages"] += 1
+        stale_before = self.fc.stale_motor_commands
+        applied = self.fc.motor_command(controls, self.now_s, time_usec, source)
+        if self.fc.stale_motor_commands != stale_before:
+            return False  # a duplicated or reordered packet is not a new command step
+        if applied and not self.config.lockstep:
+            self._rotor_cmd = self.fc.rotor_command(
+                self.physics.x, self.config.dt_s, self.physics.contact()
+            )
+        return True
+
+    def for_me(self, target_system: int, target_component: int) -> bool:
+        """Whether a message addressed to (system, component) is for this vehicle (0: any)."""
         return target_system in (0, self.sys_id) and target_component in (0, self.comp_id)
-
-    # -- parameters
-    def _on_param_request_list(self, msg: Any, ch: Channel) -> None:
-        if not self._for_me(msg.target_system, msg.target_component):
-            return
-        for r in self.params.all_replies():
-            ch.send(_param_value(r))
-
-    def _on_param_request_read(self, msg: Any, ch: Channel) -> None:
-        if not self._for_me(msg.target_system, msg.target_component):
-            return
-        r = self.params.read(param_id_text(msg.param_id), int(msg.param_index))
-        if r is not None:
-            ch.send(_param_value(r))
-
-    def _on_param_set(self, msg: Any, ch: Channel) -> None:
-        if not self._for_me(msg.target_system, msg.target_component):
-            return
-        name = param_id_text(msg.param_id)
-        try:
-            reply = self.params.set(name, float(msg.param_value), int(msg.param_type))
-        except ParamRefused as exc:
-            if name in self.params.names:
-                ch.send(_param_value(self.params.reply_for(name)))
-            self._say(mav.MAV_SEVERITY_WARNING, f"Param refused: {exc}")
-            self._flush_events()
-            return
-        out = _param_value(reply)
-        for link in self.links.links:  # PX4 announces a change on every link
-            link.broadcast(out)
-
-    # -- commands
-    def _on_command_long(self, msg: Any, ch: Channel) -> None:
-        params = (
-            msg.param1,
-            msg.param2,
-            msg.param3,
-            msg.param4,
-            msg.param5,
-            msg.param6,
-            msg.param7,
-        )
-        self._command(msg, ch, int(msg.command), params)
-
-    def _on_command_int(self, msg: Any, ch: Channel) -> None:
-        params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
-        self._command(msg, ch, int(msg.command), params)
-
-    def _command(self, msg: Any, ch: Channel, command: int, p: Sequence[float]) -> None:
-        if not self._for_me(msg.target_system, msg.target_component):
-            return
-        after: list[mav.MAVLink_message] = []
-        try:
-            result = self._run_command(command, p, after, ch)
-        except (ValueError, OverflowError):  # NaN/inf where an integer is needed
-            result = mav.MAV_RESULT_DENIED
-        hdr = msg.get_header()
-        ch.send(
-            mav.MAVLink_command_ack_message(command, result, 0, 0, hdr.srcSystem, hdr.srcComponent)
-        )
-        for m in after:
-            ch.send(m)
-        self._flush_events()
-
-    def _run_command(self, command: int, p: Sequence[float], after: list, ch: Channel) -> int:
-        fc, x, now = self.fc, self.physics.x, self.now_s
-        if command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
-            if p[0] not in (0.0, 1.0):
-                return mav.MAV_RESULT_DENIED
-            return fc.arm_disarm(p[0] == 1.0, p[1] == FORCE_DISARM_MAGIC, now)
-        if command == mav.MAV_CMD_DO_SET_MODE:
-            if not int(p[0]) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-                return mav.MAV_RESULT_UNSUPPORTED
-            # Clients (MAVSDK) send NaN for parameters they leave unset: PX4 reads them as 0.
-            mode = decode_custom_mode(int(p[1]), _int_or_zero(p[2]))
-            if mode is None:
-                return mav.MAV_RESULT_UNSUPPORTED
-            return fc.set_mode(mode, x, now)
-        if command == mav.MAV_CMD_NAV_LAND:
-            return fc.set_mode(Mode.LAND, x, now)
-        if command == mav.MAV_CMD_NAV_TAKEOFF:
-            # PX4: param7 is the altitude AMSL; NaN means MIS_TAKEOFF_ALT above home.
-            alt = float(p[6])
-            rel = (
-                float(self.params.params["MIS_TAKEOFF_ALT"])
-                if math.isnan(alt)
-                else alt - self.origin.alt_m
-            )
-            return fc.takeoff(rel, x, now)
-        if command == mav.MAV_CMD_NAV_LOITER_UNLIM:
-            return fc.set_mode(Mode.HOLD, x, now)
-        if command == mav.MAV_CMD_DO_FLIGHTTERMINATION:
-            if p[0] > 0.5:
-                fc.terminated = True
-                fc.events.append(_event(mav.MAV_SEVERITY_EMERGENCY, "Flight termination active"))
-            return mav.MAV_RESULT_ACCEPTED
-        if command == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_interval(ch.link, int(p[0]), float(p[1]))
-        if command == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
-            name = tm.STREAM_NAMES.get(int(p[0]))
-            if name is None:
-                return mav.MAV_RESULT_UNSUPPORTED
-            sched = self.schedules[ch.link]
-            after.append(mav.MAVLink_message_interval_message(int(p[0]), sched.interval_us(name)))
-            return mav.MAV_RESULT_ACCEPTED
-        if command == mav.MAV_CMD_REQUEST_MESSAGE:
-            m = self._one_message(int(p[0]))
-            if m is None:
-                return mav.MAV_RESULT_UNSUPPORTED
-            after.append(m)
-            return mav.MAV_RESULT_ACCEPTED
-        if command == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            after.append(self._autopilot_version())
-            return mav.MAV_RESULT_ACCEPTED
-        self.counters["unhandled"] += 1
-        return mav.MAV_RESULT_UNSUPPORTED
-
-    def _set_interval(self, link: Link, msg_id: int, interval_us: float) -> int:
-        name = tm.STREAM_NAMES.get(msg_id)
-        if name is None or not math.isfinite(interval_us) or interval_us < -1:
-            return mav.MAV_RESULT_DENIED if name is not None else mav.MAV_RESULT_UNSUPPORTED
-        # PX4 keeps rates per link; this sets them on the link the command came in on.
-        sched = self.schedules[link]
-        if interval_us == 0:
-            sched.reset(name, self.now_s)
-        elif interval_us == -1:
-            sched.set_interval(name, None, self.now_s)
-        else:
-            sched.set_interval(name, interval_us * 1e-6, self.now_s)
-        return mav.MAV_RESULT_ACCEPTED
-
-    def _one_message(self, msg_id: int) -> mav.MAVLink_message | None:
-        if msg_id == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            return self._autopilot_version()
-        name = tm.STREAM_NAMES.get(msg_id)
-        if name is None:
-            return None
-        return tm.BUILDERS[name](self._snapshot())
-
-    def _autopilot_version(self) -> mav.MAVLink_message:
-        import hashlib
-
-        digest = hashlib.sha256(f"quadpayload-sim-{self.sys_id}".encode()).digest()
-        uid = int.from_bytes(digest[:8], "little") & 0x7FFFFFFFFFFFFFFF
-        return mav.MAVLink_autopilot_version_message(
-            CAPABILITIES,
-            FLIGHT_SW_VERSION,
-            0,
-            0,
-            0,
-            [0] * 8,
-            [0] * 8,
-            [0] * 8,
-            0,
-            0,
-            uid,
-            list(digest[8:26]),
-        )
-
-    # -- the rest
-    def _on_timesync(self, msg: Any, ch: Channel) -> None:
-        if msg.tc1 == 0:
-            ch.send(mav.MAVLink_timesync_message(int(self.now_s * 1e9), msg.ts1))
-
-    def _on_set_mode(self, msg: Any, ch: Channel) -> None:
-        if msg.target_system not in (0, self.sys_id):
-            return
-        mode = None
-        if msg.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            mode = decode_custom_mode(
-                (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
-            )
-        result = (
-            mav.MAV_RESULT_UNSUPPORTED
-            if mode is None
-            else self.fc.set_mode(mode, self.physics.x, self.now_s)
-        )
-        hdr = msg.get_header()
-        ch.send(
-            mav.MAVLink_command_ack_message(
-                mav.MAV_CMD_DO_SET_MODE, result, 0, 0, hdr.srcSystem, hdr.srcComponent
-            )
-        )
-        self._flush_events()
-
-    def _on_file_transfer_protocol(self, msg: Any, ch: Channel) -> None:
-        """MAVFTP is not offered: NAK every request at once so clients fall back quickly."""
-        if msg.target_system not in (0, self.sys_id) or msg.target_component not in (
-            0,
-            self.comp_id,
-        ):
-            return
-        req = bytes(msg.payload)
-        seq = int.from_bytes(req[0:2], "little")
-        session, opcode = req[2], req[3]
-        nak = bytearray(251)
-        nak[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
-        nak[2] = session
-        nak[3] = 129  # NAK
-        nak[4] = 1  # data size
-        nak[5] = opcode  # the request being answered
-        nak[12] = 9  # kErrUnknownCommand
-        hdr = msg.get_header()
-        ch.send(
-            mav.MAVLink_file_transfer_protocol_message(
-                0, hdr.srcSystem, hdr.srcComponent, list(nak)
-            )
-        )
-
-    _HANDLERS: dict[str, Callable[[VehicleRuntime, Any, Channel], None]] = {}
 
     # ------------------------------------------------------------------ report
     def stats(self) -> dict[str, Any]:
@@ -832,59 +546,10 @@ class VehicleRuntime:
         return out
 
 
-VehicleRuntime._HANDLERS = {
-    "PARAM_REQUEST_LIST": VehicleRuntime._on_param_request_list,
-    "PARAM_REQUEST_READ": VehicleRuntime._on_param_request_read,
-    "PARAM_SET": VehicleRuntime._on_param_set,
-    "COMMAND_LONG": VehicleRuntime._on_command_long,
-    "COMMAND_INT": VehicleRuntime._on_command_int,
-    "TIMESYNC": VehicleRuntime._on_timesync,
-    "SET_MODE": VehicleRuntime._on_set_mode,
-    "FILE_TRANSFER_PROTOCOL": VehicleRuntime._on_file_transfer_protocol,
-}
-
-
-def _int_or_zero(value: float) -> int:
-    return 0 if math.isnan(value) else int(value)
-
-
-def _param_value(r: Any) -> mav.MAVLink_message:
-    return mav.MAVLink_param_value_message(r.name.encode(), r.wire_value, r.ptype, r.count, r.index)
-
-
-def _event(severity: int, text: str) -> Event:
-    return Event(severity, text)
-
-
-def statustext_messages(severity: int, text: str, text_id: int) -> list[mav.MAVLink_message]:
-    """STATUSTEXT for ``text``: one message up to 50 characters, else 50-character chunks
-    sharing ``text_id`` (MAVLink 2 chunking; the last chunk is NUL-terminated)."""
-    raw = text.encode("ascii", errors="replace")
-    if len(raw) <= 50:
-        return [mav.MAVLink_statustext_message(severity, raw)]
-    chunks = [raw[i : i + 50] for i in range(0, len(raw), 50)]
-    if len(chunks[-1]) == 50:
-        chunks.append(b"")
-    return [
-        mav.MAVLink_statustext_message(severity, c, text_id, seq) for seq, c in enumerate(chunks)
-    ]
-
-
 def _origin(params: ParamSet) -> tm.Origin:
     return tm.Origin(
         int(params["SIH_LOC_LAT0"]), int(params["SIH_LOC_LON0"]), float(params["SIH_LOC_H0"])
     )
-
-
-class _CanCommand:
-    """A motor command from the CAN bus, shaped like the MAVLink ones for the dispatcher."""
-
-    def __init__(self, u: np.ndarray) -> None:
-        self.controls = list(np.asarray(u, dtype=float))
-
-    @staticmethod
-    def get_type() -> str:
-        return "CAN_ESC_RAW"
 
 
 def _open_can(config: VehicleConfig) -> Any:

@@ -1,0 +1,96 @@
+"""The vehicle's physics seam: the hybrid slack/taut cable and ground model behind one class."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from quadpayload.firmware_params import QuadPayloadError
+from quadpayload.sim.plant.hybrid import HybridIntegrator
+from quadpayload.sim.plant.model import Plant, accelerations, hover
+from quadpayload.sim.plant.state import PSI
+from quadpayload.sim.vehicle.flight_controller import Contact, Spawn
+
+
+class Physics:
+    """The seam around the integrator: the hybrid slack/taut cable + ground model.
+
+    :class:`quadpayload.sim.plant.hybrid.HybridIntegrator` with the ground at z = 0. A hover spawn starts
+    taut, so until an event occurs it is bitwise the taut-only
+    :class:`quadpayload.sim.plant.integrate.Integrator`; a landed spawn starts with both bodies at rest on the
+    ground and the cable slack.
+    """
+
+    def __init__(self, plant: Plant, spawn: Spawn, dt_s: float) -> None:
+        if spawn.kind == "hover":
+            x0 = hover(plant, spawn.payload_position_nwu_m).x0.copy()
+            x0[PSI] = spawn.yaw_rad
+            self.integrator = HybridIntegrator(plant, x0, dt_s=dt_s, omega=hover(plant).u0)
+        else:
+            self.integrator = HybridIntegrator.on_ground(
+                plant,
+                quad_xy_m=spawn.quad_xy_m,
+                payload_offset_m=spawn.payload_offset_m,
+                yaw_rad=spawn.yaw_rad,
+                dt_s=dt_s,
+            )
+        self.dt_s = dt_s
+
+    @property
+    def plant(self) -> Plant:
+        return self.integrator.plant
+
+    @property
+    def t_s(self) -> float:
+        return self.integrator.t_s
+
+    @property
+    def x(self) -> np.ndarray:
+        """Paper state (exact while taut; best effort while slack, see quadpayload.sim.plant.hybrid)."""
+        return self.integrator.x
+
+    @property
+    def omega(self) -> np.ndarray:
+        return self.integrator.omega
+
+    @property
+    def landed(self) -> bool:
+        """The quad's landed detector (quadpayload.sim.plant.hybrid)."""
+        return self.integrator.landed
+
+    @property
+    def cable_distance_m(self) -> float:
+        return self.integrator.cable_distance_m
+
+    def contact(self) -> Contact:
+        it = self.integrator
+        b = it._body_array()
+        return Contact(
+            quad_position_m=b[0:3].copy(),
+            quad_velocity_m_s=b[3:6].copy(),
+            euler_rad=b[6:9].copy(),
+            euler_rate_rad_s=b[9:12].copy(),
+            payload_position_m=b[12:15].copy(),
+            cable_taut=it.cable_taut,
+            payload_on_ground=it.payload_on_ground,
+        )
+
+    def set_plant(self, plant: Plant) -> None:
+        """A physics parameter changed: same state, new masses/geometry from now on."""
+        self.integrator.set_plant(plant)
+
+    def step(self, omega_cmd: np.ndarray, n_steps: int = 1) -> None:
+        self.integrator.step(omega_cmd, n_steps)
+
+    def accelerations(self) -> np.ndarray:
+        """Generalized accelerations of the paper state (taut model). On the ground zero;
+        while slack in the air, the taut formula at the best-effort state (approximate)."""
+        it = self.integrator
+        if it.quad_on_ground:
+            return np.zeros(8)
+        qdd = it.cached_accelerations()
+        if qdd is not None:
+            return qdd
+        try:
+            return accelerations(self.plant, self.x, self.omega, it.ext_force_n)
+        except QuadPayloadError:
+            return np.zeros(8)
