@@ -129,7 +129,8 @@ class Trajectory:
     omega_cmd
         The law's commands after its saturation (n, 4, rad/s).
     omega_applied
-        Command plus input noise, clipped as the plant clips it (n, 4, rad/s).
+        Command plus input noise, clipped as the plant clips it (n, 4, rad/s): what each
+        update sends; with a loop delay it reaches the rotors that much later.
     du
         K ebar of each update (n, 4, rad/s).
     ebar
@@ -253,13 +254,9 @@ def simulate(
         # np.minimum(np.maximum(...)) is np.clip's arithmetic at a third of its call overhead
         # (this runs at every update of every campaign run).
         u = np.minimum(np.maximum(u, 0.0), omega_max)
-        if delay == 0:
-            applied[k] = u
-        else:
+        applied[k] = u
+        if delay:
             pending.append((k * substeps + delay, u))
-            while pending and pending[0][0] <= k * substeps:
-                current = pending.popleft()[1]
-            applied[k] = current
         if k == n - 1:
             break
         if stop is not None:

@@ -69,9 +69,8 @@ def run(
             if use_noise:
                 c = c + noise[k, i]
             sent[k, i] = min(max(c, 0.0), omega_max)
-        j = (k * substeps - delay) // substeps
         for i in range(4):
-            out_applied[k, i] = sent[j, i] if j >= 0 else first[i]
+            out_applied[k, i] = sent[k, i]
         if k == n - 1:
             break
         if math.cos(x[PHI]) * math.cos(x[THETA]) < cos_max_tilt:
