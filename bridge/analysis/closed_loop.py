@@ -341,10 +341,14 @@ def simulate_compiled(
 
     Runs whose cable tension comes within :data:`SLACK_MARGIN` of zero (with
     ``hybrid_cable``), or whose plant or law breaks down, are flown again by :func:`simulate`,
-    so slack phases, events and errors are exactly its. The law object is only read (its
-    gain and limits); it is left reset, not advanced.
+    so slack phases, events and errors are exactly its; so is a law other than a plain
+    :class:`TrackingLaw` (e.g. one with an observer or a prefilter of its own). The law
+    object is only read (its gain and limits); it is left reset, not advanced.
     """
     from quadpayload.bridge.analysis import closed_loop_kernel as ck
+
+    if type(law) is not TrackingLaw:
+        return simulate(plant, law, reference, config, x0=x0, stop=envelope)
 
     n = config.n_updates
     t = np.arange(n) * (1.0 / config.control_rate_hz)
