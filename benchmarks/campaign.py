@@ -5,15 +5,17 @@ Step runs of 20 s simulated, 1 kHz physics, 250 Hz law, the mixed gain, the defa
 (truth state). Prints the machine's load average and CPU steal beside every figure: the
 machine is shared, so a figure is only as good as the share of it the benchmark had.
 
-- bare: :func:`bridge.closed_loop.simulate` of the paper's 20 s step, taut plant, no
-  campaign machinery (median of ``--repeat``).
-- per run: :func:`bridge.campaign.run.fly` in this process on plan entries (plant, law and
-  reference built per run, the hybrid cable, the envelope check, the outcomes); runs that
+- bare: the paper's 20 s step through the closed loop alone, hybrid cable and envelope, no
+  campaign machinery: :func:`simulate` (the Python loop) and :func:`simulate_compiled` (the
+  compiled loop campaigns use; the same trajectory bitwise), median of ``--repeat``.
+- per run: ``campaign.run.fly`` in this process on plan entries (plant, law and reference
+  built per run, the hybrid cable, the envelope check, the outcomes); runs that
   leave the envelope end early, so the box's mix matters; ``nominal`` is the same per-run
   path on the unperturbed sample (always the full 20 s).
-- campaign: :func:`bridge.campaign.execute` into a temporary directory (process start-up,
-  scheduling, streaming rows to disk and the summary included, the report left out), for
-  each worker count; runs/s and the time 1,000 runs would take at that rate.
+- campaign: ``campaign.execute`` into a temporary directory (process start-up, scheduling,
+  streaming rows to disk and the summary included, the report left out), for
+  each worker count; runs/s, CPU per run (workers and parent) and the time 1,000 runs take
+  at that rate and with whole CPUs.
 
 Usage: ``.venv/bin/python benchmarks/campaign.py [--runs N] [--workers 1 2] [--repeat R]``
 """
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import sys
 import tempfile
@@ -43,6 +46,18 @@ def _machine(before) -> str:
     return f"load average {load}; CPU steal {st}; {os.cpu_count()} CPUs"
 
 
+def _timed(fn, *args, **kwargs) -> tuple[float, float]:
+    """(wall s, CPU s of this process) of one call."""
+    w0, c0 = time.perf_counter(), time.process_time()
+    fn(*args, **kwargs)
+    return time.perf_counter() - w0, time.process_time() - c0
+
+
+def _children_cpu_s() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=200, help="runs per campaign (default 200)")
@@ -53,7 +68,12 @@ def main() -> int:
     from quadpayload.bridge.analysis.campaign import Definition, build_box, create, execute
     from quadpayload.bridge.analysis.campaign.run import Setup, fly
     from quadpayload.bridge.analysis.campaign.sampling import plan
-    from quadpayload.bridge.analysis.closed_loop import SimConfig, simulate
+    from quadpayload.bridge.analysis.closed_loop import (
+        Envelope,
+        SimConfig,
+        simulate,
+        simulate_compiled,
+    )
     from quadpayload.bridge.control.law import LawConfig, TrackingLaw
     from quadpayload.bridge.control.reference import StepReference
     from quadpayload.bridge.control.synthesis import synthesize
@@ -67,18 +87,24 @@ def main() -> int:
     mission = MissionSpec(kind="step", step_at_s=0.0, duration_s=20.0)
     ref = StepReference(plant, target_m=(-1.0, 1.0, 1.0), duration_s=20.0)
     law = TrackingLaw(gains.K, LawConfig(af.omega_max_rad_s))
+    env = Envelope(0.8, 3.0)
+    cfg = SimConfig(hybrid_cable=True)
     simulate(plant, law, ref, SimConfig(duration_s=0.1))  # compile / load the kernels
+    simulate_compiled(plant, law, ref, SimConfig(duration_s=0.1), envelope=env)
     print(f"machine at start: {_machine(cpu_steal_jiffies())}")
+    print("figures: wall time (CPU time of the process doing the work); the CPU time does not")
+    print("depend on what else runs on the machine, the wall time does.")
+
+    def median_of(fn, *a, **kw) -> tuple[float, float]:
+        runs = [_timed(fn, *a, **kw) for _ in range(args.repeat)]
+        return statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs)
 
     before = cpu_steal_jiffies()
-    bare = []
-    for _ in range(args.repeat):
-        t0 = time.perf_counter()
-        simulate(plant, law, ref, SimConfig())
-        bare.append(time.perf_counter() - t0)
-    t_bare = statistics.median(bare)
-    print(f"bare closed loop, 20 s step: {1e3 * t_bare:.0f} ms (median of {args.repeat}); "
-          f"{_machine(before)}")  # fmt: skip
+    py_w, py_c = median_of(simulate, plant, law, ref, cfg, stop=env)
+    co_w, co_c = median_of(simulate_compiled, plant, law, ref, cfg, envelope=env)
+    print(f"bare closed loop, 20 s step (median of {args.repeat}): Python loop "
+          f"{1e3 * py_w:.0f} ms ({1e3 * py_c:.0f} ms CPU), compiled loop {1e3 * co_w:.0f} ms "
+          f"({1e3 * co_c:.0f} ms CPU, {py_c / co_c:.1f}x less); {_machine(before)}")  # fmt: skip
 
     box = build_box(af)
     setup = Setup(af, gains.K, mission, SimConfig())
@@ -86,54 +112,55 @@ def main() -> int:
     fly(setup, *entries[0])
     nominal = {"payload_mass_kg": af.payload_mass_kg}
     before = cpu_steal_jiffies()
-    t_nom = []
-    for _ in range(args.repeat):
-        t0 = time.perf_counter()
-        fly(setup, 0, 1, nominal)
-        t_nom.append(time.perf_counter() - t0)
-    t0 = time.perf_counter()
+    nom_w, nom_c = median_of(fly, setup, 0, 1, nominal)
+    w0, c0 = time.perf_counter(), time.process_time()
     for e in entries:
         fly(setup, *e)
-    t_box = (time.perf_counter() - t0) / len(entries)
-    tn = statistics.median(t_nom)
-    print(f"per run in-process: nominal sample {1e3 * tn:.0f} ms ({tn / t_bare:.2f}x bare), "
-          f"default box {1e3 * t_box:.0f} ms (mean of {len(entries)}, "
-          f"{t_box / t_bare:.2f}x bare); {_machine(before)}")  # fmt: skip
+    box_w = (time.perf_counter() - w0) / len(entries)
+    box_c = (time.process_time() - c0) / len(entries)
+    print(f"per run in-process: nominal sample {1e3 * nom_w:.0f} ms ({1e3 * nom_c:.0f} ms CPU, "
+          f"{nom_c / co_c:.2f}x the bare compiled loop), default box {1e3 * box_w:.0f} ms "
+          f"({1e3 * box_c:.0f} ms CPU, mean of {len(entries)}: runs that leave the envelope "
+          f"end early); {_machine(before)}")  # fmt: skip
 
     for length in (5.0, 10.0, 20.0):
         s = replace(setup, mission=replace(mission, duration_s=length))
         fly(s, 0, 1, nominal)
-        t0 = time.perf_counter()
-        fly(s, 0, 1, nominal)
-        print(f"  run length {length:4.0f} s: {1e3 * (time.perf_counter() - t0):.0f} ms")
+        w, c = _timed(fly, s, 0, 1, nominal)
+        print(f"  nominal run of {length:4.0f} s: {1e3 * w:.0f} ms ({1e3 * c:.0f} ms CPU)")
 
     definition = Definition(label="mixed", runs=args.runs, seed=0, sampler="lhs", box=box,
                             mission=mission)  # fmt: skip
     rates = {}
+    cpu_per_run = {}
     with tempfile.TemporaryDirectory() as tmp:
         for w in args.workers:
             out = Path(tmp) / f"w{w}"
             create(out, definition, af, gains)
             before = cpu_steal_jiffies()
+            ch0, c0 = _children_cpu_s(), time.process_time()
             t0 = time.perf_counter()
             res = execute(out, "local", w, write_report=False)
             wall = time.perf_counter() - t0
+            cpu = (_children_cpu_s() - ch0) + (time.process_time() - c0)
             rates[w] = res.done / wall
+            cpu_per_run[w] = cpu / res.done
             s = res.summary
             print(f"campaign, {w} worker(s): {res.done} runs in {wall:.1f} s = {rates[w]:.2f} "
-                  f"runs/s ({1e3 * wall / res.done:.0f} ms per run, "
-                  f"{w * wall / res.done / t_bare:.2f}x bare per worker); "
-                  f"{GOAL_RUNS} runs would take {GOAL_RUNS / rates[w]:.0f} s; "
+                  f"runs/s; {1e3 * cpu_per_run[w]:.0f} ms CPU per run (workers and parent; "
+                  f"{cpu_per_run[w] / box_c:.2f}x the in-process run: the scheduler's share); "
+                  f"{GOAL_RUNS} runs: {GOAL_RUNS / rates[w]:.0f} s at this rate, "
+                  f"{GOAL_RUNS * cpu_per_run[w] / w:.0f} s with {w} whole CPU(s); "
                   f"success {100 * s['success_rate']:.1f} %; {_machine(before)}")  # fmt: skip
     if len(rates) > 1:
         lo, hi = min(rates), max(rates)
-        print(f"scaling {lo} -> {hi} workers: {rates[hi] / rates[lo]:.2f}x")
+        print(f"scaling {lo} -> {hi} workers: {rates[hi] / rates[lo]:.2f}x runs/s")
     best = max(rates.values())
+    w_max = max(rates)
     verdict = "met" if GOAL_RUNS / best <= GOAL_S else "NOT met"
-    print(
-        f"goal {GOAL_RUNS} runs in <= {GOAL_S:.0f} s (truth state): {verdict} "
-        f"({GOAL_RUNS / best:.0f} s at the best rate)"
-    )
+    print(f"goal {GOAL_RUNS} runs in <= {GOAL_S:.0f} s (truth state): {verdict} at the measured "
+          f"rate ({GOAL_RUNS / best:.0f} s); with {w_max} whole CPUs "
+          f"{GOAL_RUNS * cpu_per_run[w_max] / w_max:.0f} s")  # fmt: skip
     return 0
 
 
