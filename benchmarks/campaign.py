@@ -107,7 +107,7 @@ def main() -> int:
           f"({1e3 * co_c:.0f} ms CPU, {py_c / co_c:.1f}x less); {_machine(before)}")  # fmt: skip
 
     box = build_box(af)
-    setup = Setup(af, gains.K, mission, SimConfig())
+    setup = Setup(af, gains, mission, SimConfig())
     entries = plan(box, max(20, args.repeat), 0, "lhs")
     fly(setup, *entries[0])
     nominal = {"payload_mass_kg": af.payload_mass_kg}

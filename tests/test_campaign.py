@@ -68,7 +68,7 @@ def test_the_nominal_sample_flies_exactly_the_papers_step(airframe, gains):
         "cable_length_m": airframe.cable_length_m,
     }
     mission = MissionSpec(kind="step", step_at_s=0.0, duration_s=20.0)
-    setup = run.Setup(airframe, gains.K, mission, SimConfig())
+    setup = run.Setup(airframe, gains, mission, SimConfig())
     traj, _, x0 = run.simulate_run(setup, seed=7, params=nominal)
     plant = Plant.from_airframe(airframe)
     ref = StepReference(plant, target_m=(-1.0, 1.0, 1.0), start_m=(0.0, 0.0, 0.0), duration_s=20.0)
@@ -112,7 +112,7 @@ def test_initial_state_has_the_sampled_swing_and_offset(plant):
 def test_a_run_beyond_the_envelope_stops_there_and_fails(airframe, gains):
     """60 ms of rotor lag and 20 ms of delay make the nominal mixed gain diverge; the run
     ends at the first sample beyond the tilt limit, as a flight hands back there."""
-    setup = run.Setup(airframe, gains.K, MissionSpec(kind="step", step_at_s=0.0, duration_s=20.0),
+    setup = run.Setup(airframe, gains, MissionSpec(kind="step", step_at_s=0.0, duration_s=20.0),
                       SimConfig(), Criteria(max_tilt_rad=0.5))  # fmt: skip
     row, traj = run.fly_traced(setup, 0, 1, {"motor_tau_s": 0.06, "loop_delay_s": 0.02})
     assert not row["success"] and row["failure"] in ("tilt", "error")

@@ -131,7 +131,8 @@ def figures(
         for ax in list(axes.flat)[len(varied) :]:
             ax.set_visible(False)
         fig.suptitle("Success rate per parameter bin (95 % Wilson intervals)")
-        fig.tight_layout()
+        # Fixed margins: tight_layout would draw each figure twice (as in paper.py).
+        fig.subplots_adjust(left=0.07, right=0.98, bottom=0.08, top=0.93, wspace=0.3, hspace=0.45)
         fig.savefig(out_dir / "success_vs_parameters.png", dpi=90)
         plt.close(fig)
         files.append(("success_vs_parameters.png", "Success vs each parameter"))
@@ -148,7 +149,7 @@ def figures(
     for ax in list(axes.flat)[len(shown) :]:
         ax.set_visible(False)
     fig.suptitle("Outcomes (finite values; failed runs included)")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.05, right=0.98, bottom=0.1, top=0.9, wspace=0.3, hspace=0.4)
     fig.savefig(out_dir / "outcomes.png", dpi=90)
     plt.close(fig)
     files.append(("outcomes.png", "Outcome histograms"))
@@ -166,7 +167,7 @@ def figures(
         ax.legend(loc="best")
         ax.grid(alpha=0.3)
         ax.set_title("The two most influential parameters")
-        fig.tight_layout()
+        fig.subplots_adjust(left=0.14, right=0.97, bottom=0.11, top=0.92)
         fig.savefig(out_dir / "scatter.png", dpi=90)
         plt.close(fig)
         files.append(("scatter.png", f"Success over {a} and {b}"))

@@ -99,8 +99,9 @@ class Setup:
     ----------
     airframe
         The nominal airframe (what the controller was designed on).
-    K
-        The gain (4 x 19, designed on ``airframe``).
+    gains
+        The design (a :class:`~quadpayload.bridge.control.gains_file.DesignResult`, made on
+        ``airframe``); :func:`make_law` turns it into the law a run flies.
     mission
         :class:`bridge.runner.MissionSpec`-like object with ``build(plant, start_m)``.
     sim
@@ -110,10 +111,15 @@ class Setup:
     """
 
     airframe: Airframe
-    K: np.ndarray = field(repr=False)
+    gains: Any = field(repr=False)
     mission: Any
     sim: SimConfig
     criteria: Criteria = field(default_factory=Criteria)
+
+
+def make_law(gains: Any, config: LawConfig) -> TrackingLaw:
+    """The law that runs ``gains``: the one a flight runs them with (``u = u_d + K ebar``)."""
+    return TrackingLaw(gains.K, config)
 
 
 def true_airframe(nominal: Airframe, params: dict[str, float]) -> Airframe:
@@ -172,7 +178,7 @@ def simulate_run(
         hybrid_cable=True,
     )
     true_plant = Plant.from_airframe(true_airframe(af, params))
-    law = TrackingLaw(setup.K, LawConfig(af.omega_max_rad_s))
+    law = make_law(setup.gains, LawConfig(af.omega_max_rad_s))
     envelope = Envelope(setup.criteria.max_tilt_rad, setup.criteria.max_error_m)
     traj = simulate_compiled(true_plant, law, reference, sim, x0=x0, envelope=envelope)
     return traj, reference, x0

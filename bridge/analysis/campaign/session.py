@@ -195,7 +195,7 @@ class Campaign:
                    store.columns(definition.box.names))  # fmt: skip
 
     def setup(self) -> Setup:
-        return Setup(self.airframe, self.gains.K, self.definition.mission,
+        return Setup(self.airframe, self.gains, self.definition.mission,
                      self.definition.sim_config(), self.definition.criteria)  # fmt: skip
 
     def rows(self) -> list[dict[str, Any]]:
@@ -276,8 +276,10 @@ def execute(
             "workers": workers, "interrupted": interrupted,
         })  # fmt: skip
         store.write_definition(camp.out_dir, data)
+    # A resume of a finished campaign has nothing new to draw: its report stands.
+    redraw = ran > 0 or not (camp.out_dir / "report.md").exists()
     summary = finalize(
-        camp.out_dir, scheduler, workers, write_report=write_report and not interrupted
+        camp.out_dir, scheduler, workers, write_report=write_report and redraw and not interrupted
     )
     result = SessionResult(ran, done + ran, total, wall, interrupted, summary)
     if interrupted:
@@ -398,7 +400,7 @@ def _replay_figures(dest: Path, traj: Any, run_id: int, row: dict[str, Any]) -> 
         ax.grid(alpha=0.3)
     verdict = "success" if row["success"] else f"failure: {row['failure']}"
     fig.suptitle(f"Run {run_id} ({verdict})")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.06, top=0.94, hspace=0.25)
     fig.savefig(dest / "trajectory.png", dpi=90)
     plt.close(fig)
 
