@@ -415,6 +415,8 @@ def compare(dir_a: str | Path, dir_b: str | Path) -> tuple[dict[str, Any], str]:
         )
     rows_a, rows_b = a.rows(), b.rows()
     cmp = report.compare(rows_a, rows_b, a.definition.box.to_list())
-    la = f"{a.definition.label} ({Path(dir_a).name})"
-    lb = f"{b.definition.label} ({Path(dir_b).name})"
+    la, lb = (
+        f"{Path(d).name} ({c.data['design'].get('design', c.definition.label)})"
+        for d, c in ((dir_a, a), (dir_b, b))
+    )
     return cmp, report.render_compare(cmp, la, lb)
