@@ -92,6 +92,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--can-channel", metavar="NAME", help="CAN channel (e.g. can0)")
     parser.add_argument("--can-node-id", type=int, default=20, help="DroneCAN node id")
+    parser.add_argument(
+        "--px4-backend",
+        action="store_true",
+        help="be the physics simulator of real PX4 SITL firmware: listen on TCP --port for "
+        "PX4's simulator_mavlink (HIL_SENSOR/HIL_GPS out, HIL_ACTUATOR_CONTROLS in, lockstep); "
+        "see docs/px4_sitl.md",
+    )
+    parser.add_argument(
+        "--port", type=int, default=4560, help="--px4-backend: TCP port PX4 connects to (4560)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -108,6 +118,8 @@ def run(args: argparse.Namespace) -> int:
         raise QuadPayloadError("--write-params needs --params FILE (the shipped file stays as is)")
     if not math.isfinite(args.spawn_altitude) or args.spawn_altitude < 0:
         raise QuadPayloadError("--spawn-altitude must be >= 0 m")
+    if args.px4_backend:
+        return _run_px4_backend(args)
     config = VehicleConfig(
         params_path=Path(args.params) if args.params else None,
         links=tuple(args.link) if args.link else DEFAULT_LINKS,
@@ -142,6 +154,38 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if args.stats_json:
             Path(args.stats_json).write_text(json.dumps(stats, indent=2, default=float))
+    return 0
+
+
+def _run_px4_backend(args: argparse.Namespace) -> int:
+    import logging
+    import sys
+
+    from quadpayload.sim.vehicle.flight_controller import Spawn
+    from quadpayload.sim.vehicle.px4_backend import Px4Backend, Px4BackendConfig
+
+    config = Px4BackendConfig(
+        params_path=Path(args.params) if args.params else None,
+        port=args.port,
+        seed=args.seed,
+        spawn=Spawn(kind=args.spawn, payload_position_nwu_m=(0.0, 0.0, args.spawn_altitude)),
+        duration_s=args.duration,
+        tlog_path=Path(args.log) if args.log else None,
+    )
+    if args.cpu:
+        pin_to_cpus(args.cpu)
+    backend = Px4Backend(config)
+    host, port = backend.address
+    print(f"quadpayload sim: PX4 backend listening on tcp {host}:{port}; start PX4 SITL "
+          "(docs/px4_sitl.md)", file=sys.stderr, flush=True)  # fmt: skip
+    logging.getLogger("sim").info("px4 backend on %s:%d", host, port)
+    try:
+        stats = backend.run()
+    except KeyboardInterrupt:
+        backend.close()
+        stats = {"vehicle_time_s": backend.now_s, "steps": backend.steps, **backend.counters}
+    if args.stats_json:
+        Path(args.stats_json).write_text(json.dumps(stats, indent=2, default=float))
     return 0
 
 
