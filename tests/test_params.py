@@ -96,10 +96,14 @@ class TestRoundTrip:
         out = tmp_path / "a.params"
         out.write_text("old")
         pf = read_params(DEFAULT_PARAMS_PATH)
-        pf.lines.append(("x",))  # type: ignore[arg-type]  (a broken entry makes rendering fail)
-        with pytest.raises(ValueError):
+        # A comment that renders but cannot be encoded: the failure comes while the file is
+        # being written, after it was opened (a writer that truncates the target first, or
+        # leaves its temporary file behind, fails here).
+        pf.lines.insert(0, "# \ud800 a lone surrogate")
+        with pytest.raises(UnicodeEncodeError):
             write_params(out, pf)
         assert out.read_text() == "old"
+        assert [p.name for p in tmp_path.iterdir()] == ["a.params"]
 
 
 class TestErrorsNameFileLineAndParameter:

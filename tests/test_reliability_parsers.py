@@ -15,8 +15,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from quadpayload.firmware_params import DEFAULT_PARAMS_PATH, ParamFileError, QuadPayloadError
-from quadpayload.firmware_params.paramfile import parse_params, render_params
+from quadpayload.firmware_params import (
+    DEFAULT_PARAMS_PATH,
+    SCHEMA,
+    ParamFileError,
+    ParamType,
+    QuadPayloadError,
+)
+from quadpayload.firmware_params.paramfile import check_value, parse_params, render_params
 from quadpayload.sim.wire.dialect import mavlink as qp
 
 FAST = settings(max_examples=150, deadline=None,
@@ -64,12 +70,33 @@ def test_a_damaged_field_of_the_shipped_file_is_refused_naming_its_line(index, f
     cells[field] = junk
     lines[index] = "\t".join(cells)
     try:
-        parse_params("\n".join(lines), "f.params")
+        pf = parse_params("\n".join(lines), "f.params")
     except ParamFileError as exc:
         _one_line(exc)
         # the damaged line, or a line/parameter it made missing or duplicated
         assert exc.line in (index + 1, None) or "already given" in exc.message
-    # the damaged value may happen to be valid (e.g. "1" for "1"): then it parses
+        return
+    # The damaged field happened to be valid (e.g. "1" for "1", " 9" for "9"): then the file
+    # means exactly what the field now says, and nothing else changed.
+    name = SHIPPED_LINES[index].split("\t")[2]
+    text = junk.strip()
+    entries = [e for e in pf.lines if isinstance(e, tuple) and e[2] == name]
+    assert len(entries) == 1, f"line {index + 1} ({name}) accepted but not read"
+    entry = entries[0]
+    if field in (0, 1):
+        assert entry[field] == int(text)
+    elif field == 2:
+        assert text == name  # any other name is unknown or a duplicate
+    elif field == 3:
+        spec = SCHEMA[name]
+        written = int(text) if spec.type is ParamType.INT32 else float(text)
+        assert pf.params[name] == check_value(spec, written)
+    else:
+        assert int(text) == SCHEMA[name].type
+    shipped = parse_params(SHIPPED).params
+    assert {k: v for k, v in pf.params.items() if k != name} == {
+        k: v for k, v in shipped.items() if k != name
+    }
 
 
 @FAST
@@ -94,6 +121,7 @@ def test_any_data_is_a_design_config_or_a_design_config_error(data):
         _one_line(exc)
     else:
         assert isinstance(cfg, DesignConfig)
+        _assert_config_says(cfg, data)
 
 
 @FAST
@@ -106,9 +134,45 @@ def test_any_section_values_are_accepted_or_refused_with_a_design_config_error(s
     from quadpayload.bridge.control.design import DesignConfigError, config_from_dict
 
     try:
-        config_from_dict({section: values})
+        cfg = config_from_dict({section: values})
     except DesignConfigError as exc:
         _one_line(exc)
+    else:
+        _assert_config_says(cfg, {section: values})
+
+
+def _assert_config_says(cfg, data: dict) -> None:
+    """An accepted configuration holds exactly what ``data`` wrote; what it left out keeps
+    the documented defaults, and its plain-data form reads back to the same configuration."""
+    from quadpayload.bridge.control.design import DesignConfig, config_from_dict
+
+    assert isinstance(data, dict), f"{data!r} accepted as a configuration"
+    written = cfg.to_dict()
+    for key, value in data.items():
+        if isinstance(value, dict):
+            for name, v in value.items():
+                assert name in written.get(key, {}), f"{key}.{name} accepted but not kept"
+                _assert_same(written[key][name], v, f"{key}.{name}")
+        else:
+            _assert_same(written.get(key), value, key)
+    defaults = DesignConfig()
+    for section in ("h2", "hinf", "lqr", "constraints", "scaling", "decay_rate_1_s"):
+        if section not in data:
+            assert getattr(cfg, section) == getattr(defaults, section), section
+    assert config_from_dict(written) == cfg
+
+
+def _assert_same(got, given, where: str) -> None:
+    if isinstance(given, dict):
+        assert isinstance(got, dict) and set(got) == set(given), where
+        for k in given:
+            _assert_same(got[k], given[k], f"{where}.{k}")
+    elif isinstance(given, list | tuple):
+        assert isinstance(got, list | tuple) and len(got) == len(given), (where, got, given)
+        for a, b in zip(got, given, strict=True):
+            _assert_same(a, b, where)
+    else:
+        assert got == given, (where, got, given)
 
 
 # ---------------------------------------------------------------------------- missions
@@ -184,11 +248,28 @@ def test_the_internals_and_event_readers_refuse_any_bytes_with_their_error(tmp_p
 
     p = tmp_path_factory.mktemp("log") / "internals.csv"
     p.write_bytes(data)
-    for reader in (read_internals, read_events):
-        try:
-            reader(p)
-        except InternalsLogError as exc:
-            _one_line(exc)
+    # 300 random bytes never hold the internals header line: always refused.
+    with pytest.raises(InternalsLogError) as info:
+        read_internals(p)
+    _one_line(info.value)
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        with pytest.raises(InternalsLogError) as info:
+            read_events(p)
+        _one_line(info.value)
+        return
+    # UTF-8: every line that is JSON is an event, in order; the others are dropped.
+    expected = [json.loads(line) for line in text.splitlines() if _is_json(line)]
+    assert json.dumps(read_events(p)) == json.dumps(expected)  # (dumps: NaN equals NaN)
+
+
+def _is_json(line: str) -> bool:
+    try:
+        json.loads(line)
+    except json.JSONDecodeError:
+        return False
+    return True
 
 
 @FAST
