@@ -11,8 +11,10 @@ import time
 import uuid
 
 import can
+import dronecan  # a dependency: a missing one is an error, never a skip
 import numpy as np
 import pytest
+from dronecan.transport import Frame, Transfer
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -39,9 +41,6 @@ from quadpayload.sim.vehicle.can_esc import (
     parse_can_id,
     transfer_frames,
 )
-
-dronecan = pytest.importorskip("dronecan")
-from dronecan.transport import Frame, Transfer  # noqa: E402
 
 CONTROLLER_NODE = 1
 ESC_NODE = 20

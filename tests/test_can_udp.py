@@ -544,7 +544,7 @@ class TestWithADronecanNode:
     """dronecan's own python-can driver on qp_udp, with no workaround."""
 
     def test_dronecan_node_reads_our_commands_and_drives_our_escs(self):
-        dronecan = pytest.importorskip("dronecan")
+        import dronecan  # a dependency: never skipped
         from dronecan.driver.python_can import PythonCAN
 
         base = free_port_range(3)

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from quadpayload.bridge.analysis import metrics as M
+from quadpayload.firmware_params import ModelError
 
 # -- metric functions on responses with known figures -------------------------------------
 
@@ -195,8 +196,12 @@ def test_cli_refuses_a_bad_design_file_with_one_line(tmp_path, capsys):
             "hinf",
             marks=pytest.mark.xfail(
                 reason="the default H-inf gain is linearly unstable with a first-order motor "
-                "lag above about 15 ms (eigenvalues of the lag-augmented closed loop); see "
-                "docs/paper.md",
+                "lag above about 15 ms (eigenvalues of the lag-augmented closed loop, pinned "
+                "by test_synthesis.py::test_a_30_ms_motor_lag_destabilizes_the_hinf_gain_only); "
+                "see docs/paper.md",
+                # It diverges (a non-finite state at t = 7.8 s) or misses the target; any
+                # other error (a broken import, a TypeError) is a failure, not this one.
+                raises=(ModelError, AssertionError),
                 strict=True,
             ),
         ),

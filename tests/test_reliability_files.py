@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import pytest
@@ -43,11 +44,16 @@ def _cases():
         yield pytest.param(name, case, marks=marks, id=name)
 
 
-def test_the_corpus_has_at_least_30_cases_of_each_kind_in_total():
-    kinds = [c["kind"] for c in EXPECTED.values()]
-    assert len(kinds) >= 30
-    assert {"params", "design", "mission"} == set(kinds)
+def test_the_corpus_has_at_least_10_cases_of_each_kind_and_30_in_all():
+    kinds = Counter(c["kind"] for c in EXPECTED.values())
+    assert set(kinds) == {"params", "design", "mission"}
+    assert min(kinds.values()) >= 10, kinds
+    assert sum(kinds.values()) >= 30
     assert all((CORPUS / name).is_file() for name in EXPECTED)
+    # every file of the corpus is a case, named for its kind (p.., d.., m..)
+    files = {p.name for p in CORPUS.iterdir() if p.name != "expected.json"}
+    assert files == set(EXPECTED)
+    assert all(name[0] == EXPECTED[name]["kind"][0] for name in EXPECTED)
 
 
 @pytest.mark.parametrize("name, case", list(_cases()))

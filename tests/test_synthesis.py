@@ -8,6 +8,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+import scipy.linalg as sla
+import scipy.optimize as sopt
 
 from quadpayload.bridge.control import certificates as cert
 from quadpayload.bridge.control.design import (
@@ -68,15 +70,44 @@ def test_achieved_norms_are_within_the_lmi_bounds(results, model, design):
     cfg = DesignConfig()
     acl = model.Abar - model.Bu @ res.K
     z2, zi = weighted_output(cfg.h2), weighted_output(cfg.hinf)
-    h2 = cert.h2_norm(acl, model.Bw, z2.C + z2.D @ res.K)
-    hinf = cert.hinf_norm(acl, model.Bw, zi.C + zi.D @ res.K)
-    assert res.achieved["h2"] == pytest.approx(h2, rel=1e-9)
-    assert res.achieved["hinf"] == pytest.approx(hinf, rel=1e-6)
+    # Not the certificates' own functions (they computed `achieved`): the H2 norm from the
+    # observability Gramian, the H-infinity norm as the peak of a frequency sweep refined
+    # by a bounded scalar search.
+    assert res.achieved["h2"] == pytest.approx(
+        _h2_by_observability_gramian(acl, model.Bw, z2.C + z2.D @ res.K), rel=1e-6
+    )
+    assert res.achieved["hinf"] == pytest.approx(
+        _hinf_by_frequency_search(acl, model.Bw, zi.C + zi.D @ res.K), rel=1e-6
+    )
     for norm in ("h2", "hinf"):
         if res.bounds[norm] is not None:
             assert res.achieved[norm] <= res.bounds[norm] * (1 + 1e-6)
     expected = {"h2": ("h2",), "hinf": ("hinf",), "mixed": ("h2", "hinf"), "lqr": ()}[design]
     assert {k for k, v in res.bounds.items() if v is not None} == set(expected)
+
+
+def _h2_by_observability_gramian(A, B, C) -> float:
+    """sqrt(trace(B' Wo B)) with A' Wo + Wo A + C' C = 0."""
+    Wo = sla.solve_continuous_lyapunov(A.T, -C.T @ C)
+    return float(np.sqrt(np.trace(B.T @ Wo @ B)))
+
+
+def _hinf_by_frequency_search(A, B, C) -> float:
+    """max over omega of the largest singular value of C (j omega - A)^-1 B."""
+    n = A.shape[0]
+
+    def sigma(w: float) -> float:
+        return float(sla.svdvals(C @ np.linalg.solve(1j * w * np.eye(n) - A, B))[0])
+
+    grid = np.concatenate([[0.0], np.logspace(-4, 4, 4000)])
+    values = [sigma(w) for w in grid]
+    k = int(np.argmax(values))
+    if k == 0:
+        return values[0]
+    lo, hi = grid[k - 1], grid[min(k + 1, len(grid) - 1)]
+    best = sopt.minimize_scalar(lambda w: -sigma(w), bounds=(lo, hi), method="bounded",
+                                options={"xatol": 1e-10 * hi})  # fmt: skip
+    return max(values[k], -best.fun)
 
 
 def test_hinf_norm_by_bisection_agrees_with_a_dense_frequency_sweep(results, model):
@@ -124,6 +155,29 @@ def test_unconstrained_hinf_lmi_agrees_with_riccati_gamma(airframe, model, paylo
         synthesize("hinf", airframe, cfg, gamma=0.95 * g_star, model=model)
     assert cert.hinf_riccati_feasible(*_riccati_data(model, cfg.hinf), 1.05 * g_star)
     assert not cert.hinf_riccati_feasible(*_riccati_data(model, cfg.hinf), 0.95 * g_star)
+
+
+def _lag_augmented(model, K, tau_s: float) -> np.ndarray:
+    """e' = Abar e - Bu du_a, du_a' = (K e - du_a) / tau: the loop with a first-order lag of
+    the rotor commands (docs/paper.md, 'Motor lag')."""
+    n = K.shape[0]
+    return np.block([[model.Abar, -model.Bu], [K / tau_s, -np.eye(n) / tau_s]])
+
+
+@pytest.mark.parametrize("design", DESIGNS)
+def test_a_fast_motor_lag_keeps_every_design_stable(results, model, design):
+    acl = _lag_augmented(model, results[design].K, 0.005)
+    assert cert.spectral_abscissa(acl) < -0.2
+
+
+def test_a_30_ms_motor_lag_destabilizes_the_hinf_gain_only(results, model):
+    """The cause test_paper's strict xfail names: the lag-augmented linear loop of the H-inf
+    gain has an eigenvalue in the right half-plane at 30 ms; H2, mixed and LQR keep theirs
+    left of -0.2 (docs/paper.md: hinf +1.56, h2 -0.28, mixed -0.52)."""
+    abscissa = {d: cert.spectral_abscissa(_lag_augmented(model, results[d].K, 0.030))
+                for d in DESIGNS}  # fmt: skip
+    assert abscissa["hinf"] > 0.5, abscissa
+    assert all(abscissa[d] < -0.2 for d in ("h2", "mixed", "lqr")), abscissa
 
 
 def test_lqr_is_the_riccati_gain(results, model):
