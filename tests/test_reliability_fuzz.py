@@ -214,7 +214,13 @@ def fuzz_bridge(n: int, seed: int = 0) -> dict[str, int]:
     """Random, mutated and valid packets into the bridge's own MAVLink connection and its
     telemetry state; a genuine heartbeat and a genuine PAYLOAD_STATE still get through."""
     from quadpayload.bridge.flight.connection import open_link, recv_until
-    from quadpayload.bridge.flight.telemetry import TelemetryError, TelemetryState
+    from quadpayload.bridge.flight.telemetry import (
+        TelemetryError,
+        TelemetryState,
+        attitude_fields_from_state,
+        payload_fields_from_state,
+    )
+    from quadpayload.sim.plant import state as STATE
     from tests.bridge_harness import free_udp_port
 
     rng = random.Random(seed)
@@ -222,7 +228,7 @@ def fuzz_bridge(n: int, seed: int = 0) -> dict[str, int]:
     conn = open_link(f"udpin:127.0.0.1:{port}")
     tel = TelemetryState(max_age_s=1.0)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    seen, taken = 0, 0
+    seen, taken, refused_states = 0, 0, 0
     try:
         half = n // 2
         packets = [p for _, p in dropped_packets(rng, BRIDGE_MESSAGES, half)]
@@ -244,7 +250,7 @@ def fuzz_bridge(n: int, seed: int = 0) -> dict[str, int]:
                         x = tel.state(time.monotonic())
                         assert np.all(np.isfinite(x))
                     except TelemetryError:
-                        pass  # missing/stale/singular: refused with a clear error
+                        refused_states += 1  # missing/stale/singular: refused, clearly
         # A vehicle's heartbeats (1 Hz; here 10 in 0.5 s): the stream parser may lose the
         # first behind a damaged packet, never the rest.
         got = 0
@@ -255,10 +261,35 @@ def fuzz_bridge(n: int, seed: int = 0) -> dict[str, int]:
                             0.05)  # fmt: skip
             got += hb is not None and hb.get_srcSystem() == 1
         assert got >= 9, f"only {got} of 10 genuine heartbeats got through"
+        # A vehicle's genuine ATTITUDE and PAYLOAD_STATE after all that: they arrive field for
+        # field, and give the bridge exactly the state they describe.
+        x_true = np.zeros(16)
+        x_true[STATE.XP], x_true[STATE.DYP], x_true[STATE.ZP] = 0.3, -0.2, 1.5
+        x_true[STATE.ALPHA], x_true[STATE.BETA] = math.pi / 2 + 0.05, -0.03
+        x_true[STATE.PHI], x_true[STATE.DTHETA], x_true[STATE.PSI] = 0.02, 0.1, 0.4
+        fresh = TelemetryState(max_age_s=1.0, system_id=1)
+        genuine = [
+            qp.MAVLink_attitude_message(4_000, **attitude_fields_from_state(x_true)),
+            qp.MAVLink_payload_state_message(
+                4_000_000, **payload_fields_from_state(x_true), tension=0.49, taut=1
+            ),
+        ]
+        for msg in genuine:
+            name = msg.get_type()
+            for _ in range(3):  # behind a damaged packet the first copy may be lost
+                sock.sendto(bytes(msg.pack(vehicle_enc)), ("127.0.0.1", port))
+                m = recv_until(conn, lambda m, name=name: m.get_type() == name
+                               and m.get_srcSystem() == 1, 0.2)  # fmt: skip
+                if m is not None:
+                    break
+            assert m is not None, f"a genuine {name} did not get through"
+            assert fresh.update(m, time.monotonic()), f"a genuine {name} was refused"
+        np.testing.assert_allclose(fresh.state(time.monotonic()), x_true, atol=1e-6)
     finally:
         sock.close()
         conn.close()
-    return {"sent": n, "seen": seen, "taken": taken, "rejected": tel.rejected}
+    return {"sent": n, "seen": seen, "taken": taken, "rejected": tel.rejected,
+            "refused_states": refused_states}  # fmt: skip
 
 
 def test_the_bridge_connection_and_telemetry_survive_fuzzed_input():
