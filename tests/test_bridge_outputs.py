@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -96,27 +97,63 @@ class TestMavlinkOutput:
         assert _recv(vehicle, timeout=0.3) is None
         assert out.sent == 0
 
-    def test_signed_commands_pass_a_vehicle_with_the_key(self, link):
-        bridge, vehicle = link
+
+class TestSigningAgainstOurVehicle:
+    """The bridge's signing (``setup_signing``) as the simulated vehicle's links judge it:
+    the vehicle counts every motor command it takes, and every packet its signing refuses."""
+
+    @staticmethod
+    def _bridge_to(vehicle, key: bytes | None):
+        host, port = vehicle.links.links[0].local_address
+        conn = open_link(f"udpout:{host}:{port}", dialect="common")
+        if key is not None:
+            setup_signing(conn, key)
+        return conn
+
+    @staticmethod
+    def _until(condition, timeout_s: float = 3.0) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if condition():
+                return True
+            time.sleep(0.005)
+        return False
+
+    def _send_and_judge(self, key_vehicle: bytes, key_bridge: bytes | None):
+        from tests.vehicle_support import running_vehicle
+
+        with running_vehicle(signing_key=key_vehicle) as (vehicle, _):
+            stats = vehicle.links.links[0].stats
+            taken0 = vehicle.counters["motor_messages"]
+            refused0 = stats.unsigned_refused + stats.bad_signature_refused
+            bridge = self._bridge_to(vehicle, key_bridge)
+            try:
+                MavlinkMotorOutput(bridge).send([0.7] * 4)
+                judged = self._until(
+                    lambda: (
+                        vehicle.counters["motor_messages"] > taken0
+                        or stats.unsigned_refused + stats.bad_signature_refused > refused0
+                    )
+                )
+            finally:
+                bridge.close()
+            assert judged, "the vehicle never saw the command"
+            return (vehicle.counters["motor_messages"] - taken0,
+                    stats.unsigned_refused, stats.bad_signature_refused)  # fmt: skip
+
+    def test_signed_commands_are_taken_by_a_vehicle_with_the_key(self):
         key = signing_key("correct horse battery staple")
-        setup_signing(bridge, key)
-        vehicle.setup_signing(key, sign_outgoing=False)
-        MavlinkMotorOutput(bridge).send([0.7] * 4)
-        msg = _recv(vehicle)
-        assert msg is not None and msg.get_signed()
+        assert self._send_and_judge(key, key) == (1, 0, 0)
 
-    def test_a_vehicle_with_another_key_refuses_them(self, link):
-        bridge, vehicle = link
-        setup_signing(bridge, signing_key("one passphrase"))
-        vehicle.setup_signing(signing_key("another passphrase"), sign_outgoing=False)
-        MavlinkMotorOutput(bridge).send([0.7] * 4)
-        assert _recv(vehicle, timeout=0.5) is None
+    def test_a_vehicle_with_another_key_refuses_them(self):
+        taken, unsigned, bad = self._send_and_judge(
+            signing_key("another passphrase"), signing_key("one passphrase")
+        )
+        assert (taken, unsigned) == (0, 0) and bad >= 1
 
-    def test_unsigned_commands_are_refused_by_a_signing_vehicle(self, link):
-        bridge, vehicle = link
-        vehicle.setup_signing(signing_key("k"), sign_outgoing=False)
-        MavlinkMotorOutput(bridge).send([0.7] * 4)
-        assert _recv(vehicle, timeout=0.5) is None
+    def test_unsigned_commands_are_refused_by_a_signing_vehicle(self):
+        taken, unsigned, bad = self._send_and_judge(signing_key("k"), None)
+        assert (taken, bad) == (0, 0) and unsigned >= 1
 
 
 class TestSigningKey:
