@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import random
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -17,7 +18,7 @@ from pathlib import Path
 import pytest
 
 from quadpayload.sim.wire.dialect import register_with_mavutil
-from tests.bridge_harness import ROOT, cli, free_udp_port, mavlogdump
+from tests.bridge_harness import ROOT, cli, mavlogdump
 
 register_with_mavutil()
 ALLOWED_LOSS_S = 0.100
@@ -30,14 +31,21 @@ class TlogCheck:
     last_s: float
     lost_s: float
     """Kill time minus the last record's time, s."""
+    received: int = -1
+    """Packets a listener got from the killed process (-1: nobody listened)."""
+    missing: int = 0
+    """Of those, packets the log does not hold (in order, byte for byte): lost records."""
 
 
-def read_tlog(path: Path, t_kill: float) -> TlogCheck:
-    """Read every record with pymavlink; count the unreadable ones."""
+def read_tlog(path: Path, t_kill: float, received: bytes | None = None) -> TlogCheck:
+    """Read every record with pymavlink; count the unreadable ones. With ``received`` (the
+    datagrams a listener got from the writer, concatenated), count the packets it got that the
+    log lacks: the log must hold every one of them, in the order they were sent."""
     from pymavlink import mavutil
 
     log = mavutil.mavlink_connection(str(path), dialect="quadpayload", robust_parsing=True)
     n, bad, last = 0, 0, 0.0
+    logged = bytearray()
     try:
         for _ in range(10_000_000):
             m = log.recv_msg()
@@ -48,29 +56,61 @@ def read_tlog(path: Path, t_kill: float) -> TlogCheck:
                 continue
             n += 1
             last = m._timestamp
+            logged += m.get_msgbuf()
     finally:
         log.close()
-    return TlogCheck(n, bad, last, t_kill - last)
+    if received is None:
+        return TlogCheck(n, bad, last, t_kill - last)
+    got = _packets(received)
+    held = _packets(bytes(logged))
+    kept = 0
+    while kept < min(len(got), len(held)) and got[kept] == held[kept]:
+        kept += 1
+    return TlogCheck(n, bad, last, t_kill - last, received=len(got), missing=len(got) - kept)
+
+
+def _packets(stream: bytes) -> list[bytes]:
+    """Split concatenated MAVLink 2 packets (as the vehicle sends them) at their lengths."""
+    out, i = [], 0
+    while i + 3 <= len(stream):
+        assert stream[i] == 0xFD, f"not a MAVLink 2 packet at byte {i}"
+        size = 12 + stream[i + 1] + (13 if stream[i + 2] & 1 else 0)
+        out.append(stream[i : i + size])
+        i += size
+    return out
 
 
 def kill_vehicle_trial(tmp_path: Path, rng: random.Random, i: int, mode: str = "onboard"
                        ) -> TlogCheck:  # fmt: skip
-    """``quadpayload sim --log`` streaming to a UDP port (PX4's ``mode`` stream rates);
-    SIGKILL at a random moment."""
+    """``quadpayload sim --log`` streaming to a UDP listener (PX4's ``mode`` stream rates);
+    SIGKILL after a random number of its packets (once its telemetry runs). Everything the
+    listener got, also what was still in its socket buffer at the kill, must be in the log."""
     tlog = tmp_path / f"vehicle{i}.tlog"
-    link = f"udpout:127.0.0.1:{free_udp_port()}?mode={mode}"
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    listener.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+    listener.bind(("127.0.0.1", 0))
+    link = f"udpout:127.0.0.1:{listener.getsockname()[1]}?mode={mode}"
     quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    received = bytearray()
     proc = subprocess.Popen(cli("sim", "--link", link, "--log", str(tlog)), cwd=ROOT, **quiet)
     try:
-        end = time.monotonic() + 30
-        while time.monotonic() < end and not tlog.exists():
-            time.sleep(0.05)
-        time.sleep(1.5 + 1.0 * rng.random())
+        listener.settimeout(30.0)  # a cold start compiles first
+        # 300-900 packets: 1-3 s of the onboard streams
+        kill_after = 300 + rng.randrange(600)
+        while len(_packets(bytes(received))) < kill_after:
+            received += listener.recv(65536)
     finally:
         t_kill = time.time()
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=10)
-    return read_tlog(tlog, t_kill)
+        listener.settimeout(0.2)
+        try:
+            while True:  # sent before the kill, still queued here
+                received += listener.recv(65536)
+        except TimeoutError:
+            pass
+        listener.close()
+    return read_tlog(tlog, t_kill, bytes(received))
 
 
 #: A bridge-side writer: quadpayload.sim.wire.tlog.TlogWriter logging a 500 Hz packet stream.
@@ -110,17 +150,19 @@ def kill_bridge_writer_trial(tmp_path: Path, rng: random.Random, i: int) -> Tlog
 
 def _check(c: TlogCheck) -> None:
     assert c.records > 10 and c.bad == 0, c
-    assert c.lost_s <= ALLOWED_LOSS_S, f"last record {c.lost_s * 1e3:.0f} ms before the kill"
+    if c.received >= 0:  # the packets that left the process: none may be missing
+        assert c.received > 10 and c.missing == 0, f"{c.missing} of {c.received} sent packets lost"
+        assert c.records >= c.received
+    else:  # nobody listened: the log's end against the kill time
+        assert c.lost_s <= ALLOWED_LOSS_S, f"last record {c.lost_s * 1e3:.0f} ms before the kill"
 
 
 def test_the_bridge_tlog_survives_sigkill(tmp_path):
     _check(kill_bridge_writer_trial(tmp_path, random.Random(1), 0))
 
 
-def test_the_vehicle_tlog_survives_sigkill(tmp_path):
-    # GCS stream rates: the 8 KB buffer then holds well over a second of packets (with the
-    # onboard rates it holds 100-300 ms, so only some kills lose more than 100 ms).
-    _check(kill_vehicle_trial(tmp_path, random.Random(2), 0, mode="normal"))
+def test_the_vehicle_tlog_survives_sigkill_with_every_packet_it_sent(tmp_path):
+    _check(kill_vehicle_trial(tmp_path, random.Random(2), 0))
 
 
 def test_a_killed_vehicle_leaves_a_log_readable_up_to_its_end(tmp_path):
