@@ -3,7 +3,8 @@
 The vehicle is ``quadpayload sim --lockstep --can-interface qp_udp`` in its own process; the
 bridge is ``quadpayload fly --output can --can-interface qp_udp`` in another. Telemetry and
 the mode commands travel over MAVLink (loopback UDP), the motor commands as DroneCAN
-esc.RawCommand over the ``qp_udp`` interface (:mod:`quadpayload.sim.wire.can_udp`, loopback UDP too).
+esc.RawCommand over the ``qp_udp`` interface (:mod:`quadpayload.sim.wire.can_udp`, loopback UDP
+too).
 """
 
 from __future__ import annotations
@@ -18,13 +19,14 @@ from quadpayload.bridge.flight.internals_log import read_internals
 from quadpayload.bridge.flight.outputs_can import CanMotorOutput
 from tests.bridge_harness import fly, free_udp_port, mavlogdump, vehicle
 from tests.test_can_udp import free_port_range
-from tests.vehicle_support import client
+from tests.vehicle_support import client, recv
 
 PERIOD_S = 0.004
 STEP = np.array([-1.0, 1.0, 1.0])  # the step mission's move, m (NWU)
 PROBE_STEPS = 200
-# 40 ms a step: a loaded CI machine took 36; waiting on MAVLink only took 50-80.
-PROBE_BUDGET_S = 8.0
+#: Longest wait for the vehicle's answer to one command (an event, not a speed goal: the
+#: figure in ms per step is benchmarks/can_lockstep.py's).
+REPLY_TIMEOUT_S = 10.0
 
 
 def in_process(plant, K, x0, start, duration_s, omega_max):
@@ -46,12 +48,13 @@ def can_channel() -> str:
     return f"127.0.0.1:{base}-{base + 1}"
 
 
-def lockstep_steps_on_can_commands(can_channel: str, tmp_path) -> tuple[int, float]:
-    """Steps a lockstep vehicle takes, and the wall time they take, when each of its
-    PAYLOAD_STATE ticks is answered with one hover command on CAN (at most PROBE_STEPS,
-    bounded by PROBE_BUDGET_S)."""
+def lockstep_steps_on_can_commands(can_channel: str, tmp_path, steps: int = PROBE_STEPS
+                                   ) -> tuple[list[float], float]:  # fmt: skip
+    """Answer each PAYLOAD_STATE of a lockstep vehicle with one hover command on CAN; return
+    the vehicle time (s) each answer advanced its clock by, and the wall time it all took."""
     port = free_udp_port()
     conn = client(f"udpin:127.0.0.1:{port}")
+    advances: list[float] = []
     try:
         with (
             CanMotorOutput("qp_udp", can_channel, node_id=1) as out,
@@ -65,41 +68,30 @@ def lockstep_steps_on_can_commands(can_channel: str, tmp_path) -> tuple[int, flo
                 log_path=tmp_path / "probe-sim.log",
             ),  # fmt: skip
         ):
-            first = conn.recv_match(type="PAYLOAD_STATE", blocking=True, timeout=30.0)
-            assert first is not None, "no telemetry from the lockstep vehicle"
+            last = conn.recv_match(type="PAYLOAD_STATE", blocking=True, timeout=30.0)
+            assert last is not None, "no telemetry from the lockstep vehicle"
             t0 = time.monotonic()
-            out.send([0.7] * 4)
-            last = first
-            while time.monotonic() - t0 < PROBE_BUDGET_S:
-                m = conn.recv_match(type="PAYLOAD_STATE", blocking=True, timeout=0.05)
-                if m is None:
-                    continue
-                last = m
-                steps = round((last.time_usec - first.time_usec) * 1e-6 / PERIOD_S)
-                if steps >= PROBE_STEPS:
-                    break
+            for _ in range(steps):
                 out.send([0.7] * 4)
+                m = recv(conn, "PAYLOAD_STATE", REPLY_TIMEOUT_S,
+                         lambda m, t=last.time_usec: m.time_usec > t)  # fmt: skip
+                assert m is not None, f"no step after command {len(advances) + 1} on CAN"
+                advances.append((m.time_usec - last.time_usec) * 1e-6)
+                last = m
             wall = time.monotonic() - t0
     finally:
         conn.close()
-    return round((last.time_usec - first.time_usec) * 1e-6 / PERIOD_S), wall
+    return advances, wall
 
 
-def test_the_lockstep_vehicle_advances_promptly_on_can_commands(can_channel, tmp_path):
-    steps, wall = lockstep_steps_on_can_commands(can_channel, tmp_path)
-    assert steps >= PROBE_STEPS, (
-        f"{steps} lockstep steps in {wall:.1f} s of wall time on CAN commands "
-        f"({wall / max(steps, 1) * 1e3:.0f} ms a step)"
-    )
+def test_each_can_command_advances_the_lockstep_vehicle_by_one_period(can_channel, tmp_path):
+    advances, _ = lockstep_steps_on_can_commands(can_channel, tmp_path)
+    np.testing.assert_allclose(advances, PERIOD_S, atol=1e-9)
 
 
 def test_can_lockstep_step_matches_the_in_process_simulation(
     request, can_channel, tmp_path, plant, airframe
 ):
-    # Without a prompt lockstep the flight would take ~10 minutes: fail fast instead.
-    steps, wall = lockstep_steps_on_can_commands(can_channel, tmp_path)
-    assert steps >= PROBE_STEPS, f"lockstep on CAN: {steps} steps in {wall:.1f} s"
-
     cache, result = request.getfixturevalue("gains_cache")
     port = free_udp_port()
     log_dir = tmp_path / "log"
