@@ -7,7 +7,6 @@ import pytest
 
 from quadpayload.bridge.control.design import (
     DEFAULT_DESIGN_PATH,
-    EXTENDED_STATE_NAMES,
     Constraints,
     DesignConfig,
     DesignConfigError,
@@ -17,6 +16,7 @@ from quadpayload.bridge.control.design import (
 )
 from quadpayload.bridge.control.tracking import constraint_output, extended_model, weighted_output
 from quadpayload.firmware_params import QuadPayloadError
+from quadpayload.sim.plant.state import TRACKING_STATE_NAMES
 
 
 def test_shipped_default_file_equals_the_dataclass_defaults():
@@ -36,7 +36,7 @@ def test_default_weights_follow_the_paper_split():
     assert set(np.flatnonzero(hinf)) == {0, 2, 4, 16, 17, 18}
     # ... H2 weighs attitude, rates and inputs (and a little integral, for observability).
     h2 = cfg.h2.state_vector()
-    assert all(h2[EXTENDED_STATE_NAMES.index(n)] > 0 for n in ("phi", "theta", "psi", "dphi"))
+    assert all(h2[TRACKING_STATE_NAMES.index(n)] > 0 for n in ("phi", "theta", "psi", "dphi"))
     assert cfg.h2.input > 0
 
 

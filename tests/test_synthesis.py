@@ -11,7 +11,6 @@ import pytest
 
 from quadpayload.bridge.control import certificates as cert
 from quadpayload.bridge.control.design import (
-    EXTENDED_STATE_NAMES,
     Constraints,
     DecayRates,
     DesignConfig,
@@ -28,9 +27,10 @@ from quadpayload.bridge.control.synthesis import (
 )
 from quadpayload.bridge.control.tracking import extended_model, weighted_output
 from quadpayload.firmware_params import QuadPayloadError
+from quadpayload.sim.plant.state import TRACKING_STATE_NAMES
 
 DESIGNS = ("h2", "hinf", "mixed", "lqr")
-N_YAW_RATE = EXTENDED_STATE_NAMES.index("dpsi")
+N_YAW_RATE = TRACKING_STATE_NAMES.index("dpsi")
 
 
 @pytest.fixture(scope="module")
@@ -381,7 +381,7 @@ def test_one_cone_for_inputs_and_step_gives_the_two_cone_minimum(airframe, model
         cp.bmat([[np.array([[c.alpha]]), e0.T], [e0, X]]) >> 0,
     ]
     for name, bound in c.outputs.items():
-        j = EXTENDED_STATE_NAMES.index(name)
+        j = TRACKING_STATE_NAMES.index(name)
         cons.append(X[j, j] <= (bound / sx[j]) ** 2 / c.alpha)
     cp.Problem(cp.Minimize(mu), cons).solve(solver="CLARABEL")
     two_cones = float(np.sqrt(mu.value))

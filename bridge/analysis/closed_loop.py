@@ -23,7 +23,7 @@ from quadpayload.bridge.control.reference import Reference, ReferenceSample, tab
 from quadpayload.firmware_params import ModelError, QuadPayloadError
 from quadpayload.sim.plant.integrate import Integrator
 from quadpayload.sim.plant.model import Plant
-from quadpayload.sim.plant.state import N_INPUTS, N_STATES
+from quadpayload.sim.plant.state import N_INPUTS, N_STATES, N_TRACKING, PAYLOAD_POSITION
 
 log = logging.getLogger(__name__)
 
@@ -132,11 +132,11 @@ class Trajectory:
     @property
     def position_m(self) -> np.ndarray:
         """Payload position (n, 3)."""
-        return self.x[:, 0:6:2]
+        return self.x[:, PAYLOAD_POSITION]
 
     @property
     def desired_position_m(self) -> np.ndarray:
-        return self.x_d[:, 0:6:2]
+        return self.x_d[:, PAYLOAD_POSITION]
 
 
 def simulate(
@@ -191,7 +191,7 @@ def simulate(
     cmd = np.empty((n, N_INPUTS))
     applied = np.empty((n, N_INPUTS))
     du = np.empty((n, N_INPUTS))
-    ebar = np.empty((n, N_STATES + 3))
+    ebar = np.empty((n, N_TRACKING))
     sat = np.empty((n, N_INPUTS), dtype=bool)
     law.reset()
     report_every = max(1, n // 10)

@@ -22,10 +22,9 @@ from quadpayload.bridge.flight.internals_log import (
     read_events,
     read_internals,
 )
+from quadpayload.sim.plant.state import PAYLOAD_POSITION
 
 log = logging.getLogger(__name__)
-
-_POS = [0, 2, 4]
 
 
 def latency_metrics(latency_s: np.ndarray) -> dict[str, float]:
@@ -47,7 +46,7 @@ def mission_kind(data: Mapping[str, np.ndarray], events: list[dict[str, Any]]) -
     for e in events:
         if e.get("event") == "engaged" and e.get("mission"):
             return str(e["mission"])
-    p_d = data["x_d"][:, _POS]
+    p_d = data["x_d"][:, PAYLOAD_POSITION]
     return "step" if np.all(p_d == p_d[-1]) else "trajectory"
 
 
@@ -63,10 +62,10 @@ def flight_metrics(data: Mapping[str, np.ndarray], kind: str) -> dict[str, Any]:
     t, x, x_d = data["t_s"], data["x"], data["x_d"]
     du = np.nan_to_num(data["du"], nan=0.0)
     if kind == "step":
-        m = metrics.step_metrics(t, x, data["omega"], data["saturated"], du, x[0, _POS],
-                                 x_d[-1, _POS])  # fmt: skip
+        m = metrics.step_metrics(t, x, data["omega"], data["saturated"], du, x[0, PAYLOAD_POSITION],
+                                 x_d[-1, PAYLOAD_POSITION])  # fmt: skip
     else:
-        m = metrics.tracking_metrics(t, x[:, _POS], x_d[:, _POS], data["omega"],
+        m = metrics.tracking_metrics(t, x[:, PAYLOAD_POSITION], x_d[:, PAYLOAD_POSITION], data["omega"],
                                      data["saturated"])  # fmt: skip
     return {k: (math.nan if v is None else v) for k, v in m.to_dict().items()}
 
@@ -133,7 +132,7 @@ def plot(log_dir: str | Path, out_dir: str | Path | None = None) -> list[Path]:
         paths.append(path)
 
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(7, 6))
-    for ax, i, label in zip(axes, _POS, ("x_P", "y_P", "z_P"), strict=True):
+    for ax, i, label in zip(axes, PAYLOAD_POSITION, ("x_P", "y_P", "z_P"), strict=True):
         ax.plot(t, d["x"][:, i], label="payload")
         ax.plot(t, d["x_d"][:, i], "--", label="reference")
         ax.set_ylabel(f"${label}$ [m]")

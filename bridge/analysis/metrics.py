@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from quadpayload.firmware_params import QuadPayloadError
+from quadpayload.sim.plant.state import ALPHA, BETA, DPHI, DTHETA, PAYLOAD_POSITION
 
 
 class MetricsError(QuadPayloadError, ValueError):
@@ -77,12 +78,12 @@ def rms(t_s: np.ndarray, values: np.ndarray) -> float:
 
 def tilt_rate(x: np.ndarray) -> np.ndarray:
     """|(phi', theta')| of each sample, rad/s."""
-    return np.hypot(x[:, 11], x[:, 13])
+    return np.hypot(x[:, DPHI], x[:, DTHETA])
 
 
 def cable_angle(x: np.ndarray) -> np.ndarray:
     """Angle between the cable and the vertical, rad: arccos(sin alpha cos beta)."""
-    return np.arccos(np.clip(np.sin(x[:, 6]) * np.cos(x[:, 8]), -1.0, 1.0))
+    return np.arccos(np.clip(np.sin(x[:, ALPHA]) * np.cos(x[:, BETA]), -1.0, 1.0))
 
 
 @dataclass(frozen=True)
@@ -144,7 +145,7 @@ def step_metrics(
     t = _check_series(t_s, x, omega_rad_s, saturated, du_rad_s)
     start = np.asarray(start_m, dtype=float)
     target = np.asarray(target_m, dtype=float)
-    pos = x[:, 0:6:2]
+    pos = x[:, PAYLOAD_POSITION]
     prog = step_progress(pos, start, target)
     err = np.linalg.norm(pos - target, axis=1)
     step_len = float(np.linalg.norm(target - start))
@@ -157,8 +158,8 @@ def step_metrics(
         overshoot=overshoot(prog),
         peak_tilt_rate_rad_s=float(np.max(w)),
         rms_tilt_rate_rad_s=rms(t, w),
-        max_alpha_swing_rad=float(np.max(np.abs(x[:, 6] - math.pi / 2))),
-        max_beta_swing_rad=float(np.max(np.abs(x[:, 8]))),
+        max_alpha_swing_rad=float(np.max(np.abs(x[:, ALPHA] - math.pi / 2))),
+        max_beta_swing_rad=float(np.max(np.abs(x[:, BETA]))),
         max_swing_rad=float(np.max(cable_angle(x))),
         max_rotor_rad_s=float(np.max(omega_rad_s)),
         min_rotor_rad_s=float(np.min(omega_rad_s)),

@@ -32,6 +32,7 @@ from quadpayload.bridge.control.law import LawConfig, TrackingLaw
 from quadpayload.bridge.control.reference import StarReference, StepReference
 from quadpayload.firmware_params import Airframe, atomic_write_text
 from quadpayload.sim.plant.model import Plant
+from quadpayload.sim.plant.state import ALPHA, BETA, EULER_ANGLES, PAYLOAD_POSITION, XP, YP
 
 log = logging.getLogger(__name__)
 
@@ -354,11 +355,13 @@ def _figures(exp: Experiment, out_dir: Path) -> dict[str, str]:
         return a[:: max(1, len(a) // 1000)]
 
     fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
-    for i, (ax, name) in enumerate(zip(axes, ("$x_P$", "$y_P$", "$z_P$"), strict=True)):
+    for i, (ax, idx, name) in enumerate(
+        zip(axes, PAYLOAD_POSITION, ("$x_P$", "$y_P$", "$z_P$"), strict=True)
+    ):
         for d, r in runs.items():
             ax.plot(
                 thin(r.trajectory.t_s),
-                thin(r.trajectory.x[:, 2 * i]),
+                thin(r.trajectory.x[:, idx]),
                 color=COLORS[d],
                 label=LABELS[d],
             )
@@ -371,7 +374,7 @@ def _figures(exp: Experiment, out_dir: Path) -> dict[str, str]:
     save(fig, "fig3_position.png")
 
     fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
-    for ax, idx, name in zip(axes, (10, 12, 14), ("$\\phi$", "$\\theta$", "$\\psi$"), strict=True):
+    for ax, idx, name in zip(axes, EULER_ANGLES, ("$\\phi$", "$\\theta$", "$\\psi$"), strict=True):
         for d, r in runs.items():
             ax.plot(
                 r.trajectory.t_s,
@@ -388,8 +391,8 @@ def _figures(exp: Experiment, out_dir: Path) -> dict[str, str]:
 
     fig, axes = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
     for ax, name, f in (
-        (axes[0], "$\\alpha - \\pi/2$", lambda x: x[:, 6] - math.pi / 2),
-        (axes[1], "$\\beta$", lambda x: x[:, 8]),
+        (axes[0], "$\\alpha - \\pi/2$", lambda x: x[:, ALPHA] - math.pi / 2),
+        (axes[1], "$\\beta$", lambda x: x[:, BETA]),
     ):
         for d, r in runs.items():
             ax.plot(
@@ -434,8 +437,8 @@ def _figures(exp: Experiment, out_dir: Path) -> dict[str, str]:
     s = exp.star
     tr = s.trajectory
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4.3))
-    ax1.plot(thin(tr.x_d[:, 0]), thin(tr.x_d[:, 2]), "k:", label="reference")
-    ax1.plot(thin(tr.x[:, 0]), thin(tr.x[:, 2]), color=COLORS.get(s.design, "k"), label="payload")
+    ax1.plot(thin(tr.x_d[:, XP]), thin(tr.x_d[:, YP]), "k:", label="reference")
+    ax1.plot(thin(tr.x[:, XP]), thin(tr.x[:, YP]), color=COLORS.get(s.design, "k"), label="payload")
     ax1.set_aspect("equal")
     ax1.set_xlabel("$x_P$ [m] (north)")
     ax1.set_ylabel("$y_P$ [m] (west)")

@@ -12,9 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from quadpayload.bridge.control.design import EXTENDED_STATE_NAMES, DesignConfig
+from quadpayload.bridge.control.design import DesignConfig
 from quadpayload.bridge.control.lmi_problem import Built, Scaled, get_problem, sym
-from quadpayload.bridge.control.tracking import N_EXT, N_IN
+from quadpayload.sim.plant.state import N_INPUTS, N_TRACKING, TRACKING_STATE_NAMES
 
 # --------------------------------------------------------------------------------------
 # Structure: the 180-degree symmetry of the airframe splits the LMIs in two
@@ -65,35 +65,35 @@ def split_for(s: Scaled, tol: float = 1e-9) -> Split | None:
     restriction to block-diagonal X and R loses nothing, except that the ellipsoid must then
     also contain the mirrored initial error (the step turned by 180 degrees).
     """
-    odd = np.array([EXTENDED_STATE_NAMES.index(n) for n in ODD_STATES])
-    even = np.setdiff1d(np.arange(N_EXT), odd)
-    d = np.ones(N_EXT)
+    odd = np.array([TRACKING_STATE_NAMES.index(n) for n in ODD_STATES])
+    even = np.setdiff1d(np.arange(N_TRACKING), odd)
+    d = np.ones(N_TRACKING)
     d[odd] = -1.0
     scale = max(1.0, float(np.abs(s.B2).max()))
     pair = []
-    for i in range(N_IN):
+    for i in range(N_INPUTS):
         match = [
-            j for j in range(N_IN) if np.allclose(d * s.B2[:, i], s.B2[:, j], atol=tol * scale)
+            j for j in range(N_INPUTS) if np.allclose(d * s.B2[:, i], s.B2[:, j], atol=tol * scale)
         ]
         if len(match) != 1:
             return None
         pair.append(match[0])
-    if any(pair[pair[i]] != i for i in range(N_IN)):
+    if any(pair[pair[i]] != i for i in range(N_INPUTS)):
         return None
     rows_e, rows_o = [], []
-    for i in range(N_IN):
+    for i in range(N_INPUTS):
         j = pair[i]
         if j < i:
             continue
-        e = np.zeros(N_IN)
+        e = np.zeros(N_INPUTS)
         e[i] += 1.0
         e[j] += 1.0
         rows_e.append(e / np.linalg.norm(e))
         if j != i:
-            o = np.zeros(N_IN)
+            o = np.zeros(N_INPUTS)
             o[i], o[j] = 1.0, -1.0
             rows_o.append(o / np.sqrt(2.0))
-    Se, So = np.array(rows_e), np.array(rows_o).reshape(-1, N_IN)
+    Se, So = np.array(rows_e), np.array(rows_o).reshape(-1, N_INPUTS)
     S = np.vstack([Se, So])
 
     def block_diag_ok(M: np.ndarray, ri, ci, rj, cj) -> bool:
@@ -107,7 +107,7 @@ def split_for(s: Scaled, tol: float = 1e-9) -> Split | None:
         return None
     B2r = s.B2 @ S.T
     ne = Se.shape[0]
-    ie, io = np.arange(ne), np.arange(ne, N_IN)
+    ie, io = np.arange(ne), np.arange(ne, N_INPUTS)
     if not block_diag_ok(B2r, even, ie, odd, io) or not block_diag_ok(
         s.B1 @ s.B1.T, even, even, odd, odd
     ):
@@ -142,7 +142,7 @@ def decoupled_split(s: Scaled, constrained: bool, tol: float = 1e-9) -> Split | 
     restriction is not exact in general, measured 3e-5 relative in the H-infinity bound.
     Returns None when the data do not decouple (or nothing would be split).
     """
-    n = N_EXT
+    n = N_TRACKING
     pattern = np.abs(s.A) + np.abs(s.A.T)
     for G in (s.B1 @ s.B1.T, s.Q2, s.Ci.T @ s.Ci):
         pattern = pattern + np.abs(G)
@@ -168,7 +168,7 @@ def decoupled_split(s: Scaled, constrained: bool, tol: float = 1e-9) -> Split | 
     def row_space(idx: list[int]) -> np.ndarray:
         Bk = s.B2[idx]
         if not Bk.size:
-            return np.zeros((0, N_IN))
+            return np.zeros((0, N_INPUTS))
         _, sv, Vt = np.linalg.svd(Bk, full_matrices=True)
         return Vt[: int(np.sum(sv > tol * scale))]
 
@@ -189,7 +189,7 @@ def decoupled_split(s: Scaled, constrained: bool, tol: float = 1e-9) -> Split | 
             if merged:
                 break
     spaces = [row_space(g) for g in groups]
-    if any(sp.shape[0] == 0 for sp in spaces) or sum(sp.shape[0] for sp in spaces) != N_IN:
+    if any(sp.shape[0] == 0 for sp in spaces) or sum(sp.shape[0] for sp in spaces) != N_INPUTS:
         return None  # a group without inputs, or input directions that move nothing
     S = np.vstack(spaces)
     for W in (S @ s.W2u @ S.T, S @ (s.Di.T @ s.Di) @ S.T):
@@ -248,7 +248,7 @@ def build_split(
             mu = cp.Parameter(name="mu", nonneg=True)
             P["mu"] = mu
     if constrained:
-        P["umax2"] = cp.Parameter(N_IN, name="umax2", nonneg=True)
+        P["umax2"] = cp.Parameter(N_INPUTS, name="umax2", nonneg=True)
     Xb, Rb, Ub, t_e0 = [], [], [], []
     for b, (n, m, nzi, _) in enumerate(dims):
         eye = np.eye
@@ -318,7 +318,7 @@ def build_split(
         raise RuntimeError("split synthesis problem is not DPP")
     # Full X and R (scaled coordinates) for the caller, as expressions.
     n_tot = sum(d[0] for d in dims)
-    Pm = np.zeros((n_tot, N_EXT))
+    Pm = np.zeros((n_tot, N_TRACKING))
     Pm[np.arange(n_tot), list(perm)] = 1.0
     nb = len(dims)
     Xd = cp.bmat(
@@ -410,7 +410,7 @@ def split_problem(
     alpha = cfg.constraints.alpha
     for name, param in built.params.items():
         if name == "umax2":
-            param.value = np.full(N_IN, s.umax**2 / alpha)
+            param.value = np.full(N_INPUTS, s.umax**2 / alpha)
         elif name == "alpha":
             param.value = alpha
         elif name == "mu":

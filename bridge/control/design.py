@@ -40,24 +40,34 @@ from typing import Any
 import numpy as np
 
 from quadpayload.firmware_params import QuadPayloadError
+from quadpayload.sim.plant.state import (
+    ANGLE_RATES,
+    ANGLES,
+    CABLE_ANGLES,
+    CABLE_RATES,
+    DPSI,
+    INTEGRALS,
+    N_INPUTS,
+    N_TRACKING,
+    PAYLOAD_POSITION,
+    PAYLOAD_VELOCITY,
+    PSI,
+    TILT,
+    TILT_RATES,
+    TRACKING_STATE_NAMES,
+)
 
-#: Names of the 19 extended error states, in order.
-EXTENDED_STATE_NAMES: tuple[str, ...] = (
-    "xP", "dxP", "yP", "dyP", "zP", "dzP", "alpha", "dalpha", "beta", "dbeta",
-    "phi", "dphi", "theta", "dtheta", "psi", "dpsi", "ixP", "iyP", "izP",
-)  # fmt: skip
-
-#: Weight group -> indices into the extended state.
-STATE_GROUPS: dict[str, tuple[int, ...]] = {
-    "position": (0, 2, 4),
-    "velocity": (1, 3, 5),
-    "swing": (6, 8),
-    "swing_rate": (7, 9),
-    "tilt": (10, 12),
-    "tilt_rate": (11, 13),
-    "yaw": (14,),
-    "yaw_rate": (15,),
-    "integral": (16, 17, 18),
+#: Weight group -> indices into the tracking state (state.TRACKING_STATE_NAMES).
+STATE_GROUPS: dict[str, np.ndarray] = {
+    "position": PAYLOAD_POSITION,
+    "velocity": PAYLOAD_VELOCITY,
+    "swing": CABLE_ANGLES,
+    "swing_rate": CABLE_RATES,
+    "tilt": TILT,
+    "tilt_rate": TILT_RATES,
+    "yaw": np.array([PSI]),
+    "yaw_rate": np.array([DPSI]),
+    "integral": INTEGRALS,
 }
 
 #: Path of the shipped default design file.
@@ -96,14 +106,14 @@ class Weights:
 
     def state_vector(self) -> np.ndarray:
         """Weight of each of the 19 extended states."""
-        w = np.zeros(len(EXTENDED_STATE_NAMES))
+        w = np.zeros(N_TRACKING)
         for group, idx in STATE_GROUPS.items():
-            w[list(idx)] = getattr(self, group)
+            w[idx] = getattr(self, group)
         return w
 
     def input_vector(self) -> np.ndarray:
         """Weight of each of the 4 rotor-speed corrections, per rad/s."""
-        return np.full(4, self.input)
+        return np.full(N_INPUTS, self.input)
 
 
 @dataclass(frozen=True)
@@ -161,14 +171,14 @@ class Constraints:
             )
         object.__setattr__(self, "outputs", dict(self.outputs))
         for name, bound in self.outputs.items():
-            if name not in EXTENDED_STATE_NAMES:
+            if name not in TRACKING_STATE_NAMES:
                 raise DesignConfigError(
                     f"constraints.outputs: unknown state {name!r}; use one of "
-                    f"{', '.join(EXTENDED_STATE_NAMES)}"
+                    f"{', '.join(TRACKING_STATE_NAMES)}"
                 )
             _positive(f"constraints.outputs.{name}", bound)
         e0 = tuple(float(v) for v in self.initial_error)
-        if len(e0) not in (0, len(EXTENDED_STATE_NAMES)) or not all(map(math.isfinite, e0)):
+        if len(e0) not in (0, len(TRACKING_STATE_NAMES)) or not all(map(math.isfinite, e0)):
             raise DesignConfigError(
                 f"constraints.initial_error must be 19 finite numbers (or empty), got {len(e0)}"
             )
@@ -203,12 +213,12 @@ class Scaling:
 
     def state_vector(self) -> np.ndarray:
         """Scale of each of the 19 extended states."""
-        s = np.empty(len(EXTENDED_STATE_NAMES))
-        s[[0, 2, 4]] = self.position_m
-        s[[1, 3, 5]] = self.velocity_m_s
-        s[[6, 8, 10, 12, 14]] = self.angle_rad
-        s[[7, 9, 11, 13, 15]] = self.rate_rad_s
-        s[16:] = self.integral_m_s
+        s = np.empty(N_TRACKING)
+        s[PAYLOAD_POSITION] = self.position_m
+        s[PAYLOAD_VELOCITY] = self.velocity_m_s
+        s[ANGLES] = self.angle_rad
+        s[ANGLE_RATES] = self.rate_rad_s
+        s[INTEGRALS] = self.integral_m_s
         return s
 
 

@@ -15,14 +15,13 @@ from typing import Any
 import numpy as np
 
 from quadpayload.bridge.control.design import (
-    EXTENDED_STATE_NAMES,
     DesignConfig,
     DesignConfigError,
     config_from_dict,
 )
 from quadpayload.bridge.control.errors import GainsFileError
-from quadpayload.bridge.control.tracking import N_EXT, N_IN
 from quadpayload.firmware_params import atomic_write_text
+from quadpayload.sim.plant.state import N_INPUTS, N_TRACKING, TRACKING_STATE_NAMES
 
 #: The designs, by name (H2: Lemma 1; H-infinity: Lemma 2; mixed: Lemma 3; LQR baseline).
 DESIGNS: tuple[str, ...] = ("h2", "hinf", "mixed", "lqr")
@@ -94,7 +93,7 @@ class DesignResult:
             "constraint_bounds": self.constraint_bounds,
             "X": self.X.tolist(),
             "config": self.config,
-            "state_names": list(EXTENDED_STATE_NAMES),
+            "state_names": list(TRACKING_STATE_NAMES),
             "input_names": ["u1", "u2", "u3", "u4"],
         }
         return json.dumps(data, indent=1)
@@ -127,9 +126,9 @@ class DesignResult:
         design = data["design"]
         if design not in DESIGNS:
             raise GainsFileError(f"unknown design {design!r}; expected one of {', '.join(DESIGNS)}")
-        K = _matrix(data["K"], (N_IN, N_EXT), "K")
-        X = _matrix(data.get("X", np.eye(N_EXT).tolist()), (N_EXT, N_EXT), "X")
-        poles_raw = _matrix(data["poles"], (N_EXT, 2), "poles")
+        K = _matrix(data["K"], (N_INPUTS, N_TRACKING), "K")
+        X = _matrix(data.get("X", np.eye(N_TRACKING).tolist()), (N_TRACKING, N_TRACKING), "X")
+        poles_raw = _matrix(data["poles"], (N_TRACKING, 2), "poles")
         bounds = _norm_dict(data["bounds"], "bounds", allow_none=True)
         achieved = _norm_dict(data["achieved"], "achieved", allow_none=False)
         if not isinstance(data["airframe_hash"], str):

@@ -22,16 +22,17 @@ import numba
 import numpy as np
 
 from quadpayload.firmware_params import QuadPayloadError
+from quadpayload.sim.plant.state import (
+    ANGLES,
+    N_INPUTS,
+    N_INTEGRALS,
+    N_STATES,
+    N_TRACKING,
+    PAYLOAD_POSITION,
+)
 
-N_STATES = 16
-N_INPUTS = 4
-N_INTEGRAL = 3
-N_EXTENDED = N_STATES + N_INTEGRAL
-#: Payload position entries (xP, yP, zP) of the state: what the integrators integrate.
-POSITION_INDEX = (0, 2, 4)
-#: Angle entries of the state (alpha, beta, phi, theta, psi): their errors are wrapped to
-#: (-pi, pi] so a yaw of +179 deg against a desired -179 deg is an error of 2 deg, not 358.
-ANGLE_INDEX = (6, 8, 10, 12, 14)
+# Angle errors (ANGLES: alpha, beta, phi, theta, psi) are wrapped to (-pi, pi], so a yaw of
+# +179 deg against a desired -179 deg is an error of 2 deg, not 358.
 
 
 class LawError(QuadPayloadError, ValueError):
@@ -74,7 +75,7 @@ class LawConfig:
 def check_gain(K: np.ndarray) -> np.ndarray:
     """K as a read-only (4, 19) float array; raises :class:`LawError` if it is not one."""
     K = np.array(K, dtype=float)
-    if K.shape != (N_INPUTS, N_EXTENDED):
+    if K.shape != (N_INPUTS, N_TRACKING):
         raise LawError(f"the gain K must be 4 x 19 (rad/s per unit of ebar), got {K.shape}")
     if not np.all(np.isfinite(K)):
         raise LawError("the gain K contains NaN or inf; re-run the synthesis")
@@ -85,8 +86,7 @@ def check_gain(K: np.ndarray) -> np.ndarray:
 def state_error(x_d: np.ndarray, x: np.ndarray) -> np.ndarray:
     """e = x_d - x (16) with angle errors wrapped to (-pi, pi]."""
     e = np.asarray(x_d, dtype=float) - np.asarray(x, dtype=float)
-    idx = list(ANGLE_INDEX)
-    e[idx] = -np.remainder(-e[idx] + math.pi, 2.0 * math.pi) + math.pi
+    e[ANGLES] = -np.remainder(-e[ANGLES] + math.pi, 2.0 * math.pi) + math.pi
     return e
 
 
@@ -100,45 +100,44 @@ def _law_step(K, x, x_d, u_d, offset, integral, dt, lo, hi, ebar, du, u):
     Writes ebar (19), du = K ebar (4) and the unsaturated command u (4); updates the integral
     (3) unless the step would wind a saturated rotor further. Returns (status, integrated).
     """
-    for i in range(16):
+    for i in range(N_STATES):
         if not (math.isfinite(x[i]) and math.isfinite(x_d[i])):
             return _NONFINITE, False
-    for i in range(4):
+    for i in range(N_INPUTS):
         if not math.isfinite(u_d[i]):
             return _NONFINITE, False
-    for i in range(16):
+    for i in range(N_STATES):
         ebar[i] = x_d[i] - x[i]
-    for i in (6, 8, 10, 12, 14):  # ANGLE_INDEX: wrap to (-pi, pi]
+    for i in ANGLES:  # wrap to (-pi, pi]
         ebar[i] = -((-ebar[i] + math.pi) % (2.0 * math.pi)) + math.pi
-    for j in range(3):
-        ebar[16 + j] = integral[j]
-    e_pos = np.empty(3)
-    e_pos[0] = ebar[0]
-    e_pos[1] = ebar[2]
-    e_pos[2] = ebar[4]
-    base = np.empty(4)
-    push = np.empty(4)
+    for j in range(N_INTEGRALS):
+        ebar[N_STATES + j] = integral[j]
+    e_pos = np.empty(N_INTEGRALS)
+    for j in range(N_INTEGRALS):
+        e_pos[j] = ebar[PAYLOAD_POSITION[j]]
+    base = np.empty(N_INPUTS)
+    push = np.empty(N_INPUTS)
     winding = False
-    for r in range(4):
+    for r in range(N_INPUTS):
         acc = u_d[r] + offset[r]
-        for c in range(19):
+        for c in range(N_TRACKING):
             acc += K[r, c] * ebar[c]
         p = 0.0
-        for j in range(3):
-            p += K[r, 16 + j] * dt * e_pos[j]
+        for j in range(N_INTEGRALS):
+            p += K[r, N_STATES + j] * dt * e_pos[j]
         base[r] = acc
         push[r] = p
         cand = acc + p
         if (cand > hi and p > 0.0) or (cand < lo and p < 0.0):
             winding = True
     integrate = not winding
-    for r in range(4):
+    for r in range(N_INPUTS):
         u[r] = base[r] + (push[r] if integrate else 0.0)
     if integrate:
-        for j in range(3):
+        for j in range(N_INTEGRALS):
             integral[j] += dt * e_pos[j]
-            ebar[16 + j] = integral[j]
-    for r in range(4):
+            ebar[N_STATES + j] = integral[j]
+    for r in range(N_INPUTS):
         u[r] -= offset[r]
         du[r] = u[r] - u_d[r]
         u[r] += offset[r]
@@ -189,11 +188,11 @@ class TrackingLaw:
     # -- state ---------------------------------------------------------------------------
     def reset(self) -> None:
         """Forget everything: integrators to zero, no offset, not engaged."""
-        self._integral = np.zeros(N_INTEGRAL)
+        self._integral = np.zeros(N_INTEGRALS)
         self._offset = np.zeros(N_INPUTS)
         self._offset_t_s = 0.0
         self._t_last: float | None = None
-        self._ebar = np.zeros(N_EXTENDED)
+        self._ebar = np.zeros(N_TRACKING)
         self._du = np.zeros(N_INPUTS)
         self._u_unsat = np.zeros(N_INPUTS)
         self._saturated = np.zeros(N_INPUTS, dtype=bool)
@@ -336,11 +335,11 @@ class TrackingLaw:
             raise LawError(f"time went backwards: {t_s} s after {t_last} s")
         dt = min(t_s - t_last, self.config.max_dt_s)
         if starting:
-            offset, integral = np.zeros(N_INPUTS), np.zeros(N_INTEGRAL)
+            offset, integral = np.zeros(N_INPUTS), np.zeros(N_INTEGRALS)
         else:
             offset, integral = self.offset_rad_s(t_s), self._integral.copy()
         lo, hi = self.config.omega_min_rad_s, self.config.omega_max_rad_s
-        ebar = np.empty(N_EXTENDED)
+        ebar = np.empty(N_TRACKING)
         du = np.empty(N_INPUTS)
         u = np.empty(N_INPUTS)
         status, integrated = _law_step(

@@ -21,8 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from quadpayload.bridge.control.design import EXTENDED_STATE_NAMES, DesignConfig
-from quadpayload.bridge.control.tracking import N_EXT, N_IN, ExtendedModel, weighted_output
+from quadpayload.bridge.control.design import DesignConfig
+from quadpayload.bridge.control.tracking import ExtendedModel, weighted_output
+from quadpayload.sim.plant.state import N_INPUTS, N_TRACKING, TRACKING_STATE_NAMES
 
 log = logging.getLogger(__name__)
 
@@ -51,13 +52,13 @@ class Scaled:
 
 
 def scaled(model: ExtendedModel, cfg: DesignConfig, *, scale: bool) -> Scaled:
-    sx = cfg.scaling.state_vector() if scale else np.ones(N_EXT)
+    sx = cfg.scaling.state_vector() if scale else np.ones(N_TRACKING)
     su = cfg.scaling.input_rad_s if scale else 1.0
     inv = 1.0 / sx
     z2, zi = weighted_output(cfg.h2), weighted_output(cfg.hinf)
     c = cfg.constraints
     e0 = np.asarray(c.initial_error, dtype=float)
-    zc_index = tuple(EXTENDED_STATE_NAMES.index(n) for n in c.outputs)
+    zc_index = tuple(TRACKING_STATE_NAMES.index(n) for n in c.outputs)
     C2 = z2.C * sx[None, :]
     D2 = z2.D * su
     return Scaled(
@@ -136,7 +137,7 @@ def build(
     """
     import cvxpy as cp
 
-    n, m = N_EXT, N_IN
+    n, m = N_TRACKING, N_INPUTS
     P: dict[str, Any] = {
         "A": cp.Parameter((n, n), name="A"),
         "B2": cp.Parameter((n, m), name="B2"),
@@ -223,14 +224,14 @@ def set_params(
     alpha = cfg.constraints.alpha
     values = {
         "A": lambda: s.A,
-        "Ad": lambda: s.A + decay * np.eye(N_EXT),
+        "Ad": lambda: s.A + decay * np.eye(N_TRACKING),
         "B2": lambda: s.B2,
         "B1B1": lambda: sym(s.B1 @ s.B1.T),
         "Q2": lambda: sym(s.Q2),
         "W2u": lambda: sym(s.W2u),
         "Ci": lambda: s.Ci,
         "Di": lambda: s.Di,
-        "umax2": lambda: np.full(N_IN, s.umax**2 / alpha),
+        "umax2": lambda: np.full(N_INPUTS, s.umax**2 / alpha),
         "zmax2": lambda: s.zmax**2 / alpha,
         "alpha": lambda: np.array([[alpha]]),
         "e0": lambda: s.e0.reshape(-1, 1),

@@ -28,7 +28,28 @@ from numpy.polynomial import Polynomial
 from quadpayload.firmware_params import ModelError
 from quadpayload.sim.plant import kernels
 from quadpayload.sim.plant.model import Plant, hover
-from quadpayload.sim.plant.state import N_INPUTS, N_STATES
+from quadpayload.sim.plant.state import (
+    CABLE_ANGLES,
+    CABLE_RATES,
+    N_COORDINATES,
+    N_INPUTS,
+    N_STATES,
+    PAYLOAD_POSITION,
+    PAYLOAD_VELOCITY,
+    PSI,
+    Q_ALPHA,
+    Q_BETA,
+    Q_PAYLOAD_POSITION,
+    Q_PHI,
+    Q_THETA,
+    TILT,
+    TILT_RATES,
+)
+
+#: The flat map's angles (alpha, beta, phi, theta) in the state and in q.
+_SWING_TILT = np.concatenate([CABLE_ANGLES, TILT])
+_SWING_TILT_RATES = np.concatenate([CABLE_RATES, TILT_RATES])
+_Q_SWING_TILT = np.array([Q_ALPHA, Q_BETA, Q_PHI, Q_THETA])
 
 #: Derivatives of the time scaling that vanish at each vertex (C^6 junctions).
 SMOOTHNESS_ORDER = 6
@@ -335,14 +356,14 @@ class StarReference:
         d1 = (am2 - 8.0 * am1 + 8.0 * ap1 - ap2) / (12.0 * h)
         d2 = (-am2 + 16.0 * am1 - 30.0 * ang + 16.0 * ap1 - ap2) / (12.0 * h**2)
         x = np.zeros((t.size, N_STATES))
-        x[:, 0:6:2] = p[0]
-        x[:, 1:6:2] = p[1]
-        x[:, 6:14:2] = ang
-        x[:, 7:14:2] = d1
-        x[:, 14] = self.yaw_rad
-        qdd = np.zeros((t.size, 8))
-        qdd[:, 0:3] = p[2]
-        qdd[:, 3:7] = d2
+        x[:, PAYLOAD_POSITION] = p[0]
+        x[:, PAYLOAD_VELOCITY] = p[1]
+        x[:, _SWING_TILT] = ang
+        x[:, _SWING_TILT_RATES] = d1
+        x[:, PSI] = self.yaw_rad
+        qdd = np.zeros((t.size, N_COORDINATES))
+        qdd[:, Q_PAYLOAD_POSITION] = p[2]
+        qdd[:, _Q_SWING_TILT] = d2
         return x, qdd
 
     def sample(self, t_s: float) -> ReferenceSample:

@@ -58,7 +58,6 @@ from quadpayload.bridge.control.lmi_problem import (
     solve,
 )
 from quadpayload.bridge.control.tracking import (
-    N_IN,
     ExtendedModel,
     Output,
     constraint_output,
@@ -66,6 +65,7 @@ from quadpayload.bridge.control.tracking import (
     weighted_output,
 )
 from quadpayload.firmware_params import Airframe
+from quadpayload.sim.plant.state import N_INPUTS
 
 __all__ = [
     "DESIGNS",
@@ -107,7 +107,7 @@ def _unobservable_modes(A: np.ndarray, C: np.ndarray, tol: float = 1e-9) -> list
 
 
 def _check_weights(name: str, model: ExtendedModel, out: Output) -> None:
-    if np.linalg.matrix_rank(out.D.T @ out.D) < N_IN:
+    if np.linalg.matrix_rank(out.D.T @ out.D) < N_INPUTS:
         raise SynthesisError(
             f"[{name}] input = 0: every rotor-speed correction needs a positive weight, or the "
             f"{name} optimum has unbounded gains; set [{name}] input > 0"
@@ -227,7 +227,7 @@ def synthesize(
     if (
         design == "hinf"
         and not constrained
-        and np.linalg.matrix_rank(weighted_output(cfg.hinf).D) < N_IN
+        and np.linalg.matrix_rank(weighted_output(cfg.hinf).D) < N_INPUTS
     ):
         raise SynthesisError(
             "[hinf] input = 0 without constraints: the noise enters with the inputs, so the "
@@ -452,7 +452,7 @@ def _feasible(
 
 
 def _min_gamma(s: Scaled, cfg: DesignConfig, constrained: bool, solver_name: str) -> float:
-    if not constrained and np.linalg.matrix_rank(s.Di) < N_IN:
+    if not constrained and np.linalg.matrix_rank(s.Di) < N_INPUTS:
         return 0.0  # without constraints or input weight the infimum is 0 (large gains)
     built = get_problem(problem_key("hinf", s, cfg, constrained, True), True)
     set_params(built, s, cfg, None)
@@ -504,7 +504,7 @@ def _certify(
     alpha = c.alpha if (constrained or not e0.size) else max(level, 1e-300)
     decrease = cert.lyapunov_decrease(Acl, X)
     zc = constraint_output(c)
-    u_sup = [float(cert.ellipsoid_support(K[i], X, alpha)) for i in range(N_IN)]
+    u_sup = [float(cert.ellipsoid_support(K[i], X, alpha)) for i in range(N_INPUTS)]
     z_sup = {n: float(cert.ellipsoid_support(zc.C[j], X, alpha)) for j, n in enumerate(zc.names)}
     if constrained:
         problems = []

@@ -18,11 +18,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadpayload.bridge.control.design import EXTENDED_STATE_NAMES, Constraints, Weights
+from quadpayload.bridge.control.design import Constraints, Weights
 from quadpayload.firmware_params import Airframe
-
-N_EXT = 19
-N_IN = 4
+from quadpayload.sim.plant.state import (
+    N_INPUTS,
+    N_INTEGRALS,
+    N_TRACKING,
+    PAYLOAD_POSITION,
+    TRACKING_STATE_NAMES,
+)
 
 
 @dataclass(frozen=True)
@@ -59,23 +63,22 @@ class Output:
 def extended_model(airframe: Airframe) -> ExtendedModel:
     """Linearize the airframe at hover and build Abar, Bu, Bw of eq. (10)."""
     from quadpayload.sim.plant.model import Plant, linearize
-    from quadpayload.sim.plant.state import PAYLOAD_POSITION
 
     lin = linearize(Plant.from_airframe(airframe))
     return extended_from_linear(lin.A, lin.B, lin.u0, PAYLOAD_POSITION)
 
 
 def extended_from_linear(
-    A: np.ndarray, B: np.ndarray, u0: np.ndarray, position_index=(0, 2, 4)
+    A: np.ndarray, B: np.ndarray, u0: np.ndarray, position_index=PAYLOAD_POSITION
 ) -> ExtendedModel:
     """Eq. (10) from a 16-state linearization (A 16x16, B 16x4)."""
     n = A.shape[0]
-    F = np.zeros((3, n))
-    F[range(3), list(position_index)] = 1.0
-    Abar = np.zeros((n + 3, n + 3))
+    F = np.zeros((N_INTEGRALS, n))
+    F[range(N_INTEGRALS), list(position_index)] = 1.0
+    Abar = np.zeros((n + N_INTEGRALS, n + N_INTEGRALS))
     Abar[:n, :n] = A
     Abar[n:, :n] = F
-    Bbar = np.vstack([B, np.zeros((3, B.shape[1]))])
+    Bbar = np.vstack([B, np.zeros((N_INTEGRALS, B.shape[1]))])
     return ExtendedModel(Abar, Bbar, Bbar.copy(), np.asarray(u0, dtype=float))
 
 
@@ -85,21 +88,21 @@ def weighted_output(weights: Weights) -> Output:
     wu = weights.input_vector()
     rows_x = np.flatnonzero(ws)
     rows_u = np.flatnonzero(wu)
-    C = np.zeros((rows_x.size + rows_u.size, N_EXT))
-    D = np.zeros((rows_x.size + rows_u.size, N_IN))
+    C = np.zeros((rows_x.size + rows_u.size, N_TRACKING))
+    D = np.zeros((rows_x.size + rows_u.size, N_INPUTS))
     C[np.arange(rows_x.size), rows_x] = ws[rows_x]
     D[rows_x.size + np.arange(rows_u.size), rows_u] = wu[rows_u]
-    names = tuple(EXTENDED_STATE_NAMES[i] for i in rows_x) + tuple(f"du{i + 1}" for i in rows_u)
+    names = tuple(TRACKING_STATE_NAMES[i] for i in rows_x) + tuple(f"du{i + 1}" for i in rows_u)
     return Output(C, D, names)
 
 
 def constraint_output(constraints: Constraints) -> Output:
     """``zc``: the constrained states, one row each (bounds in ``constraints.outputs``)."""
     names = tuple(constraints.outputs)
-    C = np.zeros((len(names), N_EXT))
+    C = np.zeros((len(names), N_TRACKING))
     for row, name in enumerate(names):
-        C[row, EXTENDED_STATE_NAMES.index(name)] = 1.0
-    return Output(C, np.zeros((len(names), N_IN)), names)
+        C[row, TRACKING_STATE_NAMES.index(name)] = 1.0
+    return Output(C, np.zeros((len(names), N_INPUTS)), names)
 
 
 def closed_loop(model: ExtendedModel, K: np.ndarray) -> np.ndarray:
@@ -116,6 +119,6 @@ def step_initial_error(
     target_m: tuple[float, float, float], start_m: tuple[float, float, float] = (0, 0, 0)
 ) -> np.ndarray:
     """Extended initial error of a payload position step (hover to hover)."""
-    e0 = np.zeros(N_EXT)
-    e0[[0, 2, 4]] = np.subtract(target_m, start_m)
+    e0 = np.zeros(N_TRACKING)
+    e0[PAYLOAD_POSITION] = np.subtract(target_m, start_m)
     return e0

@@ -54,6 +54,7 @@ from quadpayload.bridge.flight.outputs import MotorCommandError, MotorOutput, px
 from quadpayload.bridge.flight.priority import normal_priority
 from quadpayload.bridge.flight.telemetry import REQUIRED_INPUTS, TelemetryError, TelemetryState
 from quadpayload.firmware_params import PHYSICS_PARAMS, Airframe, QuadPayloadError
+from quadpayload.sim.plant.state import PAYLOAD_POSITION, PHI, THETA
 
 log = logging.getLogger(__name__)
 
@@ -214,7 +215,7 @@ class Flight:
         from quadpayload.sim.plant.model import hover
 
         h = hover(self.plant, (0.0, 0.0, 1.0))
-        ref, duration = self.mission.build(self.plant, h.x0[[0, 2, 4]])
+        ref, duration = self.mission.build(self.plant, h.x0[PAYLOAD_POSITION])
         law = TrackingLaw(self.gains.K, LawConfig(omega_max_rad_s=self.airframe.omega_max_rad_s))
         law.engage(0.0, h.x0, HoverSample(h.x0, h.u0), h.u0)
         for t in (0.0, 0.5 * duration, duration):
@@ -282,7 +283,7 @@ class Flight:
 
     def _engage(self) -> None:
         x = self.telemetry.state(self.clock())
-        start = x[[0, 2, 4]]
+        start = x[PAYLOAD_POSITION]
         self._ref, self._duration_s = self.mission.build(self.plant, start)
         self._start_m = start
         self._t0 = self.vehicle_t_s
@@ -321,7 +322,7 @@ class Flight:
                                  self.gain_version, self.law.last_du,
                                  self.law.saturated)  # fmt: skip
         if t_m >= self._duration_s:
-            error = float(np.linalg.norm(x[[0, 2, 4]] - sample.x_d[[0, 2, 4]]))
+            error = float(np.linalg.norm(x[PAYLOAD_POSITION] - sample.x_d[PAYLOAD_POSITION]))
             if error > self.config.arrival_tolerance_m:
                 raise _Stop("off target", f"mission ended after {t_m:.2f} s with the payload "
                             f"{error:.2f} m from the reference (arrival tolerance "
@@ -332,8 +333,8 @@ class Flight:
     def _check_envelope(self, t_m: float, x: np.ndarray, x_d: np.ndarray) -> None:
         """End the flight (hand-back) when the vehicle leaves the region the law is made for:
         a diverging flight must never end as "mission complete"."""
-        tilt = math.acos(max(-1.0, min(1.0, math.cos(x[10]) * math.cos(x[12]))))
-        error = float(np.linalg.norm(x[[0, 2, 4]] - x_d[[0, 2, 4]]))
+        tilt = math.acos(max(-1.0, min(1.0, math.cos(x[PHI]) * math.cos(x[THETA]))))
+        error = float(np.linalg.norm(x[PAYLOAD_POSITION] - x_d[PAYLOAD_POSITION]))
         if tilt > self.config.max_tilt_rad:
             raise _Stop("safety limit", f"tilt {math.degrees(tilt):.0f} deg beyond the "
                         f"{math.degrees(self.config.max_tilt_rad):.0f} deg limit at "

@@ -29,22 +29,23 @@ from typing import Any
 import numpy as np
 
 from quadpayload.firmware_params import QuadPayloadError
+from quadpayload.sim.plant.state import (
+    N_INPUTS,
+    N_STATES,
+    N_TRACKING,
+    STATE_NAMES,
+    TRACKING_STATE_NAMES,
+)
 
 log = logging.getLogger(__name__)
-
-STATE_NAMES: tuple[str, ...] = (
-    "xP", "dxP", "yP", "dyP", "zP", "dzP", "alpha", "dalpha", "beta", "dbeta",
-    "phi", "dphi", "theta", "dtheta", "psi", "dpsi",
-)  # fmt: skip
-EXTENDED_NAMES: tuple[str, ...] = (*STATE_NAMES, "ixP", "iyP", "izP")
 
 COLUMNS: tuple[str, ...] = (
     "t_s",
     *(f"x_{n}" for n in STATE_NAMES),
     *(f"xd_{n}" for n in STATE_NAMES),
-    *(f"ebar_{n}" for n in EXTENDED_NAMES),
-    *(f"w{i}_rad_s" for i in range(1, 5)),
-    *(f"du{i}_rad_s" for i in range(1, 5)),
+    *(f"ebar_{n}" for n in TRACKING_STATE_NAMES),
+    *(f"w{i}_rad_s" for i in range(1, N_INPUTS + 1)),
+    *(f"du{i}_rad_s" for i in range(1, N_INPUTS + 1)),
     "sat",
     "latency_s",
     "gains",
@@ -100,9 +101,9 @@ class InternalsLog:
         saturated: np.ndarray | None = None,
     ) -> None:
         """Append one control step (shapes 16, 16, 19, 4; du 4 and saturated 4 optional)."""
-        du = np.full(4, math.nan) if du_rad_s is None else du_rad_s
+        du = np.full(N_INPUTS, math.nan) if du_rad_s is None else du_rad_s
         parts = (np.ravel(x), np.ravel(x_d), np.ravel(ebar), np.ravel(omega_rad_s), np.ravel(du))
-        if tuple(p.size for p in parts) != (16, 16, 19, 4, 4):
+        if tuple(p.size for p in parts) != (N_STATES, N_STATES, N_TRACKING, N_INPUTS, N_INPUTS):
             raise InternalsLogError(
                 f"internals row needs x (16), x_d (16), ebar (19), omega (4), du (4); got "
                 f"{tuple(p.size for p in parts)}"
@@ -208,7 +209,7 @@ def read_internals(path: str | Path) -> dict[str, np.ndarray]:
     out["omega"] = data[:, 52:56]
     out["du"] = data[:, 56:60]
     sat = data[:, 60].astype(int)
-    out["saturated"] = ((sat[:, None] >> np.arange(4)) & 1) == 1
+    out["saturated"] = ((sat[:, None] >> np.arange(N_INPUTS)) & 1) == 1
     out["gains"] = data[:, -1].astype(int)
     return out
 

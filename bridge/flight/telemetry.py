@@ -28,7 +28,22 @@ from typing import Any
 import numpy as np
 
 from quadpayload.firmware_params import QuadPayloadError
-from quadpayload.sim.plant.state import euler_rate_matrix
+from quadpayload.sim.plant.state import (
+    ALPHA,
+    BETA,
+    DALPHA,
+    DBETA,
+    N_STATES,
+    PAYLOAD_POSITION,
+    PAYLOAD_VELOCITY,
+    PHI,
+    euler_ned_from_paper,
+    euler_paper_from_ned,
+    euler_rate_matrix,
+    frd_to_flu,
+    ned_to_nwu,
+    nwu_to_ned,
+)
 
 #: Messages the 16-state vector is built from.
 REQUIRED_INPUTS: tuple[str, ...] = ("ATTITUDE", "PAYLOAD_STATE")
@@ -41,6 +56,8 @@ _MIN_COS_THETA = 1e-2
 _ATTITUDE_FIELDS = ("roll", "pitch", "yaw", "rollspeed", "pitchspeed", "yawspeed")
 _PAYLOAD_FIELDS = ("x", "y", "z", "vx", "vy", "vz", "alpha", "beta", "alpha_rate", "beta_rate")
 _LOCAL_FIELDS = ("x", "y", "z", "vx", "vy", "vz")
+#: PAYLOAD_STATE fills the state's first entries (payload and cable), ATTITUDE the rest.
+_N_PAYLOAD = PHI
 
 
 class TelemetryError(QuadPayloadError, ValueError):
@@ -106,59 +123,66 @@ def euler_rates_from_body_rates(phi: float, theta: float, omega_flu: np.ndarray)
 def attitude_to_paper(msg: Any) -> np.ndarray:
     """ATTITUDE (NED/FRD) -> [phi, phi', theta, theta', psi, psi'] (paper frame, rad, rad/s)."""
     roll, pitch, yaw, p, q, r = _fields(msg, _ATTITUDE_FIELDS)
-    phi, theta, psi = roll, -pitch, -yaw
-    rates = euler_rates_from_body_rates(phi, theta, np.array([p, -q, -r]))
+    phi, theta, psi = euler_paper_from_ned(roll, pitch, yaw)
+    rates = euler_rates_from_body_rates(phi, theta, frd_to_flu(np.array([p, q, r])))
     return np.array([phi, rates[0], theta, rates[1], psi, rates[2]])
 
 
 def payload_to_paper(msg: Any) -> np.ndarray:
     """PAYLOAD_STATE (NED) -> [xP, xP', yP, yP', zP, zP', alpha, alpha', beta, beta'] (NWU)."""
-    x, y, z, vx, vy, vz, a, b, da, db = _fields(msg, _PAYLOAD_FIELDS)
-    return np.array([x, vx, -y, -vy, -z, -vz, a, da, b, db])
+    f = _fields(msg, _PAYLOAD_FIELDS)
+    out = np.empty(_N_PAYLOAD)
+    out[PAYLOAD_POSITION] = ned_to_nwu(f[0:3])
+    out[PAYLOAD_VELOCITY] = ned_to_nwu(f[3:6])
+    out[[ALPHA, DALPHA, BETA, DBETA]] = f[[6, 8, 7, 9]]
+    return out
 
 
 def local_position_to_nwu(msg: Any) -> tuple[np.ndarray, np.ndarray]:
     """LOCAL_POSITION_NED -> (quad position, quad velocity), NWU, m and m/s."""
-    x, y, z, vx, vy, vz = _fields(msg, _LOCAL_FIELDS)
-    return np.array([x, -y, -z]), np.array([vx, -vy, -vz])
+    f = _fields(msg, _LOCAL_FIELDS)
+    return ned_to_nwu(f[0:3]), ned_to_nwu(f[3:6])
 
 
 def state_from_messages(attitude: Any, payload: Any) -> np.ndarray:
     """The 16-state vector (paper order and frame) from one ATTITUDE and one PAYLOAD_STATE."""
-    x = np.empty(16)
-    x[:10] = payload_to_paper(payload)
-    x[10:] = attitude_to_paper(attitude)
+    x = np.empty(N_STATES)
+    x[:_N_PAYLOAD] = payload_to_paper(payload)
+    x[_N_PAYLOAD:] = attitude_to_paper(attitude)
     return x
 
 
 def attitude_fields_from_state(x: np.ndarray) -> dict[str, float]:
     """Inverse of :func:`attitude_to_paper`: ATTITUDE fields (NED/FRD) for a paper state."""
-    phi, dphi, theta, dtheta, psi, dpsi = (float(v) for v in x[10:16])
-    omega_flu = euler_rate_matrix(phi, theta) @ np.array([dphi, dtheta, dpsi])
+    phi, dphi, theta, dtheta, psi, dpsi = (float(v) for v in x[_N_PAYLOAD:])
+    roll, pitch, yaw = euler_ned_from_paper(phi, theta, psi)
+    omega_frd = frd_to_flu(euler_rate_matrix(phi, theta) @ np.array([dphi, dtheta, dpsi]))
     return {
-        "roll": phi,
-        "pitch": -theta,
-        "yaw": -psi,
-        "rollspeed": float(omega_flu[0]),
-        "pitchspeed": float(-omega_flu[1]),
-        "yawspeed": float(-omega_flu[2]),
+        "roll": roll,
+        "pitch": pitch,
+        "yaw": yaw,
+        "rollspeed": float(omega_frd[0]),
+        "pitchspeed": float(omega_frd[1]),
+        "yawspeed": float(omega_frd[2]),
     }
 
 
 def payload_fields_from_state(x: np.ndarray) -> dict[str, float]:
     """Inverse of :func:`payload_to_paper`: PAYLOAD_STATE fields (NED) for a paper state."""
-    v = [float(e) for e in x[:10]]
+    p, v = nwu_to_ned(x[PAYLOAD_POSITION]), nwu_to_ned(x[PAYLOAD_VELOCITY])
     return {
-        "x": v[0], "vx": v[1], "y": -v[2], "vy": -v[3], "z": -v[4], "vz": -v[5],
-        "alpha": v[6], "alpha_rate": v[7], "beta": v[8], "beta_rate": v[9],
+        "x": float(p[0]), "y": float(p[1]), "z": float(p[2]),
+        "vx": float(v[0]), "vy": float(v[1]), "vz": float(v[2]),
+        "alpha": float(x[ALPHA]), "alpha_rate": float(x[DALPHA]),
+        "beta": float(x[BETA]), "beta_rate": float(x[DBETA]),
     }  # fmt: skip
 
 
 def quad_position_from_state(x: np.ndarray, cable_length_m: float) -> np.ndarray:
     """Quad position (NWU, m) implied by the payload position and cable angles (eq. 1)."""
-    a, b = float(x[6]), float(x[8])
+    a, b = float(x[ALPHA]), float(x[BETA])
     rho = np.array([-math.sin(b), -math.cos(a) * math.cos(b), math.sin(a) * math.cos(b)])
-    return np.array([x[0], x[2], x[4]]) + cable_length_m * rho
+    return x[PAYLOAD_POSITION] + cable_length_m * rho
 
 
 @dataclass

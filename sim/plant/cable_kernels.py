@@ -31,6 +31,22 @@ import numba
 import numpy as np
 
 from quadpayload.sim.plant import kernels
+from quadpayload.sim.plant.state import (
+    ALPHA,
+    BETA,
+    DALPHA,
+    DBETA,
+    DPHI,
+    DPSI,
+    DTHETA,
+    DXP,
+    DYP,
+    DZP,
+    PHI,
+    PSI,
+    THETA,
+    ZP,
+)
 
 OK, SINGULAR, NONFINITE = kernels.OK, kernels.SINGULAR, kernels.NONFINITE
 NONFINITE_INPUT = kernels.NONFINITE_INPUT
@@ -60,8 +76,8 @@ _njit = numba.njit(cache=True, nogil=True)
 def tension(x, qdd, ext, p):
     """Cable tension, N, from payload Newton: mP aP = -mP g E3 + T rho + F_ext."""
     mP, g = p[0], p[3]
-    sa, ca = math.sin(x[6]), math.cos(x[6])
-    sb, cb = math.sin(x[8]), math.cos(x[8])
+    sa, ca = math.sin(x[ALPHA]), math.cos(x[ALPHA])
+    sb, cb = math.sin(x[BETA]), math.cos(x[BETA])
     fx = mP * qdd[0] - ext[0]
     fy = mP * qdd[1] - ext[1]
     fz = mP * qdd[2] + mP * g - ext[2]
@@ -71,7 +87,7 @@ def tension(x, qdd, ext, p):
 @_njit
 def quad_height(x, p):
     """Height zQ of the quad's centre in the taut state x, m."""
-    return x[4] + p[2] * math.sin(x[6]) * math.cos(x[8])
+    return x[ZP] + p[2] * math.sin(x[ALPHA]) * math.cos(x[BETA])
 
 
 @_njit
@@ -103,14 +119,16 @@ def rotor_power(phi, theta, psi, dphi, dtheta, dpsi, vq0, vq1, vq2, wrench, fw):
 def taut_power(x, wrench, ext, p, fw):
     """Power of rotors and external payload force in the taut state x, W."""
     Lr = p[2]
-    sa, ca = math.sin(x[6]), math.cos(x[6])
-    sb, cb = math.sin(x[8]), math.cos(x[8])
-    da, db = x[7], x[9]
-    vq0 = x[1] - Lr * cb * db
-    vq1 = x[3] + Lr * (sa * cb * da + ca * sb * db)
-    vq2 = x[5] + Lr * (ca * cb * da - sa * sb * db)
-    pw = rotor_power(x[10], x[12], x[14], x[11], x[13], x[15], vq0, vq1, vq2, wrench, fw)
-    return pw + ext[0] * x[1] + ext[1] * x[3] + ext[2] * x[5]
+    sa, ca = math.sin(x[ALPHA]), math.cos(x[ALPHA])
+    sb, cb = math.sin(x[BETA]), math.cos(x[BETA])
+    da, db = x[DALPHA], x[DBETA]
+    vq0 = x[DXP] - Lr * cb * db
+    vq1 = x[DYP] + Lr * (sa * cb * da + ca * sb * db)
+    vq2 = x[DZP] + Lr * (ca * cb * da - sa * sb * db)
+    pw = rotor_power(
+        x[PHI], x[THETA], x[PSI], x[DPHI], x[DTHETA], x[DPSI], vq0, vq1, vq2, wrench, fw
+    )
+    return pw + ext[0] * x[DXP] + ext[1] * x[DYP] + ext[2] * x[DZP]
 
 
 @_njit
@@ -261,7 +279,7 @@ def taut_steps(x, omega_cmd, omega, mixer, ext, p, dt, n_steps, lag_tau, omega_m
         for i in range(n):
             cache[C_X + i] = x[i]
         T = tension(x, qdd, ext, p)
-        if T < -gp[G_EPS] or (ground and (x[4] < 0.0 or quad_height(x, p) < gp[G_GEAR])):
+        if T < -gp[G_EPS] or (ground and (x[ZP] < 0.0 or quad_height(x, p) < gp[G_GEAR])):
             cache[C_VALID] = 0.0
             return EVENT, step
         st[S_TENSION] = T

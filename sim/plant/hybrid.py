@@ -35,7 +35,31 @@ from quadpayload.sim.plant import cable_kernels as slack
 from quadpayload.sim.plant import kernels
 from quadpayload.sim.plant.contact import ContactError, GroundParams, cable_jerk, ground_impact
 from quadpayload.sim.plant.model import Plant, _raise_for, hover
-from quadpayload.sim.plant.state import N_INPUTS, N_STATES
+from quadpayload.sim.plant.state import (
+    ALPHA,
+    B_EULER,
+    B_THETA,
+    B_VZP,
+    B_VZQ,
+    B_ZP,
+    B_ZQ,
+    BETA,
+    BODY_EULER_ANGLES,
+    BODY_EULER_RATES,
+    BODY_PAYLOAD_POSITION,
+    BODY_PAYLOAD_VELOCITY,
+    BODY_QUAD_POSITION,
+    BODY_QUAD_VELOCITY,
+    DALPHA,
+    DBETA,
+    EULER_ANGLES,
+    EULER_RATES,
+    N_INPUTS,
+    N_STATES,
+    PAYLOAD_POSITION,
+    PAYLOAD_VELOCITY,
+    THETA,
+)
 
 log = logging.getLogger(__name__)
 
@@ -116,15 +140,15 @@ def _rho_derivatives(alpha: float, beta: float):
 
 def taut_to_bodies(x: np.ndarray, cable_length_m: float) -> np.ndarray:
     """Body state (18) of the taut paper state x (16): xi_Q = xi_P + Lr rho(alpha, beta)."""
-    rho, d_alpha, d_beta = _rho_derivatives(x[6], x[8])
+    rho, d_alpha, d_beta = _rho_derivatives(x[ALPHA], x[BETA])
     y = np.empty(slack.N_SLACK)
-    xp, vp = x[0:5:2], x[1:6:2]
-    y[0:3] = xp + cable_length_m * rho
-    y[3:6] = vp + cable_length_m * (d_alpha * x[7] + d_beta * x[9])
-    y[6:9] = x[10:15:2]
-    y[9:12] = x[11:16:2]
-    y[12:15] = xp
-    y[15:18] = vp
+    xp, vp = x[PAYLOAD_POSITION], x[PAYLOAD_VELOCITY]
+    y[BODY_QUAD_POSITION] = xp + cable_length_m * rho
+    y[BODY_QUAD_VELOCITY] = vp + cable_length_m * (d_alpha * x[DALPHA] + d_beta * x[DBETA])
+    y[BODY_EULER_ANGLES] = x[EULER_ANGLES]
+    y[BODY_EULER_RATES] = x[EULER_RATES]
+    y[BODY_PAYLOAD_POSITION] = xp
+    y[BODY_PAYLOAD_VELOCITY] = vp
     return y
 
 
@@ -133,7 +157,7 @@ def cable_angles(y: np.ndarray, alpha_ref: float = 0.5 * math.pi) -> tuple[float
 
     alpha is taken as the branch closest to ``alpha_ref``; with |d| = 0 the hanging angles.
     """
-    d = y[0:3] - y[12:15]
+    d = y[BODY_QUAD_POSITION] - y[BODY_PAYLOAD_POSITION]
     dist = float(np.linalg.norm(d))
     if dist < 1e-12:
         return 0.5 * math.pi, 0.0, dist
@@ -151,17 +175,17 @@ def bodies_to_paper(y: np.ndarray, alpha_ref: float = 0.5 * math.pi) -> np.ndarr
     alpha, beta, dist = cable_angles(y, alpha_ref)
     _, d_alpha, d_beta = _rho_derivatives(alpha, beta)
     x = np.empty(N_STATES)
-    x[0:5:2] = y[12:15]
-    x[1:6:2] = y[15:18]
-    x[6], x[8] = alpha, beta
+    x[PAYLOAD_POSITION] = y[BODY_PAYLOAD_POSITION]
+    x[PAYLOAD_VELOCITY] = y[BODY_PAYLOAD_VELOCITY]
+    x[ALPHA], x[BETA] = alpha, beta
     if dist < 1e-12:
-        x[7] = x[9] = 0.0
+        x[DALPHA] = x[DBETA] = 0.0
     else:
-        v_rel = y[3:6] - y[15:18]
-        x[7] = float(v_rel @ d_alpha) / (dist * math.cos(beta) ** 2)
-        x[9] = float(v_rel @ d_beta) / dist
-    x[10:15:2] = y[6:9]
-    x[11:16:2] = y[9:12]
+        v_rel = y[BODY_QUAD_VELOCITY] - y[BODY_PAYLOAD_VELOCITY]
+        x[DALPHA] = float(v_rel @ d_alpha) / (dist * math.cos(beta) ** 2)
+        x[DBETA] = float(v_rel @ d_beta) / dist
+    x[EULER_ANGLES] = y[BODY_EULER_ANGLES]
+    x[EULER_RATES] = y[BODY_EULER_RATES]
     return x
 
 
@@ -175,21 +199,21 @@ def bodies_to_taut(y: np.ndarray, plant: Plant, alpha_ref: float) -> np.ndarray:
     """
     mP, mQ, Lr = plant.params[0], plant.params[1], plant.params[2]
     m = mP + mQ
-    d = y[0:3] - y[12:15]
+    d = y[BODY_QUAD_POSITION] - y[BODY_PAYLOAD_POSITION]
     n = d / np.linalg.norm(d)
-    v_rel = y[3:6] - y[15:18]
+    v_rel = y[BODY_QUAD_VELOCITY] - y[BODY_PAYLOAD_VELOCITY]
     v_rel = v_rel - float(n @ v_rel) * n
-    v_cm = (mQ * y[3:6] + mP * y[15:18]) / m
+    v_cm = (mQ * y[BODY_QUAD_VELOCITY] + mP * y[BODY_PAYLOAD_VELOCITY]) / m
     z = y.copy()
-    r_cm = (mQ * y[0:3] + mP * y[12:15]) / m
-    z[0:3] = r_cm + (mP / m) * Lr * n
-    z[12:15] = r_cm - (mQ / m) * Lr * n
-    if z[14] < 0.0 <= y[14]:
+    r_cm = (mQ * y[BODY_QUAD_POSITION] + mP * y[BODY_PAYLOAD_POSITION]) / m
+    z[BODY_QUAD_POSITION] = r_cm + (mP / m) * Lr * n
+    z[BODY_PAYLOAD_POSITION] = r_cm - (mQ / m) * Lr * n
+    if z[B_ZP] < 0.0 <= y[B_ZP]:
         # Never below the ground: leave the payload where it is and move the quad alone.
-        z[12:15] = y[12:15]
-        z[0:3] = y[12:15] + Lr * n
-    z[3:6] = v_cm + (mP / m) * v_rel
-    z[15:18] = v_cm - (mQ / m) * v_rel
+        z[BODY_PAYLOAD_POSITION] = y[BODY_PAYLOAD_POSITION]
+        z[BODY_QUAD_POSITION] = y[BODY_PAYLOAD_POSITION] + Lr * n
+    z[BODY_QUAD_VELOCITY] = v_cm + (mP / m) * v_rel
+    z[BODY_PAYLOAD_VELOCITY] = v_cm - (mQ / m) * v_rel
     return bodies_to_paper(z, alpha_ref)
 
 
@@ -241,13 +265,13 @@ class HybridIntegrator:
         x = np.array(x, dtype=float)
         if x.shape != (N_STATES,) or not np.all(np.isfinite(x)):
             raise ModelError(f"state must be 16 finite values, got shape {x.shape}")
-        if abs(math.cos(x[8])) < kernels.SINGULAR_COS or abs(math.cos(x[12])) < 1e-9:
+        if abs(math.cos(x[BETA])) < kernels.SINGULAR_COS or abs(math.cos(x[THETA])) < 1e-9:
             raise SingularConfigurationError("the taut model needs cos(beta), cos(theta) != 0")
         self._taut = True
         self._x = x
         self._y = taut_to_bodies(x, self.plant.params[2])
         self._check_above_ground(self._y)
-        self._alpha_ref = float(x[6])
+        self._alpha_ref = float(x[ALPHA])
         self._st[slack.S_SINCE] = self._gp[slack.G_EXIT]
         self._st[slack.S_TENSION] = self._tension_now()
 
@@ -285,13 +309,13 @@ class HybridIntegrator:
                 f"QP_CABLE_LEN = {lr:g} m; move the payload closer"
             )
         if ground is not None:
-            if y[2] <= ground.gear_height_m + 1e-9 and y[5] <= 0.0:
-                y[2], y[5] = ground.gear_height_m, 0.0
-                y[9:12] = 0.0
+            if y[B_ZQ] <= ground.gear_height_m + 1e-9 and y[B_VZQ] <= 0.0:
+                y[B_ZQ], y[B_VZQ] = ground.gear_height_m, 0.0
+                y[BODY_EULER_RATES] = 0.0
                 self._flags[slack.F_QG] = 1
                 self._flags[slack.F_LANDED] = 1
-            if y[14] <= 1e-9 and y[17] <= 0.0:
-                y[14], y[17] = 0.0, 0.0
+            if y[B_ZP] <= 1e-9 and y[B_VZP] <= 0.0:
+                y[B_ZP], y[B_VZP] = 0.0, 0.0
                 self._flags[slack.F_PG] = 1
         self._st[slack.S_SINCE] = max(self._gp[slack.G_ENTER], self._gp[slack.G_EXIT])
         self._taut = False
@@ -379,14 +403,14 @@ class HybridIntegrator:
     def _check_above_ground(self, y: np.ndarray, tol_m: float = 0.0) -> None:
         if self.ground is None:
             return
-        if y[14] < -tol_m:
+        if y[B_ZP] < -tol_m:
             raise ContactError(
-                f"the payload starts {-y[14]:.3g} m below the ground (z = 0); "
+                f"the payload starts {-y[B_ZP]:.3g} m below the ground (z = 0); "
                 "start higher, e.g. hover(plant, position_m=(0, 0, 1))"
             )
-        if y[2] < self.ground.gear_height_m - tol_m:
+        if y[B_ZQ] < self.ground.gear_height_m - tol_m:
             raise ContactError(
-                f"the quad's centre starts at z = {y[2]:.3g} m, below its gear height "
+                f"the quad's centre starts at z = {y[B_ZQ]:.3g} m, below its gear height "
                 f"{self.ground.gear_height_m:g} m (GroundParams.gear_height_m)"
             )
 
@@ -443,7 +467,7 @@ class HybridIntegrator:
                 if self._taut or status == slack.NONFINITE_INPUT:
                     _raise_for(status, self._x)
                 raise SingularConfigurationError(
-                    f"the quad's Euler angles reached theta = {self._y[7]:.6g} rad "
+                    f"the quad's Euler angles reached theta = {self._y[B_THETA]:.6g} rad "
                     "(cos(theta) = 0), where Z-Y-X angles are singular"
                 )
         self.t_s += done * dt
@@ -546,19 +570,19 @@ class HybridIntegrator:
         e_before = self._energy_of(taut, state)
         y = taut_to_bodies(state, lr) if taut else state.copy()
         if taut:
-            self._alpha_ref = float(state[6])
+            self._alpha_ref = float(state[ALPHA])
             kinds = ["slack"]
         else:
             kinds = []
         if viol & _V_PAYLOAD:
-            y[14] = 0.0
-            y[15:18] = ground_impact(y[15:18], gp[slack.G_MU_P])
+            y[B_ZP] = 0.0
+            y[BODY_PAYLOAD_VELOCITY] = ground_impact(y[BODY_PAYLOAD_VELOCITY], gp[slack.G_MU_P])
             flags[slack.F_PG] = 1
             kinds.append("payload_touchdown")
         if viol & _V_QUAD:
-            y[2] = gp[slack.G_GEAR]
-            y[3:6] = ground_impact(y[3:6], gp[slack.G_MU_Q])
-            y[9:12] = 0.0
+            y[B_ZQ] = gp[slack.G_GEAR]
+            y[BODY_QUAD_VELOCITY] = ground_impact(y[BODY_QUAD_VELOCITY], gp[slack.G_MU_Q])
+            y[BODY_EULER_RATES] = 0.0
             flags[slack.F_QG] = 1
             self._st[slack.S_SINCE] = 0.0
             kinds.append("quad_touchdown")
@@ -568,17 +592,17 @@ class HybridIntegrator:
             vq, vp, impulse = cable_jerk(
                 mQ,
                 mP,
-                y[0:3],
-                y[3:6],
-                y[12:15],
-                y[15:18],
+                y[BODY_QUAD_POSITION],
+                y[BODY_QUAD_VELOCITY],
+                y[BODY_PAYLOAD_POSITION],
+                y[BODY_PAYLOAD_VELOCITY],
                 quad_on_ground=bool(flags[slack.F_QG]),
                 payload_on_ground=bool(flags[slack.F_PG]),
                 quad_hold_ns=self._quad_net_weight_n(y) * self.dt_s,
                 payload_hold_ns=(mP * p[3] - float(self.ext_force_n[2])) * self.dt_s,
             )
             if impulse > 0.0:
-                y[3:6], y[15:18] = vq, vp
+                y[BODY_QUAD_VELOCITY], y[BODY_PAYLOAD_VELOCITY] = vq, vp
                 kinds.append("jerk")
                 if flags[slack.F_PG] and vp[2] > 0.0:
                     flags[slack.F_PG] = 0
@@ -595,7 +619,7 @@ class HybridIntegrator:
                 x, self.omega, self.plant.mixer, np.ascontiguousarray(self.ext_force_n, float), p
             )
             if status == slack.OK and tension >= -gp[slack.G_EPS]:
-                self._alpha_ref = float(x[6])
+                self._alpha_ref = float(x[ALPHA])
                 kinds.append("taut")
                 self._log(t_s, "+".join(kinds), e_before - self._energy_of(True, x))
                 return True, x
@@ -605,7 +629,7 @@ class HybridIntegrator:
 
     def _quad_net_weight_n(self, y: np.ndarray) -> float:
         """Weight of the quad minus the vertical rotor thrust at body state y, N."""
-        phi, theta = y[6], y[7]
+        phi, theta = y[B_EULER], y[B_THETA]
         f_body = self.plant.mixer[0:3] @ (self.omega**2)
         row = np.array(
             [-math.sin(theta), math.cos(theta) * math.sin(phi), math.cos(theta) * math.cos(phi)]
@@ -624,31 +648,31 @@ class HybridIntegrator:
         resting one, i.e. down toward the ground (potential energy only decreases)."""
         mP, mQ, lr = self.plant.params[0], self.plant.params[1], self.plant.params[2]
         z = y.copy()
-        d = y[0:3] - y[12:15]
+        d = y[BODY_QUAD_POSITION] - y[BODY_PAYLOAD_POSITION]
         r = math.hypot(d[0], d[1])
         target = math.sqrt(max(lr * lr - d[2] * d[2], 0.0))
         if r > target and r > 0.0:
             shift = (r - target) / r * np.array([d[0], d[1]])
             z[0:2] -= shift * (mP / (mP + mQ))
             z[12:14] += shift * (mQ / (mP + mQ))
-        d = z[0:3] - z[12:15]
+        d = z[BODY_QUAD_POSITION] - z[BODY_PAYLOAD_POSITION]
         dist = float(np.linalg.norm(d))
         if dist > lr:
             excess = (dist - lr) / dist * d
             if self._flags[slack.F_PG] != 0 and self._flags[slack.F_QG] == 0:
-                z[0:3] -= excess
+                z[BODY_QUAD_POSITION] -= excess
             elif self._flags[slack.F_QG] != 0 and self._flags[slack.F_PG] == 0:
-                z[12:15] += excess
+                z[BODY_PAYLOAD_POSITION] += excess
         return z
 
     def _project(self, y: np.ndarray) -> np.ndarray:
         """Last resort after too many events in one step: put bodies back within limits."""
         y = self._shorten_horizontally(y)
         if self.ground is not None:
-            if y[14] < 0.0:
-                y[14], y[17] = 0.0, max(y[17], 0.0)
-            if y[2] < self.ground.gear_height_m:
-                y[2], y[5] = self.ground.gear_height_m, max(y[5], 0.0)
+            if y[B_ZP] < 0.0:
+                y[B_ZP], y[B_VZP] = 0.0, max(y[B_VZP], 0.0)
+            if y[B_ZQ] < self.ground.gear_height_m:
+                y[B_ZQ], y[B_VZQ] = self.ground.gear_height_m, max(y[B_VZQ], 0.0)
         return y
 
     def _log(self, t_s: float, kind: str, lost_j: float) -> None:
@@ -759,7 +783,7 @@ class HybridIntegrator:
     def swing_angle_rad(self) -> float:
         """Angle between the cable (payload -> quad) and the upward vertical, rad."""
         y = self._body_array()
-        d = y[0:3] - y[12:15]
+        d = y[BODY_QUAD_POSITION] - y[BODY_PAYLOAD_POSITION]
         dist = float(np.linalg.norm(d))
         return 0.0 if dist == 0.0 else math.acos(min(1.0, max(-1.0, d[2] / dist)))
 

@@ -17,6 +17,7 @@ import numba
 import numpy as np
 
 from quadpayload.sim.plant import _dynamics_generated as gen
+from quadpayload.sim.plant.state import BETA, COORDINATES, N_COORDINATES, RATES, THETA
 
 OK, SINGULAR, NONFINITE, NONFINITE_INPUT = 0, 1, 2, 3
 SINGULAR_COS = 1e-9
@@ -70,7 +71,7 @@ def wrench_from_speeds(omega, mixer, wrench):
 @_njit
 def accelerations(x, wrench, ext, p, qdd, M11, M22):
     """q'' (8) at state x for a body wrench and payload force; returns a status code."""
-    if abs(math.cos(x[8])) < SINGULAR_COS or abs(math.cos(x[12])) < SINGULAR_COS:
+    if abs(math.cos(x[BETA])) < SINGULAR_COS or abs(math.cos(x[THETA])) < SINGULAR_COS:
         return SINGULAR
     mass_and_forces(x, wrench, ext, p, M11, M22, qdd)
     b1 = qdd[0:5]
@@ -85,9 +86,9 @@ def derivative(x, omega, mixer, ext, p, dx, wrench, qdd, M11, M22):
     """State derivative (paper order) into dx; returns a status code."""
     wrench_from_speeds(omega, mixer, wrench)
     status = accelerations(x, wrench, ext, p, qdd, M11, M22)
-    for i in range(8):
-        dx[2 * i] = x[2 * i + 1]
-        dx[2 * i + 1] = qdd[i]
+    for i in range(N_COORDINATES):
+        dx[COORDINATES[i]] = x[RATES[i]]
+        dx[RATES[i]] = qdd[i]
     return status
 
 

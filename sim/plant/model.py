@@ -21,7 +21,17 @@ import numpy as np
 
 from quadpayload.firmware_params import Airframe, ModelError, SingularConfigurationError
 from quadpayload.sim.plant import kernels
-from quadpayload.sim.plant.state import N_INPUTS, N_STATES
+from quadpayload.sim.plant.state import (
+    ALPHA,
+    BETA,
+    COORDINATES,
+    N_COORDINATES,
+    N_INPUTS,
+    N_STATES,
+    PAYLOAD_POSITION,
+    RATES,
+    THETA,
+)
 
 
 @dataclass(frozen=True)
@@ -88,7 +98,7 @@ def _as_state(x: np.ndarray) -> np.ndarray:
 def _raise_for(status: int, x: np.ndarray) -> None:
     if status == kernels.SINGULAR:
         raise SingularConfigurationError(
-            f"M(q) is singular at beta = {x[8]:.6g} rad, theta = {x[12]:.6g} rad: "
+            f"M(q) is singular at beta = {x[BETA]:.6g} rad, theta = {x[THETA]:.6g} rad: "
             "the model needs cos(beta) != 0 (cable angles) and cos(theta) != 0 (Euler angles)"
         )
     if status == kernels.NONFINITE:
@@ -132,8 +142,8 @@ def state_derivative(
     """x' (16) for state x and rotor speeds omega (see :func:`accelerations`)."""
     qdd = accelerations(plant, x, omega, ext_force_n)
     dx = np.empty(N_STATES)
-    dx[0::2] = x[1::2]
-    dx[1::2] = qdd
+    dx[COORDINATES] = x[RATES]
+    dx[RATES] = qdd
     return dx
 
 
@@ -172,14 +182,14 @@ def hover(plant: Plant, position_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
         )
     u0 = np.sqrt(w2)
     if np.allclose(u0, u0.mean(), rtol=1e-12, atol=0):
-        u0 = np.full(4, u0.mean())
+        u0 = np.full(N_INPUTS, u0.mean())
     if np.any(u0 > af.omega_max_rad_s):
         raise ModelError(
             f"hover needs {u0.max():.1f} rad/s, above QP_OMEGA_MAX = {af.omega_max_rad_s:g}"
         )
     x0 = np.zeros(N_STATES)
-    x0[0], x0[2], x0[4] = position_m
-    x0[6] = np.pi / 2
+    x0[PAYLOAD_POSITION] = position_m
+    x0[ALPHA] = np.pi / 2
     return Hover(x0, u0)
 
 
@@ -208,14 +218,13 @@ def linearize(plant: Plant) -> Linearization:
     structurally zero are exact zeros (the paper's 1e-15 .. 1e-19 are rounding noise).
     """
     h = hover(plant)
-    Jx = np.zeros((8, N_STATES))
-    Jw = np.zeros((8, 6))
+    Jx = np.zeros((N_COORDINATES, N_STATES))
+    Jw = np.zeros((N_COORDINATES, 6))
     kernels.hover_jacobians(plant.params, Jx, Jw)
     A = np.zeros((N_STATES, N_STATES))
     B = np.zeros((N_STATES, N_INPUTS))
-    for i in range(8):
-        A[2 * i, 2 * i + 1] = 1.0
-    A[1::2, :] = Jx
+    A[COORDINATES, RATES] = 1.0
+    A[RATES, :] = Jx
     # d(wrench)/d(omega) = mixer * 2 omega0 (column-wise)
-    B[1::2, :] = Jw @ (plant.mixer * (2.0 * h.u0))
+    B[RATES, :] = Jw @ (plant.mixer * (2.0 * h.u0))
     return Linearization(A, B, h.x0, h.u0)

@@ -57,28 +57,69 @@ ALPHA, DALPHA, BETA, DBETA = 6, 7, 8, 9
 PHI, DPHI, THETA, DTHETA, PSI, DPSI = 10, 11, 12, 13, 14, 15
 IXP, IYP, IZP = 16, 17, 18
 
-# Index groups (tuples, so they index numpy arrays as lists do and stay immutable).
+# Index groups: read-only integer arrays, so ``x[PAYLOAD_POSITION]`` picks the entries of a
+# state vector (``x[:, PAYLOAD_POSITION]`` of a trajectory), as a list would; a tuple would index
+# dimensions instead.
+
+
+def _group(*indices: int) -> np.ndarray:
+    g = np.array(indices, dtype=np.intp)
+    g.flags.writeable = False
+    return g
+
+
 #: Payload position (xP, yP, zP), m: what the integrators integrate.
-PAYLOAD_POSITION = (XP, YP, ZP)
+PAYLOAD_POSITION = _group(XP, YP, ZP)
 #: Payload velocity, m/s.
-PAYLOAD_VELOCITY = (DXP, DYP, DZP)
+PAYLOAD_VELOCITY = _group(DXP, DYP, DZP)
 #: Cable angles (alpha, beta), rad.
-CABLE_ANGLES = (ALPHA, BETA)
+CABLE_ANGLES = _group(ALPHA, BETA)
 #: Cable angle rates, rad/s.
-CABLE_RATES = (DALPHA, DBETA)
+CABLE_RATES = _group(DALPHA, DBETA)
 #: Euler angles (phi, theta, psi), rad.
-EULER_ANGLES = (PHI, THETA, PSI)
+EULER_ANGLES = _group(PHI, THETA, PSI)
 #: Euler angle rates, rad/s.
-EULER_RATES = (DPHI, DTHETA, DPSI)
+EULER_RATES = _group(DPHI, DTHETA, DPSI)
 #: Tilt (phi, theta), rad.
-TILT = (PHI, THETA)
+TILT = _group(PHI, THETA)
+#: Tilt rates (dphi, dtheta), rad/s.
+TILT_RATES = _group(DPHI, DTHETA)
 #: Generalized coordinates q (the even entries) and their rates q' (the odd ones).
-COORDINATES = (XP, YP, ZP, ALPHA, BETA, PHI, THETA, PSI)
-RATES = (DXP, DYP, DZP, DALPHA, DBETA, DPHI, DTHETA, DPSI)
+COORDINATES = _group(XP, YP, ZP, ALPHA, BETA, PHI, THETA, PSI)
+RATES = _group(DXP, DYP, DZP, DALPHA, DBETA, DPHI, DTHETA, DPSI)
 #: Entries that are angles: their errors are wrapped to (-pi, pi].
-ANGLES = (ALPHA, BETA, PHI, THETA, PSI)
+ANGLES = _group(ALPHA, BETA, PHI, THETA, PSI)
+#: Rates of the angles, rad/s.
+ANGLE_RATES = _group(DALPHA, DBETA, DPHI, DTHETA, DPSI)
 #: Position-error integrals in the tracking state, m s.
-INTEGRALS = (IXP, IYP, IZP)
+INTEGRALS = _group(IXP, IYP, IZP)
+
+# The generalized coordinates q (and q', q''): 8 entries, x[COORDINATES] in that order.
+N_COORDINATES = len(COORDINATES)
+Q_XP, Q_YP, Q_ZP, Q_ALPHA, Q_BETA, Q_PHI, Q_THETA, Q_PSI = range(N_COORDINATES)
+#: Payload position in q, m.
+Q_PAYLOAD_POSITION = _group(Q_XP, Q_YP, Q_ZP)
+#: Cable angles (alpha, beta) in q, rad.
+Q_CABLE_ANGLES = _group(Q_ALPHA, Q_BETA)
+#: Euler angles (phi, theta, psi) in q, rad.
+Q_EULER_ANGLES = _group(Q_PHI, Q_THETA, Q_PSI)
+# The free-body state y of the slack-cable phase (18; quad and payload as two bodies, world
+# NWU, body FLU, SI), :mod:`quadpayload.sim.plant.cable_kernels`:
+#   [xQ, yQ, zQ, vxQ, vyQ, vzQ, phi, theta, psi, dphi, dtheta, dpsi, xP, yP, zP, vxP, vyP, vzP]
+N_BODY_STATES = 18
+#: Start of each 3-block (the compiled kernels index from these).
+B_QUAD_POS, B_QUAD_VEL, B_EULER, B_EULER_RATES, B_PAYLOAD_POS, B_PAYLOAD_VEL = range(0, 18, 3)
+#: The blocks as slices (views of y), m, m/s, rad, rad/s, m, m/s.
+BODY_QUAD_POSITION = slice(B_QUAD_POS, B_QUAD_POS + 3)
+BODY_QUAD_VELOCITY = slice(B_QUAD_VEL, B_QUAD_VEL + 3)
+BODY_EULER_ANGLES = slice(B_EULER, B_EULER + 3)
+BODY_EULER_RATES = slice(B_EULER_RATES, B_EULER_RATES + 3)
+BODY_PAYLOAD_POSITION = slice(B_PAYLOAD_POS, B_PAYLOAD_POS + 3)
+BODY_PAYLOAD_VELOCITY = slice(B_PAYLOAD_VEL, B_PAYLOAD_VEL + 3)
+#: Single entries of y the ground contact and the singularity checks read.
+B_ZQ, B_VZQ = B_QUAD_POS + 2, B_QUAD_VEL + 2
+B_THETA = B_EULER + 1
+B_ZP, B_VZP = B_PAYLOAD_POS + 2, B_PAYLOAD_VEL + 2
 
 #: The NED <-> NWU and FRD <-> FLU flip P = diag(1, -1, -1), as its diagonal.
 P_FLIP = np.array([1.0, -1.0, -1.0])
@@ -93,6 +134,17 @@ def ned_to_nwu(v: np.ndarray) -> np.ndarray:
 
 
 nwu_to_ned = ned_to_nwu
+
+
+def flip3(v0: float, v1: float, v2: float) -> tuple[float, float, float]:
+    """P (v0, v1, v2) of one vector in Python floats: NED <-> NWU, FRD <-> FLU.
+
+    The per-message paths (the vehicle's telemetry) work in floats, where numpy's per-call
+    overhead on a 3-vector costs more than the arithmetic.
+    """
+    return v0, -v1, -v2
+
+
 frd_to_flu = ned_to_nwu
 flu_to_frd = ned_to_nwu
 

@@ -39,6 +39,7 @@ import numpy as np
 
 from quadpayload.firmware_params import Airframe
 from quadpayload.sim.plant.model import Plant
+from quadpayload.sim.plant.state import PAYLOAD_POSITION, PSI, ZP
 from quadpayload.sim.vehicle.ground_control import QuadOnlyController
 from quadpayload.sim.vehicle.hold import LAND_SPEED_M_S, HoldController, HoldGain
 from quadpayload.sim.wire.dialect import mavlink as mav
@@ -288,7 +289,7 @@ class FlightController:
             self.hold.start_climb(old.climb_m_s, old.ceiling_m)
 
     def _new_hold(self, x: np.ndarray) -> HoldController:
-        return HoldController(self.gain, self.omega_max, np.array([x[0], x[2], x[4]]), float(x[14]))
+        return HoldController(self.gain, self.omega_max, x[PAYLOAD_POSITION], float(x[PSI]))
 
     # ------------------------------------------------------------------ motor commands
     def motor_command(
@@ -559,7 +560,7 @@ class FlightController:
             self.mode is Mode.TAKEOFF
             and not self.hold.climbing
             and not self.hold.descending
-            and abs(x[4] - self.hold.setpoint[2]) < TAKEOFF_DONE_M
+            and abs(x[ZP] - self.hold.setpoint[2]) < TAKEOFF_DONE_M
         ):
             self._say(mav.MAV_SEVERITY_INFO, "Takeoff complete")
             self._enter(Mode.HOLD, x)

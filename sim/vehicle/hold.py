@@ -27,7 +27,23 @@ import scipy.linalg
 
 from quadpayload.firmware_params import ModelError
 from quadpayload.sim.plant.model import Plant, linearize
-from quadpayload.sim.plant.state import N_INPUTS, N_STATES, PAYLOAD_POSITION
+from quadpayload.sim.plant.state import (
+    ALPHA,
+    BETA,
+    DALPHA,
+    DBETA,
+    DXP,
+    DYP,
+    DZP,
+    N_INPUTS,
+    N_STATES,
+    N_TRACKING,
+    PAYLOAD_POSITION,
+    PSI,
+    XP,
+    YP,
+    ZP,
+)
 
 log = logging.getLogger(__name__)
 
@@ -88,9 +104,9 @@ def rotate_state_yaw(x: np.ndarray, yaw_rad: float) -> np.ndarray:
     """
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
     out = np.array(x, dtype=float)
-    out[0], out[2] = c * x[0] + s * x[2], -s * x[0] + c * x[2]
-    out[1], out[3] = c * x[1] + s * x[3], -s * x[1] + c * x[3]
-    a, b, da, db = x[6], x[8], x[7], x[9]
+    out[XP], out[YP] = c * x[XP] + s * x[YP], -s * x[XP] + c * x[YP]
+    out[DXP], out[DYP] = c * x[DXP] + s * x[DYP], -s * x[DXP] + c * x[DYP]
+    a, b, da, db = x[ALPHA], x[BETA], x[DALPHA], x[DBETA]
     sa, ca, sb, cb = math.sin(a), math.cos(a), math.sin(b), math.cos(b)
     rho = (-sb, -ca * cb, sa * cb)
     drho = (-cb * db, sa * cb * da + ca * sb * db, ca * cb * da - sa * sb * db)
@@ -100,12 +116,12 @@ def rotate_state_yaw(x: np.ndarray, yaw_rad: float) -> np.ndarray:
     b2 = math.asin(max(-1.0, min(1.0, -rx)))
     a2 = math.atan2(rz, -ry)
     cb2 = math.cos(b2)
-    out[8] = b2
-    out[9] = -drx / cb2 if cb2 > 1e-9 else 0.0
-    out[6] = a2
+    out[BETA] = b2
+    out[DBETA] = -drx / cb2 if cb2 > 1e-9 else 0.0
+    out[ALPHA] = a2
     den = ry * ry + rz * rz
-    out[7] = (-ry * drz + rz * dry) / den if den > 1e-12 else 0.0
-    out[14] = x[14] - yaw_rad
+    out[DALPHA] = (-ry * drz + rz * dry) / den if den > 1e-12 else 0.0
+    out[PSI] = x[PSI] - yaw_rad
     return out
 
 
@@ -119,7 +135,7 @@ def design_hold_gain(plant: Plant) -> HoldGain:
     """
     lin = linearize(plant)
     A, B = lin.A, lin.B
-    n = N_STATES + 3
+    n = N_TRACKING
     Aa = np.zeros((n, n))
     Aa[:N_STATES, :N_STATES] = A
     for k, idx in enumerate(PAYLOAD_POSITION):
@@ -175,8 +191,8 @@ class HoldController:
         self.integral = np.zeros(3)
         self._cos, self._sin = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
         self._ref = np.zeros(N_STATES)
-        self._ref[6] = math.pi / 2
-        self._e = np.zeros(N_STATES + 3)
+        self._ref[ALPHA] = math.pi / 2
+        self._e = np.zeros(N_TRACKING)
 
     def start_descent(self, speed_m_s: float, floor_m: float) -> None:
         """Lower the setpoint at ``speed_m_s`` down to payload altitude ``floor_m`` (Land)."""
@@ -206,15 +222,15 @@ class HoldController:
         xr = rotate_state_yaw(x, self.yaw_rad)
         ref = self._ref
         sx, sy, sz = self.setpoint
-        ref[0], ref[2], ref[4] = c * sx + s * sy, -s * sx + c * sy, sz
-        ref[5] = (
+        ref[XP], ref[YP], ref[ZP] = c * sx + s * sy, -s * sx + c * sy, sz
+        ref[DZP] = (
             -self.descent_m_s if self.descending else (self.climb_m_s if self.climbing else 0.0)
         )
         e = self._e
         e[:N_STATES] = xr - ref
-        e[14] = math.remainder(e[14], 2.0 * math.pi)
+        e[PSI] = math.remainder(e[PSI], 2.0 * math.pi)
         e[N_STATES:] = self.integral
         omega = self.gain.u0 - self.gain.K @ e
         if omega.min() >= 0.0 and omega.max() <= self.omega_max:
-            self.integral += e[0:5:2] * dt_s
+            self.integral += e[PAYLOAD_POSITION] * dt_s
         return np.clip(omega, 0.0, self.omega_max)

@@ -20,12 +20,35 @@ from typing import Any
 
 import numpy as np
 
+from quadpayload.sim.plant.state import (
+    ALPHA,
+    BETA,
+    DALPHA,
+    DBETA,
+    DPHI,
+    DPSI,
+    DTHETA,
+    DXP,
+    DYP,
+    DZP,
+    PHI,
+    PSI,
+    Q_ALPHA,
+    Q_BETA,
+    Q_XP,
+    Q_YP,
+    Q_ZP,
+    THETA,
+    XP,
+    YP,
+    ZP,
+    euler_ned_from_paper,
+    flip3,
+)
 from quadpayload.sim.wire.dialect import mavlink as mav
 
 #: Mean Earth radius PX4 uses for its local projection (CONSTANTS_RADIUS_OF_EARTH), m.
 EARTH_RADIUS_M = 6371000.0
-#: Flip between the paper frame (NWU / FLU) and MAVLink's (NED / FRD).
-P_FLIP = np.array([1.0, -1.0, -1.0])
 #: Earth's magnetic field near Zurich (PX4 SIH's default origin), NED, gauss.
 MAG_NED_GAUSS = (0.21, 0.016, 0.43)
 
@@ -44,11 +67,6 @@ def _rho_rate(alpha: float, beta: float, da: float, db: float) -> tuple[float, f
 def cable_direction(alpha: float, beta: float) -> np.ndarray:
     """rho (NWU), the unit vector from the payload to the attachment point."""
     return np.array(_rho(alpha, beta))
-
-
-def cable_direction_rate(alpha: float, beta: float, da: float, db: float) -> np.ndarray:
-    """d(rho)/dt (NWU), 1/s."""
-    return np.array(_rho_rate(alpha, beta, da, db))
 
 
 def _rho_accel(
@@ -231,7 +249,7 @@ class Snapshot:
     @_once
     def _rot(self) -> tuple[float, ...]:
         x = self._xl
-        return _rotation(x[10], x[12], x[14])
+        return _rotation(x[PHI], x[THETA], x[PSI])
 
     @_once
     def euler(self) -> tuple[float, float, float]:
@@ -246,14 +264,12 @@ class Snapshot:
     @_once
     def quad_position_ned(self) -> tuple[float, float, float]:
         """The quad's position (NED), m."""
-        n, w, u = _quad_position_nwu(self._xl, self.cable_length_m)
-        return n, -w, -u
+        return flip3(*_quad_position_nwu(self._xl, self.cable_length_m))
 
     @_once
     def quad_velocity_ned(self) -> tuple[float, float, float]:
         """The quad's velocity (NED), m/s."""
-        n, w, u = _quad_velocity_nwu(self._xl, self.cable_length_m)
-        return n, -w, -u
+        return flip3(*_quad_velocity_nwu(self._xl, self.cable_length_m))
 
     @property
     def time_boot_ms(self) -> int:
@@ -261,22 +277,16 @@ class Snapshot:
 
 
 # --------------------------------------------------------------------------- derived
-def payload_position_nwu(x: np.ndarray) -> np.ndarray:
-    return np.array([x[0], x[2], x[4]])
-
-
-def payload_velocity_nwu(x: np.ndarray) -> np.ndarray:
-    return np.array([x[1], x[3], x[5]])
-
-
 def _quad_position_nwu(x: Sequence[float], cable_length_m: float) -> tuple[float, float, float]:
-    r0, r1, r2 = _rho(x[6], x[8])
-    return x[0] + cable_length_m * r0, x[2] + cable_length_m * r1, x[4] + cable_length_m * r2
+    r0, r1, r2 = _rho(x[ALPHA], x[BETA])
+    L = cable_length_m
+    return x[XP] + L * r0, x[YP] + L * r1, x[ZP] + L * r2
 
 
 def _quad_velocity_nwu(x: Sequence[float], cable_length_m: float) -> tuple[float, float, float]:
-    d0, d1, d2 = _rho_rate(x[6], x[8], x[7], x[9])
-    return x[1] + cable_length_m * d0, x[3] + cable_length_m * d1, x[5] + cable_length_m * d2
+    d0, d1, d2 = _rho_rate(x[ALPHA], x[BETA], x[DALPHA], x[DBETA])
+    L = cable_length_m
+    return x[DXP] + L * d0, x[DYP] + L * d1, x[DZP] + L * d2
 
 
 def quad_position_nwu(x: np.ndarray, cable_length_m: float) -> np.ndarray:
@@ -289,15 +299,11 @@ def quad_velocity_nwu(x: np.ndarray, cable_length_m: float) -> np.ndarray:
 
 
 def _body_rates_frd(x: Sequence[float]) -> tuple[float, float, float]:
-    sf, cf = math.sin(x[10]), math.cos(x[10])
-    st, ct = math.sin(x[12]), math.cos(x[12])
-    dphi, dtheta, dpsi = float(x[11]), float(x[13]), float(x[15])
+    sf, cf = math.sin(x[PHI]), math.cos(x[PHI])
+    st, ct = math.sin(x[THETA]), math.cos(x[THETA])
+    dphi, dtheta, dpsi = float(x[DPHI]), float(x[DTHETA]), float(x[DPSI])
     # W(phi, theta) [phi', theta', psi'] in FLU, then the flip to FRD.
-    return (
-        dphi - st * dpsi,
-        -(cf * dtheta + sf * ct * dpsi),
-        -(-sf * dtheta + cf * ct * dpsi),
-    )
+    return flip3(dphi - st * dpsi, cf * dtheta + sf * ct * dpsi, -sf * dtheta + cf * ct * dpsi)
 
 
 def body_rates_frd(x: np.ndarray) -> np.ndarray:
@@ -307,19 +313,19 @@ def body_rates_frd(x: np.ndarray) -> np.ndarray:
 
 def euler_ned(x: Sequence[float]) -> tuple[float, float, float]:
     """(roll, pitch, yaw) in MAVLink's convention, yaw wrapped to [-pi, pi)."""
-    return float(x[10]), float(-x[12]), wrap_pi(float(-x[14]))
+    roll, pitch, yaw = euler_ned_from_paper(float(x[PHI]), float(x[THETA]), float(x[PSI]))
+    return roll, pitch, wrap_pi(yaw)
 
 
 def _quad_acceleration_nwu(s: Snapshot) -> tuple[float, float, float]:
     x, q, lr = s._xl, s._ql, s.cable_length_m
-    r0, r1, r2 = _rho_accel(x[6], x[8], x[7], x[9], q[3], q[4])
-    return q[0] + lr * r0, q[1] + lr * r1, q[2] + lr * r2
+    r0, r1, r2 = _rho_accel(x[ALPHA], x[BETA], x[DALPHA], x[DBETA], q[Q_ALPHA], q[Q_BETA])
+    return q[Q_XP] + lr * r0, q[Q_YP] + lr * r1, q[Q_ZP] + lr * r2
 
 
 def _specific_force_frd(s: Snapshot) -> tuple[float, float, float]:
     a0, a1, a2 = _quad_acceleration_nwu(s)
-    f0, f1, f2 = _to_body(s._rot, (a0, a1, a2 + s.gravity_m_s2))
-    return f0, -f1, -f2
+    return flip3(*_to_body(s._rot, (a0, a1, a2 + s.gravity_m_s2)))
 
 
 def quad_acceleration_nwu(s: Snapshot) -> np.ndarray:
@@ -336,8 +342,9 @@ def cable_tension_n(s: Snapshot) -> float:
     """Cable force on the payload along rho, N (negative would mean the cable pushes)."""
     x, q, m = s._xl, s._ql, s.payload_mass_kg
     f0, f1, f2 = s.ext_force_n.tolist()
-    r0, r1, r2 = _rho(x[6], x[8])
-    return r0 * (m * q[0] - f0) + r1 * (m * q[1] - f1) + r2 * (m * (q[2] + s.gravity_m_s2) - f2)
+    r0, r1, r2 = _rho(x[ALPHA], x[BETA])
+    g = s.gravity_m_s2
+    return r0 * (m * q[Q_XP] - f0) + r1 * (m * q[Q_YP] - f1) + r2 * (m * (q[Q_ZP] + g) - f2)
 
 
 # --------------------------------------------------------------------------- messages
@@ -375,9 +382,7 @@ def local_position_ned(s: Snapshot) -> mav.MAVLink_message:
 def odometry(s: Snapshot) -> mav.MAVLink_message:
     """ODOMETRY as PX4 sends it: pose in LOCAL_NED, velocity in BODY_FRD."""
     quat = quaternion_from_euler(*s.euler)
-    vn, ve, vd = s.quad_velocity_ned
-    f, l, u = _to_body(s._rot, (vn, -ve, -vd))
-    v_frd = (f, -l, -u)
+    v_frd = flip3(*_to_body(s._rot, flip3(*s.quad_velocity_ned)))
     nan21 = [math.nan] * 21
     return mav.MAVLink_odometry_message(
         s.time_usec,
@@ -434,8 +439,7 @@ def highres_imu(s: Snapshot) -> mav.MAVLink_message:
         acc = tuple(np.add(acc, s.imu_noise[:3]))
         gyro = tuple(np.add(gyro, s.imu_noise[3:6]))
     # Earth's field near Zurich (NED, gauss) rotated into the body (FRD).
-    m0, m1, m2 = _to_body(s._rot, (MAG_NED_GAUSS[0], -MAG_NED_GAUSS[1], -MAG_NED_GAUSS[2]))
-    mag = (m0, -m1, -m2)
+    mag = flip3(*_to_body(s._rot, flip3(*MAG_NED_GAUSS)))
     alt = s.origin.alt_m - s.quad_position_ned[2]
     pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
     return mav.MAVLink_highres_imu_message(
@@ -458,16 +462,12 @@ def payload_state(s: Snapshot) -> mav.MAVLink_message:
     tension = cable_tension_n(s)
     return mav.MAVLink_payload_state_message(
         s.time_usec,
-        x[0],
-        -x[2],
-        -x[4],
-        x[1],
-        -x[3],
-        -x[5],
-        x[6],
-        x[8],
-        x[7],
-        x[9],
+        *flip3(x[XP], x[YP], x[ZP]),
+        *flip3(x[DXP], x[DYP], x[DZP]),
+        x[ALPHA],
+        x[BETA],
+        x[DALPHA],
+        x[DBETA],
         abs(tension),
         1 if tension > 0.0 else 0,
     )
