@@ -43,7 +43,7 @@ def _dist(values: list[float], scale: float = 1e3) -> str:
 
 
 def fuzz() -> dict:
-    from tests.test_reliability_fuzz import fuzz_bridge, fuzz_vehicle
+    from benchmarks.trials_attack import fuzz_bridge, fuzz_vehicle
 
     t0 = time.monotonic()
     v = fuzz_vehicle(60_000, 40_000, seed=10)
@@ -58,9 +58,9 @@ def fuzz() -> dict:
 
 
 def security() -> dict:
-    from tests.test_reliability_security import _run_attack
+    from benchmarks.trials_attack import run_attack
 
-    r = _run_attack(10_000)
+    r = run_attack(10_000)
     print(_table([["bad commands sent", "refused and counted", "applied"],
                   [str(r["sent"]), str(r["refused"]), str(r["applied"])]]))  # fmt: skip
     return r
@@ -73,10 +73,9 @@ def ordering(n_s: float = 20.0) -> dict:
     import threading
     from dataclasses import replace
 
+    from benchmarks._support import client, free_udp_port
     from quadpayload.bridge.tools.proxy import FaultProxy, FaultSpec
     from quadpayload.sim.vehicle.runtime import VehicleConfig, VehicleRuntime
-    from tests.bridge_harness import free_udp_port
-    from tests.vehicle_support import client
 
     vport = free_udp_port()
     v = VehicleRuntime(replace(VehicleConfig(), links=(f"udpin:127.0.0.1:{vport}",)))
@@ -131,7 +130,7 @@ def ordering(n_s: float = 20.0) -> dict:
 
 
 def failsafe(n: int = 20) -> dict:
-    from tests.test_reliability_failsafe import Rig, _land_params, run_trials
+    from benchmarks.trials_faults import Rig, land_params, run_trials
 
     t0 = time.monotonic()
     trials = run_trials(("cut", "kill", "stop"), n, seed=20, hold_check_s=1.0)
@@ -149,7 +148,7 @@ def failsafe(n: int = 20) -> dict:
     lands = []
     with tempfile.TemporaryDirectory() as d:
         for i in range(3):
-            with Rig(_land_params(Path(d))) as rig:
+            with Rig(land_params(Path(d))) as rig:
                 t = rig.trial("kill", np.random.default_rng(30 + i))
                 end = time.monotonic() + 15
                 while time.monotonic() < end and not rig.vehicle.fc.on_ground:
@@ -169,7 +168,7 @@ def failsafe(n: int = 20) -> dict:
 
 
 def logs(n: int = 50, n_fly: int = 5) -> dict:
-    from tests.test_reliability_logs import kill_bridge_writer_trial, kill_vehicle_trial
+    from benchmarks.trials_faults import kill_bridge_writer_trial, kill_vehicle_trial
 
     rng = random.Random(40)
     out: dict = {}
@@ -209,9 +208,9 @@ def kill_fly_trial(tmp: Path, rng: random.Random, i: int):
     """A flying ``quadpayload fly`` SIGKILLed at a random moment after engagement."""
     import signal
 
+    from benchmarks._support import free_udp_port, start_fly, vehicle
+    from benchmarks.trials_faults import read_tlog
     from quadpayload.bridge.flight.internals_log import read_events
-    from tests.bridge_harness import free_udp_port, start_fly, vehicle
-    from tests.test_reliability_logs import read_tlog
 
     port = free_udp_port()
     log_dir = tmp / f"fly{i}"
@@ -235,8 +234,8 @@ def kill_fly_trial(tmp: Path, rng: random.Random, i: int):
 
 
 def curve() -> dict:
+    from benchmarks.trials_faults import STEP_TOLERANCE_M, fly_through_proxy
     from quadpayload.bridge.tools.proxy import FaultSpec
-    from tests.test_reliability_link import STEP_TOLERANCE_M, fly_through_proxy
 
     cache = _gains_cache()
     points = [(loss, 0.0) for loss in (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)]

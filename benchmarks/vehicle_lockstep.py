@@ -26,8 +26,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from machine import cpu_steal_jiffies, steal_fraction  # noqa: E402  (benchmarks/ on sys.path)
 from pymavlink import mavutil  # noqa: E402
 
+from benchmarks._support import stop_process  # noqa: E402
 from quadpayload.sim.wire.dialect import register_with_mavutil  # noqa: E402
-from tests.bridge_harness import stop_process  # noqa: E402
 
 
 def main() -> int:

@@ -8,18 +8,16 @@ run checks ordering on the vehicle, the slow run flies one step at 10 % loss and
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from quadpayload.bridge.tools.proxy import FaultProxy, FaultSpec
-from tests.bridge_harness import fly, free_udp_port, vehicle
+from benchmarks.trials_faults import (
+    STEP_TOLERANCE_M,
+    fly_through_proxy,
+)
+from quadpayload.bridge.tools.proxy import FaultSpec
 from tests.vehicle_support import drain, running_vehicle
-
-STEP = np.array([-1.0, 1.0, 1.0])
-STEP_TOLERANCE_M = 0.05
 
 
 def _motor(conn, t_us: int, u: float) -> None:
@@ -46,45 +44,6 @@ def test_a_duplicated_motor_command_is_applied_once():
         _motor(conn, now_us, 0.7)  # the same packet again, 50 ms later
         drain(conn, time.monotonic() + 0.1)
         assert v.fc.last_valid_s == first
-
-
-@dataclass(frozen=True)
-class FlightResult:
-    loss: float
-    jitter_s: float
-    returncode: int
-    end_error_m: float
-    max_error_after_settle_m: float
-    reason: str
-    stderr_tail: str
-
-
-def fly_through_proxy(tmp_path: Path, cache: Path, spec: FaultSpec) -> FlightResult:
-    """The mixed design's step (real time, 250 Hz) with the proxy between vehicle and bridge."""
-    import json
-
-    from quadpayload.bridge.flight.internals_log import read_internals
-
-    bridge_port = free_udp_port()
-    log_dir = tmp_path / f"loss{spec.loss:g}_jitter{spec.jitter_s * 1e3:g}"
-    with FaultProxy(("127.0.0.1", 0), ("127.0.0.1", bridge_port), spec, duration_s=300) as p:
-        with vehicle([p.listen_address[1]], log_path=tmp_path / "sim.log"):
-            res = fly(bridge_port, log_dir, cache, "--design", "mixed", "--no-resynthesis",
-                      timeout_s=240)  # fmt: skip
-    end_err, settle_err, reason = float("nan"), float("nan"), "no log"
-    try:
-        d = read_internals(log_dir / "internals.csv")
-        pos = d["x"][:, [0, 2, 4]]
-        target = pos[0] + STEP
-        err = np.linalg.norm(pos - target, axis=1)
-        end_err = float(err[-1])
-        late = d["t_s"] >= d["t_s"][0] + 8.0  # the paper's step settles within ~5 s
-        settle_err = float(err[late].max()) if late.any() else float("nan")
-        reason = json.loads((log_dir / "outcome.json").read_text())["reason"]
-    except Exception as exc:  # noqa: BLE001 - reported in the table, not raised
-        reason = f"{reason}: {exc}"
-    return FlightResult(spec.loss, spec.jitter_s, res.returncode, end_err, settle_err, reason,
-                        res.stderr[-300:])  # fmt: skip
 
 
 @pytest.fixture(scope="module")

@@ -1,135 +1,21 @@
-"""Test support for the simulated vehicle: a vehicle in a thread, a pymavlink client.
-
-Everything runs over real loopback UDP sockets on ports chosen free at run time; every wait
-is bounded.
-"""
+"""Test support for the simulated vehicle (a vehicle in a thread, a pymavlink client): its home
+is benchmarks/_support.py, which the benchmarks share."""
 
 from __future__ import annotations
 
-import contextlib
-import socket
-import threading
-import time
-from collections.abc import Callable, Iterator
-from dataclasses import replace
-from typing import Any
-
-from pymavlink import mavutil
-
-from quadpayload.sim.vehicle.flight_controller import Spawn
-from quadpayload.sim.vehicle.runtime import VehicleConfig, VehicleRuntime
-from quadpayload.sim.wire.dialect import mavlink as qp
-from quadpayload.sim.wire.dialect import register_with_mavutil
-from tests.bridge_harness import free_udp_port as free_udp_port  # re-exported for the tests
-
-register_with_mavutil()
-
-CLIENT_SYSID = 255
-#: Today's tests start in the air; tests/test_vehicle_ground.py starts landed.
-HOVER = Spawn(kind="hover")
-CLIENT_COMPID = 190
-
-
-def free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def client(url: str, **kwargs: Any) -> Any:
-    """A pymavlink connection speaking the project dialect."""
-    conn = mavutil.mavlink_connection(
-        url,
-        source_system=CLIENT_SYSID,
-        source_component=CLIENT_COMPID,
-        dialect="quadpayload",
-        **kwargs,
-    )
-    conn.mav.robust_parsing = True
-    with contextlib.suppress(AttributeError, OSError):
-        conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
-    return conn
-
-
-@contextlib.contextmanager
-def running_vehicle(
-    config: VehicleConfig | None = None, **changes: Any
-) -> Iterator[tuple[VehicleRuntime, Any]]:
-    """A vehicle in a thread sending to a fresh client socket; yields (vehicle, client)."""
-    port = free_udp_port()
-    conn = client(f"udpin:127.0.0.1:{port}")
-    cfg = replace(
-        config or VehicleConfig(spawn=HOVER), links=(f"udpout:127.0.0.1:{port}",), **changes
-    )
-    vehicle = VehicleRuntime(cfg)
-    thread = threading.Thread(target=vehicle.run, name="vehicle", daemon=True)
-    thread.start()
-    try:
-        assert recv(conn, "HEARTBEAT", 5.0) is not None, "no heartbeat from the vehicle"
-        yield vehicle, conn
-    finally:
-        vehicle.stop()
-        thread.join(5.0)
-        conn.close()
-        assert not thread.is_alive(), "vehicle thread did not stop"
-
-
-def recv(
-    conn: Any,
-    mtype: str | tuple[str, ...],
-    timeout_s: float,
-    condition: Callable[[Any], bool] | None = None,
-) -> Any:
-    """The next message of ``mtype`` (and meeting ``condition``) within ``timeout_s``."""
-    types = (mtype,) if isinstance(mtype, str) else mtype
-    deadline = time.monotonic() + timeout_s
-    while True:
-        left = deadline - time.monotonic()
-        if left <= 0:
-            return None
-        m = conn.recv_match(type=list(types), blocking=True, timeout=min(left, 0.2))
-        if m is not None and (condition is None or condition(m)):
-            return m
-
-
-def command(
-    conn: Any, cmd: int, *params: float, target_component: int = 1, timeout_s: float = 3.0
-) -> Any:
-    """Send COMMAND_LONG and return its COMMAND_ACK."""
-    p = list(params) + [0.0] * (7 - len(params))
-    conn.mav.command_long_send(1, target_component, cmd, 0, *p)
-    return recv(conn, "COMMAND_ACK", timeout_s, lambda m: m.command == cmd)
-
-
-def send_motor(conn: Any, u: list[float]) -> None:
-    conn.mav.set_actuator_control_target_send(
-        int(time.monotonic() * 1e6), 0, 1, 1, list(u) + [0.0] * (8 - len(u))
-    )
-
-
-def stream_motors(conn: Any, u: list[float], duration_s: float, rate_hz: float = 50.0) -> float:
-    """Send motor commands at ``rate_hz`` for ``duration_s``; return the wall time of the last."""
-    period = 1.0 / rate_hz
-    end = time.monotonic() + duration_s
-    last = time.monotonic()
-    while time.monotonic() < end:
-        send_motor(conn, u)
-        last = time.monotonic()
-        drain(conn, last + period)
-    return last
-
-
-def drain(conn: Any, until: float) -> int:
-    """Read and drop input until the monotonic time ``until`` (a client that stops reading
-    lets its socket buffer overflow, and then loses the replies it waits for)."""
-    n = 0
-    while True:
-        left = until - time.monotonic()
-        if left <= 0:
-            return n
-        if conn.recv_match(blocking=True, timeout=min(left, 0.05)) is not None:
-            n += 1
-
-
-def set_mode(conn: Any, main: int, sub: int = 0) -> Any:
-    return command(conn, qp.MAV_CMD_DO_SET_MODE, qp.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+from benchmarks._support import (  # noqa: F401 - re-exported for the tests
+    CLIENT_COMPID,
+    CLIENT_SYSID,
+    HOVER,
+    client,
+    command,
+    drain,
+    free_tcp_port,
+    free_udp_port,
+    qp,
+    recv,
+    running_vehicle,
+    send_motor,
+    set_mode,
+    stream_motors,
+)

@@ -18,7 +18,8 @@ the step fraction (48 halvings, ~4e-18 s at 1 kHz), the event applied, and the r
 step integrated in the new phase. The step grid never changes, so runs are deterministic.
 
 Coordinates: world NWU (z up), body FLU, SI; the 16-state paper vector as in
-:mod:`quadpayload.sim.plant.model`; the 18-state body vector as in :mod:`quadpayload.sim.plant.cable_kernels`. See docs/ground.md.
+:mod:`quadpayload.sim.plant.state`, which also lays out the 18-state body vector of the
+slack phase (:mod:`quadpayload.sim.plant.cable_kernels`). See docs/ground.md.
 """
 
 from __future__ import annotations
@@ -33,33 +34,9 @@ import numpy as np
 from quadpayload.firmware_params import ModelError, SingularConfigurationError
 from quadpayload.sim.plant import cable_kernels as slack
 from quadpayload.sim.plant import kernels
+from quadpayload.sim.plant import state as layout
 from quadpayload.sim.plant.contact import ContactError, GroundParams, cable_jerk, ground_impact
 from quadpayload.sim.plant.model import Plant, _raise_for, hover
-from quadpayload.sim.plant.state import (
-    ALPHA,
-    B_EULER,
-    B_THETA,
-    B_VZP,
-    B_VZQ,
-    B_ZP,
-    B_ZQ,
-    BETA,
-    BODY_EULER_ANGLES,
-    BODY_EULER_RATES,
-    BODY_PAYLOAD_POSITION,
-    BODY_PAYLOAD_VELOCITY,
-    BODY_QUAD_POSITION,
-    BODY_QUAD_VELOCITY,
-    DALPHA,
-    DBETA,
-    EULER_ANGLES,
-    EULER_RATES,
-    N_INPUTS,
-    N_STATES,
-    PAYLOAD_POSITION,
-    PAYLOAD_VELOCITY,
-    THETA,
-)
 
 log = logging.getLogger(__name__)
 
@@ -140,15 +117,17 @@ def _rho_derivatives(alpha: float, beta: float):
 
 def taut_to_bodies(x: np.ndarray, cable_length_m: float) -> np.ndarray:
     """Body state (18) of the taut paper state x (16): xi_Q = xi_P + Lr rho(alpha, beta)."""
-    rho, d_alpha, d_beta = _rho_derivatives(x[ALPHA], x[BETA])
+    rho, d_alpha, d_beta = _rho_derivatives(x[layout.ALPHA], x[layout.BETA])
     y = np.empty(slack.N_SLACK)
-    xp, vp = x[PAYLOAD_POSITION], x[PAYLOAD_VELOCITY]
-    y[BODY_QUAD_POSITION] = xp + cable_length_m * rho
-    y[BODY_QUAD_VELOCITY] = vp + cable_length_m * (d_alpha * x[DALPHA] + d_beta * x[DBETA])
-    y[BODY_EULER_ANGLES] = x[EULER_ANGLES]
-    y[BODY_EULER_RATES] = x[EULER_RATES]
-    y[BODY_PAYLOAD_POSITION] = xp
-    y[BODY_PAYLOAD_VELOCITY] = vp
+    xp, vp = x[layout.PAYLOAD_POSITION], x[layout.PAYLOAD_VELOCITY]
+    y[layout.BODY_QUAD_POSITION] = xp + cable_length_m * rho
+    y[layout.BODY_QUAD_VELOCITY] = vp + cable_length_m * (
+        d_alpha * x[layout.DALPHA] + d_beta * x[layout.DBETA]
+    )
+    y[layout.BODY_EULER_ANGLES] = x[layout.EULER_ANGLES]
+    y[layout.BODY_EULER_RATES] = x[layout.EULER_RATES]
+    y[layout.BODY_PAYLOAD_POSITION] = xp
+    y[layout.BODY_PAYLOAD_VELOCITY] = vp
     return y
 
 
@@ -157,7 +136,7 @@ def cable_angles(y: np.ndarray, alpha_ref: float = 0.5 * math.pi) -> tuple[float
 
     alpha is taken as the branch closest to ``alpha_ref``; with |d| = 0 the hanging angles.
     """
-    d = y[BODY_QUAD_POSITION] - y[BODY_PAYLOAD_POSITION]
+    d = y[layout.BODY_QUAD_POSITION] - y[layout.BODY_PAYLOAD_POSITION]
     dist = float(np.linalg.norm(d))
     if dist < 1e-12:
         return 0.5 * math.pi, 0.0, dist
@@ -174,18 +153,18 @@ def bodies_to_paper(y: np.ndarray, alpha_ref: float = 0.5 * math.pi) -> np.ndarr
     paper's Lr when taut). The distance itself is not part of the paper state."""
     alpha, beta, dist = cable_angles(y, alpha_ref)
     _, d_alpha, d_beta = _rho_derivatives(alpha, beta)
-    x = np.empty(N_STATES)
-    x[PAYLOAD_POSITION] = y[BODY_PAYLOAD_POSITION]
-    x[PAYLOAD_VELOCITY] = y[BODY_PAYLOAD_VELOCITY]
-    x[ALPHA], x[BETA] = alpha, beta
+    x = np.empty(layout.N_STATES)
+    x[layout.PAYLOAD_POSITION] = y[layout.BODY_PAYLOAD_POSITION]
+    x[layout.PAYLOAD_VELOCITY] = y[layout.BODY_PAYLOAD_VELOCITY]
+    x[layout.ALPHA], x[layout.BETA] = alpha, beta
     if dist < 1e-12:
-        x[DALPHA] = x[DBETA] = 0.0
+        x[layout.DALPHA] = x[layout.DBETA] = 0.0
     else:
-        v_rel = y[BODY_QUAD_VELOCITY] - y[BODY_PAYLOAD_VELOCITY]
-        x[DALPHA] = float(v_rel @ d_alpha) / (dist * math.cos(beta) ** 2)
-        x[DBETA] = float(v_rel @ d_beta) / dist
-    x[EULER_ANGLES] = y[BODY_EULER_ANGLES]
-    x[EULER_RATES] = y[BODY_EULER_RATES]
+        v_rel = y[layout.BODY_QUAD_VELOCITY] - y[layout.BODY_PAYLOAD_VELOCITY]
+        x[layout.DALPHA] = float(v_rel @ d_alpha) / (dist * math.cos(beta) ** 2)
+        x[layout.DBETA] = float(v_rel @ d_beta) / dist
+    x[layout.EULER_ANGLES] = y[layout.BODY_EULER_ANGLES]
+    x[layout.EULER_RATES] = y[layout.BODY_EULER_RATES]
     return x
 
 
@@ -199,21 +178,21 @@ def bodies_to_taut(y: np.ndarray, plant: Plant, alpha_ref: float) -> np.ndarray:
     """
     mP, mQ, Lr = plant.params[0], plant.params[1], plant.params[2]
     m = mP + mQ
-    d = y[BODY_QUAD_POSITION] - y[BODY_PAYLOAD_POSITION]
+    d = y[layout.BODY_QUAD_POSITION] - y[layout.BODY_PAYLOAD_POSITION]
     n = d / np.linalg.norm(d)
-    v_rel = y[BODY_QUAD_VELOCITY] - y[BODY_PAYLOAD_VELOCITY]
+    v_rel = y[layout.BODY_QUAD_VELOCITY] - y[layout.BODY_PAYLOAD_VELOCITY]
     v_rel = v_rel - float(n @ v_rel) * n
-    v_cm = (mQ * y[BODY_QUAD_VELOCITY] + mP * y[BODY_PAYLOAD_VELOCITY]) / m
+    v_cm = (mQ * y[layout.BODY_QUAD_VELOCITY] + mP * y[layout.BODY_PAYLOAD_VELOCITY]) / m
     z = y.copy()
-    r_cm = (mQ * y[BODY_QUAD_POSITION] + mP * y[BODY_PAYLOAD_POSITION]) / m
-    z[BODY_QUAD_POSITION] = r_cm + (mP / m) * Lr * n
-    z[BODY_PAYLOAD_POSITION] = r_cm - (mQ / m) * Lr * n
-    if z[B_ZP] < 0.0 <= y[B_ZP]:
+    r_cm = (mQ * y[layout.BODY_QUAD_POSITION] + mP * y[layout.BODY_PAYLOAD_POSITION]) / m
+    z[layout.BODY_QUAD_POSITION] = r_cm + (mP / m) * Lr * n
+    z[layout.BODY_PAYLOAD_POSITION] = r_cm - (mQ / m) * Lr * n
+    if z[layout.B_ZP] < 0.0 <= y[layout.B_ZP]:
         # Never below the ground: leave the payload where it is and move the quad alone.
-        z[BODY_PAYLOAD_POSITION] = y[BODY_PAYLOAD_POSITION]
-        z[BODY_QUAD_POSITION] = y[BODY_PAYLOAD_POSITION] + Lr * n
-    z[BODY_QUAD_VELOCITY] = v_cm + (mP / m) * v_rel
-    z[BODY_PAYLOAD_VELOCITY] = v_cm - (mQ / m) * v_rel
+        z[layout.BODY_PAYLOAD_POSITION] = y[layout.BODY_PAYLOAD_POSITION]
+        z[layout.BODY_QUAD_POSITION] = y[layout.BODY_PAYLOAD_POSITION] + Lr * n
+    z[layout.BODY_QUAD_VELOCITY] = v_cm + (mP / m) * v_rel
+    z[layout.BODY_PAYLOAD_VELOCITY] = v_cm - (mQ / m) * v_rel
     return bodies_to_paper(z, alpha_ref)
 
 
@@ -263,15 +242,18 @@ class HybridIntegrator:
     ) -> None:
         self._setup(plant, dt_s, motor_lag_s, omega, t_s, ext_force_n, ground, track_work)
         x = np.array(x, dtype=float)
-        if x.shape != (N_STATES,) or not np.all(np.isfinite(x)):
+        if x.shape != (layout.N_STATES,) or not np.all(np.isfinite(x)):
             raise ModelError(f"state must be 16 finite values, got shape {x.shape}")
-        if abs(math.cos(x[BETA])) < kernels.SINGULAR_COS or abs(math.cos(x[THETA])) < 1e-9:
+        if (
+            abs(math.cos(x[layout.BETA])) < kernels.SINGULAR_COS
+            or abs(math.cos(x[layout.THETA])) < 1e-9
+        ):
             raise SingularConfigurationError("the taut model needs cos(beta), cos(theta) != 0")
         self._taut = True
         self._x = x
         self._y = taut_to_bodies(x, self.plant.params[2])
         self._check_above_ground(self._y)
-        self._alpha_ref = float(x[ALPHA])
+        self._alpha_ref = float(x[layout.ALPHA])
         self._st[slack.S_SINCE] = self._gp[slack.G_EXIT]
         self._st[slack.S_TENSION] = self._tension_now()
 
@@ -297,7 +279,7 @@ class HybridIntegrator:
         """
         self = cls.__new__(cls)
         if omega is None:
-            omega = np.zeros(N_INPUTS)
+            omega = np.zeros(layout.N_INPUTS)
         self._setup(plant, dt_s, motor_lag_s, omega, t_s, ext_force_n, ground, track_work)
         y = bodies.to_array()
         self._check_above_ground(y, tol_m=1e-9)
@@ -309,18 +291,18 @@ class HybridIntegrator:
                 f"QP_CABLE_LEN = {lr:g} m; move the payload closer"
             )
         if ground is not None:
-            if y[B_ZQ] <= ground.gear_height_m + 1e-9 and y[B_VZQ] <= 0.0:
-                y[B_ZQ], y[B_VZQ] = ground.gear_height_m, 0.0
-                y[BODY_EULER_RATES] = 0.0
+            if y[layout.B_ZQ] <= ground.gear_height_m + 1e-9 and y[layout.B_VZQ] <= 0.0:
+                y[layout.B_ZQ], y[layout.B_VZQ] = ground.gear_height_m, 0.0
+                y[layout.BODY_EULER_RATES] = 0.0
                 self._flags[slack.F_QG] = 1
                 self._flags[slack.F_LANDED] = 1
-            if y[B_ZP] <= 1e-9 and y[B_VZP] <= 0.0:
-                y[B_ZP], y[B_VZP] = 0.0, 0.0
+            if y[layout.B_ZP] <= 1e-9 and y[layout.B_VZP] <= 0.0:
+                y[layout.B_ZP], y[layout.B_VZP] = 0.0, 0.0
                 self._flags[slack.F_PG] = 1
         self._st[slack.S_SINCE] = max(self._gp[slack.G_ENTER], self._gp[slack.G_EXIT])
         self._taut = False
         self._y = y
-        self._x = np.zeros(N_STATES)
+        self._x = np.zeros(layout.N_STATES)
         self._alpha_ref = 0.5 * math.pi
         return self
 
@@ -360,7 +342,7 @@ class HybridIntegrator:
         if omega is None:
             omega = hover(plant).u0
         self.omega = np.array(omega, dtype=float)
-        if self.omega.shape != (N_INPUTS,) or not np.all(np.isfinite(self.omega)):
+        if self.omega.shape != (layout.N_INPUTS,) or not np.all(np.isfinite(self.omega)):
             raise ModelError("omega must be 4 finite rotor speeds, rad/s")
         self.ext_force_n = np.zeros(3) if ext_force_n is None else np.array(ext_force_n, float)
         self.ground = ground
@@ -383,7 +365,7 @@ class HybridIntegrator:
         self._flags = ws[slack.W_FLAGS : slack.W_ST]
         self._st = ws[slack.W_ST : slack.W_CACHE]
         self._cache = ws[slack.W_CACHE : slack.W_PREV]
-        self._xprev = ws[slack.W_PREV : slack.W_PREV + N_STATES]
+        self._xprev = ws[slack.W_PREV : slack.W_PREV + layout.N_STATES]
         self._p, self._mixer = plant.params, plant.mixer
         self._omax = float(plant.omega_max_rad_s)
         self._events: deque[Event] = deque(maxlen=1000)
@@ -403,14 +385,14 @@ class HybridIntegrator:
     def _check_above_ground(self, y: np.ndarray, tol_m: float = 0.0) -> None:
         if self.ground is None:
             return
-        if y[B_ZP] < -tol_m:
+        if y[layout.B_ZP] < -tol_m:
             raise ContactError(
-                f"the payload starts {-y[B_ZP]:.3g} m below the ground (z = 0); "
+                f"the payload starts {-y[layout.B_ZP]:.3g} m below the ground (z = 0); "
                 "start higher, e.g. hover(plant, position_m=(0, 0, 1))"
             )
-        if y[B_ZQ] < self.ground.gear_height_m - tol_m:
+        if y[layout.B_ZQ] < self.ground.gear_height_m - tol_m:
             raise ContactError(
-                f"the quad's centre starts at z = {y[B_ZQ]:.3g} m, below its gear height "
+                f"the quad's centre starts at z = {y[layout.B_ZQ]:.3g} m, below its gear height "
                 f"{self.ground.gear_height_m:g} m (GroundParams.gear_height_m)"
             )
 
@@ -429,7 +411,7 @@ class HybridIntegrator:
         """
         cmd = np.asarray(omega_cmd_rad_s, dtype=float)
         ext = np.asarray(self.ext_force_n, dtype=float)
-        if cmd.shape != (N_INPUTS,) or ext.shape != (3,):
+        if cmd.shape != (layout.N_INPUTS,) or ext.shape != (3,):
             raise ModelError(
                 f"omega_cmd must have shape (4,) and ext_force_n (3,), got {cmd.shape}, {ext.shape}"
             )
@@ -467,7 +449,7 @@ class HybridIntegrator:
                 if self._taut or status == slack.NONFINITE_INPUT:
                     _raise_for(status, self._x)
                 raise SingularConfigurationError(
-                    f"the quad's Euler angles reached theta = {self._y[B_THETA]:.6g} rad "
+                    f"the quad's Euler angles reached theta = {self._y[layout.B_THETA]:.6g} rad "
                     "(cos(theta) = 0), where Z-Y-X angles are singular"
                 )
         self.t_s += done * dt
@@ -477,7 +459,7 @@ class HybridIntegrator:
         """Advance ``state`` by h in the given phase: (end state, work J, violation bits)."""
         p, mixer, gp = self.plant.params, self.plant.mixer, self._gp
         if taut:
-            end = np.empty(N_STATES)
+            end = np.empty(layout.N_STATES)
             status, work = slack.taut_advance(
                 state, self.omega, mixer, ext, p, h, end, self.track_work
             )
@@ -570,19 +552,23 @@ class HybridIntegrator:
         e_before = self._energy_of(taut, state)
         y = taut_to_bodies(state, lr) if taut else state.copy()
         if taut:
-            self._alpha_ref = float(state[ALPHA])
+            self._alpha_ref = float(state[layout.ALPHA])
             kinds = ["slack"]
         else:
             kinds = []
         if viol & _V_PAYLOAD:
-            y[B_ZP] = 0.0
-            y[BODY_PAYLOAD_VELOCITY] = ground_impact(y[BODY_PAYLOAD_VELOCITY], gp[slack.G_MU_P])
+            y[layout.B_ZP] = 0.0
+            y[layout.BODY_PAYLOAD_VELOCITY] = ground_impact(
+                y[layout.BODY_PAYLOAD_VELOCITY], gp[slack.G_MU_P]
+            )
             flags[slack.F_PG] = 1
             kinds.append("payload_touchdown")
         if viol & _V_QUAD:
-            y[B_ZQ] = gp[slack.G_GEAR]
-            y[BODY_QUAD_VELOCITY] = ground_impact(y[BODY_QUAD_VELOCITY], gp[slack.G_MU_Q])
-            y[BODY_EULER_RATES] = 0.0
+            y[layout.B_ZQ] = gp[slack.G_GEAR]
+            y[layout.BODY_QUAD_VELOCITY] = ground_impact(
+                y[layout.BODY_QUAD_VELOCITY], gp[slack.G_MU_Q]
+            )
+            y[layout.BODY_EULER_RATES] = 0.0
             flags[slack.F_QG] = 1
             self._st[slack.S_SINCE] = 0.0
             kinds.append("quad_touchdown")
@@ -592,17 +578,17 @@ class HybridIntegrator:
             vq, vp, impulse = cable_jerk(
                 mQ,
                 mP,
-                y[BODY_QUAD_POSITION],
-                y[BODY_QUAD_VELOCITY],
-                y[BODY_PAYLOAD_POSITION],
-                y[BODY_PAYLOAD_VELOCITY],
+                y[layout.BODY_QUAD_POSITION],
+                y[layout.BODY_QUAD_VELOCITY],
+                y[layout.BODY_PAYLOAD_POSITION],
+                y[layout.BODY_PAYLOAD_VELOCITY],
                 quad_on_ground=bool(flags[slack.F_QG]),
                 payload_on_ground=bool(flags[slack.F_PG]),
                 quad_hold_ns=self._quad_net_weight_n(y) * self.dt_s,
                 payload_hold_ns=(mP * p[3] - float(self.ext_force_n[2])) * self.dt_s,
             )
             if impulse > 0.0:
-                y[BODY_QUAD_VELOCITY], y[BODY_PAYLOAD_VELOCITY] = vq, vp
+                y[layout.BODY_QUAD_VELOCITY], y[layout.BODY_PAYLOAD_VELOCITY] = vq, vp
                 kinds.append("jerk")
                 if flags[slack.F_PG] and vp[2] > 0.0:
                     flags[slack.F_PG] = 0
@@ -619,7 +605,7 @@ class HybridIntegrator:
                 x, self.omega, self.plant.mixer, np.ascontiguousarray(self.ext_force_n, float), p
             )
             if status == slack.OK and tension >= -gp[slack.G_EPS]:
-                self._alpha_ref = float(x[ALPHA])
+                self._alpha_ref = float(x[layout.ALPHA])
                 kinds.append("taut")
                 self._log(t_s, "+".join(kinds), e_before - self._energy_of(True, x))
                 return True, x
@@ -629,7 +615,7 @@ class HybridIntegrator:
 
     def _quad_net_weight_n(self, y: np.ndarray) -> float:
         """Weight of the quad minus the vertical rotor thrust at body state y, N."""
-        phi, theta = y[B_EULER], y[B_THETA]
+        phi, theta = y[layout.B_EULER], y[layout.B_THETA]
         f_body = self.plant.mixer[0:3] @ (self.omega**2)
         row = np.array(
             [-math.sin(theta), math.cos(theta) * math.sin(phi), math.cos(theta) * math.cos(phi)]
@@ -648,31 +634,34 @@ class HybridIntegrator:
         resting one, i.e. down toward the ground (potential energy only decreases)."""
         mP, mQ, lr = self.plant.params[0], self.plant.params[1], self.plant.params[2]
         z = y.copy()
-        d = y[BODY_QUAD_POSITION] - y[BODY_PAYLOAD_POSITION]
+        d = y[layout.BODY_QUAD_POSITION] - y[layout.BODY_PAYLOAD_POSITION]
         r = math.hypot(d[0], d[1])
         target = math.sqrt(max(lr * lr - d[2] * d[2], 0.0))
         if r > target and r > 0.0:
             shift = (r - target) / r * np.array([d[0], d[1]])
             z[0:2] -= shift * (mP / (mP + mQ))
             z[12:14] += shift * (mQ / (mP + mQ))
-        d = z[BODY_QUAD_POSITION] - z[BODY_PAYLOAD_POSITION]
+        d = z[layout.BODY_QUAD_POSITION] - z[layout.BODY_PAYLOAD_POSITION]
         dist = float(np.linalg.norm(d))
         if dist > lr:
             excess = (dist - lr) / dist * d
             if self._flags[slack.F_PG] != 0 and self._flags[slack.F_QG] == 0:
-                z[BODY_QUAD_POSITION] -= excess
+                z[layout.BODY_QUAD_POSITION] -= excess
             elif self._flags[slack.F_QG] != 0 and self._flags[slack.F_PG] == 0:
-                z[BODY_PAYLOAD_POSITION] += excess
+                z[layout.BODY_PAYLOAD_POSITION] += excess
         return z
 
     def _project(self, y: np.ndarray) -> np.ndarray:
         """Last resort after too many events in one step: put bodies back within limits."""
         y = self._shorten_horizontally(y)
         if self.ground is not None:
-            if y[B_ZP] < 0.0:
-                y[B_ZP], y[B_VZP] = 0.0, max(y[B_VZP], 0.0)
-            if y[B_ZQ] < self.ground.gear_height_m:
-                y[B_ZQ], y[B_VZQ] = self.ground.gear_height_m, max(y[B_VZQ], 0.0)
+            if y[layout.B_ZP] < 0.0:
+                y[layout.B_ZP], y[layout.B_VZP] = 0.0, max(y[layout.B_VZP], 0.0)
+            if y[layout.B_ZQ] < self.ground.gear_height_m:
+                y[layout.B_ZQ], y[layout.B_VZQ] = (
+                    self.ground.gear_height_m,
+                    max(y[layout.B_VZQ], 0.0),
+                )
         return y
 
     def _log(self, t_s: float, kind: str, lost_j: float) -> None:
@@ -783,7 +772,7 @@ class HybridIntegrator:
     def swing_angle_rad(self) -> float:
         """Angle between the cable (payload -> quad) and the upward vertical, rad."""
         y = self._body_array()
-        d = y[BODY_QUAD_POSITION] - y[BODY_PAYLOAD_POSITION]
+        d = y[layout.BODY_QUAD_POSITION] - y[layout.BODY_PAYLOAD_POSITION]
         dist = float(np.linalg.norm(d))
         return 0.0 if dist == 0.0 else math.acos(min(1.0, max(-1.0, d[2] / dist)))
 

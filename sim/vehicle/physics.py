@@ -7,7 +7,14 @@ import numpy as np
 from quadpayload.firmware_params import QuadPayloadError
 from quadpayload.sim.plant.hybrid import HybridIntegrator
 from quadpayload.sim.plant.model import Plant, accelerations, hover
-from quadpayload.sim.plant.state import PSI
+from quadpayload.sim.plant.state import (
+    BODY_EULER_ANGLES,
+    BODY_EULER_RATES,
+    BODY_PAYLOAD_POSITION,
+    BODY_QUAD_POSITION,
+    BODY_QUAD_VELOCITY,
+    PSI,
+)
 from quadpayload.sim.vehicle.flight_controller import Contact, Spawn
 
 
@@ -65,11 +72,11 @@ class Physics:
         it = self.integrator
         b = it._body_array()
         return Contact(
-            quad_position_m=b[0:3].copy(),
-            quad_velocity_m_s=b[3:6].copy(),
-            euler_rad=b[6:9].copy(),
-            euler_rate_rad_s=b[9:12].copy(),
-            payload_position_m=b[12:15].copy(),
+            quad_position_m=b[BODY_QUAD_POSITION].copy(),
+            quad_velocity_m_s=b[BODY_QUAD_VELOCITY].copy(),
+            euler_rad=b[BODY_EULER_ANGLES].copy(),
+            euler_rate_rad_s=b[BODY_EULER_RATES].copy(),
+            payload_position_m=b[BODY_PAYLOAD_POSITION].copy(),
             cable_taut=it.cable_taut,
             payload_on_ground=it.payload_on_ground,
         )
