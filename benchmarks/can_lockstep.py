@@ -1,8 +1,8 @@
 """Wall time per lockstep step when each step's motor command comes over CAN.
 
 A lockstep ``quadpayload sim --can-interface qp_udp`` in its own process; this process
-answers each PAYLOAD_STATE with one esc.RawCommand (the probe of
-tests/test_bridge_can_flight.py, which checks only that each command advances the vehicle by
+answers each PAYLOAD_STATE with one esc.RawCommand (the probe in benchmarks/can_probe.py;
+tests/test_bridge_can_flight.py checks with it only that each command advances the vehicle by
 one period). Goal: at most 40 ms a step on a loaded 2-core machine (a lockstep flight of the
 step mission then takes under 2 minutes); waiting on MAVLink alone took 50-80 ms.
 
@@ -18,8 +18,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tests.test_bridge_can_flight import lockstep_steps_on_can_commands  # noqa: E402
-from tests.test_can_udp import free_port_range  # noqa: E402
+from benchmarks.can_probe import free_port_range, lockstep_steps_on_can_commands  # noqa: E402
 
 GOAL_S = 0.040
 

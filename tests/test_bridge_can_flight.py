@@ -9,24 +9,16 @@ too).
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
+from benchmarks.can_probe import free_port_range, lockstep_steps_on_can_commands
 from quadpayload.bridge.flight.gains_cache import GainsCache
 from quadpayload.bridge.flight.internals_log import read_internals
-from quadpayload.bridge.flight.outputs_can import CanMotorOutput
 from tests.bridge_harness import fly, free_udp_port, mavlogdump, vehicle
-from tests.test_can_udp import free_port_range
-from tests.vehicle_support import client, recv
 
 PERIOD_S = 0.004
 STEP = np.array([-1.0, 1.0, 1.0])  # the step mission's move, m (NWU)
-PROBE_STEPS = 200
-#: Longest wait for the vehicle's answer to one command (an event, not a speed goal: the
-#: figure in ms per step is benchmarks/can_lockstep.py's).
-REPLY_TIMEOUT_S = 10.0
 
 
 def in_process(plant, K, x0, start, duration_s, omega_max):
@@ -48,40 +40,7 @@ def can_channel() -> str:
     return f"127.0.0.1:{base}-{base + 1}"
 
 
-def lockstep_steps_on_can_commands(can_channel: str, tmp_path, steps: int = PROBE_STEPS
-                                   ) -> tuple[list[float], float]:  # fmt: skip
-    """Answer each PAYLOAD_STATE of a lockstep vehicle with one hover command on CAN; return
-    the vehicle time (s) each answer advanced its clock by, and the wall time it all took."""
-    port = free_udp_port()
-    conn = client(f"udpin:127.0.0.1:{port}")
-    advances: list[float] = []
-    try:
-        with (
-            CanMotorOutput("qp_udp", can_channel, node_id=1) as out,
-            vehicle(
-                [port],
-                "--lockstep",
-                "--can-interface",
-                "qp_udp",
-                "--can-channel",
-                can_channel,
-                log_path=tmp_path / "probe-sim.log",
-            ),  # fmt: skip
-        ):
-            last = conn.recv_match(type="PAYLOAD_STATE", blocking=True, timeout=30.0)
-            assert last is not None, "no telemetry from the lockstep vehicle"
-            t0 = time.monotonic()
-            for _ in range(steps):
-                out.send([0.7] * 4)
-                m = recv(conn, "PAYLOAD_STATE", REPLY_TIMEOUT_S,
-                         lambda m, t=last.time_usec: m.time_usec > t)  # fmt: skip
-                assert m is not None, f"no step after command {len(advances) + 1} on CAN"
-                advances.append((m.time_usec - last.time_usec) * 1e-6)
-                last = m
-            wall = time.monotonic() - t0
-    finally:
-        conn.close()
-    return advances, wall
+
 
 
 def test_each_can_command_advances_the_lockstep_vehicle_by_one_period(can_channel, tmp_path):
