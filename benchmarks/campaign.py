@@ -32,9 +32,10 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
-from machine import cpu_steal_jiffies, steal_fraction  # noqa: E402
+from benchmarks.machine import cpu_steal_jiffies, steal_fraction  # noqa: E402
 
 GOAL_RUNS, GOAL_S = 1000, 120.0
 

@@ -23,6 +23,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from benchmarks.can_probe import free_port_range
 from quadpayload.bridge.flight.outputs_can import CanMotorOutput
 from quadpayload.firmware_params import Airframe, QuadPayloadError
 from quadpayload.sim.vehicle.can_esc import EscBus
@@ -42,25 +43,7 @@ ROOT = Path(__file__).resolve().parents[1]
 HEADER = struct.Struct("!BBIB")
 
 
-def free_port_range(n: int, host: str = "127.0.0.1") -> int:
-    """First port of n consecutive UDP ports free on ``host`` right now."""
-    family = socket.AF_INET6 if ":" in host else socket.AF_INET
-    rng = random.Random()
-    for _ in range(200):
-        base = rng.randrange(20000, 60000 - n)
-        socks = []
-        try:
-            for p in range(base, base + n):
-                s = socket.socket(family, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind((host, p))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free port range")
+
 
 
 @pytest.fixture
@@ -545,7 +528,7 @@ class TestWithADronecanNode:
     """dronecan's own python-can driver on qp_udp, with no workaround."""
 
     def test_dronecan_node_reads_our_commands_and_drives_our_escs(self):
-        dronecan = pytest.importorskip("dronecan")
+        import dronecan  # a dependency: never skipped
         from dronecan.driver.python_can import PythonCAN
 
         base = free_port_range(3)

@@ -26,7 +26,14 @@ from quadpayload.firmware_params import ModelError, QuadPayloadError
 from quadpayload.sim.plant.hybrid import HybridIntegrator
 from quadpayload.sim.plant.integrate import Integrator
 from quadpayload.sim.plant.model import Plant
-from quadpayload.sim.plant.state import N_INPUTS, N_STATES, PAYLOAD_POSITION, PHI, THETA
+from quadpayload.sim.plant.state import (
+    N_INPUTS,
+    N_STATES,
+    N_TRACKING,
+    PAYLOAD_POSITION,
+    PHI,
+    THETA,
+)
 
 log = logging.getLogger(__name__)
 
@@ -159,11 +166,11 @@ class Trajectory:
     @property
     def position_m(self) -> np.ndarray:
         """Payload position (n, 3)."""
-        return self.x[:, 0:6:2]
+        return self.x[:, PAYLOAD_POSITION]
 
     @property
     def desired_position_m(self) -> np.ndarray:
-        return self.x_d[:, 0:6:2]
+        return self.x_d[:, PAYLOAD_POSITION]
 
 
 def simulate(
@@ -236,7 +243,7 @@ def simulate(
     cmd = np.empty((n, N_INPUTS))
     applied = np.empty((n, N_INPUTS))
     du = np.empty((n, N_INPUTS))
-    ebar = np.empty((n, N_STATES + 3))
+    ebar = np.empty((n, N_TRACKING))
     sat = np.empty((n, N_INPUTS), dtype=bool)
     law.reset()
     report_every = max(1, n // 10)
@@ -374,7 +381,7 @@ def simulate_compiled(
     out_cmd = np.empty((n, N_INPUTS))
     out_applied = np.empty((n, N_INPUTS))
     out_du = np.empty((n, N_INPUTS))
-    out_ebar = np.empty((n, N_STATES + 3))
+    out_ebar = np.empty((n, N_TRACKING))
     out_sat = np.empty((n, N_INPUTS), dtype=np.bool_)
     law.reset()
     lc = law.config
