@@ -368,3 +368,27 @@ def test_ctrl_c_keeps_the_finished_runs_and_resume_finishes_them(tmp_path, gains
     whole = tmp_path / "whole"
     assert cli.main([*argv[3:11], str(whole), *argv[12:]]) == 0
     assert _table(out) == _table(whole)
+
+
+def test_gains_for_another_airframe_are_refused(tmp_path, gains_file, capsys):
+    from quadpayload.firmware_params import DEFAULT_PARAMS_PATH
+
+    heavier = tmp_path / "heavier.params"
+    text = DEFAULT_PARAMS_PATH.read_text()
+    assert "QP_MASS_PAY\t0.05\t" in text
+    heavier.write_text(text.replace("QP_MASS_PAY\t0.05\t", "QP_MASS_PAY\t0.08\t"))
+    out = tmp_path / "c"
+    argv = ["campaign", "--design", str(gains_file), "--params", str(heavier), "--runs", "2",
+            "--out", str(out)]  # fmt: skip
+    assert cli.main(argv) == 2
+    assert "another airframe" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_list_parameters_names_every_parameter_and_the_pending_ones(capsys):
+    assert cli.main(["campaign", "--list-parameters"]) == 0
+    text = capsys.readouterr().out
+    for p in space.PARAMETERS:
+        assert p.name in text
+    for name in space.PENDING:
+        assert f"{name}" in text and "not yet" in text

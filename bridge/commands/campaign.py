@@ -217,9 +217,10 @@ def run(args: argparse.Namespace) -> int:
             raise CampaignError("a new campaign needs --design and --out (or --resume DIR)")
         airframe = Airframe.from_file(args.params or DEFAULT_PARAMS_PATH)
         box = build_box(airframe, args.vary)
-        mission = MissionSpec.from_arg(args.mission) if args.mission not in ("step", "star") else (
-            MissionSpec(kind="step", step_at_s=0.0, duration_s=20.0)
-            if args.mission == "step" else MissionSpec(kind="star"))  # fmt: skip
+        if args.mission == "step":  # the paper's step: the jump at t = 0, 20 s
+            mission = MissionSpec(kind="step", step_at_s=0.0, duration_s=20.0)
+        else:  # fly's star, or a mission file as fly reads it
+            mission = MissionSpec.from_arg(args.mission)
         if args.duration is not None:
             if mission.kind != "step":
                 raise CampaignError("--duration applies to step missions only")
