@@ -231,6 +231,23 @@ def test_same_table_on_a_dask_local_cluster(tmp_path, airframe, gains):
     assert _table(tmp_path / "w1") == _table(tmp_path / "dask")
 
 
+@pytest.mark.slow  # starts its own LocalCluster, ~20 s
+def test_same_table_on_an_existing_dask_cluster_by_address(tmp_path, airframe, gains):
+    distributed = pytest.importorskip("distributed")
+    d = _definition(airframe)
+    for name in ("w1", "addr"):
+        create(tmp_path / name, d, airframe, gains)
+    execute(tmp_path / "w1", "local", 1, write_report=False)
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0"
+    ) as cluster:
+        execute(tmp_path / "addr", cluster.scheduler_address, 2, write_report=False)
+    assert _table(tmp_path / "w1") == _table(tmp_path / "addr")
+    assert store.read_definition(tmp_path / "addr")["sessions"][-1]["scheduler"].startswith(
+        "dask@tcp://"
+    )
+
+
 def test_interrupted_then_resumed_equals_uninterrupted(tmp_path, airframe, gains):
     d = _definition(airframe, runs=8)
     for name in ("whole", "cut"):
