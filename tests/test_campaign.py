@@ -409,3 +409,19 @@ def test_list_parameters_names_every_parameter_and_the_pending_ones(capsys):
         assert p.name in text
     for name in space.PENDING:
         assert f"{name}" in text and "not yet" in text
+
+
+def test_parquet_beside_the_csv_holds_the_same_table(tmp_path, airframe, gains):
+    pq = pytest.importorskip("pyarrow.parquet")
+    create(tmp_path / "c", _definition(airframe, runs=3, duration_s=1.0), airframe, gains)
+    execute(tmp_path / "c", "local", 1, write_report=False)
+    table = pq.read_table(tmp_path / "c" / store.PARQUET).to_pylist()
+    rows = session.Campaign.open(tmp_path / "c").rows()
+    assert len(table) == len(rows) == 3
+    for got, want in zip(table, rows, strict=True):
+        assert set(got) == set(want)
+        for k, v in want.items():
+            if isinstance(v, float) and math.isnan(v):
+                assert math.isnan(got[k])
+            else:
+                assert got[k] == v, k
