@@ -374,7 +374,8 @@ def simulate_compiled(
     )
     ext = np.asarray(config.wind_force_n, dtype=float).copy()
     p = plant.params
-    tension_min = SLACK_MARGIN * p[0] * p[3] if config.hybrid_cable else -math.inf
+    weight_n = plant.airframe.payload_mass_kg * plant.airframe.gravity_m_s2
+    tension_min = SLACK_MARGIN * weight_n if config.hybrid_cable else -math.inf
     tilt = envelope.max_tilt_rad if envelope is not None else math.pi
     err = envelope.max_error_m if envelope is not None else math.inf
     out_x = np.empty((n, N_STATES))
