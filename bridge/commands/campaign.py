@@ -128,7 +128,7 @@ class _Progress:
         decile = int(frac * 10)
         if decile > self.last_decile:
             self.last_decile = decile
-            print(f"quadpayload campaign: {done}/{total} runs ({10 * decile} %)",
+            print(f"quadpayload campaign: {done}/{total} runs ({100 * done // total} %)",
                   file=self.stream, flush=True)  # fmt: skip
 
 

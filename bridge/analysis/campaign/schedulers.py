@@ -147,6 +147,9 @@ def _run_dask(fn, setup, tasks: list[Task], scheduler: str, workers: int):
         finally:
             client.cancel(futures)
     finally:
+        # A loaded machine makes the nanny warn that it had to kill a worker that was slow
+        # to exit after the last run: nothing was lost by then, so it is not worth a line.
+        logging.getLogger("distributed").setLevel(logging.ERROR)
         client.close()
         if cluster is not None:
             cluster.close()

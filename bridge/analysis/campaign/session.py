@@ -256,6 +256,7 @@ def execute(
     done = total - len(camp.remaining())
     setup = camp.setup()
     writer = store.RunsWriter(camp.out_dir, camp.cols)
+    started = _now()
     t0 = time.perf_counter()
     ran = 0
     interrupted = False
@@ -272,8 +273,8 @@ def execute(
         wall = time.perf_counter() - t0
         data = store.read_definition(camp.out_dir)
         data.setdefault("sessions", []).append({
-            "started": _now(), "wall_s": wall, "runs": ran, "scheduler": describe(scheduler),
-            "workers": workers, "interrupted": interrupted,
+            "started": started, "ended": _now(), "wall_s": wall, "runs": ran,
+            "scheduler": describe(scheduler), "workers": workers, "interrupted": interrupted,
         })  # fmt: skip
         store.write_definition(camp.out_dir, data)
     # A resume of a finished campaign has nothing new to draw: its report stands.
@@ -294,7 +295,7 @@ def finalize(
     report.md and the figures. Returns the summary."""
     camp = Campaign.open(out_dir)
     rows = camp.rows()
-    complete = len(rows) == camp.definition.runs
+    complete = {r["run_id"] for r in rows} == {e[0] for e in camp.plan}
     sessions = camp.data.get("sessions", [])
     s = report.summarize(rows)
     s.update({
