@@ -109,7 +109,8 @@ def main() -> int:
 
     box = build_box(af)
     setup = Setup(af, gains, mission, SimConfig())
-    entries = plan(box, max(20, args.repeat), 0, "lhs")
+    # The campaign's own first samples, so the mean compares with its CPU per run.
+    entries = plan(box, args.runs, 0, "lhs")[: max(20, args.repeat)]
     fly(setup, *entries[0])
     nominal = {"payload_mass_kg": af.payload_mass_kg}
     before = cpu_steal_jiffies()
@@ -147,9 +148,16 @@ def main() -> int:
             rates[w] = res.done / wall
             cpu_per_run[w] = cpu / res.done
             s = res.summary
+            # One worker runs in this process (no pool): against it, more workers show what the
+            # pool, its pipes and the parent's share of the work cost per run.
+            share = (
+                "in this process, rows streamed to disk"
+                if w == 1 or 1 not in cpu_per_run
+                else f"{cpu_per_run[w] / cpu_per_run[1]:.2f}x the 1-worker run: the pool's share"
+            )
             print(f"campaign, {w} worker(s): {res.done} runs in {wall:.1f} s = {rates[w]:.2f} "
                   f"runs/s; {1e3 * cpu_per_run[w]:.0f} ms CPU per run (workers and parent; "
-                  f"{cpu_per_run[w] / box_c:.2f}x the in-process run: the scheduler's share); "
+                  f"{share}); "
                   f"{GOAL_RUNS} runs: {GOAL_RUNS / rates[w]:.0f} s at this rate, "
                   f"{GOAL_RUNS * cpu_per_run[w] / w:.0f} s with {w} whole CPU(s); "
                   f"success {100 * s['success_rate']:.1f} %; {_machine(before)}")  # fmt: skip
