@@ -354,7 +354,7 @@ def test_cli_runs_and_resumes_a_campaign(tmp_path, gains_file, capsys):
     assert len((out / store.RUNS).read_text().splitlines()) == 5
 
 
-@pytest.mark.slow  # a real Ctrl-C to a real pool: start-up, runs and a resume, ~30 s here
+@pytest.mark.slow  # a real Ctrl-C to a real pool, a resume and a reference run: ~60 s here
 def test_ctrl_c_keeps_the_finished_runs_and_resume_finishes_them(tmp_path, gains_file):
     import os
     import signal
@@ -364,7 +364,7 @@ def test_ctrl_c_keeps_the_finished_runs_and_resume_finishes_them(tmp_path, gains
 
     out = tmp_path / "c"
     argv = [sys.executable, "-m", "quadpayload.bridge.cli", "campaign", "--design",
-            str(gains_file), "--runs", "60", "--seed", "8", "--out", str(out), "--duration",
+            str(gains_file), "--runs", "300", "--seed", "8", "--out", str(out), "--duration",
             "4", "--workers", "2"]  # fmt: skip
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
@@ -373,13 +373,14 @@ def test_ctrl_c_keeps_the_finished_runs_and_resume_finishes_them(tmp_path, gains
         if runs.exists() and len(runs.read_text().splitlines()) > 3:
             break
         time.sleep(0.02)
+    # 300 runs of 4 s are ~4 CPU-s of work: the signal lands well before the end.
     assert proc.poll() is None, "the campaign ended before it could be interrupted"
     os.kill(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130
     assert f"--resume {out}" in err
     kept = session.Campaign.open(out).rows()
-    assert 3 <= len(kept) < 60
+    assert 3 <= len(kept) < 300
     assert cli.main(["campaign", "--resume", str(out), "--workers", "2"]) == 0
 
     whole = tmp_path / "whole"
