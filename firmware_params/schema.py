@@ -305,6 +305,87 @@ _SPECS: list[ParamSpec] = [
     ),
 ]
 
+
+def _sim(
+    name: str, default: float, lo: float, hi: float, unit: str, text: str, integer: bool = False
+) -> ParamSpec:
+    return ParamSpec(name, ParamType.INT32 if integer else ParamType.REAL32, default, lo, hi, unit,
+                     "Simulator: " + text)  # fmt: skip
+
+
+# The simulated vehicle's sensors, actuators and air (SIH_-like, simulator only). Defaults are
+# the `nominal` realism preset (docs/vehicle.md gives each value's source); `ideal` and
+# `harsh` are in quadpayload.sim.vehicle.sensors.realism.
+_SIM_SPECS: list[ParamSpec] = [
+    _sim(
+        "SIM_EST_RATE",
+        250.0,
+        0.0,
+        1000.0,
+        "Hz",
+        "estimator output rate (0: every telemetry instant)",
+    ),
+    _sim("SIM_EST_LAT", 0.010, 0.0, 0.5, "s", "estimate latency, sample to telemetry"),
+    _sim("SIM_POS_NOISE", 0.01, 0.0, 10.0, "m", "estimated position white noise (std per axis)"),
+    _sim("SIM_POS_RW", 0.0013, 0.0, 1.0, "m/s^0.5", "estimated position bias random walk"),
+    _sim("SIM_VEL_NOISE", 0.02, 0.0, 10.0, "m/s", "estimated velocity white noise"),
+    _sim("SIM_ATT_NOISE", 0.005, 0.0, 0.5, "rad", "estimated attitude white noise (per angle)"),
+    _sim("SIM_ATT_RW", 0.0003, 0.0, 0.1, "rad/s^0.5", "estimated attitude bias random walk"),
+    _sim("SIM_GYR_NOISE", 0.0027, 0.0, 1.0, "rad/s", "gyro white noise (IMU and reported rates)"),
+    _sim("SIM_GYR_RW", 0.0001, 0.0, 0.1, "rad/s^1.5", "gyro bias random walk (HIGHRES_IMU)"),
+    _sim("SIM_ACC_NOISE", 0.019, 0.0, 10.0, "m/s^2", "accelerometer white noise"),
+    _sim("SIM_ACC_RW", 0.001, 0.0, 1.0, "m/s^2.5", "accelerometer bias random walk"),
+    _sim(
+        "SIM_CBL_RATE",
+        200.0,
+        0.0,
+        1000.0,
+        "Hz",
+        "cable encoder sample rate (0: every telemetry instant)",
+    ),
+    _sim(
+        "SIM_CBL_BITS", 12, 1, 30, "", "cable encoder resolution, bits per revolution", integer=True
+    ),
+    _sim("SIM_CBL_NOISE", 0.0015, 0.0, 0.5, "rad", "cable encoder white noise per axis"),
+    _sim("SIM_CBL_LAT", 0.005, 0.0, 0.5, "s", "cable encoder latency"),
+    _sim("SIM_CBL_OFF_X", 0.005, -0.5, 0.5, "rad", "cable encoder mounting offset, x axis"),
+    _sim("SIM_CBL_OFF_Y", -0.003, -0.5, 0.5, "rad", "cable encoder mounting offset, y axis"),
+    _sim(
+        "SIM_ESC_RATE",
+        100.0,
+        0.0,
+        1000.0,
+        "Hz",
+        "ESC speed telemetry rate (0: every telemetry instant)",
+    ),
+    _sim("SIM_ESC_NOISE", 30.0, 0.0, 10000.0, "rpm", "ESC speed telemetry white noise"),
+    _sim("SIM_MOT_TAU", 0.030, 0.0, 1.0, "s", "rotor speed first-order time constant"),
+    _sim(
+        "SIM_MOT_STEPS",
+        2000,
+        0,
+        65535,
+        "",
+        "motor command quantization steps over [0, 1] (0: none)",
+        integer=True,
+    ),
+    _sim("SIM_CT_ERR", 0.0, -0.5, 0.5, "", "rotor thrust coefficient error against CA_ROTORn_CT"),
+    _sim("SIM_KM_ERR", 0.0, -0.5, 0.5, "", "rotor moment coefficient error against CA_ROTORn_KM"),
+    _sim("SIM_WIND_N", 0.0, -50.0, 50.0, "m/s", "mean wind, north component (air velocity)"),
+    _sim("SIM_WIND_E", 0.0, -50.0, 50.0, "m/s", "mean wind, east component (air velocity)"),
+    _sim(
+        "SIM_WIND_W20",
+        0.0,
+        0.0,
+        50.0,
+        "m/s",
+        "turbulence (MIL-F-8785C Dryden): wind speed at 20 ft",
+    ),
+    _sim("SIM_DRAG_PAY", 0.004, 0.0, 10.0, "m^2", "payload drag area C_d A"),
+]
+
+_SPECS += _SIM_SPECS
+
 SCHEMA: dict[str, ParamSpec] = {spec.name: spec for spec in _SPECS}
 if len(SCHEMA) != len(_SPECS):  # pragma: no cover - guards edits of the table above
     raise RuntimeError("duplicate parameter in schema")

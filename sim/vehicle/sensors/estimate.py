@@ -1,0 +1,145 @@
+"""What PX4's estimator would report: the quad's state with noise, wandering biases and
+latency, at the estimator's rate; and the IMU's raw readings with theirs.
+
+The sample time travels with each sample (``time_usec`` / ``time_boot_ms`` of ODOMETRY,
+LOCAL_POSITION_NED, ATTITUDE(_QUATERNION), HIGHRES_IMU say when it was taken, as PX4's
+``timestamp_sample`` does); the telemetry sends the newest sample that is at least the
+latency old.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from quadpayload.sim.vehicle.sensors.processes import (
+    DelayLine,
+    RandomWalk,
+    RateSampler,
+    as_tuple3,
+    white,
+)
+from quadpayload.sim.vehicle.sensors.realism import Realism
+from quadpayload.sim.vehicle.telemetry import _rotation, wrap_pi
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class QuadTruth:
+    """The quad's exact state at one instant (MAVLink frames), as the estimate model reads it."""
+
+    time_s: float
+    position_ned_m: Vec3
+    velocity_ned_m_s: Vec3
+    euler_rad: Vec3  # roll, pitch, yaw (MAVLink convention)
+    rates_frd_rad_s: Vec3
+    specific_force_frd_m_s2: Vec3
+
+
+@dataclass(frozen=True)
+class EstimateSample:
+    """One estimator output (MAVLink frames), named as :class:`..telemetry.Snapshot`'s
+    derived quantities so the same message builders serve both.
+
+    Attributes
+    ----------
+    time_s
+        Sample time (vehicle time since boot), s.
+    quad_position_ned, quad_velocity_ned, euler, rates_frd
+        Estimated position (m), velocity (m/s), attitude (rad), body rates (rad/s).
+    imu_accel_frd, imu_gyro_frd
+        The IMU's raw readings (m/s^2, rad/s) with their noise and biases.
+    position_var_m2, velocity_var_m2_s2, attitude_var_rad2
+        The variances the estimator reports (its white-noise levels; the bias it cannot know).
+    """
+
+    time_s: float
+    quad_position_ned: Vec3
+    quad_velocity_ned: Vec3
+    euler: Vec3
+    rates_frd: Vec3
+    imu_accel_frd: Vec3
+    imu_gyro_frd: Vec3
+    position_var_m2: float
+    velocity_var_m2_s2: float
+    attitude_var_rad2: float
+
+    @property
+    def time_usec(self) -> int:
+        return int(round(self.time_s * 1e6))
+
+    @property
+    def time_boot_ms(self) -> int:
+        return int(self.time_s * 1e3) & 0xFFFFFFFF
+
+    @property
+    def _rot(self) -> tuple[float, ...]:
+        r, p, y = self.euler
+        return _rotation(r, -p, -y)
+
+
+class EstimateModel:
+    """Noise, random-walk biases, rate and latency of the estimate and the IMU.
+
+    Parameters
+    ----------
+    realism
+        The ``SIM_*`` values.
+    est_rng, imu_rng
+        Generators of the estimate's and the IMU's noise.
+    """
+
+    def __init__(
+        self, realism: Realism, est_rng: np.random.Generator, imu_rng: np.random.Generator
+    ) -> None:
+        r = realism
+        self.realism = r
+        self.sampler = RateSampler(r.est_rate_hz)
+        self.delay: DelayLine[EstimateSample] = DelayLine(r.est_latency_s)
+        self._est_rng, self._imu_rng = est_rng, imu_rng
+        self.pos_bias = RandomWalk(r.pos_rw_m_sqrt_s, 3, est_rng)
+        self.att_bias = RandomWalk(r.att_rw_rad_sqrt_s, 3, est_rng)
+        self.gyro_bias = RandomWalk(r.gyro_rw_rad_s_sqrt_s, 3, imu_rng)
+        self.accel_bias = RandomWalk(r.accel_rw_m_s2_sqrt_s, 3, imu_rng)
+        self._last_s: float | None = None
+
+    def due(self, now_s: float) -> bool:
+        return self.sampler.due(now_s)
+
+    def sample(self, truth: QuadTruth) -> EstimateSample:
+        """Take the sample of ``truth`` (biases walk on since the last one); it becomes
+        visible ``est_latency_s`` later."""
+        r = self.realism
+        dt = 0.0 if self._last_s is None else truth.time_s - self._last_s
+        self._last_s = truth.time_s
+        er, ir = self._est_rng, self._imu_rng
+        pos = np.add(truth.position_ned_m, self.pos_bias.advance(dt)) + white(r.pos_noise_m, 3, er)
+        vel = np.add(truth.velocity_ned_m_s, white(r.vel_noise_m_s, 3, er))
+        att = np.add(truth.euler_rad, self.att_bias.advance(dt)) + white(r.att_noise_rad, 3, er)
+        gyro_noise = white(r.gyro_noise_rad_s, 3, ir)
+        rates = np.add(truth.rates_frd_rad_s, gyro_noise)
+        gyro = rates + self.gyro_bias.advance(dt)
+        acc = np.add(truth.specific_force_frd_m_s2, self.accel_bias.advance(dt)) + white(
+            r.accel_noise_m_s2, 3, ir
+        )
+        s = EstimateSample(
+            time_s=truth.time_s,
+            quad_position_ned=as_tuple3(pos),
+            quad_velocity_ned=as_tuple3(vel),
+            euler=(float(att[0]), float(att[1]), wrap_pi(float(att[2]))),
+            rates_frd=as_tuple3(rates),
+            imu_accel_frd=as_tuple3(acc),
+            imu_gyro_frd=as_tuple3(gyro),
+            position_var_m2=r.pos_noise_m**2,
+            velocity_var_m2_s2=r.vel_noise_m_s**2,
+            attitude_var_rad2=r.att_noise_rad**2,
+        )
+        self.delay.push(truth.time_s, s)
+        return s
+
+    def visible(self, now_s: float) -> EstimateSample | None:
+        """The newest sample at least the latency old (None before the first)."""
+        return self.delay.visible(now_s)
+

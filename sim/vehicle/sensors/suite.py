@@ -1,0 +1,111 @@
+"""Every realism model of one vehicle, and what the runtime asks of them each telemetry pass.
+
+The runtime (:mod:`quadpayload.sim.vehicle.runtime`) calls :meth:`SensorSuite.wants` once per
+tick, builds the truth snapshot when a stream or a model needs it, hands it to
+:meth:`SensorSuite.take`, and reads back the estimate (for the estimator-like messages), the
+ESC reading and the encoder readings that became visible.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from quadpayload.sim.vehicle.sensors.cable_encoder import (
+    CableEncoder,
+    CableReading,
+    cable_direction_frd,
+)
+from quadpayload.sim.vehicle.sensors.esc import EscReading, EscTelemetry
+from quadpayload.sim.vehicle.sensors.estimate import EstimateModel, EstimateSample, QuadTruth
+from quadpayload.sim.vehicle.sensors.processes import generators
+from quadpayload.sim.vehicle.sensors.realism import Realism
+from quadpayload.sim.vehicle.sensors.wind import Wind, is_calm
+
+#: The estimate model exists but has no sample old enough yet: estimator messages wait.
+NOT_YET = object()
+
+_ESTIMATE_FIELDS = (
+    "est_rate_hz", "est_latency_s", "pos_noise_m", "pos_rw_m_sqrt_s", "vel_noise_m_s",
+    "att_noise_rad", "att_rw_rad_sqrt_s", "gyro_noise_rad_s", "gyro_rw_rad_s_sqrt_s",
+    "accel_noise_m_s2", "accel_rw_m_s2_sqrt_s",
+)  # fmt: skip
+
+
+class SensorSuite:
+    """The estimate, the cable encoder, the ESC telemetry and the wind.
+
+    Parameters
+    ----------
+    realism
+        The ``SIM_*`` values.
+    seed
+        Seed of every model's noise (one stream each).
+    """
+
+    def __init__(self, realism: Realism, seed: int) -> None:
+        self._rngs = generators(seed)
+        self.configure(realism)
+
+    def configure(self, realism: Realism) -> None:
+        """(Re)build the models for new ``SIM_*`` values; the noise streams continue."""
+        r = self.realism = realism
+        g = self._rngs
+        exact = all(getattr(r, name) == 0 for name in _ESTIMATE_FIELDS)
+        # An exact, immediate estimate is the truth: the messages are built from it directly.
+        self.estimate = None if exact else EstimateModel(r, g["estimate"], g["imu"])
+        self.cable = CableEncoder(r, g["cable"])
+        self.esc = EscTelemetry(r, g["esc"])
+        self.esc_exact = r.esc_rate_hz == 0 and r.esc_noise_rpm == 0
+        self.wind = None if is_calm(r) else Wind(r, g["wind"])
+
+    def wants(self, now_s: float, streams_due: bool) -> tuple[bool, bool, bool]:
+        """Which models sample now (estimate, encoder, ESC); a rate of 0 samples whenever a
+        stream is due. Call once per tick: it advances the samplers."""
+        est = self.estimate is not None and (
+            self.estimate.sampler.period_s == 0
+            and streams_due
+            or self.estimate.sampler.period_s > 0
+            and self.estimate.due(now_s)
+        )
+        cbl = _due(self.cable.sampler, self.cable.due, now_s, streams_due)
+        esc = _due(self.esc.sampler, self.esc.due, now_s, streams_due)
+        return est, cbl, esc
+
+    def take(self, snap, wants: tuple[bool, bool, bool], omega_px4_rad_s: np.ndarray) -> None:
+        """Sample the models that want it from the truth snapshot ``snap``."""
+        est, cbl, esc = wants
+        t = snap.time_s
+        if est:
+            self.estimate.sample(
+                QuadTruth(
+                    t,
+                    snap.quad_position_ned,
+                    snap.quad_velocity_ned,
+                    snap.euler,
+                    snap.rates_frd,
+                    snap.specific_force_frd,
+                )  # fmt: skip
+            )
+        if cbl:
+            x = snap._xl
+            self.cable.sample(t, cable_direction_frd(x[6], x[8], snap._rot))
+        if esc:
+            self.esc.sample(t, omega_px4_rad_s)
+
+    def estimate_at(self, now_s: float) -> EstimateSample | object | None:
+        """The sample the estimator messages carry now: None for the truth (exact model),
+        :data:`NOT_YET` before the first sample is old enough."""
+        if self.estimate is None:
+            return None
+        e = self.estimate.visible(now_s)
+        return NOT_YET if e is None else e
+
+    def esc_reading(self) -> EscReading | None:
+        return self.esc.latest
+
+    def cable_readings(self, now_s: float) -> list[CableReading]:
+        return self.cable.ready(now_s)
+
+
+def _due(sampler, due, now_s: float, streams_due: bool) -> bool:
+    return streams_due if sampler.period_s == 0 else due(now_s)
