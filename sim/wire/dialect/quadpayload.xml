@@ -12,6 +12,18 @@
   <version>3</version>
   <dialect>0</dialect>
   <messages>
+    <!-- ESC_STATUS is common.xml's message 291 (PX4 streams it), which the common.xml shipped
+         with pymavlink 2.4.x lacks: the same definition here, so its CRC_EXTRA (10) and layout are
+         the standard ones and any MAVLink 2 client decodes it. Drop it here once pymavlink's
+         common.xml has it. -->
+    <message id="291" name="ESC_STATUS">
+      <description>ESC information for higher rate streaming. Recommended streaming rate is ~10 Hz. Information that changes more slowly is sent in ESC_INFO. It should typically only be streamed on high-bandwidth links (i.e. to a companion computer).</description>
+      <field type="uint8_t" name="index" minValue="0" maxValue="60" increment="4">Index of the first ESC in this message.</field>
+      <field type="uint64_t" name="time_usec" units="us">Timestamp (UNIX Epoch time or time since system boot). The receiving end can infer timestamp format (since 1.1.1970 or since system boot) by checking for the magnitude the number.</field>
+      <field type="int32_t[4]" name="rpm" units="rpm">Reported motor RPM from each ESC (negative for reverse rotation).</field>
+      <field type="float[4]" name="voltage" units="V">Voltage measured from each ESC.</field>
+      <field type="float[4]" name="current" units="A">Current measured from each ESC.</field>
+    </message>
     <message id="52500" name="PAYLOAD_STATE">
       <description>State of the cable-suspended payload, in the same local NED frame and at the same physics instant as LOCAL_POSITION_NED. The cable angles follow the paper's parametrization: the unit vector from the payload to the quadcopter's attachment point is rho = [-sin(beta), -cos(alpha) cos(beta), sin(alpha) cos(beta)] in the world NWU frame, so a payload hanging straight below the quadcopter has alpha = pi/2, beta = 0. On a real airframe the state would come from a cable-angle sensor or motion capture.</description>
       <field type="uint64_t" name="time_usec" units="us">Vehicle time since boot (the physics time of this sample).</field>
