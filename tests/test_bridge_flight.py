@@ -63,18 +63,19 @@ def _in_process(plant, K, x0, start, t_step_s, duration_s, omega_max):
     return simulate(plant, law, ref, cfg, x0=x0)
 
 
-def _fly_lockstep(tmp_path, cache, *extra: str):
+def _fly_lockstep(tmp_path, cache, *extra: str, realism: str = "nominal"):
     """Fly the mixed design's step against a lockstep vehicle; (result, log directory)."""
     port = free_udp_port()
     log_dir = tmp_path / "log"
-    with vehicle([port], "--lockstep", log_path=tmp_path / "sim.log"):
+    with vehicle([port], "--lockstep", "--realism", realism, log_path=tmp_path / "sim.log"):
         res = fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis", *extra)
     return res, log_dir
 
 
 def test_lockstep_step_matches_the_in_process_simulation(tmp_path, gains_cache, plant, airframe):
     cache, result = gains_cache
-    res, log_dir = _fly_lockstep(tmp_path, cache, "--max-age", "2")
+    # The in-process simulation has exact states and ideal rotors: so must the vehicle.
+    res, log_dir = _fly_lockstep(tmp_path, cache, "--max-age", "2", realism="ideal")
     assert res.returncode == 0, res.stderr
     assert "mission complete" in res.stderr and "vehicle switched to HOLD" in res.stderr
     d = read_internals(log_dir / "internals.csv")
@@ -233,9 +234,11 @@ def test_can_output_flies_the_lockstep_step_to_the_same_result(tmp_path, gains_c
     port = free_udp_port()
     channel = f"qp-bridge-test-{port}"
     log_dir = tmp_path / "log"
+    # Compared with the MAVLink flight of the ideal vehicle: ideal here too.
     veh = VehicleRuntime(VehicleConfig(links=(f"udpout:127.0.0.1:{port}",), lockstep=True,
                                        can_interface="virtual", can_channel=channel,
-                                       spawn=Spawn(kind="hover")))  # fmt: skip
+                                       spawn=Spawn(kind="hover"), realism="ideal",
+                                       truth=True))  # fmt: skip
     thread = threading.Thread(target=veh.run, daemon=True)
     thread.start()
     try:

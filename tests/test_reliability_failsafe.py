@@ -83,7 +83,8 @@ class Rig:
 
     def __init__(self, params_path: Path | None = None) -> None:
         vport = free_udp_port()
-        cfg = replace(VehicleConfig(spawn=Spawn(kind="hover")), params_path=params_path,
+        # --truth: the companion flies on PAYLOAD_STATE until its estimator lands.
+        cfg = replace(VehicleConfig(spawn=Spawn(kind="hover"), truth=True), params_path=params_path,
                       links=(f"udpin:127.0.0.1:{vport}",))  # fmt: skip
         self.vehicle = VehicleRuntime(cfg)
         self.thread = threading.Thread(target=self.vehicle.run, name="vehicle", daemon=True)

@@ -5,6 +5,7 @@ land beside the payload, disarm by itself. Over loopback with a pymavlink client
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 import time
 
 import numpy as np
@@ -23,7 +24,7 @@ from tests.vehicle_support import (
     stream_motors,
 )
 
-LANDED = VehicleConfig(spawn=Spawn(kind="landed", payload_offset_m=(0.1, 0.0)))
+LANDED = VehicleConfig(spawn=Spawn(kind="landed", payload_offset_m=(0.1, 0.0)), truth=True)
 CABLE_M = 0.5
 #: docs/ground.md: a climb of at most 0.5 m/s lifts the payload with a swing below
 #: asin(offset / Lr) + 0.5 deg.
@@ -39,7 +40,8 @@ def _swing_rad(pay) -> float:
 
 
 def test_spawns_landed_and_disarmed_with_the_payload_on_the_ground():
-    with running_vehicle(LANDED) as (_, conn):
+    # The exact gear height below: an exact estimate.
+    with running_vehicle(replace(LANDED, realism="ideal")) as (_, conn):
         hb = recv(conn, "HEARTBEAT", 2.0)
         assert not hb.base_mode & qp.MAV_MODE_FLAG_SAFETY_ARMED
         ess = recv(conn, "EXTENDED_SYS_STATE", 2.0)
@@ -126,7 +128,7 @@ def test_arm_takeoff_hold_land_and_disarm_by_itself():
 
 
 def test_arming_refused_in_the_air_and_disarm_in_the_air_refused_unless_forced():
-    with running_vehicle(VehicleConfig(spawn=Spawn(kind="hover"))) as (_, conn):
+    with running_vehicle(VehicleConfig(spawn=Spawn(kind="hover"), truth=True)) as (_, conn):
         ack = command(conn, qp.MAV_CMD_COMPONENT_ARM_DISARM, 0)
         assert ack.result == qp.MAV_RESULT_TEMPORARILY_REJECTED
         ack = command(conn, qp.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196)

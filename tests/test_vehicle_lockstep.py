@@ -26,6 +26,7 @@ def _fly(commands: list[list[float]], offboard_after: int) -> list[tuple]:
             lockstep=True,
             lockstep_period_s=PERIOD_S,
             spawn=HOVER,
+            truth=True,  # PAYLOAD_STATE closes each step; the rest is the nominal estimate
         )
     )
     thread = threading.Thread(target=vehicle.run, daemon=True)
@@ -90,7 +91,7 @@ def test_lockstep_waits_for_the_command():
     port = free_udp_port()
     conn = client(f"udpin:127.0.0.1:{port}")
     vehicle = VehicleRuntime(
-        VehicleConfig(links=(f"udpout:127.0.0.1:{port}",), lockstep=True, spawn=HOVER)
+        VehicleConfig(links=(f"udpout:127.0.0.1:{port}",), lockstep=True, spawn=HOVER, truth=True)
     )
     thread = threading.Thread(target=vehicle.run, daemon=True)
     thread.start()

@@ -59,7 +59,9 @@ def running_vehicle(
     port = free_udp_port()
     conn = client(f"udpin:127.0.0.1:{port}")
     cfg = replace(
-        config or VehicleConfig(spawn=HOVER), links=(f"udpout:127.0.0.1:{port}",), **changes
+        config or VehicleConfig(spawn=HOVER, realism="ideal", truth=True),
+        links=(f"udpout:127.0.0.1:{port}",),
+        **changes,
     )
     vehicle = VehicleRuntime(cfg)
     thread = threading.Thread(target=vehicle.run, name="vehicle", daemon=True)

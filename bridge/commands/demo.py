@@ -55,7 +55,8 @@ def run(args: argparse.Namespace) -> int:
         port = s.getsockname()[1]
         gcs_port = _free_port()  # while ``port`` is held, so the two differ
     cli = [sys.executable, "-m", "quadpayload.bridge.cli"]
-    sim_cmd = [*cli, "sim", "--link", f"udpout:127.0.0.1:{port}"]
+    # --truth: the bridge flies on PAYLOAD_STATE until its estimator lands (issue 15).
+    sim_cmd = [*cli, "sim", "--truth", "--link", f"udpout:127.0.0.1:{port}"]
     if args.lockstep:
         # Lockstep advances only on motor commands, so nothing could fly a takeoff: start in
         # the air (armed, in Hold), as after one.

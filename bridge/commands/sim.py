@@ -66,7 +66,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs=2,
         type=float,
         metavar=("ACC", "GYRO"),
-        help="HIGHRES_IMU noise standard deviations (m/s^2, rad/s)",
+        help="HIGHRES_IMU noise standard deviations (m/s^2, rad/s): sets SIM_ACC_NOISE and "
+        "SIM_GYR_NOISE",
+    )
+    parser.add_argument(
+        "--realism",
+        choices=("ideal", "nominal", "harsh"),
+        help="sensor, actuator and wind models: ideal (exact, immediate telemetry, ideal "
+        "rotors, calm air), nominal (RTK-grade estimate, 12-bit cable encoder, 30 ms rotors) "
+        "or harsh (plain-GNSS estimate, slower sensors, wind); replaces every SIM_* value. "
+        "Default: the --params file's SIM_* values (the shipped file's are nominal)",
+    )
+    parser.add_argument(
+        "--truth",
+        action="store_true",
+        help="also send the exact state (PAYLOAD_STATE) on the links, for evaluation; the "
+        "--log .tlog records it always",
+    )
+    parser.add_argument(
+        "--true-params",
+        metavar="FILE",
+        help="fly the airframe of FILE (mass, cable, inertia, rotors may differ) while the "
+        "parameter server and the onboard controller use --params",
     )
     parser.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     parser.add_argument(
@@ -119,6 +140,9 @@ def run(args: argparse.Namespace) -> int:
         spawn=Spawn(kind=args.spawn, payload_position_nwu_m=(0.0, 0.0, args.spawn_altitude)),
         imu_noise_std=tuple(args.imu_noise) if args.imu_noise else None,
         seed=args.seed,
+        realism=args.realism,
+        truth=args.truth,
+        true_params_path=Path(args.true_params) if args.true_params else None,
         duration_s=args.duration,
         can_interface=args.can_interface,
         can_channel=args.can_channel,

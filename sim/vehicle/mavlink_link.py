@@ -146,6 +146,7 @@ class Channel:
         self._out = bytearray()
         self.mav = SigningMAVLink(None, src_system, src_component)
         self.mav.robust_parsing = True
+        self._components: dict[int, mav.MAVLink] = {}
         self.last_rx_s = time.monotonic()
         if link.signing_state is not None:
             # One signing state per link, shared by its peers: a packet replayed from another
@@ -157,20 +158,34 @@ class Channel:
         self.mav.buf_index = 0
         self.mav.expected_length = mav.HEADER_LEN_V1 + 2
 
-    def send(self, msg: mav.MAVLink_message) -> None:
+    def send(self, msg: mav.MAVLink_message, src_component: int | None = None) -> None:
         """Encode (and sign) ``msg`` for this peer; it leaves at the next :meth:`flush`.
 
         Packets are gathered into one write per flush (up to ``MAX_DATAGRAM_BYTES``), as PX4
-        does on UDP: fewer datagrams, fewer wake-ups of the receiver.
+        does on UDP: fewer datagrams, fewer wake-ups of the receiver. ``src_component`` sends
+        as another component of the vehicle's system (a peripheral such as the cable encoder),
+        with its own sequence numbers, as a separate device on the bus would.
         """
-        buf = msg.pack(self.mav)
-        self.mav.seq = (self.mav.seq + 1) % 256
+        enc = self.mav if src_component is None else self._encoder(src_component)
+        buf = msg.pack(enc)
+        enc.seq = (enc.seq + 1) % 256
         if len(self._out) + len(buf) > MAX_DATAGRAM_BYTES:
             self.flush()
         self._out += buf
         self.link.stats.packets_tx += 1
         if self.link.tlog is not None:
             self.link.tlog.write_packet(buf)
+
+    def _encoder(self, component: int) -> mav.MAVLink:
+        if component == self.mav.srcComponent:
+            return self.mav
+        enc = self._components.get(component)
+        if enc is None:
+            enc = SigningMAVLink(None, self.mav.srcSystem, component)
+            self._components[component] = enc
+            if self.link.signing_state is not None:
+                enc.signing = self.link.signing_state
+        return enc
 
     def flush(self) -> None:
         """Write what :meth:`send` gathered."""
@@ -263,10 +278,11 @@ class Link:
         """Read everything waiting (non-blocking); return (message, channel it came on)."""
         raise NotImplementedError
 
-    def broadcast(self, msg: mav.MAVLink_message) -> None:
-        """Send a stream message to every channel of this link."""
+    def broadcast(self, msg: mav.MAVLink_message, src_component: int | None = None) -> None:
+        """Send a stream message to every channel of this link (as ``src_component``, see
+        :meth:`Channel.send`)."""
         for ch in self.channels:
-            ch.send(msg)
+            ch.send(msg, src_component)
 
     def flush(self) -> None:
         for ch in self.channels:

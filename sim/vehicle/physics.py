@@ -20,11 +20,13 @@ class Physics:
     ground and the cable slack.
     """
 
-    def __init__(self, plant: Plant, spawn: Spawn, dt_s: float) -> None:
+    def __init__(self, plant: Plant, spawn: Spawn, dt_s: float, motor_lag_s: float = 0.0) -> None:
         if spawn.kind == "hover":
             x0 = hover(plant, spawn.payload_position_nwu_m).x0.copy()
             x0[PSI] = spawn.yaw_rad
-            self.integrator = HybridIntegrator(plant, x0, dt_s=dt_s, omega=hover(plant).u0)
+            self.integrator = HybridIntegrator(
+                plant, x0, dt_s=dt_s, omega=hover(plant).u0, motor_lag_s=motor_lag_s
+            )
         else:
             self.integrator = HybridIntegrator.on_ground(
                 plant,
@@ -32,6 +34,7 @@ class Physics:
                 payload_offset_m=spawn.payload_offset_m,
                 yaw_rad=spawn.yaw_rad,
                 dt_s=dt_s,
+                motor_lag_s=motor_lag_s,
             )
         self.dt_s = dt_s
 
@@ -77,6 +80,14 @@ class Physics:
     def set_plant(self, plant: Plant) -> None:
         """A physics parameter changed: same state, new masses/geometry from now on."""
         self.integrator.set_plant(plant)
+
+    def set_motor_lag(self, tau_s: float) -> None:
+        """First-order rotor-speed time constant from now on, s (0: rotors follow at once)."""
+        self.integrator.motor_lag_s = float(tau_s)
+
+    def set_payload_force(self, force_nwu_n: np.ndarray) -> None:
+        """External force on the payload (wind drag) from the next step on, N, world NWU."""
+        self.integrator.ext_force_n[:] = force_nwu_n
 
     def step(self, omega_cmd: np.ndarray, n_steps: int = 1) -> None:
         self.integrator.step(omega_cmd, n_steps)

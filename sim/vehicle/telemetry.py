@@ -197,8 +197,14 @@ class Snapshot:
         Wall-clock UNIX time for SYSTEM_TIME (0 when unknown, e.g. in lockstep).
     status
         Flight-controller status.
-    imu_noise
-        Optional additive noise [accel (3, m/s^2), gyro (3, rad/s)] on HIGHRES_IMU.
+    estimate
+        What the estimator-like messages (ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED,
+        ODOMETRY, GLOBAL_POSITION_INT, HIGHRES_IMU) report: None for the exact state of this
+        snapshot, an :class:`quadpayload.sim.vehicle.sensors.estimate.EstimateSample` (its own
+        sample time), or :data:`NOT_YET` (no sample old enough yet: those messages wait).
+    esc
+        The newest ESC reading (:class:`quadpayload.sim.vehicle.sensors.esc.EscReading`) for
+        ESC_STATUS, or None (not sent).
     """
 
     time_s: float
@@ -212,7 +218,8 @@ class Snapshot:
     ext_force_n: np.ndarray = field(default_factory=lambda: np.zeros(3))
     unix_time_us: int = 0
     status: VehicleStatus = field(default_factory=VehicleStatus)
-    imu_noise: np.ndarray | None = None
+    estimate: Any = None
+    esc: Any = None
 
     @property
     def time_usec(self) -> int:
@@ -255,9 +262,28 @@ class Snapshot:
         n, w, u = _quad_velocity_nwu(self._xl, self.cable_length_m)
         return n, -w, -u
 
+    @_once
+    def specific_force_frd(self) -> tuple[float, float, float]:
+        """What an exact accelerometer reads (FRD), m/s^2 (:func:`specific_force_frd`)."""
+        return _specific_force_frd(self)
+
     @property
     def time_boot_ms(self) -> int:
         return int(self.time_s * 1e3) & 0xFFFFFFFF
+
+
+#: :attr:`Snapshot.estimate` when the estimate model has no sample old enough yet.
+NOT_YET = object()
+
+
+def _reported(s: Snapshot) -> Any:
+    """The source of the estimator-like messages: the estimate sample, the snapshot itself
+    (exact), or None (nothing to send yet). Both carry ``time_usec``, ``time_boot_ms``,
+    ``euler``, ``rates_frd``, ``quad_position_ned``, ``quad_velocity_ned`` and ``_rot``."""
+    e = s.estimate
+    if e is None:
+        return s
+    return None if e is NOT_YET else e
 
 
 # --------------------------------------------------------------------------- derived
@@ -355,52 +381,79 @@ def heartbeat(s: Snapshot) -> mav.MAVLink_message:
     )
 
 
-def attitude(s: Snapshot) -> mav.MAVLink_message:
-    return mav.MAVLink_attitude_message(s.time_boot_ms, *s.euler, *s.rates_frd)
+def attitude(s: Snapshot) -> mav.MAVLink_message | None:
+    e = _reported(s)
+    if e is None:
+        return None
+    return mav.MAVLink_attitude_message(e.time_boot_ms, *e.euler, *e.rates_frd)
 
 
-def attitude_quaternion(s: Snapshot) -> mav.MAVLink_message:
-    w, qx, qy, qz = quaternion_from_euler(*s.euler)
+def attitude_quaternion(s: Snapshot) -> mav.MAVLink_message | None:
+    e = _reported(s)
+    if e is None:
+        return None
+    w, qx, qy, qz = quaternion_from_euler(*e.euler)
     return mav.MAVLink_attitude_quaternion_message(
-        s.time_boot_ms, w, qx, qy, qz, *s.rates_frd, [0.0, 0.0, 0.0, 0.0]
+        e.time_boot_ms, w, qx, qy, qz, *e.rates_frd, [0.0, 0.0, 0.0, 0.0]
     )
 
 
-def local_position_ned(s: Snapshot) -> mav.MAVLink_message:
+def local_position_ned(s: Snapshot) -> mav.MAVLink_message | None:
+    e = _reported(s)
+    if e is None:
+        return None
     return mav.MAVLink_local_position_ned_message(
-        s.time_boot_ms, *s.quad_position_ned, *s.quad_velocity_ned
+        e.time_boot_ms, *e.quad_position_ned, *e.quad_velocity_ned
     )
 
 
-def odometry(s: Snapshot) -> mav.MAVLink_message:
-    """ODOMETRY as PX4 sends it: pose in LOCAL_NED, velocity in BODY_FRD."""
-    quat = quaternion_from_euler(*s.euler)
-    vn, ve, vd = s.quad_velocity_ned
-    f, l, u = _to_body(s._rot, (vn, -ve, -vd))
-    v_frd = (f, -l, -u)
-    nan21 = [math.nan] * 21
+#: Upper-right-triangle indices (row-major, 6x6) of the diagonal of ODOMETRY's covariances.
+_COV_DIAGONAL = (0, 6, 11, 15, 18, 20)
+
+
+def odometry(s: Snapshot) -> mav.MAVLink_message | None:
+    """ODOMETRY as PX4 >= 1.14 sends EKF2's vehicle_odometry (mavlink ODOMETRY stream): pose in
+    LOCAL_NED, velocity in LOCAL_NED (EKF2 publishes VELOCITY_FRAME_NED), estimator type
+    AUTOPILOT, covariances NaN but their diagonals (position, attitude; velocity)."""
+    e = _reported(s)
+    if e is None:
+        return None
+    pose_cov = [math.nan] * 21
+    vel_cov = [math.nan] * 21
+    pv, vv, av = (
+        (0.0, 0.0, 0.0)
+        if e is s
+        else (e.position_var_m2, e.velocity_var_m2_s2, e.attitude_var_rad2)
+    )
+    for i, v in zip(_COV_DIAGONAL, (pv, pv, pv, av, av, av), strict=True):
+        pose_cov[i] = v
+    for i in _COV_DIAGONAL[:3]:
+        vel_cov[i] = vv
     return mav.MAVLink_odometry_message(
-        s.time_usec,
+        e.time_usec,
         mav.MAV_FRAME_LOCAL_NED,
-        mav.MAV_FRAME_BODY_FRD,
-        *s.quad_position_ned,
-        list(quat),
-        *v_frd,
-        *s.rates_frd,
-        nan21,
-        nan21,
+        mav.MAV_FRAME_LOCAL_NED,
+        *e.quad_position_ned,
+        list(quaternion_from_euler(*e.euler)),
+        *e.quad_velocity_ned,
+        *e.rates_frd,
+        pose_cov,
+        vel_cov,
         0,
-        mav.MAV_ESTIMATOR_TYPE_NAIVE,
+        mav.MAV_ESTIMATOR_TYPE_AUTOPILOT,
         100,
     )
 
 
-def global_position_int(s: Snapshot) -> mav.MAVLink_message:
-    pos, vel = s.quad_position_ned, s.quad_velocity_ned
+def global_position_int(s: Snapshot) -> mav.MAVLink_message | None:
+    e = _reported(s)
+    if e is None:
+        return None
+    pos, vel = e.quad_position_ned, e.quad_velocity_ned
     lat, lon = local_to_geodetic(pos[0], pos[1], s.origin.lat_e7 * 1e-7, s.origin.lon_e7 * 1e-7)
-    hdg = int(round(math.degrees(s.euler[2]) % 360.0 * 100)) % 36000
+    hdg = int(round(math.degrees(e.euler[2]) % 360.0 * 100)) % 36000
     return mav.MAVLink_global_position_int_message(
-        s.time_boot_ms,
+        e.time_boot_ms,
         int(round(lat * 1e7)),
         int(round(lon * 1e7)),
         int(round((s.origin.alt_m - pos[2]) * 1e3)),
@@ -427,19 +480,21 @@ def home_position(s: Snapshot) -> mav.MAVLink_message:
     )
 
 
-def highres_imu(s: Snapshot) -> mav.MAVLink_message:
-    acc = _specific_force_frd(s)
-    gyro = s.rates_frd
-    if s.imu_noise is not None:
-        acc = tuple(np.add(acc, s.imu_noise[:3]))
-        gyro = tuple(np.add(gyro, s.imu_noise[3:6]))
+def highres_imu(s: Snapshot) -> mav.MAVLink_message | None:
+    e = _reported(s)
+    if e is None:
+        return None
+    if e is s:
+        acc, gyro = s.specific_force_frd, s.rates_frd
+    else:
+        acc, gyro = e.imu_accel_frd, e.imu_gyro_frd
     # Earth's field near Zurich (NED, gauss) rotated into the body (FRD).
-    m0, m1, m2 = _to_body(s._rot, (MAG_NED_GAUSS[0], -MAG_NED_GAUSS[1], -MAG_NED_GAUSS[2]))
+    m0, m1, m2 = _to_body(e._rot, (MAG_NED_GAUSS[0], -MAG_NED_GAUSS[1], -MAG_NED_GAUSS[2]))
     mag = (m0, -m1, -m2)
-    alt = s.origin.alt_m - s.quad_position_ned[2]
+    alt = s.origin.alt_m - e.quad_position_ned[2]
     pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
     return mav.MAVLink_highres_imu_message(
-        s.time_usec,
+        e.time_usec,
         *acc,
         *gyro,
         *mag,
@@ -524,6 +579,30 @@ def actuator_output_status(s: Snapshot) -> mav.MAVLink_message:
     return mav.MAVLink_actuator_output_status_message(s.time_usec, (1 << len(s.u_px4)) - 1, outputs)
 
 
+def esc_status(s: Snapshot) -> mav.MAVLink_message | None:
+    """ESC_STATUS (291): the ESCs' measured speed per PX4 motor (rpm), at the reading's sample
+    time; voltage and current are not simulated (0)."""
+    r = s.esc
+    if r is None:
+        return None
+    rpm = (list(r.rpm) + [0, 0, 0, 0])[:4]
+    return mav.MAVLink_esc_status_message(0, r.time_usec, rpm, [0.0] * 4, [0.0] * 4)
+
+
+def cable_sensor(reading: Any, sensor_id: int = 0) -> mav.MAVLink_message:
+    """CABLE_SENSOR from a :class:`quadpayload.sim.vehicle.sensors.cable_encoder.CableReading`."""
+    return mav.MAVLink_cable_sensor_message(
+        reading.time_usec,
+        reading.angle_x_rad,
+        reading.angle_y_rad,
+        reading.count_x,
+        reading.count_y,
+        reading.counts_per_rev,
+        sensor_id,
+        1 if reading.valid else 0,
+    )
+
+
 def _clamp_int16(value: float) -> int:
     return max(-32768, min(32767, int(round(value))))
 
@@ -543,6 +622,7 @@ BUILDERS = {
     "ODOMETRY": odometry,
     "GLOBAL_POSITION_INT": global_position_int,
     "ACTUATOR_OUTPUT_STATUS": actuator_output_status,
+    "ESC_STATUS": esc_status,
     "PAYLOAD_STATE": payload_state,
 }
 
@@ -564,6 +644,7 @@ ONBOARD_RATES_HZ: dict[str, float] = {
     "ODOMETRY": 30.0,
     "GLOBAL_POSITION_INT": 50.0,
     "ACTUATOR_OUTPUT_STATUS": 10.0,
+    "ESC_STATUS": 10.0,
     "PAYLOAD_STATE": 50.0,
 }
 
@@ -581,6 +662,7 @@ NORMAL_RATES_HZ: dict[str, float] = {
     "ODOMETRY": 0.0,
     "GLOBAL_POSITION_INT": 5.0,
     "ACTUATOR_OUTPUT_STATUS": 1.0,
+    "ESC_STATUS": 1.0,
     "PAYLOAD_STATE": 5.0,
 }
 
@@ -603,15 +685,26 @@ class StreamSchedule:
         Default rate of each stream, Hz (0 = off).
     every_tick
         Streams sent at every tick by default (lockstep's per-step state).
+    disabled
+        Streams that are off and stay off (:meth:`enabled` is False; the exact state
+        without ``--truth``).
     """
 
-    def __init__(self, defaults_hz: Mapping[str, float], every_tick: Iterable[str] = ()) -> None:
+    def __init__(
+        self,
+        defaults_hz: Mapping[str, float],
+        every_tick: Iterable[str] = (),
+        disabled: Iterable[str] = (),
+    ) -> None:
         self._defaults: dict[str, float | None] = {}
         for name in BUILDERS:
             hz = defaults_hz.get(name, 0.0)
             self._defaults[name] = (1.0 / hz) if hz > 0 else None
         for name in every_tick:
             self._defaults[name] = 0.0
+        self.disabled = frozenset(disabled)
+        for name in self.disabled:
+            self._defaults[name] = None
         self.interval_s: dict[str, float | None] = dict(self._defaults)
         self._next_s: dict[str, float] = {name: 0.0 for name in BUILDERS}
         self._earliest_s = 0.0
@@ -621,6 +714,10 @@ class StreamSchedule:
         self.interval_s[name] = interval_s
         self._next_s[name] = now_s
         self._earliest_s = min(self._earliest_s, now_s)
+
+    def enabled(self, name: str) -> bool:
+        """Whether the stream may be turned on (SET_MESSAGE_INTERVAL, REQUEST_MESSAGE)."""
+        return name not in self.disabled
 
     def reset(self, name: str, now_s: float) -> None:
         """Back to the default interval."""

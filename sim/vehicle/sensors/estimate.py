@@ -142,4 +142,3 @@ class EstimateModel:
     def visible(self, now_s: float) -> EstimateSample | None:
         """The newest sample at least the latency old (None before the first)."""
         return self.delay.visible(now_s)
-

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from quadpayload.sim.plant.state import ALPHA, BETA
 from quadpayload.sim.vehicle.sensors.cable_encoder import (
     CableEncoder,
     CableReading,
@@ -20,9 +21,7 @@ from quadpayload.sim.vehicle.sensors.estimate import EstimateModel, EstimateSamp
 from quadpayload.sim.vehicle.sensors.processes import generators
 from quadpayload.sim.vehicle.sensors.realism import Realism
 from quadpayload.sim.vehicle.sensors.wind import Wind, is_calm
-
-#: The estimate model exists but has no sample old enough yet: estimator messages wait.
-NOT_YET = object()
+from quadpayload.sim.vehicle.telemetry import NOT_YET
 
 _ESTIMATE_FIELDS = (
     "est_rate_hz", "est_latency_s", "pos_noise_m", "pos_rw_m_sqrt_s", "vel_noise_m_s",
@@ -87,8 +86,8 @@ class SensorSuite:
                 )  # fmt: skip
             )
         if cbl:
-            x = snap._xl
-            self.cable.sample(t, cable_direction_frd(x[6], x[8], snap._rot))
+            x = snap.x
+            self.cable.sample(t, cable_direction_frd(x[ALPHA], x[BETA], snap._rot))
         if esc:
             self.esc.sample(t, omega_px4_rad_s)
 

@@ -155,6 +155,8 @@ class CommandService:
             return mav.MAV_RESULT_DENIED if name is not None else mav.MAV_RESULT_UNSUPPORTED
         # PX4 keeps rates per link; this sets them on the link the command came in on.
         sched = v.schedules[link]
+        if not sched.enabled(name):
+            return mav.MAV_RESULT_DENIED  # the exact state without --truth
         if interval_us == 0:
             sched.reset(name, v.now_s)
         elif interval_us == -1:
@@ -169,7 +171,7 @@ class CommandService:
         if msg_id == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return autopilot_version(v.sys_id)
         name = tm.STREAM_NAMES.get(msg_id)
-        if name is None:
+        if name is None or not all(sched.enabled(name) for sched in v.schedules.values()):
             return None
         return tm.BUILDERS[name](v.snapshot())
 
