@@ -6,8 +6,10 @@ and each phase of its loop is timed: waiting on the socket (the command is alrea
 reading and handling it, advancing the physics one period, building and sending the step's
 telemetry. Prints the median per phase (steps in OFFBOARD, after a HOLD start).
 
-Run: ``.venv/bin/python benchmarks/vehicle_step.py [STEPS]`` (default 3000). The lockstep
-speed-up itself is benchmarks/vehicle_lockstep.py; this says which part to work on.
+Run: ``.venv/bin/python benchmarks/vehicle_step.py [STEPS] [REALISM ...]`` (default 3000 steps,
+``ideal`` and ``nominal``): the phases per realism preset, then what the sensor, actuator and
+wind models of each preset add per step and per 1 kHz physics tick against ``ideal``. The
+lockstep speed-up itself is benchmarks/vehicle_lockstep.py; this says which part to work on.
 """
 
 from __future__ import annotations
@@ -31,6 +33,21 @@ HOLD_STEPS = 300
 
 def main() -> int:
     steps = int(sys.argv[1]) if len(sys.argv) > 1 else 3000
+    levels = sys.argv[2:] or ["ideal", "nominal"]
+    medians = {level: run(steps, level) for level in levels}
+    base = medians[levels[0]]
+    ticks = 4  # 1 kHz physics ticks per 4 ms lockstep step
+    for level in levels[1:]:
+        extra = medians[level]["step"] - base["step"]
+        print(f"{level} against {levels[0]}: {extra * 1e6:+.1f} us per step "
+              f"({100 * extra / base['step']:+.1f} %), {extra / ticks * 1e6:+.1f} us per physics "
+              f"tick; telemetry {1e6 * (medians[level]['telemetry out'] - base['telemetry out']):+.1f}"
+              f" us, physics {1e6 * (medians[level]['physics, one period'] - base['physics, one period']):+.1f} us")  # fmt: skip
+    return 0
+
+
+def run(steps: int, realism: str) -> dict[str, float]:
+    """Time ``steps`` OFFBOARD steps of a lockstep vehicle at ``realism``; median per phase, s."""
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))
     sink.setblocking(False)
@@ -39,6 +56,8 @@ def main() -> int:
             links=(f"udpout:127.0.0.1:{sink.getsockname()[1]}",),
             lockstep=True,
             spawn=Spawn(kind="hover"),
+            realism=realism,
+            truth=True,  # what the bridge's lockstep flights use today
         )
     )
     vehicle_addr = rt.links.links[0].sock.getsockname()
@@ -79,11 +98,12 @@ def main() -> int:
                                ("physics, one period", t2, t3), ("telemetry out", t3, t4),
                                ("step", t0, t4)):  # fmt: skip
                 times[name].append(b - a)
-    print(f"vehicle mode            : {rt.fc.mode.name}, {len(times['step'])} steps timed")
+    print(f"realism {realism}: vehicle mode {rt.fc.mode.name}, {len(times['step'])} steps timed")
     for name, values in times.items():
-        print(f"{name:24s}: {statistics.median(values) * 1e6:6.1f} us median")
+        print(f"  {name:24s}: {statistics.median(values) * 1e6:6.1f} us median")
     rt.close()
-    return 0
+    sink.close()
+    return {name: statistics.median(values) for name, values in times.items()}
 
 
 if __name__ == "__main__":

@@ -381,7 +381,7 @@ _SIM_SPECS: list[ParamSpec] = [
         "m/s",
         "turbulence (MIL-F-8785C Dryden): wind speed at 20 ft",
     ),
-    _sim("SIM_DRAG_PAY", 0.004, 0.0, 10.0, "m^2", "payload drag area C_d A"),
+    _sim("SIM_DRAG_PAY", 0.0, 0.0, 10.0, "m^2", "payload drag area C_d A"),
 ]
 
 _SPECS += _SIM_SPECS

@@ -103,7 +103,9 @@ def test_can_lockstep_step_matches_the_in_process_simulation(
     cache, result = request.getfixturevalue("gains_cache")
     port = free_udp_port()
     log_dir = tmp_path / "log"
-    with vehicle([port], "--lockstep", "--can-interface", "qp_udp", "--can-channel", can_channel,
+    # Compared with the in-process simulation (exact states, ideal rotors): the ideal vehicle.
+    with vehicle([port], "--lockstep", "--realism", "ideal", "--can-interface", "qp_udp",
+                 "--can-channel", can_channel,
                  log_path=tmp_path / "sim.log"):  # fmt: skip
         # --max-age: staleness is wall-clock time, which a loaded 2-core box stretches
         # without changing a lockstep trajectory.

@@ -28,7 +28,6 @@ from quadpayload.sim.vehicle.sensors.esc import RAD_S_TO_RPM, EscTelemetry
 from quadpayload.sim.vehicle.sensors.estimate import EstimateModel, QuadTruth
 from quadpayload.sim.vehicle.sensors.processes import (
     DelayLine,
-    RandomWalk,
     RateSampler,
     generators,
 )
@@ -99,17 +98,6 @@ class TestPresets:
 
 
 class TestProcesses:
-    def test_random_walk_grows_as_intensity_times_sqrt_time(self):
-        n_rw, lag = 0.02, 25  # 0.1 s increments
-        walk = RandomWalk(n_rw, 1, np.random.default_rng(1))
-        b = np.array([walk.advance(DT)[0] for _ in range(40_000)])
-        inc = b[lag::lag] - b[:-lag:lag]
-        expected = n_rw**2 * lag * DT
-        # 1600 increments: the sample variance's relative spread is sqrt(2 / 1600) = 3.5 %.
-        assert np.var(inc) == pytest.approx(expected, rel=0.15)
-        # Increments are independent: lag-1 correlation of the increments near 0.
-        assert abs(np.corrcoef(inc[:-1], inc[1:])[0, 1]) < 0.1
-
     def test_rate_sampler_keeps_the_long_run_rate_on_a_coarser_tick(self):
         s = RateSampler(200.0)
         hits = [k * DT for k in range(2500) if s.due(k * DT)]  # 10 s on a 4 ms tick

@@ -462,7 +462,7 @@ class VehicleRuntime:
         om_true = self.physics.plant.omega_max_rad_s
         if steps == 0 and om_cmd == om_true:
             return omega_cmd
-        return quantize_command(omega_cmd, om_cmd, steps) * (om_true / om_cmd)
+        return quantize_command(omega_cmd, om_cmd, steps, om_true / om_cmd)
 
     def _omega_px4(self) -> np.ndarray:
         # PX4 motor i is model rotor argsort(model_order)[i].
@@ -517,10 +517,7 @@ class VehicleRuntime:
         return self._reported(self.truth_snapshot(with_accel))
 
     def _reported(self, truth: tm.Snapshot) -> tm.Snapshot:
-        est = self.sensors.estimate_at(self.now_s)
-        if est is None and self.sensors.esc_reading() is None:
-            return truth
-        return dataclasses.replace(truth, estimate=est, esc=self.sensors.esc_reading())
+        return truth.attach(self.sensors.estimate_at(self.now_s), self.sensors.esc_reading())
 
     @property
     def now_s_us(self) -> int:

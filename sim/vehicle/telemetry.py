@@ -262,6 +262,13 @@ class Snapshot:
         n, w, u = _quad_velocity_nwu(self._xl, self.cable_length_m)
         return n, -w, -u
 
+    def attach(self, estimate: Any, esc: Any) -> Snapshot:
+        """Set :attr:`estimate` and :attr:`esc` (the runtime does it once, after the sensor
+        models sampled this snapshot and before any message is built from it); returns self."""
+        object.__setattr__(self, "estimate", estimate)
+        object.__setattr__(self, "esc", esc)
+        return self
+
     @_once
     def specific_force_frd(self) -> tuple[float, float, float]:
         """What an exact accelerometer reads (FRD), m/s^2 (:func:`specific_force_frd`)."""

@@ -9,13 +9,18 @@ import numpy as np
 from quadpayload.firmware_params import ParamSet
 
 
-def quantize_command(omega_cmd_rad_s: np.ndarray, omega_max_rad_s: float, steps: int) -> np.ndarray:
+def quantize_command(
+    omega_cmd_rad_s: np.ndarray, omega_max_rad_s: float, steps: int, scale: float = 1.0
+) -> np.ndarray:
     """The rotor-speed command after the ESC's command resolution: ``u = omega / omega_max``
-    rounded to ``steps`` levels over [0, 1] (0: unchanged)."""
+    rounded to ``steps`` levels over [0, 1] (0: unchanged), times ``scale`` (the true rotors'
+    speed at full command over ``omega_max``)."""
     if steps <= 0:
-        return omega_cmd_rad_s
-    u = np.asarray(omega_cmd_rad_s, dtype=float) / omega_max_rad_s
-    return np.round(u * steps) / steps * omega_max_rad_s
+        return omega_cmd_rad_s if scale == 1.0 else omega_cmd_rad_s * scale
+    # Python floats: 4 values per physics chunk, where numpy's per-call cost dominates.
+    k = steps / omega_max_rad_s
+    back = omega_max_rad_s * scale / steps
+    return np.array([round(c * k) * back for c in omega_cmd_rad_s.tolist()])
 
 
 def rotors_with_error(params: ParamSet, ct_error: float, km_error: float) -> ParamSet:

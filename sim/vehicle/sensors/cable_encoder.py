@@ -11,6 +11,7 @@ offset plus white noise, quantized to a count; the reported angle is that count'
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,14 +25,13 @@ CABLE_SENSOR_COMPONENT = 158
 STATUS_VALID = 1
 
 
-def joint_angles(d_frd: np.ndarray) -> tuple[float, float]:
+def joint_angles(d_frd: Sequence[float]) -> tuple[float, float]:
     """(angle_x, angle_y), rad, of a direction in the body frame FRD (any length > 0)."""
-    d = np.asarray(d_frd, dtype=float)
-    n = float(np.linalg.norm(d))
+    x, y, z = (float(c) for c in d_frd)
+    n = math.sqrt(x * x + y * y + z * z)
     if not (n > 0 and math.isfinite(n)):
-        raise ValueError(f"cable direction must be a finite non-zero vector, got {d}")
-    x, y, z = d / n
-    return math.atan2(-y, z), math.asin(min(1.0, max(-1.0, x)))
+        raise ValueError(f"cable direction must be a finite non-zero vector, got {d_frd}")
+    return math.atan2(-y, z), math.asin(min(1.0, max(-1.0, x / n)))
 
 
 def direction_frd(angle_x: float, angle_y: float) -> np.ndarray:
@@ -40,7 +40,9 @@ def direction_frd(angle_x: float, angle_y: float) -> np.ndarray:
     return np.array([sy, -sx * cy, cx * cy])
 
 
-def cable_direction_frd(alpha: float, beta: float, rot_nwu_flu: tuple[float, ...]) -> np.ndarray:
+def cable_direction_frd(
+    alpha: float, beta: float, rot_nwu_flu: Sequence[float]
+) -> tuple[float, float, float]:
     """The true attachment-to-payload direction in FRD from the paper's cable angles and the
     body-to-world rotation (row by row, :func:`..telemetry._rotation`).
 
@@ -52,7 +54,7 @@ def cable_direction_frd(alpha: float, beta: float, rot_nwu_flu: tuple[float, ...
     f = r[0] * d[0] + r[3] * d[1] + r[6] * d[2]
     left = r[1] * d[0] + r[4] * d[1] + r[7] * d[2]
     up = r[2] * d[0] + r[5] * d[1] + r[8] * d[2]
-    return np.array([f, -left, -up])
+    return f, -left, -up
 
 
 @dataclass(frozen=True)
@@ -100,14 +102,14 @@ class CableEncoder:
     def due(self, now_s: float) -> bool:
         return self.sampler.due(now_s)
 
-    def sample(self, time_s: float, d_frd: np.ndarray) -> CableReading:
+    def sample(self, time_s: float, d_frd: Sequence[float]) -> CableReading:
         """Read the true direction ``d_frd``; the reading becomes visible after the latency."""
         r = self.realism
         ax, ay = joint_angles(d_frd)
         ax += r.cable_offset_x_rad
         ay += r.cable_offset_y_rad
         if r.cable_noise_rad > 0:
-            nx, ny = self._rng.standard_normal(2)
+            nx, ny = self._rng.standard_normal(2).tolist()
             ax += r.cable_noise_rad * nx
             ay += r.cable_noise_rad * ny
         cpr = self.counts_per_rev

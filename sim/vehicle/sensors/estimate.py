@@ -9,17 +9,12 @@ latency old.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from quadpayload.sim.vehicle.sensors.processes import (
-    DelayLine,
-    RandomWalk,
-    RateSampler,
-    as_tuple3,
-    white,
-)
+from quadpayload.sim.vehicle.sensors.processes import DelayLine, RateSampler
 from quadpayload.sim.vehicle.sensors.realism import Realism
 from quadpayload.sim.vehicle.telemetry import _rotation, wrap_pi
 
@@ -99,10 +94,11 @@ class EstimateModel:
         self.sampler = RateSampler(r.est_rate_hz)
         self.delay: DelayLine[EstimateSample] = DelayLine(r.est_latency_s)
         self._est_rng, self._imu_rng = est_rng, imu_rng
-        self.pos_bias = RandomWalk(r.pos_rw_m_sqrt_s, 3, est_rng)
-        self.att_bias = RandomWalk(r.att_rw_rad_sqrt_s, 3, est_rng)
-        self.gyro_bias = RandomWalk(r.gyro_rw_rad_s_sqrt_s, 3, imu_rng)
-        self.accel_bias = RandomWalk(r.accel_rw_m_s2_sqrt_s, 3, imu_rng)
+        # Random-walk biases b(t + dt) = b(t) + N sqrt(dt) n per axis; white noise on top.
+        self._pos_bias = [0.0, 0.0, 0.0]
+        self._att_bias = [0.0, 0.0, 0.0]
+        self._gyro_bias = [0.0, 0.0, 0.0]
+        self._accel_bias = [0.0, 0.0, 0.0]
         self._last_s: float | None = None
 
     def due(self, now_s: float) -> bool:
@@ -110,31 +106,43 @@ class EstimateModel:
 
     def sample(self, truth: QuadTruth) -> EstimateSample:
         """Take the sample of ``truth`` (biases walk on since the last one); it becomes
-        visible ``est_latency_s`` later."""
+        visible ``est_latency_s`` later.
+
+        One draw per generator and sample, in Python floats: this runs at up to 250 Hz inside
+        the vehicle's tick, where numpy's per-call cost on 3-vectors would dominate.
+        """
         r = self.realism
-        dt = 0.0 if self._last_s is None else truth.time_s - self._last_s
+        dt = 0.0 if self._last_s is None else max(0.0, truth.time_s - self._last_s)
         self._last_s = truth.time_s
-        er, ir = self._est_rng, self._imu_rng
-        pos = np.add(truth.position_ned_m, self.pos_bias.advance(dt)) + white(r.pos_noise_m, 3, er)
-        vel = np.add(truth.velocity_ned_m_s, white(r.vel_noise_m_s, 3, er))
-        att = np.add(truth.euler_rad, self.att_bias.advance(dt)) + white(r.att_noise_rad, 3, er)
-        gyro_noise = white(r.gyro_noise_rad_s, 3, ir)
-        rates = np.add(truth.rates_frd_rad_s, gyro_noise)
-        gyro = rates + self.gyro_bias.advance(dt)
-        acc = np.add(truth.specific_force_frd_m_s2, self.accel_bias.advance(dt)) + white(
-            r.accel_noise_m_s2, 3, ir
-        )
+        sq = math.sqrt(dt)
+        n = self._est_rng.standard_normal(15).tolist()
+        m = self._imu_rng.standard_normal(12).tolist()
+        pb, ab, gb, accb = self._pos_bias, self._att_bias, self._gyro_bias, self._accel_bias
+        for i in range(3):
+            pb[i] += r.pos_rw_m_sqrt_s * sq * n[9 + i]
+            ab[i] += r.att_rw_rad_sqrt_s * sq * n[12 + i]
+            gb[i] += r.gyro_rw_rad_s_sqrt_s * sq * m[6 + i]
+            accb[i] += r.accel_rw_m_s2_sqrt_s * sq * m[9 + i]
+        p, v, e = truth.position_ned_m, truth.velocity_ned_m_s, truth.euler_rad
+        w, f = truth.rates_frd_rad_s, truth.specific_force_frd_m_s2
+        sp, sv, sa = r.pos_noise_m, r.vel_noise_m_s, r.att_noise_rad
+        sg, sf = r.gyro_noise_rad_s, r.accel_noise_m_s2
+        rates = tuple(w[i] + sg * m[i] for i in range(3))
         s = EstimateSample(
             time_s=truth.time_s,
-            quad_position_ned=as_tuple3(pos),
-            quad_velocity_ned=as_tuple3(vel),
-            euler=(float(att[0]), float(att[1]), wrap_pi(float(att[2]))),
-            rates_frd=as_tuple3(rates),
-            imu_accel_frd=as_tuple3(acc),
-            imu_gyro_frd=as_tuple3(gyro),
-            position_var_m2=r.pos_noise_m**2,
-            velocity_var_m2_s2=r.vel_noise_m_s**2,
-            attitude_var_rad2=r.att_noise_rad**2,
+            quad_position_ned=tuple(p[i] + pb[i] + sp * n[i] for i in range(3)),
+            quad_velocity_ned=tuple(v[i] + sv * n[3 + i] for i in range(3)),
+            euler=(
+                e[0] + ab[0] + sa * n[6],
+                e[1] + ab[1] + sa * n[7],
+                wrap_pi(e[2] + ab[2] + sa * n[8]),
+            ),
+            rates_frd=rates,
+            imu_accel_frd=tuple(f[i] + accb[i] + sf * m[3 + i] for i in range(3)),
+            imu_gyro_frd=tuple(rates[i] + gb[i] for i in range(3)),
+            position_var_m2=sp**2,
+            velocity_var_m2_s2=sv**2,
+            attitude_var_rad2=sa**2,
         )
         self.delay.push(truth.time_s, s)
         return s

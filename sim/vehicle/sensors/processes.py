@@ -1,5 +1,6 @@
-"""The building blocks of every sensor model: white noise, random-walk bias, sample rate and
-latency, all on the vehicle's clock.
+"""The building blocks of every sensor model: noise streams, sample rate and latency, all on
+the vehicle's clock. (White noise and random-walk biases are drawn inside each model, in
+Python floats, from one draw per sample.)
 
 Each model draws from its own generator (:func:`generators`), so a model's noise depends only
 on the seed and on when it samples, never on what the other models do.
@@ -9,7 +10,6 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Sequence
 from typing import Generic, TypeVar
 
 import numpy as np
@@ -24,43 +24,6 @@ def generators(seed: int) -> dict[str, np.random.Generator]:
     """One independent generator per model in :data:`STREAMS`, from ``seed``."""
     children = np.random.SeedSequence(seed).spawn(len(STREAMS))
     return {name: np.random.default_rng(c) for name, c in zip(STREAMS, children, strict=True)}
-
-
-class RandomWalk:
-    """A bias that wanders: ``b(t + dt) = b(t) + N sqrt(dt) n``, n standard normal.
-
-    Parameters
-    ----------
-    intensity
-        N, the walk's intensity in unit/sqrt(s) (so the bias drifts by N sqrt(t) in t s);
-        0 gives a bias that stays at zero.
-    size
-        Number of independent axes.
-    rng
-        The model's generator.
-    """
-
-    def __init__(self, intensity: float, size: int, rng: np.random.Generator) -> None:
-        if not (math.isfinite(intensity) and intensity >= 0):
-            raise ValueError(f"random-walk intensity must be finite and >= 0, got {intensity}")
-        self.intensity = float(intensity)
-        self.value = np.zeros(size)
-        self._rng = rng
-
-    def advance(self, dt_s: float) -> np.ndarray:
-        """Walk ``dt_s`` seconds on; the new bias."""
-        if self.intensity > 0.0 and dt_s > 0.0:
-            self.value = self.value + self.intensity * math.sqrt(dt_s) * self._rng.standard_normal(
-                self.value.size
-            )
-        return self.value
-
-
-def white(std: float, size: int, rng: np.random.Generator) -> np.ndarray:
-    """Zero-mean Gaussian noise of standard deviation ``std`` (zeros, no draw, for 0)."""
-    if std == 0.0:
-        return np.zeros(size)
-    return std * rng.standard_normal(size)
 
 
 class RateSampler:
@@ -118,7 +81,3 @@ class DelayLine(Generic[T]):
         while q and q[0][0] <= limit:
             self._current = q.popleft()
         return None if self._current is None else self._current[1]
-
-
-def as_tuple3(v: Sequence[float]) -> tuple[float, float, float]:
-    return float(v[0]), float(v[1]), float(v[2])

@@ -86,7 +86,7 @@ class SensorSuite:
                 )  # fmt: skip
             )
         if cbl:
-            x = snap.x
+            x = snap._xl
             self.cable.sample(t, cable_direction_frd(x[ALPHA], x[BETA], snap._rot))
         if esc:
             self.esc.sample(t, omega_px4_rad_s)
