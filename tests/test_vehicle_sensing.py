@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import threading
 from collections import defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -226,3 +226,50 @@ def test_truth_is_apart(tmp_path):
     while (m := logged.recv_match()) is not None:
         kinds.add(m.get_type())
     assert {"PAYLOAD_STATE", "ODOMETRY", "CABLE_SENSOR"} <= kinds
+
+
+def test_mean_wind_pushes_the_payload_by_its_drag():
+    """A steady 6 m/s wind on a 0.01 m^2 drag area: 0.22 N downwind, so the hanging payload
+    settles with tension sqrt((m g)^2 + F^2) and the cable tilted by atan(F / (m g))."""
+    wind, cda = 6.0, 0.01
+    params = {"SIM_WIND_N": wind, "SIM_DRAG_PAY": cda}
+    f = _fly(1500, realism="ideal", params=params)  # 6 s: the hold's integral creeps back slowly
+    m, g = AIRFRAME.payload_mass_kg, AIRFRAME.gravity_m_s2
+    drag = 0.5 * 1.225 * cda * wind**2
+    last = [msg for _, msg in f.seen["PAYLOAD_STATE"]][-50:]
+    assert max(abs(p.vx) + abs(p.vy) + abs(p.vz) for p in last) < 0.1, "not settled"
+    tension = np.mean([p.tension for p in last])
+    assert tension == pytest.approx(math.hypot(m * g, drag), rel=0.02)
+    # rho (payload -> quad) leans upwind: its north component -sin(beta) < 0.
+    tilt = np.mean([math.asin(math.sin(p.beta)) for p in last])
+    assert tilt == pytest.approx(math.atan2(drag, m * g), abs=0.02)
+
+
+def test_true_params_fly_another_airframe_than_the_one_served(tmp_path):
+    from quadpayload.firmware_params import DEFAULT_PARAMS_PATH, read_params, write_params
+
+    pf = read_params(DEFAULT_PARAMS_PATH)
+    heavy = tmp_path / "heavy.params"
+    write_params(heavy, replace(pf, params=pf.params.replace(QP_MASS_PAY=0.08)))
+    f = _fly(600, realism="ideal", true_params_path=heavy, params={"QP_MASS_PAY": 0.06})
+    values = [m for _, m in f.seen["PARAM_VALUE"] if m.param_id == "QP_MASS_PAY"]
+    assert values and values[-1].param_value == pytest.approx(0.06)  # what the autopilot knows
+    last = [m for _, m in f.seen["PAYLOAD_STATE"]][-50:]
+    # The cable carries the true payload: 0.08 kg, whatever the parameter says.
+    assert np.mean([p.tension for p in last]) == pytest.approx(
+        0.08 * AIRFRAME.gravity_m_s2, rel=0.02
+    )
+
+
+def test_broken_true_params_is_one_line_and_exit_2(tmp_path):
+    import subprocess
+    import sys
+
+    bad = tmp_path / "bad.params"
+    bad.write_text("1\t1\tQP_MASS_PAY\tnot-a-number\t9\n")
+    res = subprocess.run([sys.executable, "-m", "quadpayload.bridge.cli", "sim", "--true-params",
+                          str(bad), "--duration", "0.1", "--link", "udpout:127.0.0.1:9"],
+                         capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "bad.params" in lines[0], res.stderr
