@@ -49,6 +49,7 @@ def test_mavsdk_connects_reads_telemetry_and_params_and_arms():
                 first(drone.telemetry.position_velocity_ned()), 20
             )
             results["att"] = await asyncio.wait_for(first(drone.telemetry.attitude_euler()), 20)
+            results["odom"] = await asyncio.wait_for(first(drone.telemetry.odometry()), 20)
             results["sysid"] = await asyncio.wait_for(drone.param.get_param_int("MAV_SYS_ID"), 20)
             results["lat"] = await asyncio.wait_for(drone.param.get_param_int("SIH_LOC_LAT0"), 20)
             results["mass"] = await asyncio.wait_for(drone.param.get_param_float("QP_MASS_PAY"), 20)
@@ -68,6 +69,9 @@ def test_mavsdk_connects_reads_telemetry_and_params_and_arms():
     assert results["connected"]
     assert results["pv"].position.down_m == pytest.approx(-2.5, abs=0.05)
     assert abs(results["att"].roll_deg) < 1.0
+    # ODOMETRY through MAVSDK's telemetry plugin: the (nominal, centimetre-noisy) estimate.
+    assert results["odom"].position_body.z_m == pytest.approx(-2.5, abs=0.05)
+    assert results["odom"].time_usec > 0
     assert results["sysid"] == 1
     assert results["lat"] == 473977420  # byte-wise integer decoded by MAVSDK
     assert results["mass"] == pytest.approx(0.05)
