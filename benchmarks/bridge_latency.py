@@ -45,7 +45,7 @@ def fly_once(
     mission = work / "mission.json"
     mission.write_text(json.dumps({"kind": "step", "duration_s": duration_s}))
     sim = subprocess.Popen(
-        cli("sim", "--spawn", "hover", "--link", f"udpout:127.0.0.1:{port}"),
+        cli("sim", "--spawn", "hover", "--truth", "--link", f"udpout:127.0.0.1:{port}"),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         cwd=ROOT,

@@ -79,7 +79,7 @@ def ordering(n_s: float = 20.0) -> dict:
     from tests.vehicle_support import client
 
     vport = free_udp_port()
-    v = VehicleRuntime(replace(VehicleConfig(), links=(f"udpin:127.0.0.1:{vport}",)))
+    v = VehicleRuntime(replace(VehicleConfig(truth=True), links=(f"udpin:127.0.0.1:{vport}",)))
     taken: list[int] = []
     handle = v._handle
 

@@ -10,7 +10,8 @@ would run them): the hand-over is then a context switch. ``--two-cores`` leaves 
 scheduler, where each hand-over wakes an idle vCPU (about 100 us here, see docs/vehicle.md).
 
 Usage: ``.venv/bin/python benchmarks/vehicle_lockstep.py [VEHICLE_SECONDS] [--two-cores]
-[--rt]`` (default 20 s; ``--rt`` runs both under SCHED_FIFO priority 10, needs root).
+[--rt] [--realism=LEVEL]`` (default 20 s; ``--rt`` runs both under SCHED_FIFO priority 10, needs
+root; ``--realism=ideal|nominal|harsh`` sets the vehicle's sensor models, default the file's).
 """
 
 from __future__ import annotations
@@ -68,6 +69,8 @@ def main() -> int:
             "--spawn",
             "hover",
             "--lockstep",
+            "--truth",  # each step's telemetry ends with its PAYLOAD_STATE
+            *[a for a in sys.argv[1:] if a.startswith("--realism=")],
             "--link",
             f"udpout:127.0.0.1:{port}",
             "--duration",

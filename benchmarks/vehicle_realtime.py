@@ -63,6 +63,7 @@ def main() -> int:
         "sim",
         "--spawn",
         "hover",
+        "--truth",
         "--link",
         f"udpout:127.0.0.1:{onboard}",
         "--link",
