@@ -62,3 +62,43 @@ def test_can_raw_commands_drive_the_rotors_and_esc_status_reports_them(airframe)
         thread.join(5.0)
         out.close()
         conn.close()
+
+
+@pytest.mark.parametrize("noise_rpm", [0.0, 300.0])
+def test_esc_status_on_can_carries_the_measured_speed(tmp_path, airframe, noise_rpm):
+    """esc.Status is the ESC's measurement (SIM_ESC_NOISE), not the physics' exact speed."""
+    from dataclasses import replace
+
+    from quadpayload.firmware_params import DEFAULT_PARAMS_PATH, read_params, write_params
+
+    pf = read_params(DEFAULT_PARAMS_PATH)
+    path = tmp_path / "esc.params"
+    write_params(path, replace(pf, params=pf.params.replace(SIM_ESC_NOISE=noise_rpm)))
+    channel = f"qp-vehicle-{uuid.uuid4().hex[:8]}"
+    port = free_udp_port()
+    conn = client(f"udpin:127.0.0.1:{port}")
+    vehicle = VehicleRuntime(VehicleConfig(links=(f"udpout:127.0.0.1:{port}",),
+                                           can_interface="virtual", can_channel=channel,
+                                           spawn=HOVER, params_path=path))  # fmt: skip
+    out = CanMotorOutput("virtual", channel, node_id=1, airframe=airframe)
+    thread = threading.Thread(target=vehicle.run, daemon=True)
+    thread.start()
+    seen = []
+    try:
+        assert recv(conn, "HEARTBEAT", 5.0) is not None
+        end = time.monotonic() + 1.5
+        while time.monotonic() < end:  # HOLD: the rotors stay near hover
+            s = out.status()
+            if s is not None:
+                seen.append(s)
+            drain(conn, time.monotonic() + 0.02)
+    finally:
+        out.close()
+        vehicle.stop()
+        thread.join(5.0)
+        conn.close()
+    assert len(seen) > 10
+    spread = np.std(np.array(seen) - np.mean(seen, axis=0), axis=0)
+    expected = noise_rpm * 2 * np.pi / 60  # rad/s
+    # The hold's own speed changes are below 1 rad/s; 300 rpm of noise is 31 rad/s.
+    assert spread == pytest.approx([expected] * 4, abs=1.5, rel=0.35)

@@ -273,3 +273,16 @@ def test_broken_true_params_is_one_line_and_exit_2(tmp_path):
     assert res.returncode == 2
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "bad.params" in lines[0], res.stderr
+
+
+def test_harsh_still_holds_and_reports_everything():
+    f = _fly(500, realism="harsh", seed=5)  # 2 s in a breeze with light turbulence
+    for kind in ("ODOMETRY", "ATTITUDE", "LOCAL_POSITION_NED", "HIGHRES_IMU", "CABLE_SENSOR"):
+        assert f.seen[kind], kind
+    assert {m.counts_per_rev for _, m in f.seen["CABLE_SENSOR"]} == {1024}  # 10 bits
+    last = [m for _, m in f.seen["PAYLOAD_STATE"]][-1]
+    assert abs(last.x) < 0.5 and abs(last.y) < 0.5 and last.tension > 0
+    # Decimetre-grade position: the estimate strays from the truth by more than nominal's cm.
+    err = [np.linalg.norm(np.array([m.x, m.y, m.z]) - _quad_ned(f.truth_at(m.time_usec)))
+           for _, m in f.seen["ODOMETRY"]]  # fmt: skip
+    assert 0.1 < np.mean(err) < 1.5
