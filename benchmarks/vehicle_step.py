@@ -38,11 +38,15 @@ def main() -> int:
     base = medians[levels[0]]
     ticks = 4  # 1 kHz physics ticks per 4 ms lockstep step
     for level in levels[1:]:
-        extra = medians[level]["step"] - base["step"]
-        print(f"{level} against {levels[0]}: {extra * 1e6:+.1f} us per step "
-              f"({100 * extra / base['step']:+.1f} %), {extra / ticks * 1e6:+.1f} us per physics "
-              f"tick; telemetry {1e6 * (medians[level]['telemetry out'] - base['telemetry out']):+.1f}"
-              f" us, physics {1e6 * (medians[level]['physics, one period'] - base['physics, one period']):+.1f} us")  # fmt: skip
+        m = medians[level]
+        extra = m["step"] - base["step"]
+        tel = m["telemetry out"] - base["telemetry out"]
+        phys = m["physics, one period"] - base["physics, one period"]
+        print(
+            f"{level} against {levels[0]}: {extra * 1e6:+.1f} us per step "
+            f"({100 * extra / base['step']:+.1f} %), {extra / ticks * 1e6:+.1f} us per physics "
+            f"tick; telemetry {tel * 1e6:+.1f} us, physics {phys * 1e6:+.1f} us"
+        )
     return 0
 
 
