@@ -56,7 +56,9 @@ def run(args: argparse.Namespace) -> int:
         gcs_port = _free_port()  # while ``port`` is held, so the two differ
     cli = [sys.executable, "-m", "quadpayload.bridge.cli"]
     # --truth: the bridge flies on PAYLOAD_STATE until its estimator lands (issue 15).
-    sim_cmd = [*cli, "sim", "--truth", "--link", f"udpout:127.0.0.1:{port}"]
+    # --realism ideal: the mixed design has no margin for the nominal 30 ms rotor lag yet
+    # (issue 16); with it the star's peak error was 0.21 m instead of under 5 cm.
+    sim_cmd = [*cli, "sim", "--truth", "--realism", "ideal", "--link", f"udpout:127.0.0.1:{port}"]
     if args.lockstep:
         # Lockstep advances only on motor commands, so nothing could fly a takeoff: start in
         # the air (armed, in Hold), as after one.
