@@ -13,6 +13,7 @@ import numpy as np
 from quadpayload.firmware_params.errors import ParamFileError
 from quadpayload.firmware_params.paramfile import ParamSet, read_params
 from quadpayload.firmware_params.schema import PHYSICS_PARAMS
+from quadpayload.firmware_params.validate import check_positive
 
 #: Path of the shipped airframe that reproduces the paper.
 DEFAULT_PARAMS_PATH = Path(__file__).with_name("quad_plus_paper.params")
@@ -64,10 +65,9 @@ class Airframe:
             "omega_max_rad_s": self.omega_max_rad_s,
         }
         for name, value in checks.items():
-            if not (math.isfinite(value) and value > 0):
-                raise ParamFileError(f"{name} must be positive and finite, got {value}")
-        if any(not (math.isfinite(i) and i > 0) for i in self.inertia_kg_m2):
-            raise ParamFileError(f"inertia must be positive, got {self.inertia_kg_m2}")
+            check_positive(name, value, ParamFileError)
+        for i, value in enumerate(self.inertia_kg_m2):
+            check_positive(f"inertia_kg_m2[{i}]", value, ParamFileError)
         if len(self.rotors) != 4:
             raise ParamFileError(f"the payload model needs 4 rotors, got {len(self.rotors)}")
         for n, rotor in enumerate(self.rotors):

@@ -4,7 +4,12 @@ from __future__ import annotations
 
 from collections import Counter
 
-from quadpayload.sim.vehicle.runtime import SERVICE_MESSAGES, SERVICES, VehicleConfig, VehicleRuntime
+from quadpayload.sim.vehicle.runtime import (
+    SERVICE_MESSAGES,
+    SERVICES,
+    VehicleConfig,
+    VehicleRuntime,
+)
 
 
 def test_each_service_handles_exactly_the_messages_it_declares_and_no_two_share_one():

@@ -21,6 +21,7 @@ import numpy as np
 from quadpayload.bridge.control.law import TrackingLaw
 from quadpayload.bridge.control.reference import Reference, ReferenceSample, tabulate
 from quadpayload.firmware_params import ModelError, QuadPayloadError
+from quadpayload.firmware_params.validate import check_positive
 from quadpayload.sim.plant.integrate import Integrator
 from quadpayload.sim.plant.model import Plant
 from quadpayload.sim.plant.state import N_INPUTS, N_STATES, N_TRACKING, PAYLOAD_POSITION
@@ -65,13 +66,9 @@ class SimConfig:
 
     def __post_init__(self) -> None:
         for name in ("duration_s", "physics_rate_hz", "control_rate_hz"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise SimConfigError(f"{name} must be positive and finite, got {value}")
+            check_positive(name, getattr(self, name), SimConfigError)
         for name in ("motor_lag_s", "noise_std_rad_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise SimConfigError(f"{name} must be >= 0, got {value}")
+            check_positive(name, getattr(self, name), SimConfigError, allow_zero=True)
         ratio = self.physics_rate_hz / self.control_rate_hz
         if ratio < 1 or abs(ratio - round(ratio)) > 1e-9:
             raise SimConfigError(

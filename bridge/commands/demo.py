@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 
+from quadpayload.bridge.control.gains_file import DESIGNS
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
@@ -19,7 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--design",
-        choices=("mixed", "hinf", "h2", "lqr"),
+        choices=DESIGNS,
         default="mixed",
         help="synthesis design (default mixed)",
     )

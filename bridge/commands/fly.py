@@ -6,6 +6,7 @@ import argparse
 import math
 
 from quadpayload.bridge.commands.cpu import add_cpu_argument, pin_to_cpus
+from quadpayload.bridge.control.gains_file import DESIGNS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -18,7 +19,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--design",
-        choices=("mixed", "hinf", "h2", "lqr"),
+        choices=DESIGNS,
         default="mixed",
         help="synthesis design (default mixed)",
     )

@@ -5,13 +5,15 @@ from __future__ import annotations
 import argparse
 import sys
 
+from quadpayload.bridge.control.gains_file import DESIGNS
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--params", metavar="FILE", help=".params file (default: shipped airframe)")
     parser.add_argument(
         "--design",
         required=True,
-        choices=("h2", "hinf", "mixed", "lqr"),
+        choices=DESIGNS,
         help="which controller to synthesize",
     )
     parser.add_argument(

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from quadpayload.firmware_params import QuadPayloadError
+from quadpayload.firmware_params.validate import check_positive
 from quadpayload.sim.plant.state import (
     ANGLE_RATES,
     ANGLES,
@@ -78,13 +79,6 @@ class DesignConfigError(QuadPayloadError, ValueError):
     """A design configuration (or its TOML file) is malformed or out of range."""
 
 
-def _positive(name: str, value: float, *, allow_zero: bool = False) -> None:
-    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-    if not ok or value < 0 or (value == 0 and not allow_zero):
-        need = ">= 0" if allow_zero else "> 0"
-        raise DesignConfigError(f"{name} must be a finite number {need}, got {value!r}")
-
-
 @dataclass(frozen=True)
 class Weights:
     """Diagonal weights of one performance output (see the module docstring for units)."""
@@ -102,7 +96,7 @@ class Weights:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            _positive(f.name, getattr(self, f.name), allow_zero=True)
+            check_positive(f.name, getattr(self, f.name), DesignConfigError, allow_zero=True)
 
     def state_vector(self) -> np.ndarray:
         """Weight of each of the 19 extended states."""
@@ -149,8 +143,8 @@ class Constraints:
     apply_to: tuple[str, ...] = ("hinf", "mixed")
 
     def __post_init__(self) -> None:
-        _positive("constraints.input_max_rad_s", self.input_max_rad_s)
-        _positive("constraints.alpha", self.alpha)
+        check_positive("constraints.input_max_rad_s", self.input_max_rad_s, DesignConfigError)
+        check_positive("constraints.alpha", self.alpha, DesignConfigError)
         if not isinstance(self.outputs, dict):
             raise DesignConfigError(
                 "constraints.outputs must be a table of state name -> bound, got "
@@ -176,7 +170,7 @@ class Constraints:
                     f"constraints.outputs: unknown state {name!r}; use one of "
                     f"{', '.join(TRACKING_STATE_NAMES)}"
                 )
-            _positive(f"constraints.outputs.{name}", bound)
+            check_positive(f"constraints.outputs.{name}", bound, DesignConfigError)
         e0 = tuple(float(v) for v in self.initial_error)
         if len(e0) not in (0, len(TRACKING_STATE_NAMES)) or not all(map(math.isfinite, e0)):
             raise DesignConfigError(
@@ -209,7 +203,7 @@ class Scaling:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            _positive(f"scaling.{f.name}", getattr(self, f.name))
+            check_positive(f"scaling.{f.name}", getattr(self, f.name), DesignConfigError)
 
     def state_vector(self) -> np.ndarray:
         """Scale of each of the 19 extended states."""
@@ -237,7 +231,12 @@ class DecayRates:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            _positive(f"decay_rate_1_s.{f.name}", getattr(self, f.name), allow_zero=True)
+            check_positive(
+                f"decay_rate_1_s.{f.name}",
+                getattr(self, f.name),
+                DesignConfigError,
+                allow_zero=True,
+            )
 
 
 @dataclass(frozen=True)
@@ -306,9 +305,9 @@ class DesignConfig:
 
     def __post_init__(self) -> None:
         if self.hinf_gamma is not None:
-            _positive("hinf_gamma", self.hinf_gamma)
-        _positive("mixed_gamma", self.mixed_gamma)
-        _positive("margin", self.margin)
+            check_positive("hinf_gamma", self.hinf_gamma, DesignConfigError)
+        check_positive("mixed_gamma", self.mixed_gamma, DesignConfigError)
+        check_positive("margin", self.margin, DesignConfigError)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-data form (JSON/TOML friendly); :func:`config_from_dict` reads it back."""

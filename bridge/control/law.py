@@ -22,6 +22,7 @@ import numba
 import numpy as np
 
 from quadpayload.firmware_params import QuadPayloadError
+from quadpayload.firmware_params.validate import check_positive
 from quadpayload.sim.plant.state import (
     ANGLES,
     N_INPUTS,
@@ -62,14 +63,11 @@ class LawConfig:
     max_dt_s: float = 0.1
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.omega_max_rad_s) and self.omega_max_rad_s > 0):
-            raise LawError(f"omega_max_rad_s must be positive, got {self.omega_max_rad_s}")
+        check_positive("omega_max_rad_s", self.omega_max_rad_s, LawError)
         if not (0.0 <= self.omega_min_rad_s < self.omega_max_rad_s):
             raise LawError("omega_min_rad_s must lie in [0, omega_max_rad_s)")
-        if not (math.isfinite(self.bumpless_tau_s) and self.bumpless_tau_s > 0):
-            raise LawError(f"bumpless_tau_s must be positive, got {self.bumpless_tau_s}")
-        if not (math.isfinite(self.max_dt_s) and self.max_dt_s > 0):
-            raise LawError(f"max_dt_s must be positive, got {self.max_dt_s}")
+        check_positive("bumpless_tau_s", self.bumpless_tau_s, LawError)
+        check_positive("max_dt_s", self.max_dt_s, LawError)
 
 
 def check_gain(K: np.ndarray) -> np.ndarray:

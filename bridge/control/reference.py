@@ -26,6 +26,7 @@ import numpy as np
 from numpy.polynomial import Polynomial
 
 from quadpayload.firmware_params import ModelError
+from quadpayload.firmware_params.validate import check_positive
 from quadpayload.sim.plant import kernels
 from quadpayload.sim.plant.model import Plant, hover
 from quadpayload.sim.plant.state import (
@@ -234,11 +235,8 @@ class StarReference:
     def __post_init__(self) -> None:
         center = _position_vector(self.center_m, "center_m")
         for name in ("radius_m", "segment_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ReferenceError(f"{name} must be positive and finite, got {value}")
-        if not (math.isfinite(self.hold_s) and self.hold_s >= 0):
-            raise ReferenceError(f"hold_s must be >= 0, got {self.hold_s}")
+            check_positive(name, getattr(self, name), ReferenceError)
+        check_positive("hold_s", self.hold_s, ReferenceError, allow_zero=True)
         if not math.isfinite(self.yaw_rad):
             raise ReferenceError("yaw_rad must be finite")
         pts = pentagram_vertices(center, self.radius_m)
@@ -409,8 +407,7 @@ class TabulatedReference:
     @classmethod
     def of(cls, reference: Reference, rate_hz: float = 1000.0) -> TabulatedReference:
         """Tabulate ``reference`` at ``rate_hz`` over ``[0, reference.duration_s]``."""
-        if not (math.isfinite(rate_hz) and rate_hz > 0):
-            raise ReferenceError(f"rate_hz must be positive, got {rate_hz}")
+        check_positive("rate_hz", rate_hz, ReferenceError)
         n = int(math.ceil(reference.duration_s * rate_hz)) + 1
         t = np.arange(n) / rate_hz
         x, u = tabulate(reference, t)

@@ -66,6 +66,7 @@ from quadpayload.bridge.control.tracking import (
     weighted_output,
 )
 from quadpayload.firmware_params import Airframe
+from quadpayload.firmware_params.validate import check_positive
 from quadpayload.sim.plant.state import N_INPUTS
 
 __all__ = [
@@ -205,8 +206,8 @@ def synthesize(
         raise SynthesisError(
             "config must be a DesignConfig (see quadpayload.bridge.control.design)"
         )
-    if gamma is not None and not (math.isfinite(gamma) and gamma > 0):
-        raise SynthesisError(f"gamma must be a positive finite number, got {gamma!r}")
+    if gamma is not None:
+        check_positive("gamma", gamma, SynthesisError)
     model = model if model is not None else extended_model(airframe)
 
     if design == "lqr":

@@ -8,6 +8,7 @@ import math
 from dataclasses import dataclass
 
 from quadpayload.firmware_params import QuadPayloadError
+from quadpayload.firmware_params.validate import check_positive
 
 log = logging.getLogger(__name__)
 
@@ -68,18 +69,13 @@ class FlightConfig:
     arrival_tolerance_m: float = 0.25
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.arrival_tolerance_m) and self.arrival_tolerance_m > 0):
-            raise FlightError(
-                f"--arrival-tolerance must be positive, got {self.arrival_tolerance_m:g}"
-            )
+        check_positive("--arrival-tolerance", self.arrival_tolerance_m, FlightError)
         if not (math.isfinite(self.max_tilt_rad) and 0 < self.max_tilt_rad < math.pi / 2):
             raise FlightError(f"--max-tilt must be within 0 .. 90 deg, got {self.max_tilt_rad}")
-        if not (math.isfinite(self.max_error_m) and self.max_error_m > 0):
-            raise FlightError(f"--max-error must be positive, got {self.max_error_m:g}")
+        check_positive("--max-error", self.max_error_m, FlightError)
         if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 2000.0):
             raise FlightError(f"--rate must be within 1 .. 2000 Hz, got {self.rate_hz:g}")
-        if not (math.isfinite(self.max_age_s) and self.max_age_s > 0):
-            raise FlightError(f"--max-age must be positive, got {self.max_age_s:g}")
+        check_positive("--max-age", self.max_age_s, FlightError)
         if self.end_action not in END_ACTIONS:
             raise FlightError(f"end action must be one of {', '.join(END_ACTIONS)}")
         if self.pre_stream_s < 1.0:

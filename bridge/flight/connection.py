@@ -29,8 +29,6 @@ log = logging.getLogger(__name__)
 
 #: MAV_COMP_ID_ONBOARD_COMPUTER: the companion computer's component id.
 COMPANION_COMPONENT_ID = 191
-#: MAV_COMP_ID_AUTOPILOT1
-AUTOPILOT_COMPONENT_ID = 1
 
 # PX4 main / sub modes (custom_mode = main << 16 | sub << 24).
 PX4_MAIN_AUTO = 4

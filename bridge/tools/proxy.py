@@ -45,6 +45,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from quadpayload.firmware_params import QuadPayloadError
+from quadpayload.firmware_params.validate import check_positive
 
 log = logging.getLogger(__name__)
 
@@ -99,9 +100,8 @@ class FaultSpec:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and 0.0 <= v <= 60.0):
                 raise ProxyError(f"{name} must be within 0 .. 60 s, got {v!r}")
-        c = self.cut_after_s
-        if c is not None and not (isinstance(c, int | float) and math.isfinite(c) and c >= 0):
-            raise ProxyError(f"--cut-after must be a non-negative number of seconds, got {c!r}")
+        if self.cut_after_s is not None:
+            check_positive("--cut-after", self.cut_after_s, ProxyError, allow_zero=True)
 
 
 @dataclass(frozen=True)
@@ -230,8 +230,7 @@ class FaultProxy:
         spec: FaultSpec = FaultSpec(),
         duration_s: float = 600.0,
     ) -> None:
-        if not (math.isfinite(duration_s) and duration_s > 0):
-            raise ProxyError(f"--duration must be a positive number of seconds, got {duration_s}")
+        check_positive("--duration", duration_s, ProxyError)
         self.spec = spec
         self.duration_s = float(duration_s)
         self.stats = ProxyStats()

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from quadpayload.firmware_params import ModelError
+from quadpayload.firmware_params.validate import check_positive
 
 
 class ContactError(ModelError):
@@ -58,9 +59,9 @@ class GroundParams:
             "landed_enter_s",
             "landed_exit_s",
         ):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ContactError(f"GroundParams.{name} must be finite and >= 0, got {value}")
+            check_positive(
+                f"GroundParams.{name}", getattr(self, name), ContactError, allow_zero=True
+            )
         if self.gear_height_m <= 0:
             raise ContactError(
                 "GroundParams.gear_height_m must be > 0 (the quad's centre "

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from quadpayload.firmware_params import ModelError, SingularConfigurationError
+from quadpayload.firmware_params.validate import check_positive
 from quadpayload.sim.plant import cable_kernels as slack
 from quadpayload.sim.plant import kernels
 from quadpayload.sim.plant import state as layout
@@ -335,10 +336,8 @@ class HybridIntegrator:
         self.dt_s = float(dt_s)
         self.motor_lag_s = float(motor_lag_s)
         self.t_s = float(t_s)
-        if not (self.dt_s > 0 and math.isfinite(self.dt_s)):
-            raise ModelError(f"dt_s must be positive, got {dt_s}")
-        if not (self.motor_lag_s >= 0 and math.isfinite(self.motor_lag_s)):
-            raise ModelError(f"motor_lag_s must be >= 0, got {motor_lag_s}")
+        check_positive("dt_s", self.dt_s, ModelError)
+        check_positive("motor_lag_s", self.motor_lag_s, ModelError, allow_zero=True)
         if omega is None:
             omega = hover(plant).u0
         self.omega = np.array(omega, dtype=float)

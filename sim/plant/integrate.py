@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from quadpayload.firmware_params import ModelError
+from quadpayload.firmware_params.validate import check_positive
 from quadpayload.sim.plant import kernels
 from quadpayload.sim.plant.model import Plant, _raise_for
 from quadpayload.sim.plant.state import N_INPUTS, N_STATES
@@ -50,8 +51,7 @@ class Integrator:
         self.x = np.array(self.x, dtype=float)
         if self.x.shape != (N_STATES,):
             raise ModelError(f"state must have shape (16,), got {self.x.shape}")
-        if not (self.dt_s > 0 and np.isfinite(self.dt_s)):
-            raise ModelError(f"dt_s must be positive, got {self.dt_s}")
+        check_positive("dt_s", self.dt_s, ModelError)
         if self.motor_lag_s < 0:
             raise ModelError(f"motor_lag_s must be >= 0, got {self.motor_lag_s}")
         if self.omega is None:

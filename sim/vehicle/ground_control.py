@@ -76,7 +76,7 @@ class QuadOnlyController:
         self.yaw_rad = float(yaw_rad)
         self.vz_ref_m_s = 0.0
         self.integral_m_s2 = 0.0
-        self._mQ, self._mP = af.quad_mass_kg, af.payload_mass_kg
+        self._mQ = af.quad_mass_kg
         self._g = af.gravity_m_s2
         self._J = np.array(af.inertia_kg_m2, dtype=float)
         # Rows Fz, Mx, My, Mz of the body wrench per omega^2 (square for a quad).

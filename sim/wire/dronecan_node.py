@@ -9,7 +9,6 @@ What both ends of the CAN motor path build on: the companion's
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections import Counter
 from collections.abc import Iterable
@@ -17,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from quadpayload.firmware_params.validate import check_positive
 from quadpayload.sim.wire.dronecan import (
     NODE_STATUS,
     PRIORITY_NODE_STATUS,
@@ -115,8 +115,7 @@ class DroneCanNode:
         **bus_kwargs: Any,
     ) -> None:
         self.node_id = check_node_id(node_id, "node_id")
-        if not (math.isfinite(rx_budget_s) and rx_budget_s > 0):
-            raise CanBusConfigError(f"rx_budget_s must be positive, got {rx_budget_s}")
+        check_positive("rx_budget_s", rx_budget_s, CanBusConfigError)
         self._owns_bus = bus is None
         self._bus = open_bus(interface, channel, **bus_kwargs) if bus is None else bus
         self.interface = interface
