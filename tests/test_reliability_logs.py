@@ -24,17 +24,19 @@ ALLOWED_LOSS_S = 0.100
 
 def _check(c: TlogCheck) -> None:
     assert c.records > 10 and c.bad == 0, c
-    assert c.lost_s <= ALLOWED_LOSS_S, f"last record {c.lost_s * 1e3:.0f} ms before the kill"
+    if c.received >= 0:  # the packets that left the process: none may be missing
+        assert c.received > 10 and c.missing == 0, f"{c.missing} of {c.received} sent packets lost"
+        assert c.records >= c.received
+    else:  # nobody listened: the log's end against the kill time
+        assert c.lost_s <= ALLOWED_LOSS_S, f"last record {c.lost_s * 1e3:.0f} ms before the kill"
 
 
 def test_the_bridge_tlog_survives_sigkill(tmp_path):
     _check(kill_bridge_writer_trial(tmp_path, random.Random(1), 0))
 
 
-def test_the_vehicle_tlog_survives_sigkill(tmp_path):
-    # GCS stream rates: the 8 KB buffer then holds well over a second of packets (with the
-    # onboard rates it holds 100-300 ms, so only some kills lose more than 100 ms).
-    _check(kill_vehicle_trial(tmp_path, random.Random(2), 0, mode="normal"))
+def test_the_vehicle_tlog_survives_sigkill_with_every_packet_it_sent(tmp_path):
+    _check(kill_vehicle_trial(tmp_path, random.Random(2), 0))
 
 
 def test_a_killed_vehicle_leaves_a_log_readable_up_to_its_end(tmp_path):
