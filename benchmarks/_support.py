@@ -104,7 +104,8 @@ def start_fly(port: int, log_dir: Path, cache: Path, *extra: str) -> subprocess.
 
 
 _DUMP = (
-    "import runpy, sys; from quadpayload.bridge.flight.connection import project_dialect; project_dialect(); "
+    "import runpy, sys; "
+    "from quadpayload.bridge.flight.connection import project_dialect; project_dialect(); "
     "sys.argv = ['mavlogdump.py', '--dialect', 'quadpayload'] + sys.argv[1:]; "
     f"runpy.run_path({str(MAVLOGDUMP)!r}, run_name='__main__')"
 )

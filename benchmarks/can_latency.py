@@ -8,8 +8,8 @@ Prints, in microseconds:
 - for comparison, dronecan's own encoder/decoder on the same messages.
 
 Run: ``.venv/bin/python benchmarks/can_latency.py [--n 5000] [--interface qp_udp]``
-(``qp_udp``: the loopback-UDP interface of :mod:`quadpayload.sim.wire.can_udp`, the one that crosses processes;
-both ends still run in this process, each on its own port.)
+(``qp_udp``: the loopback-UDP interface of :mod:`quadpayload.sim.wire.can_udp`, the one that crosses
+processes; both ends still run in this process, each on its own port.)
 """
 
 from __future__ import annotations

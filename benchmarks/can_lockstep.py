@@ -2,9 +2,9 @@
 
 A lockstep ``quadpayload sim --can-interface qp_udp`` in its own process; this process
 answers each PAYLOAD_STATE with one esc.RawCommand (the probe of
-benchmarks/_support.py; tests/test_bridge_can_flight.py checks only that each command advances the vehicle by
-one period). Goal: at most 40 ms a step on a loaded 2-core machine (a lockstep flight of the
-step mission then takes under 2 minutes); waiting on MAVLink alone took 50-80 ms.
+benchmarks/_support.py; tests/test_bridge_can_flight.py checks only that each command advances the
+vehicle by one period). Goal: at most 40 ms a step on a loaded 2-core machine (a lockstep flight of
+the step mission then takes under 2 minutes); waiting on MAVLink alone took 50-80 ms.
 
 Run: ``.venv/bin/python benchmarks/can_lockstep.py [STEPS]`` (default 200).
 """

@@ -3,9 +3,9 @@
 Prints CPU time (process time, ns) per physics step, best of several interleaved repetitions
 (the machine is shared: process time and the best run are the least disturbed), for the taut
 phase at hover (the speed goal: at most 30 %
-more than :class:`quadpayload.sim.plant.integrate.Integrator`), with ``n_steps`` per call of 1000 (bulk) and
-1 (a 1 kHz lockstep caller, Python call overhead included), with energy bookkeeping, and for
-the slack phase (landed; payload falling). Then the peak swing angle at lift-off for a
+more than :class:`quadpayload.sim.plant.integrate.Integrator`), with ``n_steps`` per call of 1000
+(bulk) and 1 (a 1 kHz lockstep caller, Python call overhead included), with energy bookkeeping, and
+for the slack phase (landed; payload falling). Then the peak swing angle at lift-off for a
 collective-only climb from the ground (docs/ground.md).
 
 Run: ``.venv/bin/python benchmarks/hybrid.py [--quick]``

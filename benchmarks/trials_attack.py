@@ -20,7 +20,7 @@ from benchmarks._support import drain, recv, running_vehicle
 from quadpayload.sim.vehicle.runtime import MOTOR_MESSAGES, SERVICE_MESSAGES
 from quadpayload.sim.wire.dialect import mavlink as qp
 
-# ------------------------------------------------------------ fuzz (tests/test_reliability_fuzz.py)
+# -------------------- fuzz (tests/test_reliability_fuzz.py)
 #: Every message the vehicle handles.
 VEHICLE_MESSAGES: tuple[str, ...] = tuple(sorted({*MOTOR_MESSAGES, *SERVICE_MESSAGES}))
 
@@ -272,7 +272,7 @@ def fuzz_bridge(n: int, seed: int = 0) -> dict[str, int]:
             "refused_states": refused_states}  # fmt: skip
 
 
-# ------------------------------------------------------------ security (tests/test_reliability_security.py)
+# -------------------- security (tests/test_reliability_security.py)
 LAND_MAIN, LAND_SUB = 4, 6
 HOLD_MAIN, HOLD_SUB = 4, 3
 KEY = bytes(range(32))

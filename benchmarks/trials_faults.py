@@ -26,7 +26,7 @@ from quadpayload.firmware_params import DEFAULT_PARAMS_PATH
 from quadpayload.sim.vehicle.flight_controller import Mode, Spawn
 from quadpayload.sim.vehicle.runtime import VehicleConfig, VehicleRuntime
 
-# ------------------------------------------------------------ failsafe (tests/test_reliability_failsafe.py)
+# -------------------- failsafe (tests/test_reliability_failsafe.py)
 LOSS_T_S = 1.0  # COM_OF_LOSS_T of the shipped airframe
 
 
@@ -224,7 +224,7 @@ def land_params(tmp_path: Path) -> Path:
     return p
 
 
-# ------------------------------------------------------------ logs (tests/test_reliability_logs.py)
+# -------------------- logs (tests/test_reliability_logs.py)
 @dataclass(frozen=True)
 class TlogCheck:
     records: int
@@ -349,7 +349,7 @@ def kill_bridge_writer_trial(tmp_path: Path, rng: random.Random, i: int) -> Tlog
     return read_tlog(tlog, t_kill)
 
 
-# ------------------------------------------------------------ link (tests/test_reliability_link.py)
+# -------------------- link (tests/test_reliability_link.py)
 STEP = np.array([-1.0, 1.0, 1.0])
 
 

@@ -2,8 +2,8 @@
 
 Every error a user can cause derives from :class:`QuadPayloadError`, so command-line entry
 points can print one clear line instead of a stack trace. The classes live at the bottom
-floor (``quadpayload.firmware_params``) so that ``sim`` and ``bridge`` can share them without importing
-upward.
+floor (``quadpayload.firmware_params``) so that ``sim`` and ``bridge`` can share them without
+importing upward.
 """
 
 from __future__ import annotations

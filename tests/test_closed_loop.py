@@ -1,8 +1,9 @@
-"""Specification of the in-process closed loop (quadpayload.bridge.analysis.closed_loop) with a real plant.
+"""Specification of the in-process closed loop (quadpayload.bridge.analysis.closed_loop) with a
+real plant.
 
-The gain here is an LQR computed independently of quadpayload.bridge.control.synthesis (scipy's Riccati
-solver on the 19-state extended model built from quadpayload.sim.plant.model.linearize), so these tests pin
-down the simulator and the law, not a particular synthesis.
+The gain here is an LQR computed independently of quadpayload.bridge.control.synthesis (scipy's
+Riccati solver on the 19-state extended model built from quadpayload.sim.plant.model.linearize), so
+these tests pin down the simulator and the law, not a particular synthesis.
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ def test_hover_reference_keeps_the_plant_in_hover(plant, lqr_gain):
 
 @pytest.fixture(scope="module", params=["lqr", "mixed"])
 def any_gain(request, airframe, lqr_gain):
-    """The local LQR gain, and the paper's mixed design from quadpayload.bridge.control.synthesis."""
+    """The local LQR gain, and the paper's mixed design from bridge.control.synthesis."""
     if request.param == "lqr":
         return lqr_gain
     from quadpayload.bridge.control.synthesis import synthesize

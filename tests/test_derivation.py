@@ -13,7 +13,8 @@ from quadpayload.sim.plant import derivation  # noqa: E402
 
 def test_generated_module_is_what_the_derivation_produces():
     assert derivation.GENERATED_PATH.read_text() == derivation.generate_source(), (
-        "sim/plant/_dynamics_generated.py is stale: run `python -m quadpayload.sim.plant.derivation`"
+        "sim/plant/_dynamics_generated.py is stale: "
+        "run `python -m quadpayload.sim.plant.derivation`"
     )
 
 

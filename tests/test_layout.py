@@ -34,7 +34,8 @@ def _package_folders() -> list[Path]:
 def test_every_folder_with_an_init_is_a_listed_package():
     folders = _package_folders()
     assert {f.relative_to(ROOT).as_posix() for f in folders} >= {"sim", "bridge", "firmware_params"}
-    missing = sorted(_package_of(f) for f in folders if _package_of(f) not in SETUPTOOLS["packages"])
+    listed = SETUPTOOLS["packages"]
+    missing = sorted(_package_of(f) for f in folders if _package_of(f) not in listed)
     assert missing == [], f"add {missing} to [tool.setuptools] packages in pyproject.toml"
 
 

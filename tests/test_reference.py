@@ -1,4 +1,5 @@
-"""Specification of the references (quadpayload.bridge.control.reference): the paper's step and the star."""
+"""Specification of the references (quadpayload.bridge.control.reference): the paper's step and
+the star."""
 
 from __future__ import annotations
 

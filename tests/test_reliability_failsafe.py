@@ -3,9 +3,9 @@ companion killed with SIGKILL, the companion frozen with SIGSTOP.
 
 The vehicle runs in this process (real time, 1 kHz physics) behind a UDP-in link; the
 companion is a separate process streaming SET_ACTUATOR_CONTROL_TARGET at 250 Hz and asking
-for OFFBOARD; between them sits :class:`quadpayload.bridge.tools.proxy.FaultProxy`. Delays are measured on the
-vehicle's own clock: from the last motor command it accepted (``fc.last_valid_s``) to the
-tick at which it left OFFBOARD (noted in its own loop), and on the wall clock from the fault
+for OFFBOARD; between them sits :class:`quadpayload.bridge.tools.proxy.FaultProxy`. Delays are
+measured on the vehicle's own clock: from the last motor command it accepted (``fc.last_valid_s``)
+to the tick at which it left OFFBOARD (noted in its own loop), and on the wall clock from the fault
 to the moment the test saw the mode change. The default run does one trial of each; benchmarks/
 reliability.py runs 20 of each and prints the distributions.
 """

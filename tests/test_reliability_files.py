@@ -89,7 +89,8 @@ def test_the_cli_prints_one_line_and_exits_2(args):
         a for a in args if a.startswith(str(CORPUS))))]).name in lines[0]  # fmt: skip
 
 
-# Regression: a bad mission value used to give a traceback from fly (fixed in bridge/flight/mission.py).
+# Regression: a bad mission value used to give a traceback from fly (fixed in
+# bridge/flight/mission.py).
 def test_the_cli_refuses_a_bad_mission_offset_in_one_line():
     res = subprocess.run(cli("fly", "--mission", str(CORPUS / "m07_offset_string.json"),
                              "--connect", f"udpin:127.0.0.1:{free_udp_port()}",

@@ -1,10 +1,10 @@
 """The default design configuration reproduces the paper's Section 4 qualitatively.
 
 The step: payload from (0, 0, 0) to (-1, 1, 1) m (world, z up), u = u0 + K ebar, checked on
-the linear closed loop (matrix exponential) and on the nonlinear plant (quadpayload.sim.plant.integrate).
-Rise time is the 10-90 % rise of each axis, averaged over the three axes (the responses
-overshoot, so a rise time of the distance to go would depend on where the overshoot
-happens to cross 90 %).
+the linear closed loop (matrix exponential) and on the nonlinear plant
+(quadpayload.sim.plant.integrate). Rise time is the 10-90 % rise of each axis, averaged over the
+three axes (the responses overshoot, so a rise time of the distance to go would depend on where the
+overshoot happens to cross 90 %).
 """
 
 from __future__ import annotations

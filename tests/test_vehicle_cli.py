@@ -111,7 +111,8 @@ class TestCpuPinning:
 
         cpu = max(os.sched_getaffinity(0))
         proc = subprocess.Popen(
-            [sys.executable, "-m", "quadpayload.bridge.cli", "sim", "--cpu", str(cpu), "--duration", "30",
+            [sys.executable, "-m", "quadpayload.bridge.cli", "sim", "--cpu", str(cpu),
+             "--duration", "30",
              "--link", f"udpout:127.0.0.1:{free_udp_port()}"],
             stderr=subprocess.PIPE,
         )  # fmt: skip

@@ -14,7 +14,8 @@ from quadpayload.sim.wire.dialect import mavlink as qp
 def test_shipped_module_is_what_mavgen_produces(tmp_path):
     out = generate.generate(tmp_path / "quadpayload.py")
     assert out.read_bytes() == generate.MODULE_PATH.read_bytes(), (
-        "sim/wire/dialect/quadpayload.py is stale: run `python -m quadpayload.sim.wire.dialect.generate`"
+        "sim/wire/dialect/quadpayload.py is stale: "
+        "run `python -m quadpayload.sim.wire.dialect.generate`"
     )
 
 

@@ -1,4 +1,5 @@
-"""In-process closed loop: the plant (:class:`quadpayload.sim.plant.integrate.Integrator`) and the tracking law.
+"""In-process closed loop: the plant (:class:`quadpayload.sim.plant.integrate.Integrator`) and the
+tracking law.
 
 The physics runs with fixed RK4 steps at ``physics_rate_hz``; the law runs at
 ``control_rate_hz`` and its command is held (zero-order hold) for the physics steps between

@@ -1,9 +1,10 @@
 """Metrics and paper-style figures from a flight's log directory.
 
 A log directory (written by ``quadpayload fly --log DIR``) holds ``internals.csv`` and
-``events.jsonl`` (:mod:`quadpayload.bridge.flight.internals_log`) and ``flight.tlog`` (:mod:`quadpayload.sim.wire.tlog`).
-The metrics are computed from the internals alone (pure functions of the arrays), so the
-same code scores the in-process paper simulation and a flight through the bridge.
+``events.jsonl`` (:mod:`quadpayload.bridge.flight.internals_log`) and ``flight.tlog``
+(:mod:`quadpayload.sim.wire.tlog`). The metrics are computed from the internals alone (pure
+functions of the arrays), so the same code scores the in-process paper simulation and a flight
+through the bridge.
 """
 
 from __future__ import annotations
@@ -53,8 +54,8 @@ def mission_kind(data: Mapping[str, np.ndarray], events: list[dict[str, Any]]) -
 def flight_metrics(data: Mapping[str, np.ndarray], kind: str) -> dict[str, Any]:
     """The paper report's metrics of a logged flight (:mod:`quadpayload.bridge.analysis.metrics`).
 
-    A step is scored with :func:`quadpayload.bridge.analysis.metrics.step_metrics` (start: the payload's first
-    logged position; target: the last desired position); any other mission with
+    A step is scored with :func:`quadpayload.bridge.analysis.metrics.step_metrics` (start: the
+    payload's first logged position; target: the last desired position); any other mission with
     :func:`quadpayload.bridge.analysis.metrics.tracking_metrics`.
     """
     from quadpayload.bridge.analysis import metrics
@@ -65,8 +66,8 @@ def flight_metrics(data: Mapping[str, np.ndarray], kind: str) -> dict[str, Any]:
         m = metrics.step_metrics(t, x, data["omega"], data["saturated"], du, x[0, PAYLOAD_POSITION],
                                  x_d[-1, PAYLOAD_POSITION])  # fmt: skip
     else:
-        m = metrics.tracking_metrics(t, x[:, PAYLOAD_POSITION], x_d[:, PAYLOAD_POSITION], data["omega"],
-                                     data["saturated"])  # fmt: skip
+        p, p_d = x[:, PAYLOAD_POSITION], x_d[:, PAYLOAD_POSITION]
+        m = metrics.tracking_metrics(t, p, p_d, data["omega"], data["saturated"])
     return {k: (math.nan if v is None else v) for k, v in m.to_dict().items()}
 
 

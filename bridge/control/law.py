@@ -4,7 +4,8 @@ bumpless transfer.
 ``ebar = [x_d - x (16, paper order); integral of (x_dP - x_P) dt (3)]`` and the closed loop of
 the linearization is ``ebar' = (Abar - [B; 0] K) ebar`` (PAPER_NOTES.md, signs). The law holds
 no simulator and no clock: the caller passes the time with every update, so the same object
-runs in the in-process simulator (:mod:`quadpayload.bridge.analysis.closed_loop`) and in the bridge process.
+runs in the in-process simulator (:mod:`quadpayload.bridge.analysis.closed_loop`) and in the bridge
+process.
 
 Anti-windup is conditional integration: an integration step is dropped when a rotor command
 is saturated and the step would push that rotor further into its limit. Bumpless transfer

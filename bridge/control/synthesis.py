@@ -18,9 +18,10 @@ Here ``x' = A x + B1 w + B2 du`` is eq. (10) with ``B2 = -Bu``, ``B1 = Bw``; the
 ``K = R X^-1`` is then exactly the external ``du = K ebar`` (closed loop ``Abar - Bu K``).
 
 Every LMI is solved in scaled coordinates (``ebar = S_x ebar_s``, ``du = s_u du_s``,
-``w = s_u w_s``; see :class:`quadpayload.bridge.control.design.Scaling`) and every result is certified with
-:mod:`quadpayload.bridge.control.certificates` before it is returned: a result that fails its certificate
-raises :class:`CertificateFailedError` instead of being handed to the flight code.
+``w = s_u w_s``; see :class:`quadpayload.bridge.control.design.Scaling`) and every result is
+certified with :mod:`quadpayload.bridge.control.certificates` before it is returned: a result
+that fails its certificate raises :class:`CertificateFailedError` instead of being handed to the
+flight code.
 
 Problems are built once per structure with cvxpy Parameters (DPP), so a re-solve for
 another airframe, weight values or gamma skips cvxpy's canonicalization. Where the plant and

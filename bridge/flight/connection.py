@@ -97,8 +97,9 @@ def open_link(
 def project_dialect() -> str:
     """Make the project dialect (common + PAYLOAD_STATE) known to pymavlink; return its name.
 
-    The generated module ships in :mod:`quadpayload.sim.wire.dialect`, whose ``register_with_mavutil`` makes
-    it importable where ``mavutil`` looks for dialects (nothing is regenerated).
+    The generated module ships in :mod:`quadpayload.sim.wire.dialect`, whose
+    ``register_with_mavutil`` makes it importable where ``mavutil`` looks for dialects (nothing is
+    regenerated).
     """
     from quadpayload.sim.wire.dialect import DIALECT_NAME, register_with_mavutil
 

@@ -19,8 +19,8 @@ Phases:
    rotors are never left on the last command.
 
 A PARAM_VALUE that changes a physics parameter starts a re-synthesis in a background thread;
-its gains are swapped in bumplessly (:meth:`quadpayload.bridge.control.law.TrackingLaw.set_gains`) and the swap is
-logged. Gains are cached on disk, keyed by design and airframe hash.
+its gains are swapped in bumplessly (:meth:`quadpayload.bridge.control.law.TrackingLaw.set_gains`)
+and the swap is logged. Gains are cached on disk, keyed by design and airframe hash.
 """
 
 from __future__ import annotations
@@ -116,7 +116,8 @@ class Flight:
     Parameters
     ----------
     conn
-        pymavlink connection (:func:`quadpayload.bridge.flight.connection.open_link` + ``wait_heartbeat``).
+        pymavlink connection (:func:`quadpayload.bridge.flight.connection.open_link` +
+        ``wait_heartbeat``).
     params
         The vehicle's parameters (:func:`quadpayload.bridge.flight.connection.fetch_params`).
     gains

@@ -78,7 +78,8 @@ class GainsCache:
 
 
 def prepare_resynthesis(design: str, airframe: Airframe) -> float:
-    """Synthesize once so that :mod:`quadpayload.bridge.control.synthesis` holds the built LMI problem; return s.
+    """Synthesize once so that :mod:`quadpayload.bridge.control.synthesis` holds the built LMI
+    problem; return s.
 
     A live re-synthesis then only re-solves it with new numbers (about 2 s for ``mixed``
     instead of about 5 s with the problem construction).

@@ -7,8 +7,8 @@ the airframe's :attr:`~quadpayload.firmware_params.Airframe.model_order`, derive
 parameters, never hard-coded.
 
 Sinks here: :class:`MavlinkMotorOutput` (SET_ACTUATOR_CONTROL_TARGET, optionally MAVLink 2
-signed). The CAN sink (``quadpayload.bridge.flight.outputs_can.CanMotorOutput``, DroneCAN esc.RawCommand) has the
-same ``send``/``close`` interface, :class:`MotorOutput`.
+signed). The CAN sink (``quadpayload.bridge.flight.outputs_can.CanMotorOutput``, DroneCAN
+esc.RawCommand) has the same ``send``/``close`` interface, :class:`MotorOutput`.
 """
 
 from __future__ import annotations

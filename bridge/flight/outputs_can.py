@@ -60,7 +60,8 @@ class CanMotorOutput(DroneCanNode):
     esc_node_id
         If given, only esc.Status from this node is read; others are counted in ``ignored``.
     kwargs
-        See :class:`quadpayload.sim.wire.dronecan_node.DroneCanNode` (``bus``, ``rx_budget_s``, python-can options).
+        See :class:`quadpayload.sim.wire.dronecan_node.DroneCanNode` (``bus``, ``rx_budget_s``,
+        python-can options).
 
     Examples
     --------
@@ -113,9 +114,9 @@ class CanMotorOutput(DroneCanNode):
         Raises
         ------
         CanMotorCommandError
-            (a :class:`quadpayload.bridge.flight.outputs.MotorCommandError`, as every sink raises, and a
-            :class:`quadpayload.sim.wire.dronecan.MotorCommandRefusedError`) if the vector has the wrong length
-            or any value is non-finite or outside [0, 1]; nothing is sent then.
+            (a :class:`quadpayload.bridge.flight.outputs.MotorCommandError`, as every sink raises,
+            and a :class:`quadpayload.sim.wire.dronecan.MotorCommandRefusedError`) if the vector has
+            the wrong length or any value is non-finite or outside [0, 1]; nothing is sent then.
         """
         self._check_open()
         try:

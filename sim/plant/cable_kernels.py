@@ -1,11 +1,11 @@
 """Compiled (numba) kernels of the hybrid cable model: taut steps with event checks, slack steps.
 
-Plain arrays only; :mod:`quadpayload.sim.plant.hybrid` holds the Python-facing integrator and the event handling.
+Plain arrays only; :mod:`.hybrid` holds the Python-facing integrator and the event handling.
 
 Taut phase: the paper's 16-state model, stepped with exactly the arithmetic of
-:func:`quadpayload.sim.plant.kernels.rk4_steps` (so results are bitwise identical while nothing happens), plus
-the end-of-step derivative, which doubles as the next step's first RK4 stage and gives the
-cable tension for free.
+:func:`quadpayload.sim.plant.kernels.rk4_steps` (so results are bitwise identical while nothing
+happens), plus the end-of-step derivative, which doubles as the next step's first RK4 stage and
+gives the cable tension for free.
 
 Slack phase, body state ``y`` (18, world NWU / body FLU, SI)::
 
@@ -31,6 +31,7 @@ import numba
 import numpy as np
 
 from quadpayload.sim.plant import kernels
+from quadpayload.sim.plant import state as layout
 from quadpayload.sim.plant.state import (
     ALPHA,
     BETA,
@@ -52,7 +53,7 @@ OK, SINGULAR, NONFINITE = kernels.OK, kernels.SINGULAR, kernels.NONFINITE
 NONFINITE_INPUT = kernels.NONFINITE_INPUT
 EVENT = 10
 
-N_SLACK = 18
+N_SLACK = layout.N_BODY_STATES
 #: Indices into the ground-parameter array ``gp``.
 G_GEAR, G_MU_Q, G_MU_P, G_EPS, G_ENTER, G_EXIT, G_ENABLED = range(7)
 N_GP = 7
@@ -147,7 +148,7 @@ def update_landed(flags, st, dt, gp):
 def cached_accelerations(x, omega, ext, ws, qdd):
     """q'' at (x, omega, ext) into qdd from the first stage :func:`taut_steps` cached for the
     next step, when the cache belongs to exactly these inputs (then it is bitwise what
-    :func:`quadpayload.sim.plant.kernels.checked_accelerations` gives). Returns False, qdd untouched, otherwise."""
+    :func:`.kernels.checked_accelerations` gives). Returns False, qdd untouched, otherwise."""
     cache = ws[W_CACHE:W_PREV]
     if cache[C_VALID] != 1.0:
         return False
@@ -169,12 +170,12 @@ def cached_accelerations(x, omega, ext, ws, qdd):
 def taut_steps(x, omega_cmd, omega, mixer, ext, p, dt, n_steps, lag_tau, omega_max, ws, track):
     """Advance the taut state x in place by up to n_steps RK4 steps; stop before an event.
 
-    The state update is the arithmetic of :func:`quadpayload.sim.plant.kernels.rk4_steps`. After each step the
-    derivative at the new state is evaluated once, with the rotor speeds the next step will
-    have if the command stays: it is the next step's first stage (kept in ``cache`` with the
-    inputs it belongs to) and gives the tension. (With a motor lag those speeds differ from
-    the ones held in the step by one lag decrement; a tension turned negative by the speeds
-    alone is located by the next step's bisection at that step's start.) If the tension fell below
+    The state update is the arithmetic of :func:`quadpayload.sim.plant.kernels.rk4_steps`. After
+    each step the derivative at the new state is evaluated once, with the rotor speeds the next step
+    will have if the command stays: it is the next step's first stage (kept in ``cache`` with the
+    inputs it belongs to) and gives the tension. (With a motor lag those speeds differ from the ones
+    held in the step by one lag decrement; a tension turned negative by the speeds alone is located
+    by the next step's bisection at that step's start.) If the tension fell below
     -gp[G_EPS], or payload or quad went below the ground, the step is not taken: x is left at
     the step's end, the work array's previous state holds its start, omega the speeds used,
     and EVENT is returned with
@@ -401,22 +402,31 @@ def slack_advance(y, omega, mixer, ext, p, gp, flags, h, out, track):
     fw = np.empty(3)
     work = 0.0
     if flags[F_QG] != 0:
-        rotate(y[6], y[7], y[8], wrench, fw)
+        rotate(y[layout.B_PHI], y[layout.B_THETA], y[layout.B_PSI], wrench, fw)
         work += slide(
-            y[0:2], y[3:5], fw[0], fw[1], mQ * g - fw[2], gp[G_MU_Q], mQ, h, out[0:2], out[3:5]
+            y[layout.B_XQ : layout.B_ZQ],
+            y[layout.B_VXQ : layout.B_VZQ],
+            fw[0],
+            fw[1],
+            mQ * g - fw[2],
+            gp[G_MU_Q],
+            mQ,
+            h,
+            out[layout.B_XQ : layout.B_ZQ],
+            out[layout.B_VXQ : layout.B_VZQ],
         )
-        out[2] = y[2]
-        out[5] = 0.0
+        out[layout.B_ZQ] = y[layout.B_ZQ]
+        out[layout.B_VZQ] = 0.0
         for i in range(3):
-            out[6 + i] = y[6 + i]
-            out[9 + i] = 0.0
+            out[layout.B_EULER + i] = y[layout.B_EULER + i]
+            out[layout.B_EULER_RATES + i] = 0.0
     else:
         x16 = np.zeros(16)
         zero3 = np.zeros(3)
         M11 = np.empty((5, 5))
         M22 = np.empty((3, 3))
         fq = np.empty(8)
-        s0 = y[0:12]
+        s0 = y[: layout.B_PAYLOAD_POS]
         k1 = np.empty(12)
         k2 = np.empty(12)
         k3 = np.empty(12)
@@ -462,26 +472,26 @@ def slack_advance(y, omega, mixer, ext, p, gp, flags, h, out, track):
         work += h / 6.0 * pw
     if flags[F_PG] != 0:
         work += slide(
-            y[12:14],
-            y[15:17],
+            y[layout.B_XP : layout.B_ZP],
+            y[layout.B_VXP : layout.B_VZP],
             ext[0],
             ext[1],
             mP * g - ext[2],
             gp[G_MU_P],
             mP,
             h,
-            out[12:14],
-            out[15:17],
+            out[layout.B_XP : layout.B_ZP],
+            out[layout.B_VXP : layout.B_VZP],
         )
-        out[14] = y[14]
-        out[17] = 0.0
+        out[layout.B_ZP] = y[layout.B_ZP]
+        out[layout.B_VZP] = 0.0
     else:
         # Constant force: the ballistic update is exact.
         for i in range(3):
             a = ext[i] / mP - (g if i == 2 else 0.0)
-            out[12 + i] = y[12 + i] + h * y[15 + i] + 0.5 * h * h * a
-            out[15 + i] = y[15 + i] + h * a
-            work += ext[i] * (out[12 + i] - y[12 + i])
+            out[layout.B_XP + i] = y[layout.B_XP + i] + h * y[layout.B_VXP + i] + 0.5 * h * h * a
+            out[layout.B_VXP + i] = y[layout.B_VXP + i] + h * a
+            work += ext[i] * (out[layout.B_XP + i] - y[layout.B_XP + i])
     for i in range(N_SLACK):
         if not math.isfinite(out[i]):
             return NONFINITE, 0.0
@@ -491,7 +501,11 @@ def slack_advance(y, omega, mixer, ext, p, gp, flags, h, out, track):
 @_njit
 def cable_distance(y):
     """|xi_Q - xi_P| of the body state y, m."""
-    return math.sqrt((y[0] - y[12]) ** 2 + (y[1] - y[13]) ** 2 + (y[2] - y[14]) ** 2)
+    return math.sqrt(
+        (y[layout.B_XQ] - y[layout.B_XP]) ** 2
+        + (y[layout.B_YQ] - y[layout.B_YP]) ** 2
+        + (y[layout.B_ZQ] - y[layout.B_ZP]) ** 2
+    )
 
 
 @_njit
@@ -500,9 +514,9 @@ def slack_violation(y, p, gp, flags):
     4 cable longer than Lr."""
     v = 0
     if gp[G_ENABLED] != 0.0:
-        if flags[F_PG] == 0 and y[14] < 0.0:
+        if flags[F_PG] == 0 and y[layout.B_ZP] < 0.0:
             v |= 1
-        if flags[F_QG] == 0 and y[2] < gp[G_GEAR]:
+        if flags[F_QG] == 0 and y[layout.B_ZQ] < gp[G_GEAR]:
             v |= 2
     if cable_distance(y) > p[2]:
         v |= 4
@@ -520,7 +534,7 @@ def lift_off(y, omega, mixer, ext, p, flags, st, step):
         wrench = np.empty(6)
         fw = np.empty(3)
         kernels.wrench_from_speeds(omega, mixer, wrench)
-        rotate(y[6], y[7], y[8], wrench, fw)
+        rotate(y[layout.B_PHI], y[layout.B_THETA], y[layout.B_PSI], wrench, fw)
         if fw[2] > mQ * g:
             flags[F_QG] = 0
             st[S_SINCE] = 0.0
@@ -573,14 +587,14 @@ def slack_steps(y, omega_cmd, omega, mixer, ext, p, dt, n_steps, lag_tau, omega_
 def slack_energy(y, p):
     """Kinetic plus potential energy of the body state y, J (same terms as eq. (2))."""
     mP, mQ, g, Ix, Iy, Iz = p[0], p[1], p[3], p[4], p[5], p[6]
-    phi, theta = y[6], y[7]
-    dphi, dtheta, dpsi = y[9], y[10], y[11]
+    phi, theta = y[layout.B_PHI], y[layout.B_THETA]
+    dphi, dtheta, dpsi = y[layout.B_DPHI], y[layout.B_DTHETA], y[layout.B_DPSI]
     cf, sf = math.cos(phi), math.sin(phi)
     ct, st = math.cos(theta), math.sin(theta)
     wx = dphi - st * dpsi
     wy = cf * dtheta + sf * ct * dpsi
     wz = -sf * dtheta + cf * ct * dpsi
-    kq = 0.5 * mQ * (y[3] ** 2 + y[4] ** 2 + y[5] ** 2)
+    kq = 0.5 * mQ * (y[layout.B_VXQ] ** 2 + y[layout.B_VYQ] ** 2 + y[layout.B_VZQ] ** 2)
     kr = 0.5 * (Ix * wx * wx + Iy * wy * wy + Iz * wz * wz)
-    kp = 0.5 * mP * (y[15] ** 2 + y[16] ** 2 + y[17] ** 2)
-    return kq + kr + kp + g * (mQ * y[2] + mP * y[14])
+    kp = 0.5 * mP * (y[layout.B_VXP] ** 2 + y[layout.B_VYP] ** 2 + y[layout.B_VZP] ** 2)
+    return kq + kr + kp + g * (mQ * y[layout.B_ZQ] + mP * y[layout.B_ZP])

@@ -1,8 +1,8 @@
 """Ground and cable contact: parameters and the impulses at the instants of contact.
 
-Pure functions of arrays (world NWU, z up, SI). They are applied by :mod:`quadpayload.sim.plant.hybrid` at the
-located event instants; every one of them conserves or removes kinetic energy, never adds it.
-See docs/ground.md for the model and its limits.
+Pure functions of arrays (world NWU, z up, SI). They are applied by
+:mod:`quadpayload.sim.plant.hybrid` at the located event instants; every one of them conserves or
+removes kinetic energy, never adds it. See docs/ground.md for the model and its limits.
 """
 
 from __future__ import annotations

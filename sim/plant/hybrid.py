@@ -8,14 +8,15 @@
   event occurs); the cable tension comes from payload Newton,
   mP aP = -mP g E3 + T rho + F_ext;
 * **slack**: quad rigid body and payload point mass, the cable exerting nothing (kernels in
-  :mod:`quadpayload.sim.plant.cable_kernels`), each body possibly resting on the ground at z = 0 (:mod:`quadpayload.sim.plant.contact`).
+  :mod:`quadpayload.sim.plant.cable_kernels`), each body possibly resting on the ground at z = 0
+  (:mod:`quadpayload.sim.plant.contact`).
 
 Transitions: taut -> slack when the tension would fall below zero, or when the payload or the
 quad reaches the ground; slack -> taut when |xi_Q - xi_P| reaches Lr, through an inelastic
-jerk along the cable (:func:`quadpayload.sim.plant.contact.cable_jerk`). A kernel stops before a step in which
-something happens; that step is redone here with the event instant located by bisection on
-the step fraction (48 halvings, ~4e-18 s at 1 kHz), the event applied, and the rest of the
-step integrated in the new phase. The step grid never changes, so runs are deterministic.
+jerk along the cable (:func:`quadpayload.sim.plant.contact.cable_jerk`). A kernel stops before a
+step in which something happens; that step is redone here with the event instant located by
+bisection on the step fraction (48 halvings, ~4e-18 s at 1 kHz), the event applied, and the rest of
+the step integrated in the new phase. The step grid never changes, so runs are deterministic.
 
 Coordinates: world NWU (z up), body FLU, SI; the 16-state paper vector as in
 :mod:`quadpayload.sim.plant.state`, which also lays out the 18-state body vector of the

@@ -1,9 +1,10 @@
 """Compiled (numba) kernels of the plant: accelerations and fixed-step RK4.
 
-Kept apart from :mod:`quadpayload.sim.plant.model` so the Python-facing API stays readable; these functions
-take plain arrays only. numba was chosen over a hand-written C extension because it compiles
-the generated straight-line code of :mod:`quadpayload.sim.plant._dynamics_generated` as it is, with no build
-step and no compiler at install time, and caches the machine code on disk (``cache=True``).
+Kept apart from :mod:`quadpayload.sim.plant.model` so the Python-facing API stays readable; these
+functions take plain arrays only. numba was chosen over a hand-written C extension because it
+compiles the generated straight-line code of :mod:`quadpayload.sim.plant._dynamics_generated` as it
+is, with no build step and no compiler at install time, and caches the machine code on disk
+(``cache=True``).
 
 Status codes: 0 ok, 1 singular M(q) (cos beta = 0 or cos theta = 0), 2 non-finite state
 after a step, 3 non-finite input.

@@ -9,8 +9,8 @@ in the paper frame (world NWU, z up; body FLU), SI units. Inputs are the four ro
 omega (rad/s) in the model's rotor order, which for a '+' frame is the paper's (front, left,
 rear, right); :attr:`quadpayload.firmware_params.Airframe.model_order` maps them to PX4 motors.
 
-M(q) and f were derived symbolically (:mod:`quadpayload.sim.plant.derivation`) and compiled with numba
-(:mod:`quadpayload.sim.plant.kernels`).
+M(q) and f were derived symbolically (:mod:`quadpayload.sim.plant.derivation`) and compiled with
+numba (:mod:`quadpayload.sim.plant.kernels`).
 """
 
 from __future__ import annotations

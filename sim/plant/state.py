@@ -107,6 +107,9 @@ Q_EULER_ANGLES = _group(Q_PHI, Q_THETA, Q_PSI)
 # NWU, body FLU, SI), :mod:`quadpayload.sim.plant.cable_kernels`:
 #   [xQ, yQ, zQ, vxQ, vyQ, vzQ, phi, theta, psi, dphi, dtheta, dpsi, xP, yP, zP, vxP, vyP, vzP]
 N_BODY_STATES = 18
+B_XQ, B_YQ, B_ZQ, B_VXQ, B_VYQ, B_VZQ = range(0, 6)
+B_PHI, B_THETA, B_PSI, B_DPHI, B_DTHETA, B_DPSI = range(6, 12)
+B_XP, B_YP, B_ZP, B_VXP, B_VYP, B_VZP = range(12, 18)
 #: Start of each 3-block (the compiled kernels index from these).
 B_QUAD_POS, B_QUAD_VEL, B_EULER, B_EULER_RATES, B_PAYLOAD_POS, B_PAYLOAD_VEL = range(0, 18, 3)
 #: The blocks as slices (views of y), m, m/s, rad, rad/s, m, m/s.
@@ -116,10 +119,6 @@ BODY_EULER_ANGLES = slice(B_EULER, B_EULER + 3)
 BODY_EULER_RATES = slice(B_EULER_RATES, B_EULER_RATES + 3)
 BODY_PAYLOAD_POSITION = slice(B_PAYLOAD_POS, B_PAYLOAD_POS + 3)
 BODY_PAYLOAD_VELOCITY = slice(B_PAYLOAD_VEL, B_PAYLOAD_VEL + 3)
-#: Single entries of y the ground contact and the singularity checks read.
-B_ZQ, B_VZQ = B_QUAD_POS + 2, B_QUAD_VEL + 2
-B_THETA = B_EULER + 1
-B_ZP, B_VZP = B_PAYLOAD_POS + 2, B_PAYLOAD_VEL + 2
 
 #: The NED <-> NWU and FRD <-> FLU flip P = diag(1, -1, -1), as its diagonal.
 P_FLIP = np.array([1.0, -1.0, -1.0])

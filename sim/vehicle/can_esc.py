@@ -15,8 +15,6 @@ from typing import Any
 
 import numpy as np
 
-logger = logging.getLogger(__name__)
-
 from quadpayload.sim.wire.dronecan import (
     ESC_STATUS,
     PRIORITY_STATUS,
@@ -33,6 +31,8 @@ from quadpayload.sim.wire.dronecan import (
     raw_to_command,
 )
 from quadpayload.sim.wire.dronecan_node import DroneCanNode, check_node_id
+
+logger = logging.getLogger(__name__)
 
 
 class EscBus(DroneCanNode):

@@ -2,8 +2,8 @@
 
 No I/O here: :class:`FlightController` takes decoded commands and motor commands with the
 vehicle time, and says what the rotors do, what the status messages show and which events a
-user should see (STATUSTEXT). The runtime (:mod:`quadpayload.sim.vehicle.runtime`) feeds it from the links and
-the physics.
+user should see (STATUSTEXT). The runtime (:mod:`quadpayload.sim.vehicle.runtime`) feeds it from the
+links and the physics.
 
 PX4 behaviour kept (DESIGN.md; PX4 wins where they differ):
 
@@ -18,13 +18,13 @@ PX4 behaviour kept (DESIGN.md; PX4 wins where they differ):
   refuses the whole command (counted, never applied).
 
 Ground operations (the physics is the hybrid slack/taut cable + ground model,
-:mod:`quadpayload.sim.plant.hybrid`): the vehicle spawns landed and disarmed (``Spawn("landed")``, PX4 SITL's
-start) or hanging in HOLD (``Spawn("hover")``). TAKEOFF (AUTO sub mode 2) climbs on the
-quad-only law (:mod:`quadpayload.sim.vehicle.ground_control`) until the payload hangs, then on the LQR hold to
-the takeoff altitude, then switches to HOLD. LAND lowers the payload on the LQR until it
-rests on the ground, then lands the quad beside it on the quad-only law; the quad's landed
-detector ends the landing, COM_DISARM_LAND later it disarms. Arming on the ground without
-a takeoff disarms after COM_DISARM_PRFLT.
+:mod:`quadpayload.sim.plant.hybrid`): the vehicle spawns landed and disarmed (``Spawn("landed")``,
+PX4 SITL's start) or hanging in HOLD (``Spawn("hover")``). TAKEOFF (AUTO sub mode 2) climbs on the
+quad-only law (:mod:`quadpayload.sim.vehicle.ground_control`) until the payload hangs, then on the
+LQR hold to the takeoff altitude, then switches to HOLD. LAND lowers the payload on the LQR until it
+rests on the ground, then lands the quad beside it on the quad-only law; the quad's landed detector
+ends the landing, COM_DISARM_LAND later it disarms. Arming on the ground without a takeoff disarms
+after COM_DISARM_PRFLT.
 """
 
 from __future__ import annotations

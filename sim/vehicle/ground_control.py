@@ -1,10 +1,10 @@
 """Quad-only climb/descent law for the phases where the payload does not hang on the cable.
 
 While the cable is slack or the payload rests on the ground the LQR hold controller
-(:mod:`quadpayload.sim.vehicle.hold`), designed for the taut hanging configuration, does not apply. This law
-treats the quad as a lone rigid body: a velocity loop with integral action on the vertical
-(collective thrust), a PD loop on the horizontal position (through small tilt angles), and
-a PD attitude loop; the wrench is turned into rotor speeds through the airframe's mixer.
+(:mod:`quadpayload.sim.vehicle.hold`), designed for the taut hanging configuration, does not apply.
+This law treats the quad as a lone rigid body: a velocity loop with integral action on the vertical
+(collective thrust), a PD loop on the horizontal position (through small tilt angles), and a PD
+attitude loop; the wrench is turned into rotor speeds through the airframe's mixer.
 
 Frames: world NWU (z up), body FLU, Z-Y-X Euler angles (paper frame), SI units.
 """

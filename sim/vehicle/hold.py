@@ -1,8 +1,8 @@
 """The vehicle's onboard fallback controller (Hold and Land): LQR with integral action.
 
 Designed from the same plant model the physics runs: the hover linearization
-(:func:`quadpayload.sim.plant.model.linearize`), augmented with the integral of the payload position error,
-solved as a continuous-time LQR with scipy. It lives in ``sim`` because the vehicle must not
+(:func:`quadpayload.sim.plant.model.linearize`), augmented with the integral of the payload position
+error, solved as a continuous-time LQR with scipy. It lives in ``sim`` because the vehicle must not
 import the bridge.
 
 The linearization is taken at yaw 0. To hold another heading psi_r the controller works in

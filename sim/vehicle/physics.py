@@ -21,10 +21,10 @@ from quadpayload.sim.vehicle.flight_controller import Contact, Spawn
 class Physics:
     """The seam around the integrator: the hybrid slack/taut cable + ground model.
 
-    :class:`quadpayload.sim.plant.hybrid.HybridIntegrator` with the ground at z = 0. A hover spawn starts
-    taut, so until an event occurs it is bitwise the taut-only
-    :class:`quadpayload.sim.plant.integrate.Integrator`; a landed spawn starts with both bodies at rest on the
-    ground and the cable slack.
+    :class:`quadpayload.sim.plant.hybrid.HybridIntegrator` with the ground at z = 0. A hover spawn
+    starts taut, so until an event occurs it is bitwise the taut-only
+    :class:`quadpayload.sim.plant.integrate.Integrator`; a landed spawn starts with both bodies at
+    rest on the ground and the cable slack.
     """
 
     def __init__(self, plant: Plant, spawn: Spawn, dt_s: float) -> None:
@@ -52,7 +52,7 @@ class Physics:
 
     @property
     def x(self) -> np.ndarray:
-        """Paper state (exact while taut; best effort while slack, see quadpayload.sim.plant.hybrid)."""
+        """Paper state (exact while taut; best effort while slack, see sim.plant.hybrid)."""
         return self.integrator.x
 
     @property

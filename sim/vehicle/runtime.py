@@ -1,9 +1,10 @@
 """The simulated vehicle's loop: links -> flight controller -> physics -> telemetry.
 
-:class:`VehicleRuntime` ties together the links (:mod:`quadpayload.sim.vehicle.mavlink_link`), the parameter
-server, the flight-controller logic (:mod:`quadpayload.sim.vehicle.flight_controller`), the physics behind one seam
-(:class:`Physics`, around :class:`quadpayload.sim.plant.hybrid.HybridIntegrator`) and the telemetry streams, and
-runs them on a real-time or a lockstep clock (:mod:`quadpayload.sim.vehicle.clock`).
+:class:`VehicleRuntime` ties together the links (:mod:`quadpayload.sim.vehicle.mavlink_link`), the
+parameter server, the flight-controller logic (:mod:`quadpayload.sim.vehicle.flight_controller`),
+the physics behind one seam (:class:`Physics`, around
+:class:`quadpayload.sim.plant.hybrid.HybridIntegrator`) and the telemetry streams, and runs them on
+a real-time or a lockstep clock (:mod:`quadpayload.sim.vehicle.clock`).
 
 Real time: the physics runs at 1 kHz paced by the wall clock; input is served while waiting
 for the next tick; the onboard Hold/Land controller runs every ``HOLD_DIVIDER`` ticks.

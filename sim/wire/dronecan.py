@@ -4,8 +4,9 @@ The messages of the motor path: ``uavcan.equipment.esc.RawCommand`` (data type i
 ``uavcan.equipment.esc.Status`` (1034, one per ESC with the rotor speed) and the
 ``uavcan.protocol.NodeStatus`` (341) heartbeat every node must send at least once a second.
 The node on top of it is :mod:`quadpayload.sim.wire.dronecan_node`; the simulated ESCs are
-:mod:`quadpayload.sim.vehicle.can_esc`. Any python-can interface carries it (``virtual`` in one process, ``qp_udp`` between
-processes on one machine (:mod:`quadpayload.sim.wire.can_udp`), ``socketcan`` on ``can0`` on a real airframe).
+:mod:`quadpayload.sim.vehicle.can_esc`. Any python-can interface carries it (``virtual`` in one
+process, ``qp_udp`` between processes on one machine (:mod:`quadpayload.sim.wire.can_udp`),
+``socketcan`` on ``can0`` on a real airframe).
 
 Wire format (DroneCAN v0, classic CAN, 29-bit identifiers), summarised from the specification:
 

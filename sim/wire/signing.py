@@ -98,5 +98,3 @@ class SigningMAVLink(mav.MAVLink):
         signing.stream_timestamps[stream_key] = timestamp
         signing.timestamp = max(signing.timestamp, timestamp)
         return True
-
-

@@ -2,8 +2,9 @@
 
 Usage::
 
-    .venv/bin/python -m quadpayload.sim.wire.dialect.generate            # rewrite the shipped module
-    .venv/bin/python -m quadpayload.sim.wire.dialect.generate OUT.py     # write elsewhere (the test does this)
+    .venv/bin/python -m quadpayload.sim.wire.dialect.generate            # rewrite the shipped
+    module .venv/bin/python -m quadpayload.sim.wire.dialect.generate OUT.py     # write elsewhere
+    (the test does this)
 
 ``quadpayload.xml`` includes ``common.xml``; the included files are taken from the installed
 pymavlink (``pymavlink/dialects/v20``), so the dialect carries exactly the common messages the
