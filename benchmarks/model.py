@@ -15,6 +15,7 @@ from quadpayload.firmware_params import Airframe
 from quadpayload.sim.plant import kernels
 from quadpayload.sim.plant.integrate import Integrator
 from quadpayload.sim.plant.model import Plant, accelerations, hover
+from quadpayload.sim.plant.state import RATES
 
 
 def _median_us(fn, repeat: int = 20000) -> float:
@@ -31,7 +32,7 @@ def main() -> None:
     h = hover(plant)
     rng = np.random.default_rng(0)
     x = h.x0.copy()
-    x[[1, 3, 5, 7, 9, 11, 13, 15]] = rng.uniform(-1, 1, 8)
+    x[RATES] = rng.uniform(-1, 1, 8)
     omega = h.u0 + rng.uniform(-50, 50, 4)
     ext = np.zeros(3)
 

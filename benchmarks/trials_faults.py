@@ -23,6 +23,7 @@ import numpy as np
 from benchmarks._support import ROOT, cli, fly, free_udp_port, vehicle
 from quadpayload.bridge.tools.proxy import FaultProxy, FaultSpec
 from quadpayload.firmware_params import DEFAULT_PARAMS_PATH
+from quadpayload.sim.plant.state import PAYLOAD_POSITION, PHI, THETA, ZP
 from quadpayload.sim.vehicle.flight_controller import Mode, Spawn
 from quadpayload.sim.vehicle.runtime import VehicleConfig, VehicleRuntime
 
@@ -159,13 +160,13 @@ class Rig:
         fc, x = self.vehicle.fc, self.vehicle.physics.x
         return (
             f"mode {fc.mode.name}, armed {fc.armed}, on ground {fc.on_ground}, terminated "
-            f"{fc.terminated}, payload z {x[4]:.2f} m, tilt phi/theta {x[10]:.2f}/"
-            f"{x[12]:.2f} rad, last command {self.vehicle.now_s - fc.last_valid_s:.2f} s ago, "
+            f"{fc.terminated}, payload z {x[ZP]:.2f} m, tilt phi/theta {x[PHI]:.2f}/"
+            f"{x[THETA]:.2f} rad, last command {self.vehicle.now_s - fc.last_valid_s:.2f} s ago, "
             f"companion exit {None if self.companion is None else self.companion.poll()}"
         )
 
     def payload_m(self) -> np.ndarray:
-        return self.vehicle.physics.x[[0, 2, 4]].copy()
+        return self.vehicle.physics.x[PAYLOAD_POSITION].copy()
 
     def trial(self, fault: str, rng: np.random.Generator, hold_check_s: float = 0.0) -> Trial:
         """Engage OFFBOARD, inject ``fault`` after a random 0.2-0.8 s, measure."""

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from quadpayload.sim.plant.state import ALPHA, BETA, DALPHA, DBETA, PHI
+
 
 def rotation(phi: float, theta: float, psi: float) -> np.ndarray:
     cf, sf, ct, st, cp, sp = (
@@ -43,8 +45,8 @@ def paper_body_wrench(omega, kF, kM, LQ):
 def accelerations(x, omega, *, mP, mQ, Lr, g, inertia, kF, kM, LQ, ext=None):
     """q'' = [xP'', yP'', zP'', alpha'', beta'', phi'', theta'', psi''] by Newton-Euler."""
     ext = np.zeros(3) if ext is None else ext
-    a, da, b, db = x[6], x[7], x[8], x[9]
-    phi, dphi, th, dth, psi, dpsi = x[10:16]
+    a, da, b, db = x[ALPHA], x[DALPHA], x[BETA], x[DBETA]
+    phi, dphi, th, dth, psi, dpsi = x[PHI:]
     ca, sa, cb, sb = np.cos(a), np.sin(a), np.cos(b), np.sin(b)
     rho = np.array([-sb, -ca * cb, sa * cb])
     rho_a = np.array([0.0, sa * cb, ca * cb])

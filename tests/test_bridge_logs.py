@@ -21,6 +21,7 @@ from quadpayload.bridge.flight.internals_log import (
     read_events,
     read_internals,
 )
+from quadpayload.sim.plant.state import ALPHA, PAYLOAD_POSITION, XP, ZP
 
 
 def _second_order_step(zeta=0.5, wn=4.0, d=(-1.0, 1.0, 1.0), rate=250.0, t_end=6.0):
@@ -31,12 +32,12 @@ def _second_order_step(zeta=0.5, wn=4.0, d=(-1.0, 1.0, 1.0), rate=250.0, t_end=6
         np.cos(wd * t) + zeta / math.sqrt(1 - zeta**2) * np.sin(wd * t)
     )
     x = np.zeros((len(t), 16))
-    x[:, 6] = math.pi / 2
+    x[:, ALPHA] = math.pi / 2
     for k, i in enumerate((0, 2, 4)):
         x[:, i] = d[k] * s
     x_d = np.zeros_like(x)
-    x_d[:, 6] = math.pi / 2
-    x_d[:, [0, 2, 4]] = d
+    x_d[:, ALPHA] = math.pi / 2
+    x_d[:, PAYLOAD_POSITION] = d
     return t, x, x_d
 
 
@@ -144,9 +145,9 @@ class TestMetrics:
         tau = 0.4
         t = np.arange(0, 5, 1e-3)
         x = np.zeros((len(t), 16))
-        x[:, 4] = 1 - np.exp(-t / tau)
+        x[:, ZP] = 1 - np.exp(-t / tau)
         x_d = np.zeros_like(x)
-        x_d[:, 4] = 1.0
+        x_d[:, ZP] = 1.0
         m = log_tools.flight_metrics(_data(t, x, x_d), "step")
         assert m["rise_time_s"] == pytest.approx(tau * math.log(9), abs=2e-3)
         assert m["overshoot"] == 0.0
@@ -174,8 +175,8 @@ class TestMetrics:
         t = np.linspace(0, 2, 101)
         x = np.zeros((101, 16))
         x_d = np.zeros_like(x)
-        x_d[:, 0] = t
-        x[:, 0] = t - 0.1
+        x_d[:, XP] = t
+        x[:, XP] = t - 0.1
         m = log_tools.flight_metrics(_data(t, x, x_d), "star")
         assert m["rms_error_m"] == pytest.approx(0.1) and m["peak_error_m"] == pytest.approx(0.1)
 

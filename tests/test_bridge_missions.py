@@ -9,6 +9,7 @@ import pytest
 
 from quadpayload.bridge.flight.config import FlightError
 from quadpayload.bridge.flight.mission import MissionSpec
+from quadpayload.sim.plant.state import PAYLOAD_POSITION
 
 
 def _file(tmp_path, data):
@@ -57,12 +58,12 @@ def test_missing_file_and_bad_json(tmp_path):
 def test_step_is_relative_to_the_start(plant):
     ref, duration = MissionSpec().build(plant, np.array([1.0, 2.0, 3.0]))
     assert duration == 10.5
-    np.testing.assert_allclose(ref.sample(0.0).x_d[[0, 2, 4]], [1, 2, 3])
-    np.testing.assert_allclose(ref.sample(0.5).x_d[[0, 2, 4]], [0, 3, 4])
+    np.testing.assert_allclose(ref.sample(0.0).x_d[PAYLOAD_POSITION], [1, 2, 3])
+    np.testing.assert_allclose(ref.sample(0.5).x_d[PAYLOAD_POSITION], [0, 3, 4])
 
 
 def test_star_starts_where_the_payload_is(plant):
     start = np.array([-1.0, 1.0, 3.0])
     ref, duration = MissionSpec(kind="star").build(plant, start)
-    np.testing.assert_allclose(ref.sample(0.0).x_d[[0, 2, 4]], start, atol=1e-12)
-    np.testing.assert_allclose(ref.sample(duration).x_d[[0, 2, 4]], start, atol=1e-9)
+    np.testing.assert_allclose(ref.sample(0.0).x_d[PAYLOAD_POSITION], start, atol=1e-12)
+    np.testing.assert_allclose(ref.sample(duration).x_d[PAYLOAD_POSITION], start, atol=1e-9)

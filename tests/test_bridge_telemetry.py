@@ -9,6 +9,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from quadpayload.bridge.flight import telemetry as tm
+from quadpayload.sim.plant.state import ALPHA, BETA, DZP, PHI, PSI, THETA, YP
 from quadpayload.sim.wire.dialect import quadpayload as mavlink2
 
 P = np.diag([1.0, -1.0, -1.0])
@@ -33,9 +34,13 @@ def _random_states(n, seed=0):
     xs = []
     for _ in range(n):
         x = rng.normal(scale=0.5, size=16)
-        x[6] = math.pi / 2 + rng.uniform(-0.6, 0.6)
-        x[8] = rng.uniform(-0.6, 0.6)
-        x[10], x[12], x[14] = rng.uniform(-1.2, 1.2), rng.uniform(-1.2, 1.2), rng.uniform(-3, 3)
+        x[ALPHA] = math.pi / 2 + rng.uniform(-0.6, 0.6)
+        x[BETA] = rng.uniform(-0.6, 0.6)
+        x[PHI], x[THETA], x[PSI] = (
+            rng.uniform(-1.2, 1.2),
+            rng.uniform(-1.2, 1.2),
+            rng.uniform(-3, 3),
+        )
         xs.append(x)
     return xs
 
@@ -46,7 +51,7 @@ class TestAttitude:
             msg = _attitude(tm.attitude_fields_from_state(x))
             got = tm.attitude_to_paper(msg)
             # float32 on the wire: relative precision ~6e-8, rates amplified by 1/cos(theta)
-            np.testing.assert_allclose(got, x[10:16], rtol=0, atol=2e-6)
+            np.testing.assert_allclose(got, x[PHI:], rtol=0, atol=2e-6)
 
     def test_euler_rates_match_rotation_kinematics(self):
         """Independent of W: body rates from R^T dR/dt of scipy rotations, angles flipped."""
@@ -107,8 +112,8 @@ class TestPayloadAndPosition:
     def test_payload_fields_flip_ned_to_nwu(self):
         x = _random_states(1, seed=3)[0]
         fields = tm.payload_fields_from_state(x)
-        assert fields["y"] == -x[2] and fields["vz"] == -x[5] and fields["alpha"] == x[6]
-        np.testing.assert_allclose(tm.payload_to_paper(_payload(fields)), x[:10], atol=1e-6)
+        assert fields["y"] == -x[YP] and fields["vz"] == -x[DZP] and fields["alpha"] == x[ALPHA]
+        np.testing.assert_allclose(tm.payload_to_paper(_payload(fields)), x[:PHI], atol=1e-6)
 
     def test_local_position_through_pymavlink(self):
         msg = _wire(mavlink2.MAVLink_local_position_ned_message(5, 1.0, 2.0, -3.0, 0.1, 0.2, -0.3))
@@ -118,7 +123,7 @@ class TestPayloadAndPosition:
 
     def test_quad_sits_one_cable_length_above_a_hanging_payload(self):
         x = np.zeros(16)
-        x[6] = math.pi / 2
+        x[ALPHA] = math.pi / 2
         np.testing.assert_allclose(tm.quad_position_from_state(x, 0.5), [0, 0, 0.5], atol=1e-15)
 
 

@@ -16,6 +16,7 @@ from quadpayload.bridge.analysis.closed_loop import SimConfig, SimConfigError, s
 from quadpayload.bridge.control.law import LawConfig, TrackingLaw
 from quadpayload.bridge.control.reference import StepReference
 from quadpayload.sim.plant.model import hover, linearize
+from quadpayload.sim.plant.state import PAYLOAD_POSITION, ZP
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +80,7 @@ def test_one_cm_step_matches_the_sampled_linear_closed_loop(plant, lin, any_gain
     x = lin.x0.copy()
     lin_pos = []
     for k in range(cfg.n_updates):
-        lin_pos.append(x[[0, 2, 4]].copy())
+        lin_pos.append(x[PAYLOAD_POSITION].copy())
         u = law.update(k * T, x, ref.sample(k * T))
         x = lin.x0 + Ad @ (x - lin.x0) + Bd @ (u - lin.u0)
     diff = np.abs(nonlinear.position_m - np.array(lin_pos))
@@ -108,7 +109,7 @@ def test_input_noise_is_held_per_control_period_and_changes_the_motion(plant, lq
     tr = simulate(plant, make_law(plant, lqr_gain), ref, cfg)
     noise = tr.omega_applied - tr.omega_cmd
     assert 5.0 < np.std(noise) < 15.0
-    assert np.max(np.abs(tr.x[:, 4])) > 1e-5
+    assert np.max(np.abs(tr.x[:, ZP])) > 1e-5
 
 
 def test_integral_action_rejects_a_constant_wind_on_the_payload(plant, lqr_gain):

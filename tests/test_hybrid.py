@@ -21,6 +21,7 @@ from quadpayload.sim.plant.hybrid import (
 )
 from quadpayload.sim.plant.integrate import Integrator
 from quadpayload.sim.plant.model import accelerations, hover
+from quadpayload.sim.plant.state import ALPHA, BETA, DALPHA, DBETA, RATES, THETA, ZP
 
 
 def collective(plant, thrust_n: float) -> np.ndarray:
@@ -48,7 +49,7 @@ class TestTautPhaseIsThePaperModel:
         rng = np.random.default_rng(7)
         h = hover(plant, position_m=(0.0, 0.0, 3.0))
         x0 = h.x0.copy()
-        x0[[1, 3, 5, 7, 9, 11, 13, 15]] += rng.normal(0.0, 0.05, 8)
+        x0[RATES] += rng.normal(0.0, 0.05, 8)
         wind = np.array([0.02, -0.01, 0.0])
         a = Integrator(plant, x0, motor_lag_s=0.02, ext_force_n=wind)
         b = HybridIntegrator(plant, x0, motor_lag_s=0.02, ext_force_n=wind)
@@ -100,11 +101,11 @@ class TestTautPhaseIsThePaperModel:
         a, b = Integrator(plant, h.x0), HybridIntegrator(plant, h.x0)
         a.step(h.u0, 5)
         b.step(h.u0, 5)
-        a.x[7] += 0.3  # a nudge to the cable angle rate, written in place
-        b.x[7] += 0.3
+        a.x[DALPHA] += 0.3  # a nudge to the cable angle rate, written in place
+        b.x[DALPHA] += 0.3
         a.step(h.u0, 50)
         b.step(h.u0, 50)
-        assert np.array_equal(a.x, b.x) and abs(b.x[6] - math.pi / 2) > 1e-3
+        assert np.array_equal(a.x, b.x) and abs(b.x[ALPHA] - math.pi / 2) > 1e-3
 
     def test_tension_at_hover_carries_the_payload_weight(self, plant):
         h = hover(plant, position_m=(0.0, 0.0, 2.0))
@@ -121,9 +122,9 @@ class TestTautPhaseIsThePaperModel:
     )
     def test_body_coordinates_are_the_same_state_and_energy(self, plant, values, alpha, beta):
         x = np.array(values)
-        x[4] += 5.0
-        x[6], x[8] = alpha, beta
-        x[12] = np.clip(x[12], -1.2, 1.2)
+        x[ZP] += 5.0
+        x[ALPHA], x[BETA] = alpha, beta
+        x[THETA] = np.clip(x[THETA], -1.2, 1.2)
         y = taut_to_bodies(x, plant.params[2])
         assert slack.cable_distance(y) == pytest.approx(plant.params[2], rel=1e-12)
         np.testing.assert_allclose(bodies_to_paper(y, alpha), x, rtol=1e-10, atol=1e-10)
@@ -207,9 +208,9 @@ class TestDropOntoTautCable:
             s.step(collective(plant, thrust), 1)
         x = s.x
         assert s.cable_taut
-        assert x[6] == pytest.approx(math.pi / 2, abs=1e-9)
-        assert x[8] == pytest.approx(0.0, abs=1e-9)
-        assert abs(x[7]) < 1e-9 and abs(x[9]) < 1e-9
+        assert x[ALPHA] == pytest.approx(math.pi / 2, abs=1e-9)
+        assert x[BETA] == pytest.approx(0.0, abs=1e-9)
+        assert abs(x[DALPHA]) < 1e-9 and abs(x[DBETA]) < 1e-9
         assert np.linalg.norm(s.payload_velocity_m_s) < 1e-3
         assert s.tension_n == pytest.approx(mp * g, rel=1e-3)
 
@@ -245,7 +246,7 @@ class TestTransitionsInFlight:
         mp, g = plant.params[0], plant.params[3]
         h = hover(plant, position_m=(0.0, 0.0, 5.0))
         x0 = h.x0.copy()
-        x0[7] = 4.0
+        x0[DALPHA] = 4.0
         ext = np.array([0.0, 0.0, 0.8 * mp * g])
         s = HybridIntegrator(plant, x0, ext_force_n=ext)
         while s.cable_taut and s.t_s < 2.0:
@@ -262,9 +263,9 @@ class TestTransitionsInFlight:
         qdd = accelerations(plant, short.x, h.u0, ext)
         rho = np.array(
             [
-                -math.sin(short.x[8]),
-                -math.cos(short.x[6]) * math.cos(short.x[8]),
-                math.sin(short.x[6]) * math.cos(short.x[8]),
+                -math.sin(short.x[BETA]),
+                -math.cos(short.x[ALPHA]) * math.cos(short.x[BETA]),
+                math.sin(short.x[ALPHA]) * math.cos(short.x[BETA]),
             ]
         )
         tension = rho @ (mp * qdd[:3] + np.array([0.0, 0.0, mp * g]) - ext)

@@ -12,6 +12,7 @@ from quadpayload.firmware_params import ModelError
 from quadpayload.sim.plant.contact import ContactError, GroundParams
 from quadpayload.sim.plant.hybrid import BodyState, HybridIntegrator
 from quadpayload.sim.plant.model import hover
+from quadpayload.sim.plant.state import ALPHA, BETA, PAYLOAD_POSITION
 
 GEAR = GroundParams().gear_height_m
 
@@ -238,9 +239,9 @@ class TestReadOuts:
     def test_best_effort_paper_state_when_slack_points_the_cable_at_the_quad(self, plant, offset):
         s = HybridIntegrator.on_ground(plant, payload_offset_m=offset)
         x = s.x
-        a, b = x[6], x[8]
+        a, b = x[ALPHA], x[BETA]
         rho = np.array([-math.sin(b), -math.cos(a) * math.cos(b), math.sin(a) * math.cos(b)])
-        np.testing.assert_allclose(x[0:5:2], s.payload_position_m, atol=0)
+        np.testing.assert_allclose(x[PAYLOAD_POSITION], s.payload_position_m, atol=0)
         np.testing.assert_allclose(
             s.payload_position_m + s.cable_distance_m * rho, s.quad_position_m, atol=1e-12
         )

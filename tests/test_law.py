@@ -9,6 +9,7 @@ import pytest
 
 from quadpayload.bridge.control.law import LawConfig, LawError, TrackingLaw, state_error
 from quadpayload.bridge.control.reference import ReferenceSample
+from quadpayload.sim.plant.state import ALPHA, PSI, XP, YP, ZP
 
 OMEGA_MAX = 1000.0
 U0 = np.full(4, 700.0)
@@ -16,8 +17,8 @@ U0 = np.full(4, 700.0)
 
 def hover_state(pos=(0.0, 0.0, 0.0)) -> np.ndarray:
     x = np.zeros(16)
-    x[0], x[2], x[4] = pos
-    x[6] = math.pi / 2
+    x[XP], x[YP], x[ZP] = pos
+    x[ALPHA] = math.pi / 2
     return x
 
 
@@ -59,9 +60,9 @@ class TestControlLaw:
 
     def test_angle_errors_are_wrapped(self):
         x = hover_state()
-        x[14] = math.radians(179.0)
+        x[PSI] = math.radians(179.0)
         x_d = hover_state()
-        x_d[14] = math.radians(-179.0)
+        x_d[PSI] = math.radians(-179.0)
         assert state_error(x_d, x)[14] == pytest.approx(math.radians(2.0), abs=1e-12)
 
 

@@ -9,7 +9,18 @@ from quadpayload.firmware_params import ModelError, SingularConfigurationError
 from quadpayload.sim.plant import kernels
 from quadpayload.sim.plant.integrate import Integrator, saturate_rotors
 from quadpayload.sim.plant.model import accelerations, energy, hover, state_derivative
-from quadpayload.sim.plant.state import N_STATES
+from quadpayload.sim.plant.state import (
+    ALPHA,
+    ANGLE_RATES,
+    BETA,
+    DBETA,
+    DZP,
+    N_STATES,
+    PAYLOAD_VELOCITY,
+    PHI,
+    PSI,
+    THETA,
+)
 from tests import newton_euler
 
 PAPER_KF = 3.0e-6
@@ -19,13 +30,13 @@ PAPER_LQ = float(np.float32(0.17))  # as stored in CA_ROTOR*_PX/PY (REAL32)
 def _random_states(rng: np.random.Generator, n: int):
     for _ in range(n):
         x = np.empty(N_STATES)
-        x[0:6] = rng.uniform(-3, 3, 6)
-        x[6] = rng.uniform(0.2, np.pi - 0.2)
-        x[8] = rng.uniform(-1.3, 1.3)  # |beta| < pi/2: non-singular
-        x[10] = rng.uniform(-1.3, 1.3)
-        x[12] = rng.uniform(-1.3, 1.3)  # |theta| < pi/2: non-singular
-        x[14] = rng.uniform(-np.pi, np.pi)
-        x[[7, 9, 11, 13, 15]] = rng.uniform(-4, 4, 5)
+        x[:ALPHA] = rng.uniform(-3, 3, 6)
+        x[ALPHA] = rng.uniform(0.2, np.pi - 0.2)
+        x[BETA] = rng.uniform(-1.3, 1.3)  # |beta| < pi/2: non-singular
+        x[PHI] = rng.uniform(-1.3, 1.3)
+        x[THETA] = rng.uniform(-1.3, 1.3)  # |theta| < pi/2: non-singular
+        x[PSI] = rng.uniform(-np.pi, np.pi)
+        x[ANGLE_RATES] = rng.uniform(-4, 4, 5)
         omega = rng.uniform(0, 1000, 4)
         ext = rng.uniform(-1, 1, 3)
         yield x, omega, ext
@@ -76,7 +87,7 @@ class TestHover:
     def test_hover_speed_is_700_rad_s_for_the_paper_airframe(self, plant):
         h = hover(plant)
         np.testing.assert_allclose(h.u0, 700.0, rtol=1e-6)
-        assert h.x0[6] == pytest.approx(np.pi / 2) and h.x0[8] == 0.0
+        assert h.x0[ALPHA] == pytest.approx(np.pi / 2) and h.x0[BETA] == 0.0
 
     def test_hover_anywhere_is_an_equilibrium(self, plant):
         h = hover(plant, position_m=(-1.0, 1.0, 1.0))
@@ -93,10 +104,10 @@ class TestEnergy:
     def test_energy_is_conserved_with_rotors_stopped(self, plant):
         rng = np.random.default_rng(7)
         x0 = hover(plant).x0
-        x0[[1, 3, 5]] = rng.uniform(-1, 1, 3)
-        x0[6] += 0.4
-        x0[8] = -0.3
-        x0[[7, 9, 11, 13, 15]] = rng.uniform(-2, 2, 5)
+        x0[PAYLOAD_VELOCITY] = rng.uniform(-1, 1, 3)
+        x0[ALPHA] += 0.4
+        x0[BETA] = -0.3
+        x0[ANGLE_RATES] = rng.uniform(-2, 2, 5)
         integ = Integrator(plant, x0, omega=np.zeros(4))
         e0 = energy(plant, integ.x)
         worst = 0.0
@@ -108,7 +119,7 @@ class TestEnergy:
 
     def test_energy_is_kinetic_plus_potential(self, plant, airframe):
         x = hover(plant).x0
-        x[5] = 2.0  # everything rising at 2 m/s, payload at z = 0, quad at z = Lr
+        x[DZP] = 2.0  # everything rising at 2 m/s, payload at z = 0, quad at z = Lr
         m, g = airframe.total_mass_kg, airframe.gravity_m_s2
         expected = 0.5 * m * 4.0 + airframe.quad_mass_kg * g * airframe.cable_length_m
         assert energy(plant, x) == pytest.approx(expected, rel=1e-12)
@@ -124,8 +135,8 @@ class TestBadInput:
 
     def test_integrating_into_a_singularity_raises_instead_of_returning_nan(self, plant):
         x = hover(plant).x0
-        x[8] = np.pi / 2 - 1e-4
-        x[9] = 50.0  # beta swings through pi/2 within the next steps
+        x[BETA] = np.pi / 2 - 1e-4
+        x[DBETA] = 50.0  # beta swings through pi/2 within the next steps
         integ = Integrator(plant, x)
         with pytest.raises(ModelError):
             integ.step(np.full(4, 700.0), 1000)
@@ -159,7 +170,7 @@ class TestBadInput:
 
 def test_kernels_report_status_codes_not_exceptions(plant):
     x = hover(plant).x0
-    x[8] = np.pi / 2
+    x[BETA] = np.pi / 2
     status = kernels.accelerations(
         x, np.zeros(6), np.zeros(3), plant.params, np.empty(8), np.empty((5, 5)), np.empty((3, 3))
     )

@@ -18,17 +18,18 @@ from quadpayload.bridge.control.reference import (
     tabulate,
 )
 from quadpayload.sim.plant.model import hover, state_derivative
+from quadpayload.sim.plant.state import ALPHA, BETA, PAYLOAD_POSITION, PAYLOAD_VELOCITY
 
 
 class TestStep:
     def test_jumps_from_start_hover_to_target_hover(self, plant):
         ref = StepReference(plant, t_step_s=1.0)
         before, after = ref.sample(0.5), ref.sample(1.0)
-        np.testing.assert_array_equal(before.x_d[[0, 2, 4]], [0.0, 0.0, 0.0])
-        np.testing.assert_array_equal(after.x_d[[0, 2, 4]], [-1.0, 1.0, 1.0])
+        np.testing.assert_array_equal(before.x_d[PAYLOAD_POSITION], [0.0, 0.0, 0.0])
+        np.testing.assert_array_equal(after.x_d[PAYLOAD_POSITION], [-1.0, 1.0, 1.0])
         h = hover(plant)
         np.testing.assert_allclose(after.u_d, h.u0)
-        assert after.x_d[6] == pytest.approx(math.pi / 2)
+        assert after.x_d[ALPHA] == pytest.approx(math.pi / 2)
         np.testing.assert_array_equal(np.delete(after.x_d, [0, 2, 4]), np.delete(h.x0, [0, 2, 4]))
 
     def test_non_finite_target_is_refused(self, plant):
@@ -63,8 +64,8 @@ class TestStarGeometry:
         ref = StarReference(plant, segment_s=3.0, hold_s=1.0)
         t_vertices = 1.0 + 3.0 * np.arange(6)
         x, _ = ref.sample_many(t_vertices)
-        np.testing.assert_allclose(x[:, [0, 2, 4]], ref.vertices_m, atol=1e-12)
-        np.testing.assert_allclose(x[:, [1, 3, 5]], 0.0, atol=1e-12)
+        np.testing.assert_allclose(x[:, PAYLOAD_POSITION], ref.vertices_m, atol=1e-12)
+        np.testing.assert_allclose(x[:, PAYLOAD_VELOCITY], 0.0, atol=1e-12)
         x_all, _ = ref.sample_many(np.linspace(0, ref.duration_s, 500))
         np.testing.assert_allclose(x_all[:, 4], 1.0, atol=1e-12)
 
@@ -102,7 +103,7 @@ class TestStarFeasibility:
 
     def test_quad_is_above_the_payload_along_the_cable(self, plant, sampled):
         _, _, x, _ = sampled
-        a, b = x[:, 6], x[:, 8]
+        a, b = x[:, ALPHA], x[:, BETA]
         rho_z = np.sin(a) * np.cos(b)
         assert np.all(rho_z > 0.95)
         assert np.max(np.abs(a - math.pi / 2)) > 0.02  # the cable does swing on the star

@@ -10,6 +10,7 @@ import time
 import numpy as np
 import pytest
 
+from quadpayload.sim.plant.state import PSI
 from quadpayload.sim.vehicle.flight_controller import Spawn
 from quadpayload.sim.vehicle.runtime import VehicleConfig
 from quadpayload.sim.wire.dialect import mavlink as qp
@@ -172,7 +173,7 @@ def test_hover_spawn_physics_is_bitwise_the_taut_only_integrator(plant):
     spawn = Spawn(kind="hover", payload_position_nwu_m=(0.0, 0.0, 2.0), yaw_rad=0.3)
     physics = Physics(plant, spawn, 1e-3)
     x0 = hover(plant, (0.0, 0.0, 2.0)).x0.copy()
-    x0[14] = 0.3
+    x0[PSI] = 0.3
     reference = Integrator(plant, x0, dt_s=1e-3)
     ctl = HoldController(design_hold_gain(plant), plant.omega_max_rad_s, [0.3, -0.2, 2.4], 0.0)
     for _ in range(1000):  # 4 s at 250 Hz: moves, turns, climbs

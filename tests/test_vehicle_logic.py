@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from quadpayload.firmware_params import DEFAULT_PARAMS_PATH, ParamType, read_params
 from quadpayload.sim.plant.integrate import Integrator
 from quadpayload.sim.plant.model import hover
+from quadpayload.sim.plant.state import ALPHA, BETA, DALPHA, DBETA, PSI, XP, YP, ZP
 from quadpayload.sim.vehicle.flight_controller import FlightController, Mode, Spawn
 from quadpayload.sim.vehicle.hold import HoldController, design_hold_gain, rotate_state_yaw
 from quadpayload.sim.vehicle.param_server import (
@@ -45,11 +46,11 @@ class TestHold:
     @pytest.mark.parametrize("yaw", [0.0, 1.0, -2.5, 3.1])
     def test_returns_the_payload_to_the_setpoint_at_any_heading(self, plant, airframe, yaw):
         x0 = hover(plant, (0, 0, 2)).x0.copy()
-        x0[14] = yaw
-        x0[0] += 0.5
-        x0[2] -= 0.3
-        x0[4] += 0.3
-        x0[7] = 0.5
+        x0[PSI] = yaw
+        x0[XP] += 0.5
+        x0[YP] -= 0.3
+        x0[ZP] += 0.3
+        x0[DALPHA] = 0.5
         ctl = HoldController(
             design_hold_gain(plant), airframe.omega_max_rad_s, np.array([0.0, 0.0, 2.0]), yaw
         )
@@ -57,18 +58,20 @@ class TestHold:
         for _ in range(2500):  # 10 s at 250 Hz
             integ.step(ctl.command(integ.x, 4e-3), 4)
         x = integ.x
-        assert (x[0], x[2], x[4]) == pytest.approx((0.0, 0.0, 2.0), abs=0.03)
-        assert x[14] == pytest.approx(yaw, abs=1e-2)
+        assert (x[XP], x[YP], x[ZP]) == pytest.approx((0.0, 0.0, 2.0), abs=0.03)
+        assert x[PSI] == pytest.approx(yaw, abs=1e-2)
 
     def test_yaw_rotation_preserves_the_quads_position_relative_to_the_payload(self):
         x = np.zeros(16)
-        x[6], x[8], x[7], x[9] = 1.3, 0.2, 0.4, -0.3
+        x[ALPHA], x[BETA], x[DALPHA], x[DBETA] = 1.3, 0.2, 0.4, -0.3
         xr = rotate_state_yaw(x, 0.7)
         from quadpayload.sim.vehicle.telemetry import cable_direction
 
         c, s = math.cos(0.7), math.sin(0.7)
         rz = np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]])
-        assert cable_direction(xr[6], xr[8]) == pytest.approx(rz @ cable_direction(x[6], x[8]))
+        assert cable_direction(xr[ALPHA], xr[BETA]) == pytest.approx(
+            rz @ cable_direction(x[ALPHA], x[BETA])
+        )
 
 
 class TestFlightController:

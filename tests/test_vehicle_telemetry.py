@@ -12,6 +12,7 @@ from pymavlink.quaternion import Quaternion
 
 from quadpayload.sim.plant.integrate import Integrator
 from quadpayload.sim.plant.model import Plant, accelerations, hover
+from quadpayload.sim.plant.state import ALPHA, DALPHA, DBETA, DXP, DYP, DZP, PHI, PSI, THETA
 from quadpayload.sim.vehicle import telemetry as tm
 
 angles = st.floats(-1.2, 1.2)
@@ -37,8 +38,8 @@ def _snapshot(plant, x, omega=None):
 def test_attitude_rates_are_body_rates_frd(phi, theta, psi, dphi, dtheta, dpsi):
     """Body rates from the rotation matrix's derivative (R^T R' = [w]x), flipped to FRD."""
     x = np.zeros(16)
-    x[6] = math.pi / 2
-    x[10:16] = [phi, dphi, theta, dtheta, psi, dpsi]
+    x[ALPHA] = math.pi / 2
+    x[PHI:] = [phi, dphi, theta, dtheta, psi, dpsi]
     h = 1e-6
     r0 = tm.rotation_nwu_flu(phi - h * dphi, theta - h * dtheta, psi - h * dpsi)
     r1 = tm.rotation_nwu_flu(phi + h * dphi, theta + h * dtheta, psi + h * dpsi)
@@ -52,7 +53,7 @@ def test_attitude_rates_are_body_rates_frd(phi, theta, psi, dphi, dtheta, dpsi):
 @given(angles, angles, st.floats(-3.1, 3.1))
 def test_quaternion_matches_pymavlink(phi, theta, psi):
     x = np.zeros(16)
-    x[10], x[12], x[14] = phi, theta, psi
+    x[PHI], x[THETA], x[PSI] = phi, theta, psi
     roll, pitch, yaw = tm.euler_ned(x)
     assert (roll, pitch) == (phi, -theta)
     ours = np.array(tm.quaternion_from_euler(roll, pitch, yaw))
@@ -81,7 +82,7 @@ def test_hover_imu_reads_minus_g_and_tension_is_payload_weight(plant):
 def test_quad_velocity_and_acceleration_are_derivatives_of_its_position(plant):
     """Lr rho, rho' and rho'' against finite differences along a real trajectory."""
     x0 = hover(plant, (0, 0, 2)).x0.copy()
-    x0[7], x0[9], x0[1] = 0.8, -0.5, 0.3
+    x0[DALPHA], x0[DBETA], x0[DXP] = 0.8, -0.5, 0.3
     omega = hover(plant).u0 * np.array([1.02, 0.99, 0.98, 1.01])
     integ = Integrator(plant, x0, dt_s=1e-4)
     lr = plant.airframe.cable_length_m
@@ -98,7 +99,7 @@ def test_quad_velocity_and_acceleration_are_derivatives_of_its_position(plant):
 
 def test_swinging_payload_pulls_harder_than_its_weight(plant):
     x = hover(plant, (0, 0, 2)).x0.copy()
-    x[7] = 2.0  # swinging through the bottom: centripetal force adds to tension
+    x[DALPHA] = 2.0  # swinging through the bottom: centripetal force adds to tension
     s = _snapshot(plant, x)
     af = plant.airframe
     assert tm.cable_tension_n(s) > af.payload_mass_kg * af.gravity_m_s2 * 1.1
@@ -143,7 +144,7 @@ def test_stream_interval_change_and_off():
 
 def test_payload_state_message_fields(plant):
     x = hover(plant, (1.0, 2.0, 3.0)).x0.copy()
-    x[1], x[3], x[5] = 0.1, 0.2, 0.3
+    x[DXP], x[DYP], x[DZP] = 0.1, 0.2, 0.3
     m = tm.payload_state(_snapshot(plant, x))
     assert (m.x, m.y, m.z) == pytest.approx((1.0, -2.0, -3.0))
     assert (m.vx, m.vy, m.vz) == pytest.approx((0.1, -0.2, -0.3))
