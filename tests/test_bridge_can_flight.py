@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from benchmarks._support import free_port_range, lockstep_steps_on_can_commands
+from benchmarks.can_probe import free_port_range, lockstep_steps_on_can_commands
 from quadpayload.bridge.flight.gains_cache import GainsCache
 from quadpayload.bridge.flight.internals_log import read_internals
 from tests.bridge_harness import fly, free_udp_port, mavlogdump, vehicle

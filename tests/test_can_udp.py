@@ -23,7 +23,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from benchmarks._support import free_port_range
+from benchmarks.can_probe import free_port_range
 from quadpayload.bridge.flight.outputs_can import CanMotorOutput
 from quadpayload.firmware_params import Airframe, QuadPayloadError
 from quadpayload.sim.vehicle.can_esc import EscBus
