@@ -40,9 +40,6 @@ def can_channel() -> str:
     return f"127.0.0.1:{base}-{base + 1}"
 
 
-
-
-
 def test_each_can_command_advances_the_lockstep_vehicle_by_one_period(can_channel, tmp_path):
     advances, _ = lockstep_steps_on_can_commands(can_channel, tmp_path)
     np.testing.assert_allclose(advances, PERIOD_S, atol=1e-9)
