@@ -9,6 +9,7 @@ import time
 import numpy as np
 import pytest
 
+from quadpayload.sim.vehicle.runtime import CATCH_UP_MAX_TICKS
 from quadpayload.sim.wire.dialect import mavlink as qp
 from tests.vehicle_support import (
     drain,
@@ -112,24 +113,44 @@ def test_hil_actuator_controls_are_motor_commands_too():
     ],
     ids=["hold", "land", "terminate", "disarm"],
 )
-def test_offboard_loss_takes_the_action_within_loss_time_plus_50ms(action, check):
-    with running_vehicle() as (_, conn):
+def test_offboard_loss_takes_the_action_on_the_vehicle_clock_within_10ms(action, check):
+    with running_vehicle() as (vehicle, conn):
+        noted = _note_failsafe(vehicle)
         _set_real(conn, b"COM_OF_LOSS_T", LOSS_T_S)
         _set_int(conn, b"COM_OBL_RC_ACT", action)
         stream_motors(conn, HOVER_U, 1.5)
         send_motor(conn, HOVER_U)
         assert set_mode(conn, OFFBOARD).result == qp.MAV_RESULT_ACCEPTED
-        last = stream_motors(conn, HOVER_U, 0.3)
-        text = recv(conn, "STATUSTEXT", 2.0, lambda m: "Failsafe" in m.text)
-        delay = time.monotonic() - last
-        assert text is not None
-        assert delay <= LOSS_T_S + 0.050, f"failsafe after {delay * 1e3:.0f} ms"
-        # On the vehicle clock the action is exact to a tick; in wall time it can come early
-        # by as much as a starved loop catches up afterwards (a loaded machine).
-        assert delay >= LOSS_T_S - 0.05
+        stream_motors(conn, HOVER_U, 0.3)
+        text = recv(conn, "STATUSTEXT", 5.0, lambda m: "Failsafe" in m.text)
+        assert text is not None and len(noted) == 1
+        # Vehicle time from the last accepted command to the tick that took the action: past
+        # COM_OF_LOSS_T, by at most a real-time catch-up batch (10 ticks) and one tick, however
+        # late the machine ran the loop.
+        failsafe_s, last_valid_s = noted[0]
+        late_s = failsafe_s - last_valid_s - LOSS_T_S
+        assert 0.0 < late_s <= (CATCH_UP_MAX_TICKS + 1) * 1e-3, f"{late_s * 1e3:.1f} ms late"
         hb = recv(conn, "HEARTBEAT", 2.0)
         assert check(hb)
         if action != 7:
             assert hb.system_status in (qp.MAV_STATE_CRITICAL, qp.MAV_STATE_FLIGHT_TERMINATION)
         else:
             assert hb.system_status == qp.MAV_STATE_CRITICAL
+
+
+def _note_failsafe(vehicle) -> list[tuple[float, float]]:
+    """(vehicle time of the tick that raised the failsafe, vehicle time of the last accepted
+    motor command), noted in the vehicle's own loop (``FlightController.update`` runs every
+    physics tick or catch-up batch with the vehicle time)."""
+    fc = vehicle.fc
+    update = fc.update
+    noted: list[tuple[float, float]] = []
+
+    def update_and_note(now_s: float, x: np.ndarray) -> None:
+        was = fc.failsafe
+        update(now_s, x)
+        if fc.failsafe and not was:
+            noted.append((now_s, fc.last_valid_s))
+
+    fc.update = update_and_note
+    return noted

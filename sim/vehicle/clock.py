@@ -67,13 +67,22 @@ class RealTimeClock:
     max_backlog_s
         If the loop falls further behind than this (e.g. the process was stopped), the
         schedule restarts from now instead of running a burst of ticks to catch up.
+    monotonic
+        The wall clock, s (``time.monotonic``; injectable, so the pacing can be checked
+        against a clock that only moves when told to).
     """
 
-    def __init__(self, dt_s: float, max_backlog_s: float = 0.5) -> None:
+    def __init__(
+        self,
+        dt_s: float,
+        max_backlog_s: float = 0.5,
+        monotonic: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.dt_s = dt_s
         self.max_backlog_s = max_backlog_s
         self.stats = TickStats()
-        self._start = time.monotonic()
+        self._now = monotonic
+        self._start = monotonic()
         self._k = 0
 
     @property
@@ -92,12 +101,12 @@ class RealTimeClock:
         and be back on schedule sooner than tick by tick.
         """
         while True:
-            remaining = self.next_due - time.monotonic()
+            remaining = self.next_due - self._now()
             if remaining <= 0:
                 break
             wait(remaining)
             service()
-        now = time.monotonic()
+        now = self._now()
         if now - self.next_due > self.max_backlog_s:
             self._start = now - self._k * self.dt_s
         n = 0
