@@ -140,20 +140,26 @@ def test_corruption_flips_exactly_one_bit_where_the_schedule_says(pair):
     assert p.stats.up.corrupted == sum(f.corrupt_at is not None for f in sched) > 0
 
 
-def test_delay_and_jitter_bound_the_one_way_time(pair):
+def test_delay_and_jitter_hold_each_datagram_at_least_its_scheduled_time(pair):
     client, server = pair
     spec = FaultSpec(delay_s=0.03, jitter_s=0.02, seed=5)
+    scheduled = [f.delays_s[0] for f in fault_schedule(spec, "up", 30)]
+    # The schedule: delay + U(0, jitter) each, and the jitter is there.
+    assert all(0.03 <= d <= 0.05 for d in scheduled)
+    assert max(scheduled) - min(scheduled) > 0.01
     lat = []
     with _proxy(server, spec) as p:
         for i in range(30):
             t0 = time.monotonic()
             client.sendto(b"%d" % i, p.listen_address)
-            server.settimeout(1.0)
-            server.recv(100)
+            server.settimeout(5.0)
+            assert server.recv(100) == b"%d" % i
             lat.append(time.monotonic() - t0)
-    assert min(lat) >= 0.03
-    assert max(lat) < 0.03 + 0.02 + 0.03  # scheduling slack on a loaded machine
-    assert max(lat) - min(lat) > 0.005  # the jitter is there
+    # Never released before its scheduled time (arrival at the proxy follows t0). How late
+    # it may leave on a loaded machine is a benchmark's figure (benchmarks/proxy_delay.py),
+    # not this test's.
+    early = [(i, lat[i], d) for i, d in enumerate(scheduled) if lat[i] < d]
+    assert not early, f"released early: {early}"
 
 
 def test_cut_after_drops_everything_both_ways(pair):
@@ -181,10 +187,11 @@ def test_cut_and_restore_on_demand(pair):
 
 def test_the_proxy_stops_by_itself_after_its_duration(pair):
     _, server = pair
-    p = _proxy(server, FaultSpec(), duration_s=0.3).start()
     t0 = time.monotonic()
-    p._thread.join(3.0)
-    assert not p._thread.is_alive() and time.monotonic() - t0 < 1.5
+    p = _proxy(server, FaultSpec(), duration_s=0.3).start()
+    p._thread.join(10.0)  # a bound on the wait, not a speed goal
+    assert not p._thread.is_alive()
+    assert time.monotonic() - t0 >= 0.3  # not before its duration
     p.stop()
 
 
@@ -233,7 +240,9 @@ def test_cli_proxy_relays_with_loss_and_reports_its_counters(tmp_path, pair):
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
-        time.sleep(1.5)  # interpreter start-up on a loaded machine
+        # Ready when it says where it listens (its socket is bound by then).
+        ready = proc.stderr.readline()
+        assert ready.startswith(f"quadpayload proxy: 127.0.0.1:{port} ->"), ready
         _send_numbered(client, ("127.0.0.1", port), N)
         got = [int.from_bytes(d[:4], "big") for d in _recv_all(server)]
         out, err = proc.communicate(timeout=20)
