@@ -118,7 +118,7 @@ def test_offboard_loss_takes_the_action_on_the_vehicle_clock_within_10ms(action,
         noted = _note_failsafe(vehicle)
         _set_real(conn, b"COM_OF_LOSS_T", LOSS_T_S)
         _set_int(conn, b"COM_OBL_RC_ACT", action)
-        stream_motors(conn, HOVER_U, 1.5)
+        _stream_for_vehicle_time(conn, vehicle, 1.3)  # OFFBOARD needs 1 s of them
         send_motor(conn, HOVER_U)
         assert set_mode(conn, OFFBOARD).result == qp.MAV_RESULT_ACCEPTED
         stream_motors(conn, HOVER_U, 0.3)
@@ -154,3 +154,12 @@ def _note_failsafe(vehicle) -> list[tuple[float, float]]:
 
     fc.update = update_and_note
     return noted
+
+
+def _stream_for_vehicle_time(conn, vehicle, duration_s: float) -> None:
+    """Hover commands at 50 Hz until ``duration_s`` of vehicle time has passed (a starved
+    vehicle thread runs its clock slower than the wall clock)."""
+    start = vehicle.now_s
+    deadline = time.monotonic() + 30.0
+    while vehicle.now_s - start < duration_s and time.monotonic() < deadline:
+        stream_motors(conn, HOVER_U, 0.1)
