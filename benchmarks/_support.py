@@ -62,7 +62,8 @@ class VehicleProcess:
     def __init__(self, ports: list[int], *extra: str, log_path: Path | None = None) -> None:
         links = [a for p in ports for a in ("--link", f"udpout:127.0.0.1:{p}")]
         self.log = open(log_path or os.devnull, "w")  # noqa: SIM115 - closed in stop()
-        self.proc = subprocess.Popen(cli("sim", "--spawn", "hover", *links, *extra),
+        # --truth: the bridge reads PAYLOAD_STATE until its estimator lands (issue 15).
+        self.proc = subprocess.Popen(cli("sim", "--spawn", "hover", "--truth", *links, *extra),
                                      stdout=self.log,
                                      stderr=subprocess.STDOUT, cwd=ROOT)  # fmt: skip
 
@@ -102,7 +103,8 @@ def start_fly(port: int, log_dir: Path, cache: Path, *extra: str) -> subprocess.
 
 
 _DUMP = (
-    "import runpy, sys; from quadpayload.bridge.flight.connection import project_dialect; project_dialect(); "
+    "import runpy, sys; "
+    "from quadpayload.bridge.flight.connection import project_dialect; project_dialect(); "
     "sys.argv = ['mavlogdump.py', '--dialect', 'quadpayload'] + sys.argv[1:]; "
     f"runpy.run_path({str(MAVLOGDUMP)!r}, run_name='__main__')"
 )
@@ -152,7 +154,10 @@ def running_vehicle(
     port = free_udp_port()
     conn = client(f"udpin:127.0.0.1:{port}")
     cfg = replace(
-        config or VehicleConfig(spawn=HOVER), links=(f"udpout:127.0.0.1:{port}",), **changes
+        # The vehicle's own tests check exact kinematics and read PAYLOAD_STATE: ideal, truth.
+        config or VehicleConfig(spawn=HOVER, realism="ideal", truth=True),
+        links=(f"udpout:127.0.0.1:{port}",),
+        **changes,
     )
     vehicle = VehicleRuntime(cfg)
     thread = threading.Thread(target=vehicle.run, name="vehicle", daemon=True)

@@ -27,6 +27,7 @@ from quadpayload.bridge.analysis.metrics import cable_angle, settling_time, step
 from quadpayload.bridge.control.law import LawConfig, LawError, TrackingLaw
 from quadpayload.bridge.flight.config import FlightConfig
 from quadpayload.firmware_params import Airframe, ModelError, QuadPayloadError
+from quadpayload.firmware_params.validate import check_positive
 from quadpayload.sim.plant import state as st
 from quadpayload.sim.plant.model import Plant
 
@@ -83,12 +84,8 @@ class Criteria:
 
     def __post_init__(self) -> None:
         for name in ("tolerance_m", "settle_window_s", "max_tilt_rad", "max_error_m"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise CampaignError(f"{name} must be a positive number, got {v!r}")
-        v = self.max_saturation_s
-        if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
-            raise CampaignError(f"max_saturation_s must be >= 0, got {v!r}")
+            check_positive(name, getattr(self, name), CampaignError)
+        check_positive("max_saturation_s", self.max_saturation_s, CampaignError, allow_zero=True)
 
 
 @dataclass(frozen=True)
