@@ -153,8 +153,9 @@ class TestErrorsNameFileLineAndParameter:
         assert "outside the range" in str(err) and err.name == "QP_MASS_QUAD"
 
     def test_value_not_in_enumeration(self, tmp_path):
-        text = _with_line_replaced("COM_OBL_RC_ACT", "1\t1\tCOM_OBL_RC_ACT\t2\t6")
-        assert "not one of 4, 5, 6, 7" in str(self._error(tmp_path, text))
+        # PX4's values are 0 .. 7 (0-3 are taken as Hold by the simulator); 8 is none of them.
+        text = _with_line_replaced("COM_OBL_RC_ACT", "1\t1\tCOM_OBL_RC_ACT\t8\t6")
+        assert "not one of 0, 1, 2, 3, 4, 5, 6, 7" in str(self._error(tmp_path, text))
 
     def test_wrong_type_code(self, tmp_path):
         text = _with_line_replaced("QP_GRAVITY", "1\t1\tQP_GRAVITY\t9.8\t6")

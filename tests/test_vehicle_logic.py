@@ -146,7 +146,7 @@ class TestParamServer:
         with pytest.raises(ParamRefused, match="range"):
             server.set("QP_CABLE_LEN", 100.0, int(ParamType.REAL32))
         with pytest.raises(ParamRefused, match="one of"):
-            server.set("COM_OBL_RC_ACT", encode_bytewise(2, ParamType.INT32), int(ParamType.INT32))
+            server.set("COM_OBL_RC_ACT", encode_bytewise(8, ParamType.INT32), int(ParamType.INT32))
         with pytest.raises(ParamRefused, match="does not exist"):
             server.set("NOPE", 1.0, int(ParamType.REAL32))
         assert server.params["QP_CABLE_LEN"] == pytest.approx(0.5)

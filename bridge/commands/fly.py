@@ -6,6 +6,7 @@ import argparse
 import math
 
 from quadpayload.bridge.commands.cpu import add_cpu_argument, pin_to_cpus
+from quadpayload.bridge.commands.dds_args import add_dds_arguments
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -33,10 +34,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--output",
-        choices=("mavlink", "can"),
-        default="mavlink",
-        help="motor commands over MAVLink or DroneCAN (default mavlink)",
+        choices=("mavlink", "can", "actuator-motors"),
+        default=None,
+        help="motor commands: MAVLink SET_ACTUATOR_CONTROL_TARGET (PX4 <= v1.13 and this "
+        "simulator), DroneCAN, or PX4's DDS ActuatorMotors (--transport dds); default mavlink, "
+        "actuator-motors with --transport dds",
     )
+    parser.add_argument(
+        "--transport",
+        choices=("mavlink", "dds"),
+        default="mavlink",
+        help="dds: offboard signal, motor commands, mode and arming over PX4's uXRCE-DDS "
+        "topics (parameters and telemetry stay on the MAVLink link); default mavlink",
+    )
+    parser.add_argument(
+        "--airframe",
+        metavar="FILE",
+        help="the airframe's .params file: the physics (QP_*) a stock PX4 does not serve; "
+        "what the vehicle serves (CA_ROTOR*, COM_*) wins",
+    )
+    add_dds_arguments(parser)
     parser.add_argument(
         "--can-interface",
         metavar="I",
@@ -147,10 +164,19 @@ def run(args: argparse.Namespace) -> int:
     mission = MissionSpec.from_arg(args.mission)
     key = load_signing_key_file(args.signing_key) if args.signing_key else None
     log_dir = Path(args.log) if args.log else None
+    output_kind = args.output or ("actuator-motors" if args.transport == "dds" else "mavlink")
+    if (output_kind == "actuator-motors") != (args.transport == "dds"):
+        raise FlightError("--output actuator-motors goes with --transport dds (and "
+                         "--transport dds with --output actuator-motors)")  # fmt: skip
+    local = None
+    if args.airframe:
+        from quadpayload.firmware_params import read_params
+
+        local = read_params(args.airframe).params
     if log_dir is not None:
         log_dir.mkdir(parents=True, exist_ok=True)
     session = connect(args.connect, config.rate_hz, args.heartbeat_timeout, log_dir,
-                             key, say)  # fmt: skip
+                      key, say, local_params=local)  # fmt: skip
     cache = GainsCache(args.gains_cache)
     say(f"gains: {args.design} design for airframe {session.airframe.params_hash()[:16]} ...")
     gains, cached = cache.get(args.design, session.airframe)
@@ -175,7 +201,23 @@ def run(args: argparse.Namespace) -> int:
             raise FlightError("--rt-priority must be within 1 .. 99")
         if set_realtime_priority(args.rt_priority):
             say(f"control loop at SCHED_FIFO priority {args.rt_priority}")
-    if args.output == "can":
+    transport = commander = None
+    if output_kind == "actuator-motors":
+        from quadpayload.bridge.flight.dds_transport import (
+            ActuatorMotorsOutput,
+            DdsCommander,
+            DdsTransport,
+        )
+
+        transport = DdsTransport(args.dds_domain, args.px4_release, args.dds_namespace,
+                                 session.conn.target_system,
+                                 session.conn.target_component)  # fmt: skip
+        say(f"DDS domain {args.dds_domain} (PX4 {args.px4_release} topics): waiting for the "
+            "vehicle's uXRCE-DDS endpoint ...")  # fmt: skip
+        transport.wait_matched(args.heartbeat_timeout)
+        output = ActuatorMotorsOutput(transport, session.params.paramset()["THR_MDL_FAC"])
+        commander = DdsCommander(transport)
+    elif output_kind == "can":
         from quadpayload.bridge.flight.outputs_can import CanMotorOutput
 
         output = CanMotorOutput(args.can_interface, args.can_channel, args.can_node_id,
@@ -187,12 +229,19 @@ def run(args: argparse.Namespace) -> int:
         flight = Flight(session.conn, session.params, gains, mission, output, config,
                                log_dir, cache, say,
                                resynthesize=not args.no_resynthesis,
-                               executor=executor)  # fmt: skip
+                               executor=executor, commander=commander)  # fmt: skip
+        if transport is not None:
+            output.sample_time_us = lambda: int(round((flight.vehicle_t_s or 0.0) * 1e6))
         outcome = flight.run()
+        if transport is not None:
+            counts = ", ".join(f"{n} {c}" for n, c in transport.counts.items())
+            say(f"DDS: {output.sent} ActuatorMotors sent; received {counts}")
     finally:
         if executor is not None:
             executor.shutdown(wait=False, cancel_futures=True)
         output.close()
+        if transport is not None:
+            transport.close()
         if session.tlog is not None:
             session.tlog.close()
         session.conn.close()

@@ -21,7 +21,14 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
-from quadpayload.firmware_params import Airframe, ParamSet, ParamType, QuadPayloadError
+from quadpayload.firmware_params import (
+    PHYSICS_PARAMS,
+    Airframe,
+    ParamFileError,
+    ParamSet,
+    ParamType,
+    QuadPayloadError,
+)
 from quadpayload.firmware_params.paramfile import check_value
 from quadpayload.firmware_params.schema import SCHEMA
 
@@ -202,22 +209,65 @@ def encode_param_value(value: float | int, ptype: int) -> float:
 
 @dataclass(frozen=True)
 class VehicleParams:
-    """Every parameter the vehicle reported: name -> (value, MAV_PARAM_TYPE)."""
+    """Every parameter the vehicle reported: name -> (value, MAV_PARAM_TYPE).
+
+    Attributes
+    ----------
+    values
+        As the vehicle served them.
+    local
+        The companion's own ``.params`` file (``fly --airframe FILE``): it gives what the
+        vehicle does not serve (a stock PX4 has no QP_* parameters); what the vehicle does
+        serve (CA_ROTOR*, COM_*, THR_MDL_FAC) wins.
+    """
 
     values: dict[str, tuple[float | int, int]]
+    local: ParamSet | None = None
 
     def paramset(self) -> ParamSet:
-        """The parameters this project knows, validated; others (PX4 has hundreds) ignored."""
-        known = {}
+        """The parameters this project knows, the vehicle's merged over :attr:`local`.
+
+        Only what the bridge uses is validated (the airframe's parameters, see
+        :data:`AIRFRAME_PARAMS`): a stock PX4 serves hundreds of parameters, and those the
+        bridge does not use may take any of PX4's values (e.g. COM_OBL_RC_ACT = 0).
+        """
+        known: dict[str, float | int] = {}
         for name, (value, _t) in self.values.items():
             spec = SCHEMA.get(name)
-            if spec is not None:
+            if spec is None:
+                continue
+            try:
                 known[name] = check_value(spec, value)
-        return ParamSet(known, source="vehicle")
+            except ParamFileError as exc:
+                if name in AIRFRAME_PARAMS:
+                    raise ParamFileError(f"{exc.message} (as the vehicle serves it)",
+                                         name=name) from None  # fmt: skip
+                log.info("vehicle parameter %s = %r not used here; not validated", name, value)
+        source = "vehicle"
+        if self.local is not None:
+            for name, value in self.local.items():
+                known.setdefault(name, value)
+            source = f"vehicle + {self.local.source or 'local file'}"
+        return ParamSet(known, source=source)
 
     def airframe(self) -> Airframe:
         """The Airframe built from the vehicle's parameters (ParamFileError names what lacks)."""
-        return Airframe.from_params(self.paramset())
+        params = self.paramset()
+        missing = [n for n in PHYSICS_PARAMS if n not in params]
+        if missing and self.local is None:
+            raise ParamFileError(
+                f"the vehicle serves no {', '.join(missing[:3])}"
+                f"{' ...' if len(missing) > 3 else ''} (a stock PX4 has no QP_* parameters): "
+                "give the airframe's physics with --airframe FILE",
+                name=missing[0],
+            )
+        return Airframe.from_params(params)
+
+
+#: What the bridge uses of the vehicle's parameters (validated; the rest is not).
+AIRFRAME_PARAMS: frozenset[str] = frozenset(
+    (*PHYSICS_PARAMS, "CA_ROTOR_COUNT", "CA_AIRFRAME", "THR_MDL_FAC")
+)
 
 
 def fetch_params(

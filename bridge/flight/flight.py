@@ -155,11 +155,15 @@ class Flight:
         clock: Callable[[], float] = time.monotonic,
         resynthesize: bool = True,
         executor: concurrent.futures.Executor | None = None,
+        commander: Any = None,
     ) -> None:
         from quadpayload.bridge.control.law import LawConfig, TrackingLaw
         from quadpayload.sim.plant.model import Plant, hover
 
         self.conn = conn
+        #: Mode and arming: the MAVLink functions of :mod:`.connection` by default, or an
+        #: object with its ``set_mode`` and ``arm`` (e.g. ``dds_transport.DdsCommander``).
+        self.commander = commander if commander is not None else link
         self.params = params
         self.airframe = params.airframe()
         if gains.airframe_hash != self.airframe.params_hash():
@@ -355,7 +359,7 @@ class Flight:
         values = dict(self.params.values)
         values[name] = (value, int(msg.param_type))
         try:
-            new_params = link.VehicleParams(values)
+            new_params = dataclasses.replace(self.params, values=values)
             airframe = new_params.airframe()
         except QuadPayloadError as exc:
             self._event("param_rejected", name=name, value=value, error=str(exc))
@@ -459,7 +463,7 @@ class Flight:
         period and ask again (a vehicle whose clock ran late may not count the streak yet)."""
         for attempt in range(1, attempts + 1):
             try:
-                self._command(link.set_mode, "offboard", armed=True)
+                self._command(self.commander.set_mode, "offboard", armed=True)
                 return
             except link.CommandRefusedError as exc:
                 if attempt == attempts:
@@ -504,7 +508,7 @@ class Flight:
             self._request_offboard()
             self._event("mode", mode="offboard")
             if not self.armed:
-                self._command(link.arm, True)
+                self._command(self.commander.arm, True)
                 self._event("armed")
             self.phase = "engage"
             self._pump(lambda: self._stop is not None, math.inf, "flying")
@@ -530,8 +534,9 @@ class Flight:
         action = self.config.end_action
         if was in ("offboard", "engage", "engaged"):
             try:
-                link.set_mode(self.conn, action, armed=True, on_message=self._handle_quiet,
-                              timeout_s=self.config.mode_timeout_s)  # fmt: skip
+                self.commander.set_mode(self.conn, action, armed=True,
+                                        on_message=self._handle_quiet,
+                                        timeout_s=self.config.mode_timeout_s)  # fmt: skip
                 handed_back = True
                 tail = f"vehicle switched to {action.upper()}"
             except QuadPayloadError as exc:

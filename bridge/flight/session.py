@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -39,6 +40,7 @@ def connect(
     log_dir: str | Path | None = None,
     signing_key: bytes | None = None,
     say: Callable[[str], None] | None = None,
+    local_params: Any = None,
 ) -> Session:
     """Open the link, wait for the heartbeat, fetch parameters, set stream rates, TIMESYNC.
 
@@ -64,6 +66,9 @@ def connect(
     say(f"vehicle {conn.target_system}/{conn.target_component}: mode "
         f"{link.mode_name(hb).upper()}; fetching parameters ...")  # fmt: skip
     params = link.fetch_params(conn)
+    if local_params is not None:
+        # --airframe FILE: what a stock PX4 does not serve (QP_*) comes from the file.
+        params = dataclasses.replace(params, local=local_params)
     airframe = params.airframe()
     say(f"{len(params.values)} parameters; airframe hash {airframe.params_hash()[:16]}")
     from quadpayload.sim.wire.dialect import mavlink as dialect

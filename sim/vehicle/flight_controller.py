@@ -297,6 +297,7 @@ class FlightController:
         now_s: float,
         time_usec: int = 0,
         source: object = None,
+        signal: bool = True,
     ) -> bool:
         """A motor command (normalized, PX4 motor order, the first 4 used).
 
@@ -315,6 +316,9 @@ class FlightController:
             ``SENDER_RESTART_US`` is taken as a restarted sender.
         source
             Who sent it (e.g. MAVLink system and component ids).
+        signal
+            Whether the command is also the offboard signal (MAVLink motor commands are;
+            over DDS the OffboardControlMode stream is, :meth:`offboard_signal`).
 
         Returns
         -------
@@ -342,15 +346,22 @@ class FlightController:
             if source not in self._last_time_usec and len(self._last_time_usec) >= MAX_SOURCES:
                 self._last_time_usec.pop(next(iter(self._last_time_usec)))
             self._last_time_usec[source] = time_usec
-        if now_s - self.last_valid_s > 1.0 / OFFBOARD_MIN_RATE_HZ:
-            self._streak_start_s = now_s
-        self.last_valid_s = now_s
+        if signal:
+            self.offboard_signal(now_s)
         self.last_valid_u = np.array(values)
         self._last_u_model = [values[i] for i in self.model_order]
         applied = self.armed and self.mode is Mode.OFFBOARD and not self.terminated
         if applied:
             self.applied_motor_commands += 1
         return applied
+
+    def offboard_signal(self, now_s: float) -> None:
+        """The companion's offboard signal arrived (a MAVLink motor command, or PX4's DDS
+        OffboardControlMode): OFFBOARD needs it at > 2 Hz for 1 s, and its loss for
+        COM_OF_LOSS_T starts the failsafe."""
+        if now_s - self.last_valid_s > 1.0 / OFFBOARD_MIN_RATE_HZ:
+            self._streak_start_s = now_s
+        self.last_valid_s = now_s
 
     def offboard_available(self, now_s: float) -> bool:
         """Motor commands arriving at > 2 Hz for at least 1 s (PX4's offboard condition)."""

@@ -16,9 +16,10 @@ from __future__ import annotations
 import logging
 import math
 import struct
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from quadpayload.firmware_params import (
     ParamFile,
@@ -88,6 +89,11 @@ class ParamServer:
         cannot hover).
     on_change
         Called with (new ParamSet, changed name) after a change is accepted.
+    served
+        A full PX4 parameter dump (:func:`firmware_params.px4_dump.read_param_dump`) to serve
+        instead of the schema's set: its names, in its order (a stock PX4 has no QP_*).
+        Parameters of the schema take their live values (and can be set); the others are
+        served as the dump has them, read-only.
     """
 
     def __init__(
@@ -96,6 +102,7 @@ class ParamServer:
         path: str | Path | None = None,
         validate: Callable[[ParamSet], None] | None = None,
         on_change: Callable[[ParamSet, str], None] | None = None,
+        served: Sequence[Any] | None = None,
     ) -> None:
         self.file = param_file
         if not self.file.lines:
@@ -103,7 +110,12 @@ class ParamServer:
         self.path = None if path is None else Path(path)
         self.validate = validate
         self.on_change = on_change
-        self.names: tuple[str, ...] = tuple(n for n in SCHEMA if n in param_file.params)
+        self._raw: dict[str, Any] = {}
+        if served is None:
+            self.names: tuple[str, ...] = tuple(n for n in SCHEMA if n in param_file.params)
+        else:
+            self._raw = {e.name: e for e in served if e.name not in SCHEMA}
+            self.names = tuple(e.name for e in served)
         self._index = {n: i for i, n in enumerate(self.names)}
 
     @property
@@ -115,6 +127,10 @@ class ParamServer:
         return len(self.names)
 
     def reply_for(self, name: str) -> ParamReply:
+        raw = self._raw.get(name)
+        if raw is not None:
+            return ParamReply(name, encode_bytewise(raw.value, raw.ptype), int(raw.ptype),
+                              self.count, self._index[name])  # fmt: skip
         ptype = SCHEMA[name].type
         value = self.params[name]
         return ParamReply(
@@ -142,6 +158,8 @@ class ParamServer:
         """
         if name not in self._index:
             raise ParamRefused(f"parameter {name!r} does not exist")
+        if name in self._raw:
+            raise ParamRefused(f"{name} is served read-only here (not used by the simulator)")
         spec = SCHEMA[name]
         if wire_type not in (int(ParamType.INT32), int(ParamType.REAL32)):
             raise ParamRefused(f"{name}: param_type {wire_type} is not INT32 (6) or REAL32 (9)")

@@ -1,0 +1,297 @@
+"""The bridge's uXRCE-DDS transport: motor commands, offboard signal and commands on DDS.
+
+Against PX4 >= v1.14 direct motor control is DDS only (DESIGN.md). With ``--transport dds``
+the bridge keeps its MAVLink link for what PX4 serves there (heartbeat, parameters, the
+telemetry its state comes from, the cable sensor) and moves onto PX4's ROS 2 topics:
+
+- **OffboardControlMode**, written from the control loop with every command (PX4 wants
+  it at more than 2 Hz; a lockstep vehicle's clock may run faster than the wall clock, so
+  it is tied to the loop, not to a timer);
+- **ActuatorMotors** (``--output actuator-motors``): the law's rotor speeds as PX4's
+  relative thrusts (:mod:`sim.wire.px4_thrust`, THR_MDL_FAC), PX4 motor order, the rest
+  NaN; ``timestamp_sample`` is the vehicle time of the telemetry the command answers;
+- **VehicleCommand**: DO_SET_MODE (1, main, sub), COMPONENT_ARM_DISARM, answered by
+  VehicleCommandAck and confirmed by VehicleStatus.
+
+It subscribes VehicleOdometry, VehicleStatus, VehicleLocalPosition, VehicleAttitude,
+SensorCombined, VehicleCommandAck and EscStatus; the newest of each is kept with a count
+(:meth:`DdsTransport.poll`), VehicleStatus and the acks drive the commands.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from quadpayload.bridge.flight.connection import MODES, CommandRefusedError, LinkError
+from quadpayload.bridge.flight.outputs import check_command
+from quadpayload.sim.wire import dds as px4
+from quadpayload.sim.wire.px4_thrust import check_thrust_model_factor, thrust_from_signal
+
+log = logging.getLogger(__name__)
+
+#: Topics the bridge reads (PX4's /fmu/out).
+SUBSCRIPTIONS = ("vehicle_odometry", "vehicle_status", "vehicle_local_position",
+                 "vehicle_attitude", "sensor_combined", "vehicle_command_ack",
+                 "esc_status")  # fmt: skip
+#: Topics the bridge writes (PX4's /fmu/in).
+PUBLICATIONS = ("offboard_control_mode", "actuator_motors", "vehicle_command")
+_ACCEPTED = px4.VehicleCommandAck.VEHICLE_CMD_RESULT_ACCEPTED
+_IN_PROGRESS = px4.VehicleCommandAck.VEHICLE_CMD_RESULT_IN_PROGRESS
+_NAV_STATE = {
+    "offboard": px4.VehicleStatus.NAVIGATION_STATE_OFFBOARD,
+    "hold": px4.VehicleStatus.NAVIGATION_STATE_AUTO_LOITER,
+    "land": px4.VehicleStatus.NAVIGATION_STATE_AUTO_LAND,
+}
+#: MAV_COMP_ID_ONBOARD_COMPUTER
+_COMPANION_COMPONENT = 191
+
+
+class DdsTransport:
+    """DDS participant with the bridge's readers and writers.
+
+    Parameters
+    ----------
+    domain_id, release, namespace
+        DDS domain (PX4's UXRCE_DDS_DOM_ID), PX4 release (``1.15`` or ``1.16``: message
+        layouts and versioned topic names), PX4's UXRCE_DDS_NS.
+    target_system, target_component
+        The flight controller's ids (VehicleCommand targets).
+    clock_us
+        Our microsecond clock for message ``timestamp`` fields (PX4's client maps the
+        companion's time with its timesync).
+    """
+
+    def __init__(
+        self,
+        domain_id: int = 0,
+        release: str = px4.DEFAULT_RELEASE,
+        namespace: str = "",
+        target_system: int = 1,
+        target_component: int = 1,
+        clock_us: Callable[[], int] | None = None,
+    ) -> None:
+        from cyclonedds.pub import DataWriter
+        from cyclonedds.sub import DataReader
+        from cyclonedds.topic import Topic
+
+        self.release = release
+        self.target = (target_system, target_component)
+        t0 = time.monotonic()
+        self.clock_us = clock_us or (lambda: int((time.monotonic() - t0) * 1e6))
+        self.participant = px4.open_participant(domain_id)
+        self._readers = {}
+        self._writers = {}
+        for name in SUBSCRIPTIONS:
+            topic = Topic(self.participant, px4.topic_name(name, release, namespace),
+                          px4.topic_type(name, release))  # fmt: skip
+            self._readers[name] = DataReader(self.participant, topic,
+                                             qos=px4.companion_reader_qos())  # fmt: skip
+        for name in PUBLICATIONS:
+            topic = Topic(self.participant, px4.topic_name(name, release, namespace),
+                          px4.topic_type(name, release))  # fmt: skip
+            self._writers[name] = DataWriter(self.participant, topic,
+                                             qos=px4.companion_writer_qos())  # fmt: skip
+        self.latest: dict[str, Any] = {}
+        self.counts: dict[str, int] = {name: 0 for name in SUBSCRIPTIONS}
+        self.acks: list[px4.VehicleCommandAck] = []
+
+    def poll(self) -> None:
+        """Take what arrived: the newest sample of each topic, every command ack."""
+        for name, reader in self._readers.items():
+            for sample in reader.take(N=64):
+                info = getattr(sample, "sample_info", None)
+                if info is not None and not info.valid_data:
+                    continue
+                self.latest[name] = sample
+                self.counts[name] += 1
+                if name == "vehicle_command_ack":
+                    self.acks.append(sample)
+
+    def wait_matched(self, timeout_s: float) -> None:
+        """Wait until the vehicle's readers have matched our writers (DDS discovery): a
+        command written before that is lost, and a lockstep vehicle would wait for it.
+
+        Raises
+        ------
+        LinkError
+            After ``timeout_s`` without a match.
+        """
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if all(w.get_matched_subscriptions() for w in self._writers.values()):
+                return
+            time.sleep(0.01)
+        missing = [n for n, w in self._writers.items() if not w.get_matched_subscriptions()]
+        raise LinkError(f"no DDS reader of {', '.join(missing)} after {timeout_s:g} s: is the "
+                        "vehicle's uXRCE-DDS client (and a MicroXRCEAgent) on this DDS domain "
+                        "and PX4 release?")  # fmt: skip
+
+    def write(self, name: str, sample: Any) -> None:
+        self._writers[name].write(sample)
+
+    @property
+    def nav_state(self) -> int | None:
+        status = self.latest.get("vehicle_status")
+        return None if status is None else int(status.nav_state)
+
+    @property
+    def armed(self) -> bool | None:
+        status = self.latest.get("vehicle_status")
+        if status is None:
+            return None
+        return int(status.arming_state) == px4.VehicleStatus.ARMING_STATE_ARMED
+
+    # ---------------------------------------------------------------------------- commands
+    def command(
+        self,
+        command: int,
+        params: Sequence[float],
+        pump: Callable[[float], None],
+        timeout_s: float = 3.0,
+        retries: int = 6,
+    ) -> int:
+        """Write a VehicleCommand and wait for its VehicleCommandAck; rewrite on silence.
+
+        ``pump(timeout_s)`` keeps the MAVLink side served meanwhile (telemetry, the
+        commands of a lockstep tick). Returns the result (ACCEPTED = 0).
+
+        Raises
+        ------
+        LinkError
+            Without an acknowledgement after ``retries`` attempts.
+        """
+        p = [float(v) for v in params] + [0.0] * 7
+        for attempt in range(retries):
+            self.acks.clear()
+            self.write("vehicle_command", px4.VehicleCommand(
+                timestamp=self.clock_us(), param1=p[0], param2=p[1], param3=p[2], param4=p[3],
+                param5=p[4], param6=p[5], param7=p[6], command=int(command),
+                target_system=self.target[0], target_component=self.target[1],
+                source_system=self.target[0], source_component=_COMPANION_COMPONENT,
+                confirmation=min(attempt, 255), from_external=True,
+            ))  # fmt: skip
+            deadline = time.monotonic() + timeout_s / retries
+            while time.monotonic() < deadline:
+                pump(0.005)
+                self.poll()
+                for ack in self.acks:
+                    if int(ack.command) == int(command) and int(ack.result) != _IN_PROGRESS:
+                        return int(ack.result)
+        raise LinkError(f"no VehicleCommandAck for command {command} after {timeout_s:g} s "
+                        "over DDS: is the vehicle's uXRCE-DDS client (and agent) running on "
+                        "this DDS domain?")  # fmt: skip
+
+    def close(self) -> None:
+        self._readers.clear()
+        self._writers.clear()
+        self.participant = None
+
+
+class DdsCommander:
+    """Mode and arming over DDS, with the signatures of :mod:`bridge.connection`'s
+    ``set_mode`` and ``arm`` (the flight calls either)."""
+
+    def __init__(self, transport: DdsTransport) -> None:
+        self.transport = transport
+
+    def _pump_for(self, conn: Any, on_message: Callable[[Any], None] | None):
+        def pump(timeout_s: float) -> None:
+            msg = conn.recv_match(blocking=True, timeout=timeout_s)
+            if msg is not None and on_message is not None:
+                on_message(msg)
+
+        return pump
+
+    def set_mode(
+        self,
+        conn: Any,
+        mode: str,
+        *,
+        armed: bool = True,
+        on_message: Callable[[Any], None] | None = None,
+        timeout_s: float = 3.0,
+    ) -> None:
+        """DO_SET_MODE (param1 1 = custom mode, param2 main, param3 sub) as VehicleCommand.
+
+        Raises
+        ------
+        CommandRefusedError
+            If the vehicle refuses.
+        """
+        main, sub = MODES[mode]
+        result = self.transport.command(
+            px4.VehicleCommand.VEHICLE_CMD_DO_SET_MODE, (1.0, main, sub),
+            self._pump_for(conn, on_message), timeout_s,
+        )  # fmt: skip
+        if result != _ACCEPTED:
+            raise CommandRefusedError(f"vehicle refused mode {mode.upper()} over DDS "
+                                      f"(result {result})")  # fmt: skip
+
+    def arm(
+        self,
+        conn: Any,
+        arm: bool = True,
+        on_message: Callable[[Any], None] | None = None,
+        timeout_s: float = 3.0,
+    ) -> None:
+        """COMPONENT_ARM_DISARM as VehicleCommand."""
+        result = self.transport.command(
+            px4.VehicleCommand.VEHICLE_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0,),
+            self._pump_for(conn, on_message), timeout_s,
+        )  # fmt: skip
+        if result != _ACCEPTED:
+            what = "arming" if arm else "disarming"
+            raise CommandRefusedError(f"vehicle refused {what} over DDS (result {result})")
+
+
+class ActuatorMotorsOutput:
+    """Motor commands as ActuatorMotors, with OffboardControlMode{direct_actuator} beside.
+
+    ``send(u_px4)`` takes the bridge's normalized rotor speeds (omega / QP_OMEGA_MAX, PX4
+    motor order), maps them through PX4's thrust curve (THR_MDL_FAC) to relative thrusts,
+    and writes OffboardControlMode then ActuatorMotors (that order: a lockstep vehicle
+    steps on the motors).
+
+    Parameters
+    ----------
+    transport
+        The DDS transport.
+    thr_mdl_fac
+        The vehicle's THR_MDL_FAC.
+    sample_time_us
+        Gives the ``timestamp_sample`` of the next command: the vehicle time (us) of the
+        telemetry it answers (0 if unknown).
+    """
+
+    def __init__(
+        self,
+        transport: DdsTransport,
+        thr_mdl_fac: float,
+        sample_time_us: Callable[[], int] | None = None,
+    ) -> None:
+        self.transport = transport
+        self.thr_mdl_fac = check_thrust_model_factor(thr_mdl_fac)
+        self.sample_time_us = sample_time_us or (lambda: 0)
+        self.sent = 0
+
+    def send(self, u_px4: Sequence[float]) -> None:
+        u = check_command(u_px4)
+        thrust = thrust_from_signal(u, self.thr_mdl_fac)
+        control = [math.nan] * px4.ActuatorMotors.NUM_CONTROLS
+        control[: len(thrust)] = [float(v) for v in thrust]
+        now = self.transport.clock_us()
+        tr = self.transport
+        tr.write("offboard_control_mode",
+                 px4.OffboardControlMode(timestamp=now, direct_actuator=True))  # fmt: skip
+        tr.write("actuator_motors", px4.ActuatorMotors(
+            timestamp=now, timestamp_sample=int(self.sample_time_us()), control=control))
+        self.sent += 1
+        tr.poll()
+
+    def close(self) -> None:
+        """Nothing to release: the transport belongs to the caller."""
+

@@ -1,0 +1,308 @@
+"""The vehicle's uXRCE-DDS endpoint: PX4's ``/fmu/in`` and ``/fmu/out`` topics on Cyclone DDS.
+
+What a PX4 flight controller with its ``uxrce_dds_client`` and a MicroXRCEAgent put on DDS,
+here as one DDS participant in the vehicle process (``quadpayload sim --dds``), beside the
+MAVLink links:
+
+- read: OffboardControlMode (the offboard signal, :mod:`.dds_offboard`), ActuatorMotors
+  (motor thrusts, used in OFFBOARD with ``direct_actuator`` only), VehicleCommand (arm,
+  DO_SET_MODE, land, takeoff, hold, termination; answered with VehicleCommandAck);
+- written at PX4's rates (:data:`.dds_telemetry.RATES_HZ`, vehicle time): VehicleOdometry,
+  VehicleLocalPosition, VehicleAttitude, SensorCombined, EscStatus, VehicleStatus (and at
+  once when it changes).
+
+Samples are taken on the vehicle's thread (:meth:`DdsVehicle.poll`), in the order they were
+written; a socket pair poked by Cyclone DDS's listener thread lets the lockstep loop sleep
+until one arrives (:meth:`DdsVehicle.fileno`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import socket
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from cyclonedds.core import Listener
+from cyclonedds.pub import DataWriter
+from cyclonedds.sub import DataReader
+from cyclonedds.topic import Topic
+
+from quadpayload.sim.vehicle import dds_telemetry as dt
+from quadpayload.sim.vehicle.dds_offboard import ActuatorCommandError, OffboardSignal, motor_signals
+from quadpayload.sim.vehicle.flight_controller import Mode
+from quadpayload.sim.wire import dds as px4
+from quadpayload.sim.wire.dialect import mavlink as mav
+
+log = logging.getLogger(__name__)
+
+#: Prefix of the message type names the runtime's dispatcher sees for DDS samples.
+DDS_TYPE_PREFIX = "DDS:"
+#: Topics the vehicle reads (PX4's /fmu/in).
+IN_TOPICS = ("offboard_control_mode", "actuator_motors", "vehicle_command")
+#: Topics the vehicle writes (PX4's /fmu/out).
+OUT_TOPICS = ("vehicle_odometry", "vehicle_local_position", "vehicle_attitude",
+              "sensor_combined", "esc_status", "vehicle_status", "vehicle_command_ack")  # fmt: skip
+#: VehicleCommands taken over DDS (the rest are answered UNSUPPORTED, as over MAVLink).
+DDS_COMMANDS = frozenset((
+    px4.VehicleCommand.VEHICLE_CMD_COMPONENT_ARM_DISARM,
+    px4.VehicleCommand.VEHICLE_CMD_DO_SET_MODE,
+    px4.VehicleCommand.VEHICLE_CMD_NAV_LAND,
+    px4.VehicleCommand.VEHICLE_CMD_NAV_TAKEOFF,
+    px4.VehicleCommand.VEHICLE_CMD_NAV_LOITER_UNLIM,
+    mav.MAV_CMD_DO_FLIGHTTERMINATION,
+))  # fmt: skip
+#: VehicleStatus goes out at once on a change, but at most this often, s (vehicle time).
+STATUS_MIN_INTERVAL_S = 0.004
+
+
+@dataclass(frozen=True)
+class DdsSample:
+    """One received sample, shaped for the runtime's dispatcher (``get_type``)."""
+
+    topic: str
+    data: Any
+    source_ns: int
+
+    def get_type(self) -> str:
+        return DDS_TYPE_PREFIX + self.topic
+
+
+def nav_state_of(mode: Mode, terminated: bool) -> int:
+    """PX4's VehicleStatus nav_state for a flight-controller mode."""
+    s = px4.VehicleStatus
+    if terminated:
+        return s.NAVIGATION_STATE_TERMINATION
+    return {
+        Mode.OFFBOARD: s.NAVIGATION_STATE_OFFBOARD,
+        Mode.HOLD: s.NAVIGATION_STATE_AUTO_LOITER,
+        Mode.LAND: s.NAVIGATION_STATE_AUTO_LAND,
+        Mode.TAKEOFF: s.NAVIGATION_STATE_AUTO_TAKEOFF,
+    }[mode]
+
+
+class DdsVehicle:
+    """The DDS side of the simulated vehicle (see the module docstring).
+
+    Parameters
+    ----------
+    fc
+        The flight controller (:class:`sim.vehicle.FlightController`).
+    run_command
+        ``run_command(command, params) -> MAV_RESULT``: the runtime's command handling, the
+        same as for COMMAND_LONG.
+    sys_id, comp_id
+        The vehicle's MAVLink ids (VehicleCommand targets, VehicleStatus).
+    domain_id, release, namespace
+        DDS domain, PX4 release of the message layouts and topic names (``1.15``,
+        ``1.16``), PX4's UXRCE_DDS_NS.
+    every_call
+        Topics written at every :meth:`publish_due` call instead of at PX4's rate (lockstep:
+        the odometry of every step, as the MAVLink side sends ATTITUDE of every step).
+
+    Raises
+    ------
+    DdsError
+        If the DDS participant cannot be created.
+    """
+
+    #: What :meth:`DdsSample.get_type` starts with (the runtime dispatches on it).
+    type_prefix = DDS_TYPE_PREFIX
+
+    def __init__(
+        self,
+        fc: Any,
+        run_command: Callable[[int, Sequence[float]], int],
+        sys_id: int,
+        comp_id: int,
+        domain_id: int = 0,
+        release: str = px4.DEFAULT_RELEASE,
+        namespace: str = "",
+        every_call: tuple[str, ...] = (),
+    ) -> None:
+        self.fc = fc
+        self.every_call = frozenset(every_call)
+        self.run_command = run_command
+        self.sys_id, self.comp_id = sys_id, comp_id
+        self.release = release
+        self.signal = OffboardSignal()
+        self.counters: dict[str, int] = {
+            "dds_in": 0, "dds_out": 0, "actuator_motors": 0, "actuator_motors_unused": 0,
+            "actuator_motors_refused": 0, "vehicle_commands": 0,
+        }  # fmt: skip
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._wake_w.setblocking(False)
+        self.participant = px4.open_participant(domain_id)
+        listener = Listener(on_data_available=self._poke)
+        self._readers: dict[str, DataReader] = {}
+        self._writers: dict[str, DataWriter] = {}
+        for name in IN_TOPICS:
+            topic = Topic(self.participant, px4.topic_name(name, release, namespace),
+                          px4.topic_type(name, release))  # fmt: skip
+            self._readers[name] = DataReader(self.participant, topic, qos=px4.px4_reader_qos(),
+                                             listener=listener)  # fmt: skip
+        for name in OUT_TOPICS:
+            topic = Topic(self.participant, px4.topic_name(name, release, namespace),
+                          px4.topic_type(name, release))  # fmt: skip
+            self._writers[name] = DataWriter(self.participant, topic, qos=px4.px4_writer_qos())
+        self._next_s = {name: 0.0 for name in dt.RATES_HZ}
+        self._status_key: tuple | None = None
+        self._status_sent_s = -math.inf
+        self._nav_state: int | None = None
+        self._nav_state_us = 0
+        self._armed_us = 0
+        self._was_armed = False
+
+    # ---------------------------------------------------------------------------- input
+    def _poke(self, _reader: Any) -> None:
+        try:
+            self._wake_w.send(b"\x00")
+        except (BlockingIOError, OSError):
+            pass  # already poked (the buffer is full) or closing
+
+    def fileno(self) -> int:
+        """A descriptor that becomes readable when a sample arrives."""
+        return self._wake_r.fileno()
+
+    def poll(self) -> list[DdsSample]:
+        """Every sample that arrived, in the order the writers wrote them."""
+        try:
+            while self._wake_r.recv(4096):
+                pass
+        except (BlockingIOError, OSError):
+            pass
+        out: list[DdsSample] = []
+        for name, reader in self._readers.items():
+            for sample in reader.take(N=256):
+                info = getattr(sample, "sample_info", None)
+                if info is not None and not info.valid_data:
+                    continue
+                stamp = info.source_timestamp if info is not None else 0
+                out.append(DdsSample(name, sample, stamp))
+        out.sort(key=lambda s: s.source_ns)
+        self.counters["dds_in"] += len(out)
+        return out
+
+    def handle(self, sample: DdsSample, now_s: float, params: Any) -> tuple[bool, bool]:
+        """Take one sample; return (is a motor command, drives the rotors now)."""
+        if sample.topic == "offboard_control_mode":
+            self._on_offboard_control_mode(sample.data, now_s)
+            return False, False
+        if sample.topic == "actuator_motors":
+            return True, self._on_actuator_motors(sample.data, now_s, params)
+        if sample.topic == "vehicle_command":
+            self._on_vehicle_command(sample.data)
+        return False, False
+
+    def _on_offboard_control_mode(self, msg: px4.OffboardControlMode, now_s: float) -> None:
+        if self.signal.take(msg, now_s):
+            self.fc.offboard_signal(now_s)
+        elif self.signal.asks_unsupported(msg) and not self.signal.unsupported_said:
+            self.signal.unsupported_said = True
+            self.fc.events.append(_event(mav.MAV_SEVERITY_WARNING,
+                                         "Offboard: only direct_actuator control is simulated"))
+
+    def _on_actuator_motors(self, msg: px4.ActuatorMotors, now_s: float, params: Any) -> bool:
+        self.counters["actuator_motors"] += 1
+        loss_s = float(params["COM_OF_LOSS_T"])
+        if not self.signal.actuators_enabled(now_s, loss_s):
+            self.counters["actuator_motors_unused"] += 1
+            return False
+        try:
+            signals = motor_signals(list(msg.control), 4, float(params["THR_MDL_FAC"]))
+        except ActuatorCommandError:
+            self.counters["actuator_motors_refused"] += 1
+            self.fc.refused_motor_commands += 1
+            return False
+        return self.fc.motor_command(signals, now_s, int(msg.timestamp), "dds", signal=False)
+
+    def _on_vehicle_command(self, cmd: px4.VehicleCommand) -> None:
+        if cmd.target_system not in (0, self.sys_id) or cmd.target_component not in (
+            0, self.comp_id,
+        ):  # fmt: skip
+            return
+        self.counters["vehicle_commands"] += 1
+        command = int(cmd.command)
+        params = (cmd.param1, cmd.param2, cmd.param3, cmd.param4, cmd.param5, cmd.param6,
+                  cmd.param7)  # fmt: skip
+        if command not in DDS_COMMANDS:
+            result = mav.MAV_RESULT_UNSUPPORTED
+        else:
+            try:
+                result = self.run_command(command, params)
+            except (ValueError, OverflowError):  # NaN/inf where an integer is needed
+                result = mav.MAV_RESULT_DENIED
+        self._write("vehicle_command_ack", px4.VehicleCommandAck(
+            timestamp=0, command=command, result=int(result),
+            target_system=int(cmd.source_system), target_component=int(cmd.source_component),
+            from_external=False,
+        ))  # fmt: skip
+
+    # --------------------------------------------------------------------------- output
+    def _write(self, name: str, sample: Any) -> None:
+        self._writers[name].write(sample)
+        self.counters["dds_out"] += 1
+
+    def publish_due(
+        self, now_s: float, snapshot: Callable[[], Any], omega_max_rad_s: float
+    ) -> None:
+        """Write every topic due at ``now_s`` (vehicle time); ``snapshot()`` is built once,
+        only if one is due."""
+        now_us = int(round(now_s * 1e6))
+        fc = self.fc
+        self._track_status(now_us)
+        snap = None
+        for name, hz in dt.RATES_HZ.items():
+            if name == "vehicle_status":
+                continue
+            if name not in self.every_call and now_s + 1e-9 < self._next_s[name]:
+                continue
+            nxt = self._next_s[name] + 1.0 / hz
+            self._next_s[name] = nxt if nxt > now_s else now_s + 1.0 / hz
+            if snap is None:
+                snap = snapshot()
+            if name == "vehicle_odometry":
+                msg = dt.vehicle_odometry(snap)
+            elif name == "vehicle_local_position":
+                msg = dt.vehicle_local_position(snap, self.release)
+            elif name == "vehicle_attitude":
+                msg = dt.vehicle_attitude(snap)
+            elif name == "sensor_combined":
+                msg = dt.sensor_combined(snap, int(1e6 / hz))
+            else:
+                msg = dt.esc_status(snap, omega_max_rad_s, fc.armed)
+            self._write(name, msg)
+        key = (fc.armed, self._nav_state, fc.failsafe)
+        due = now_s - self._status_sent_s >= 1.0 / dt.RATES_HZ["vehicle_status"] - 1e-9
+        changed = key != self._status_key and now_s - self._status_sent_s >= STATUS_MIN_INTERVAL_S
+        if due or changed:
+            self._status_key = key
+            self._status_sent_s = now_s
+            state = dt.CommanderState(fc.armed, self._nav_state, fc.failsafe, self._nav_state_us,
+                                      self._armed_us, self.sys_id, self.comp_id)  # fmt: skip
+            self._write("vehicle_status", dt.vehicle_status(now_us, state, self.release))
+
+    def _track_status(self, now_us: int) -> None:
+        nav = nav_state_of(self.fc.mode, self.fc.terminated)
+        if nav != self._nav_state:
+            self._nav_state, self._nav_state_us = nav, now_us
+        if self.fc.armed and not self._was_armed:
+            self._armed_us = now_us
+        self._was_armed = self.fc.armed
+
+    def close(self) -> None:
+        """Leave the DDS domain (readers and writers go with the participant)."""
+        self._readers.clear()
+        self._writers.clear()
+        self.participant = None
+        self._wake_r.close()
+        self._wake_w.close()
+
+
+def _event(severity: int, text: str) -> Any:
+    from quadpayload.sim.vehicle.flight_controller import Event
+
+    return Event(severity, text)
