@@ -12,6 +12,7 @@ import math
 from pathlib import Path
 
 from quadpayload.bridge.commands.cpu import add_cpu_argument, pin_to_cpus
+from quadpayload.bridge.commands.dds_args import add_dds_arguments
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -92,6 +93,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--can-channel", metavar="NAME", help="CAN channel (e.g. can0)")
     parser.add_argument("--can-node-id", type=int, default=20, help="DroneCAN node id")
+    add_dds_arguments(parser)
+    parser.add_argument(
+        "--px4-params",
+        metavar="FILE",
+        help="serve this PX4 parameter dump over MAVLink instead of the project's set (a stock "
+        "PX4 as a companion sees it: no QP_*); its CA_ROTOR*/COM_*/THR_MDL_FAC apply, the "
+        "physics stays --params",
+    )
+    parser.add_argument(
+        "--dds",
+        action="store_true",
+        help="also speak PX4's uXRCE-DDS interface (/fmu/in, /fmu/out topics on Cyclone DDS), "
+        "as PX4 with uxrce_dds_client and a MicroXRCEAgent; MAVLink stays on",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -110,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
         raise QuadPayloadError("--spawn-altitude must be >= 0 m")
     config = VehicleConfig(
         params_path=Path(args.params) if args.params else None,
+        px4_params_path=Path(args.px4_params) if args.px4_params else None,
         links=tuple(args.link) if args.link else DEFAULT_LINKS,
         lockstep=args.lockstep,
         lockstep_period_s=args.lockstep_period,
@@ -123,6 +139,10 @@ def run(args: argparse.Namespace) -> int:
         can_interface=args.can_interface,
         can_channel=args.can_channel,
         can_node_id=args.can_node_id,
+        dds=args.dds,
+        dds_domain=args.dds_domain,
+        dds_release=args.px4_release,
+        dds_namespace=args.dds_namespace,
     )
     if args.rt_priority is not None:
         _set_realtime_priority(args.rt_priority)

@@ -69,6 +69,8 @@ log = logging.getLogger(__name__)
 
 #: Marks a CAN motor command in the input queue (its controls take the channel's place).
 _CAN = object()
+#: Marks a DDS sample among the pending input (its sample in the channel slot).
+_DDS = object()
 
 #: The onboard (companion) link and the GCS link PX4 SITL opens.
 DEFAULT_LINKS: tuple[str, ...] = ("udpout:127.0.0.1:14540", "udpout:127.0.0.1:14550?mode=normal")
@@ -138,6 +140,11 @@ class VehicleConfig:
     can_interface: str | None = None
     can_channel: str | None = None
     can_node_id: int = 20
+    px4_params_path: Path | None = None
+    dds: bool = False
+    dds_domain: int = 0
+    dds_release: str = "1.15"
+    dds_namespace: str = ""
 
 
 class VehicleRuntime:
@@ -153,6 +160,18 @@ class VehicleRuntime:
         self.config = config
         path = config.params_path or DEFAULT_PARAMS_PATH
         pfile: ParamFile = read_params(path)
+        served = None
+        if config.px4_params_path is not None:
+            # A stock PX4's parameter set is served; what the simulator uses of it
+            # (CA_ROTOR*, COM_*, THR_MDL_FAC) applies, the physics (QP_*) stays the file's.
+            from quadpayload.firmware_params.px4_dump import read_param_dump
+
+            served = read_param_dump(config.px4_params_path)
+            used = {e.name: e.value for e in served if e.name in pfile.params}
+            try:
+                pfile.params = pfile.params.replace(**used)
+            except QuadPayloadError as exc:
+                raise type(exc)(f"{config.px4_params_path}: {exc}") from None
         self.sys_id = int(pfile.params["MAV_SYS_ID"])
         self.comp_id = int(pfile.params["MAV_COMP_ID"])
         self.airframe = Airframe.from_params(pfile.params)
@@ -165,6 +184,7 @@ class VehicleRuntime:
             path if config.write_back else None,
             validate=self._validate_params,
             on_change=self._params_changed,
+            served=served,
         )
         self.fc = FlightController(
             self.gain,
@@ -199,6 +219,10 @@ class VehicleRuntime:
         self.can = None
         if config.can_interface:
             self.can = _open_can(config)
+        self.dds = _open_dds(self, config) if config.dds else None
+        #: Lockstep: wall-clock s from a step's telemetry leaving to its motor command.
+        self.reply_latency_s: deque[float] = deque(maxlen=100_000)
+        self._emitted_at: float | None = None
         self._rotor_cmd = self.fc.rotor_command(
             self.physics.x, config.dt_s * HOLD_DIVIDER, self.physics.contact()
         )
@@ -287,6 +311,8 @@ class VehicleRuntime:
         return self.stats()
 
     def close(self) -> None:
+        if self.dds is not None:
+            self.dds.close()
         self.links.close()
         if self.tlog is not None:
             self.tlog.close()
@@ -320,6 +346,9 @@ class VehicleRuntime:
                 # at once if it is), then read it.
                 self._wait_for_input(0.2)
             got = self._service(until_motor=True)
+            if got and self._emitted_at is not None:
+                self.reply_latency_s.append(time.perf_counter() - self._emitted_at)
+                self._emitted_at = None
             if not got:
                 if time.monotonic() - last_keepalive > 1.0:
                     # Paused on the client: keep clients' link timeouts from firing.
@@ -330,6 +359,7 @@ class VehicleRuntime:
             self._advance(clock.steps_per_period)
             self._emit_telemetry()
             self.links.flush()
+            self._emitted_at = time.perf_counter()
 
     def _wait_for_input(self, timeout_s: float) -> None:
         """Sleep until a MAVLink link or the CAN bus has input, or ``timeout_s`` passes.
@@ -337,14 +367,15 @@ class VehicleRuntime:
         A CAN bus without a descriptor (python-can's virtual bus) cannot be waited on, so
         the wait is cut to 1 ms and the caller polls again.
         """
+        extra = (self.dds.fileno(),) if self.dds is not None else ()
         if self.can is None:
-            self.links.wait(timeout_s)
+            self.links.wait(timeout_s, extra_fds=extra)
             return
         fd = self.can.fileno()
         if fd is None:
-            self.links.wait(min(timeout_s, 1e-3))
+            self.links.wait(min(timeout_s, 1e-3), extra_fds=extra)
         else:
-            self.links.wait(timeout_s, extra_fds=(fd,))
+            self.links.wait(timeout_s, extra_fds=(fd, *extra))
 
     # ------------------------------------------------------------------ physics
     def _advance(self, n_ticks: int) -> None:
@@ -436,6 +467,8 @@ class VehicleRuntime:
 
     def _emit_telemetry(self) -> None:
         now = self.now_s
+        if self.dds is not None:
+            self.dds.publish_due(now, self.snapshot, self.airframe.omega_max_rad_s)
         due = {link: sched.due(now) for link, sched in self.schedules.items()}
         if not any(due.values()):
             return
@@ -482,11 +515,15 @@ class VehicleRuntime:
             self._pending.extend(self.links.poll())
             if self.can is not None:
                 self._pending.extend((_CAN, u) for u in self.can.poll())
+            if self.dds is not None:
+                self._pending.extend((_DDS, s) for s in self.dds.poll())
         got = False
         while self._pending:
             msg, ch = self._pending.popleft()
             if msg is _CAN:
                 is_motor = self._motor_command(list(map(float, ch)), 0, None)
+            elif msg is _DDS:
+                is_motor = self._dds_sample(ch)
             else:
                 is_motor = self._handle(msg, ch)
             self.flush_events()
@@ -525,6 +562,15 @@ class VehicleRuntime:
             )
         return True
 
+    def _dds_sample(self, sample: Any) -> bool:
+        """A sample from the DDS endpoint; True if it was a motor command (ActuatorMotors)."""
+        is_motor, applied = self.dds.handle(sample, self.now_s, self.params.params)
+        if applied and not self.config.lockstep:
+            self._rotor_cmd = self.fc.rotor_command(
+                self.physics.x, self.config.dt_s, self.physics.contact()
+            )
+        return is_motor
+
     def for_me(self, target_system: int, target_component: int) -> bool:
         """Whether a message addressed to (system, component) is for this vehicle (0: any)."""
         return target_system in (0, self.sys_id) and target_component in (0, self.comp_id)
@@ -543,12 +589,38 @@ class VehicleRuntime:
         }
         if self.rt_clock is not None:
             out["ticks"] = self.rt_clock.stats.as_dict()
+        if self.dds is not None:
+            out["dds"] = dict(self.dds.counters)
+        if self.reply_latency_s:
+            lat = np.array(self.reply_latency_s)
+            out["reply_latency_s"] = {
+                "n": int(lat.size), "median": float(np.median(lat)),
+                "p99": float(np.percentile(lat, 99)), "max": float(lat.max()),
+            }  # fmt: skip
         return out
 
 
 def _origin(params: ParamSet) -> tm.Origin:
     return tm.Origin(
         int(params["SIH_LOC_LAT0"]), int(params["SIH_LOC_LON0"]), float(params["SIH_LOC_H0"])
+    )
+
+
+def _open_dds(runtime: VehicleRuntime, config: VehicleConfig) -> Any:
+    """The uXRCE-DDS endpoint (:mod:`quadpayload.sim.vehicle.dds_endpoint`); its
+    VehicleCommands go through the same command service as COMMAND_LONG."""
+    from quadpayload.sim.vehicle.dds_endpoint import DdsVehicle
+
+    commands = CommandService(runtime)
+    return DdsVehicle(
+        runtime.fc,
+        lambda command, params: commands.run(command, params, [], None),
+        runtime.sys_id,
+        runtime.comp_id,
+        domain_id=config.dds_domain,
+        release=config.dds_release,
+        namespace=config.dds_namespace,
+        every_call=("vehicle_odometry",) if config.lockstep else (),
     )
 
 
