@@ -67,7 +67,7 @@ def run_once(transport: str, work: Path, domain: int, cpu: str | None) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cpu", help="pin vehicle and bridge to these CPUs (e.g. 1)")
-    ap.add_argument("--domain", type=int, default=(os.getpid() % 100) + 100)
+    ap.add_argument("--domain", type=int, default=99, help="DDS domain (default 99)")
     args = ap.parse_args()
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     with tempfile.TemporaryDirectory() as tmp:

@@ -7,6 +7,8 @@ that the vehicle's own declarations match PX4's, field for field, on the wire.
 
 from __future__ import annotations
 
+import itertools
+import os
 import re
 
 from cyclonedds.idl import IdlStruct, make_idl_struct
@@ -115,6 +117,18 @@ MSG_TEXT = {
         bool pre_flight_checks_pass
     """,
 }
+
+#: DDS domains for the tests of one process: 8 per process, all below 100 (Cyclone DDS's ports
+#: are 7400 + 250 * domain + ..., so these stay below the ephemeral range free ports come from).
+_DOMAINS = itertools.count(1 + (os.getpid() % 12) * 8)
+
+
+def next_domain() -> int:
+    """A DDS domain no other test of this process uses."""
+    domain = next(_DOMAINS)
+    assert domain < 100, "more DDS tests than domains set aside"
+    return domain
+
 
 _SCALARS = {
     "bool": bool, "uint8": t.uint8, "int8": t.int8, "uint16": t.uint16, "int16": t.int16,

@@ -3,23 +3,22 @@ and the bridge against a vehicle that serves a stock PX4 parameter set (``--px4-
 
 from __future__ import annotations
 
-import itertools
 import json
-import os
 import signal
+import subprocess
 
 import numpy as np
 import pytest
 
 from quadpayload.bridge.flight.internals_log import read_internals
-from tests.bridge_harness import ROOT, fly, free_udp_port, vehicle
+from tests.bridge_harness import ROOT, cli, fly, free_udp_port, vehicle
+from tests.px4_msg_types import next_domain
 
 pytest.importorskip("cyclonedds")
 
 STEP = np.array([-1.0, 1.0, 1.0])
 STOCK = ROOT / "tests" / "data" / "px4_stock_quad.params"
 PAPER = ROOT / "firmware_params" / "quad_plus_paper.params"
-_domains = itertools.count((os.getpid() % 50) * 4 + 21)
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +33,7 @@ def gains_cache(tmp_path_factory, airframe):
 
 @pytest.mark.slow
 def test_lockstep_step_over_dds_actuator_motors_ends_within_2_cm(tmp_path, gains_cache):
-    domain = str(next(_domains))
+    domain = str(next_domain())
     port = free_udp_port()
     log_dir = tmp_path / "log"
     stats = tmp_path / "sim.json"
@@ -84,3 +83,22 @@ def test_the_bridge_flies_a_stock_px4_parameter_set_with_its_airframe_file(tmp_p
     d = read_internals(log_dir / "internals.csv")
     pos = d["x"][:, [0, 2, 4]]
     assert np.linalg.norm(pos[-1] - (pos[0] + STEP)) < 0.02
+
+
+def test_actuator_motors_output_needs_the_dds_transport():
+    res = subprocess.run(cli("fly", "--output", "actuator-motors"), capture_output=True,
+                         text=True, timeout=60, cwd=ROOT)  # fmt: skip
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--transport dds" in lines[0], res.stderr
+
+
+def test_a_broken_px4_parameter_dump_is_one_line_and_exit_2(tmp_path):
+    bad = tmp_path / "px4.params"
+    bad.write_text("1\t1\tCOM_OF_LOSS_T\tfast\t9\n")
+    res = subprocess.run(cli("sim", "--px4-params", str(bad), "--duration", "0.1", "--link",
+                             f"udpout:127.0.0.1:{free_udp_port()}"),
+                         capture_output=True, text=True, timeout=120, cwd=ROOT)  # fmt: skip
+    assert res.returncode == 2, res.stderr
+    lines = [ln for ln in res.stderr.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1 and "px4.params:1" in lines[0] and "COM_OF_LOSS_T" in lines[0]

@@ -10,7 +10,6 @@ from __future__ import annotations
 import contextlib
 import itertools
 import math
-import os
 import threading
 import time
 
@@ -20,7 +19,7 @@ from quadpayload.sim.vehicle.flight_controller import Spawn
 from quadpayload.sim.vehicle.runtime import VehicleConfig, VehicleRuntime
 from quadpayload.sim.wire.dds import open_participant
 from tests.bridge_harness import free_udp_port
-from tests.px4_msg_types import build, msg_type
+from tests.px4_msg_types import build, msg_type, next_domain
 
 pytest.importorskip("cyclonedds")
 
@@ -40,7 +39,6 @@ VehicleStatus = msg_type("VehicleStatus")
 NAV_OFFBOARD, NAV_LOITER = 14, 4
 ARMED, DISARMED = 2, 1
 DO_SET_MODE, ARM_DISARM = 176, 400
-_domains = itertools.count((os.getpid() % 50) * 4 + 20)
 
 
 class Companion:
@@ -93,7 +91,7 @@ class Companion:
         self.acks += self.ack.take(N=20)
         self.statuses += self.status.take(N=50)
 
-    def wait_ack(self, command: int, timeout_s: float = 10.0) -> int:
+    def wait_ack(self, command: int, timeout_s: float = 30.0) -> int:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             self.take()
@@ -122,24 +120,30 @@ def running_vehicle(**config):
 def test_px4_offboard_sequence_arms_and_enters_offboard():
     """PX4's ROS 2 offboard example: setpoints at 10 Hz, after ten of them DO_SET_MODE
     (1, 6) and arm; the vehicle (landed, disarmed) arms and is in OFFBOARD."""
-    domain = next(_domains)
+    domain = next_domain()
     with running_vehicle(dds_domain=domain, spawn=Spawn("landed")) as rt:
         c = Companion(domain)
         c.wait_matched()
         t0 = time.monotonic()
+        mode_result = arm_result = None
         for k in itertools.count():
             # 10 Hz on the companion's clock, as the example's timer; low thrust: on the ground
             c.publish_setpoint(0.05, int((time.monotonic() - t0) * 1e6))
-            if k == 10:
+            if k >= 10 and k % 10 == 0 and mode_result != 0:
+                # As the example, after ten setpoints; again later if the vehicle (its clock
+                # starting later than ours on a loaded machine) has not counted 1 s yet.
                 c.send_command(DO_SET_MODE, 1.0, 6.0)
-                assert c.wait_ack(DO_SET_MODE) == 0
-                c.send_command(ARM_DISARM, 1.0)
-                assert c.wait_ack(ARM_DISARM) == 0
+                mode_result = c.wait_ack(DO_SET_MODE)
+                assert mode_result in (0, 1)  # ACCEPTED, or TEMPORARILY_REJECTED
+                if mode_result == 0:
+                    c.send_command(ARM_DISARM, 1.0)
+                    arm_result = c.wait_ack(ARM_DISARM)
+                    assert arm_result == 0
             c.take()
             last = c.statuses[-1] if c.statuses else None
             if last is not None and last.nav_state == NAV_OFFBOARD and last.arming_state == ARMED:
                 break
-            assert k < 60, f"no armed OFFBOARD status after {k} setpoints: {last}"
+            assert k < 300, f"no armed OFFBOARD status after {k} setpoints: {last}"
             time.sleep(0.1)
         assert rt.fc.armed and rt.fc.mode.name == "OFFBOARD"
         assert last.system_id == 1 and not last.failsafe
@@ -157,7 +161,7 @@ def test_px4_offboard_sequence_arms_and_enters_offboard():
 
 
 def test_switching_to_offboard_without_the_offboard_stream_is_refused():
-    domain = next(_domains)
+    domain = next_domain()
     with running_vehicle(dds_domain=domain, spawn=Spawn("landed")) as rt:
         c = Companion(domain)
         c.wait_matched()
@@ -167,7 +171,7 @@ def test_switching_to_offboard_without_the_offboard_stream_is_refused():
 
 
 def test_px4_v1_16_status_is_on_the_versioned_topic_in_the_v1_16_layout():
-    domain = next(_domains)
+    domain = next_domain()
     with running_vehicle(dds_domain=domain, dds_release="1.16", spawn=Spawn("hover")):
         dp = open_participant(domain)
         qos = Qos(Policy.Reliability.BestEffort, Policy.Durability.Volatile,
@@ -202,7 +206,7 @@ def test_stopping_the_offboard_stream_fails_safe_within_com_of_loss_t():
     (ActuatorMotors go on), the failsafe (COM_OBL_RC_ACT = Hold) comes COM_OF_LOSS_T after
     the last OffboardControlMode, within 50 ms, on the vehicle's clock; ActuatorMotors are
     used only while in OFFBOARD."""
-    domain = next(_domains)
+    domain = next_domain()
     with running_vehicle(dds_domain=domain, spawn=Spawn("hover"), lockstep=True) as rt:
         loss_s = float(rt.params.params["COM_OF_LOSS_T"])
         f = float(rt.params.params["THR_MDL_FAC"])
