@@ -219,7 +219,11 @@ class VehicleRuntime:
         self.can = None
         if config.can_interface:
             self.can = _open_can(config)
-        self.dds = _open_dds(self, config) if config.dds else None
+        try:
+            self.dds = _open_dds(self, config) if config.dds else None
+        except QuadPayloadError:
+            self.close()
+            raise
         #: Lockstep: wall-clock s from a step's telemetry leaving to its motor command.
         self.reply_latency_s: deque[float] = deque(maxlen=100_000)
         self._emitted_at: float | None = None
@@ -311,7 +315,7 @@ class VehicleRuntime:
         return self.stats()
 
     def close(self) -> None:
-        if self.dds is not None:
+        if getattr(self, "dds", None) is not None:
             self.dds.close()
         self.links.close()
         if self.tlog is not None:
