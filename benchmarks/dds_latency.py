@@ -49,7 +49,8 @@ def run_once(transport: str, work: Path, domain: int, cpu: str | None) -> dict:
     try:
         res = subprocess.run(
             cli("fly", "--connect", f"udpin:127.0.0.1:{port}", "--mission", "step",
-                "--no-resynthesis", "--max-age", "2", "--log", str(log_dir), *dds_fly, *pin),
+                "--no-resynthesis", "--max-age", "2", "--heartbeat-timeout", "60", "--log",
+                str(log_dir), *dds_fly, *pin),
             capture_output=True, text=True, timeout=300, cwd=ROOT,
         )  # fmt: skip
         sim.send_signal(signal.SIGINT)

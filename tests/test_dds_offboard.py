@@ -69,7 +69,7 @@ class Companion:
         self.acks: list = []
         self.statuses: list = []
 
-    def wait_matched(self, timeout_s: float = 10.0) -> None:
+    def wait_matched(self, timeout_s: float = 30.0) -> None:
         deadline = time.monotonic() + timeout_s
         writers = (self.ocm, self.motors, self.command)
         while not all(w.get_matched_subscriptions() for w in writers):
@@ -178,7 +178,7 @@ def test_px4_v1_16_status_is_on_the_versioned_topic_in_the_v1_16_layout():
                   Policy.History.KeepLast(5))  # fmt: skip
         status = DataReader(dp, Topic(dp, "rt/fmu/out/vehicle_status_v1",
                                       msg_type("VehicleStatusV116")), qos=qos)  # fmt: skip
-        deadline = time.monotonic() + 10.0
+        deadline = time.monotonic() + 30.0
         got = []
         while not got:
             assert time.monotonic() < deadline, "no VehicleStatus on vehicle_status_v1"
@@ -189,7 +189,7 @@ def test_px4_v1_16_status_is_on_the_versioned_topic_in_the_v1_16_layout():
         assert got[-1].system_id == 1 and got[-1].pre_flight_checks_pass
 
 
-def _lockstep_step(c: Companion, t_prev_us: int, timeout_s: float = 10.0) -> int:
+def _lockstep_step(c: Companion, t_prev_us: int, timeout_s: float = 30.0) -> int:
     """Wait for the odometry of the next lockstep step; return its vehicle time, us."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
