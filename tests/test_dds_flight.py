@@ -19,6 +19,8 @@ pytest.importorskip("cyclonedds")
 STEP = np.array([-1.0, 1.0, 1.0])
 STOCK = ROOT / "tests" / "data" / "px4_stock_quad.params"
 PAPER = ROOT / "firmware_params" / "quad_plus_paper.params"
+#: A loaded machine (2 cores, several agents) can take more than 10 s to start a vehicle.
+_PATIENT = ("--heartbeat-timeout", "60")
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +34,8 @@ def gains_cache(tmp_path_factory, airframe):
 
 
 @pytest.mark.slow
-def test_lockstep_step_over_dds_actuator_motors_ends_within_2_cm(tmp_path, gains_cache):
+@pytest.mark.parametrize("output", ["actuator-motors", "thrust-torque"])
+def test_lockstep_step_over_dds_ends_within_2_cm(tmp_path, gains_cache, output):
     domain = str(next_domain())
     port = free_udp_port()
     log_dir = tmp_path / "log"
@@ -40,8 +43,8 @@ def test_lockstep_step_over_dds_actuator_motors_ends_within_2_cm(tmp_path, gains
     with vehicle([port], "--lockstep", "--dds", "--dds-domain", domain, "--stats-json",
                  str(stats), log_path=tmp_path / "sim.log") as v:  # fmt: skip
         res = fly(port, log_dir, gains_cache, "--transport", "dds", "--output",
-                  "actuator-motors", "--mission", "step", "--dds-domain", domain,
-                  "--no-resynthesis", "--max-age", "2")  # fmt: skip
+                  output, "--mission", "step", "--dds-domain", domain,
+                  "--no-resynthesis", "--max-age", "2", *_PATIENT)  # fmt: skip
         v.proc.send_signal(signal.SIGINT)  # the vehicle writes its statistics as it stops
         v.proc.wait(timeout=20)
     assert res.returncode == 0, res.stderr[-2000:]
@@ -50,9 +53,10 @@ def test_lockstep_step_over_dds_actuator_motors_ends_within_2_cm(tmp_path, gains
     pos = d["x"][:, [0, 2, 4]]
     assert np.linalg.norm(pos[-1] - (pos[0] + STEP)) < 0.02
     np.testing.assert_allclose(np.diff(d["t_s"]), 0.004, atol=1e-9)
-    # The motors went over DDS: the vehicle applied ActuatorMotors, not MAVLink commands.
+    # The motors went over DDS, not as MAVLink commands.
     counters = json.loads(stats.read_text())
-    assert counters["dds"]["actuator_motors"] >= len(d["t_s"])
+    topic = "actuator_motors" if output == "actuator-motors" else "torque_setpoints"
+    assert counters["dds"][topic] >= len(d["t_s"])
     assert counters["dds"]["vehicle_commands"] >= 2  # OFFBOARD and the hand-back to HOLD
     assert counters["motor_messages"] == 0
 
@@ -61,7 +65,8 @@ def test_a_stock_px4_parameter_set_needs_the_airframe_file(tmp_path, gains_cache
     port = free_udp_port()
     with vehicle([port], "--lockstep", "--px4-params", str(STOCK),
                  log_path=tmp_path / "sim.log"):  # fmt: skip
-        res = fly(port, tmp_path / "log", gains_cache, "--no-resynthesis", timeout_s=60)
+        res = fly(port, tmp_path / "log", gains_cache, "--no-resynthesis", *_PATIENT,
+                  timeout_s=120)
     assert res.returncode == 2, res.stderr[-2000:]
     lines = [ln for ln in res.stderr.splitlines() if "error" in ln]
     assert len(lines) == 1 and "--airframe FILE" in lines[0] and "QP_MASS_QUAD" in lines[0]
@@ -75,7 +80,7 @@ def test_the_bridge_flies_a_stock_px4_parameter_set_with_its_airframe_file(tmp_p
     with vehicle([port], "--lockstep", "--px4-params", str(STOCK),
                  log_path=tmp_path / "sim.log"):  # fmt: skip
         res = fly(port, log_dir, gains_cache, "--airframe", str(PAPER), "--no-resynthesis",
-                  "--max-age", "2")  # fmt: skip
+                  "--max-age", "2", *_PATIENT)  # fmt: skip
     assert res.returncode == 0, res.stderr[-2000:]
     assert "mission complete" in res.stderr
     # The vehicle served PX4's set (no QP_*): the tlog has its PARAM_VALUEs.

@@ -74,6 +74,28 @@ def test_thrust_curve_and_its_inverse():
         thrust_from_signal(s, 1.5)
 
 
+def test_thrust_and_torque_setpoints_round_trip_through_px4s_mixing():
+    from quadpayload.sim.wire.px4_mixing import (
+        effectiveness,
+        normalized_mix,
+        setpoints_from_thrusts,
+        thrusts_from_setpoints,
+    )
+
+    af = Airframe.paper()
+    mix, scale = normalized_mix(effectiveness(af))
+    rng = np.random.default_rng(3)
+    for t in rng.uniform(0.2, 0.6, size=(20, 4)):
+        torque, thrust = setpoints_from_thrusts(t, af)
+        assert thrust[0] == thrust[1] == 0.0 and thrust[2] < 0  # upward is -z (FRD)
+        np.testing.assert_allclose(thrusts_from_setpoints(torque, thrust, mix), t, atol=1e-12)
+    # PX4's normalization for a '+' quad: full collective thrust is -1, a unit roll torque
+    # moves the two side rotors by one unit each.
+    torque, thrust = setpoints_from_thrusts(np.ones(4), af)
+    assert thrust[2] == pytest.approx(-1.0) and np.allclose(torque, 0.0)
+    np.testing.assert_allclose(sorted(np.abs(mix[:, 0])), [0, 0, 1, 1], atol=1e-12)
+
+
 def test_actuator_motors_values_as_px4_reads_them():
     # NaN stops a motor, negative thrust on a non-reversible motor too; the rest is the curve.
     got = motor_signals([0.25, math.nan, -0.5, 1.0] + [math.nan] * 8, 4, 1.0)

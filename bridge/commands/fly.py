@@ -8,6 +8,9 @@ import math
 from quadpayload.bridge.commands.cpu import add_cpu_argument, pin_to_cpus
 from quadpayload.bridge.commands.dds_args import add_dds_arguments
 
+#: Motor outputs on PX4's DDS interface (``--transport dds``).
+DDS_OUTPUTS = ("actuator-motors", "thrust-torque")
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
@@ -34,11 +37,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--output",
-        choices=("mavlink", "can", "actuator-motors"),
+        choices=("mavlink", "can", "actuator-motors", "thrust-torque"),
         default=None,
         help="motor commands: MAVLink SET_ACTUATOR_CONTROL_TARGET (PX4 <= v1.13 and this "
-        "simulator), DroneCAN, or PX4's DDS ActuatorMotors (--transport dds); default mavlink, "
-        "actuator-motors with --transport dds",
+        "simulator), DroneCAN, or over DDS (--transport dds) PX4's ActuatorMotors or "
+        "VehicleThrustSetpoint + VehicleTorqueSetpoint; default mavlink, actuator-motors with "
+        "--transport dds",
     )
     parser.add_argument(
         "--transport",
@@ -165,9 +169,9 @@ def run(args: argparse.Namespace) -> int:
     key = load_signing_key_file(args.signing_key) if args.signing_key else None
     log_dir = Path(args.log) if args.log else None
     output_kind = args.output or ("actuator-motors" if args.transport == "dds" else "mavlink")
-    if (output_kind == "actuator-motors") != (args.transport == "dds"):
-        raise FlightError("--output actuator-motors goes with --transport dds (and "
-                         "--transport dds with --output actuator-motors)")  # fmt: skip
+    if (output_kind in DDS_OUTPUTS) != (args.transport == "dds"):
+        raise FlightError("--output actuator-motors and thrust-torque go with --transport dds "
+                          "(and --transport dds with one of them)")  # fmt: skip
     local = None
     if args.airframe:
         from quadpayload.firmware_params import read_params
@@ -202,11 +206,12 @@ def run(args: argparse.Namespace) -> int:
         if set_realtime_priority(args.rt_priority):
             say(f"control loop at SCHED_FIFO priority {args.rt_priority}")
     transport = commander = None
-    if output_kind == "actuator-motors":
+    if output_kind in DDS_OUTPUTS:
         from quadpayload.bridge.flight.dds_transport import (
             ActuatorMotorsOutput,
             DdsCommander,
             DdsTransport,
+            ThrustTorqueOutput,
         )
 
         transport = DdsTransport(args.dds_domain, args.px4_release, args.dds_namespace,
@@ -215,7 +220,11 @@ def run(args: argparse.Namespace) -> int:
         say(f"DDS domain {args.dds_domain} (PX4 {args.px4_release} topics): waiting for the "
             "vehicle's uXRCE-DDS endpoint ...")  # fmt: skip
         transport.wait_matched(args.heartbeat_timeout)
-        output = ActuatorMotorsOutput(transport, session.params.paramset()["THR_MDL_FAC"])
+        thr_mdl_fac = session.params.paramset()["THR_MDL_FAC"]
+        if output_kind == "thrust-torque":
+            output = ThrustTorqueOutput(transport, thr_mdl_fac, lambda: flight.airframe)
+        else:
+            output = ActuatorMotorsOutput(transport, thr_mdl_fac)
         commander = DdsCommander(transport)
     elif output_kind == "can":
         from quadpayload.bridge.flight.outputs_can import CanMotorOutput
@@ -235,7 +244,7 @@ def run(args: argparse.Namespace) -> int:
         outcome = flight.run()
         if transport is not None:
             counts = ", ".join(f"{n} {c}" for n, c in transport.counts.items())
-            say(f"DDS: {output.sent} ActuatorMotors sent; received {counts}")
+            say(f"DDS: {output.sent} {output_kind} commands sent; received {counts}")
     finally:
         if executor is not None:
             executor.shutdown(wait=False, cancel_futures=True)

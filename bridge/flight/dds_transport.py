@@ -8,8 +8,11 @@ telemetry its state comes from, the cable sensor) and moves onto PX4's ROS 2 top
   it at more than 2 Hz; a lockstep vehicle's clock may run faster than the wall clock, so
   it is tied to the loop, not to a timer);
 - **ActuatorMotors** (``--output actuator-motors``): the law's rotor speeds as PX4's
-  relative thrusts (:mod:`sim.wire.px4_thrust`, THR_MDL_FAC), PX4 motor order, the rest
-  NaN; ``timestamp_sample`` is the vehicle time of the telemetry the command answers;
+  relative thrusts (:mod:`quadpayload.sim.wire.px4_thrust`, THR_MDL_FAC), PX4 motor order,
+  the rest NaN; ``timestamp_sample`` is the vehicle time of the telemetry the command
+  answers; or **VehicleThrustSetpoint + VehicleTorqueSetpoint** (``--output thrust-torque``):
+  the same thrusts as PX4's normalized thrust and torque
+  (:mod:`quadpayload.sim.wire.px4_mixing`), which PX4's allocator turns back into them;
 - **VehicleCommand**: DO_SET_MODE (1, main, sub), COMPONENT_ARM_DISARM, answered by
   VehicleCommandAck and confirmed by VehicleStatus.
 
@@ -29,6 +32,7 @@ from typing import Any
 from quadpayload.bridge.flight.connection import MODES, CommandRefusedError, LinkError
 from quadpayload.bridge.flight.outputs import check_command
 from quadpayload.sim.wire import dds as px4
+from quadpayload.sim.wire.px4_mixing import setpoints_from_thrusts
 from quadpayload.sim.wire.px4_thrust import check_thrust_model_factor, thrust_from_signal
 
 log = logging.getLogger(__name__)
@@ -38,7 +42,8 @@ SUBSCRIPTIONS = ("vehicle_odometry", "vehicle_status", "vehicle_local_position",
                  "vehicle_attitude", "sensor_combined", "vehicle_command_ack",
                  "esc_status")  # fmt: skip
 #: Topics the bridge writes (PX4's /fmu/in).
-PUBLICATIONS = ("offboard_control_mode", "actuator_motors", "vehicle_command")
+PUBLICATIONS = ("offboard_control_mode", "actuator_motors", "vehicle_thrust_setpoint",
+                "vehicle_torque_setpoint", "vehicle_command")  # fmt: skip
 _ACCEPTED = px4.VehicleCommandAck.VEHICLE_CMD_RESULT_ACCEPTED
 _IN_PROGRESS = px4.VehicleCommandAck.VEHICLE_CMD_RESULT_IN_PROGRESS
 _NAV_STATE = {
@@ -294,4 +299,46 @@ class ActuatorMotorsOutput:
 
     def close(self) -> None:
         """Nothing to release: the transport belongs to the caller."""
+
+
+class ThrustTorqueOutput(ActuatorMotorsOutput):
+    """Motor commands as VehicleThrustSetpoint + VehicleTorqueSetpoint, with
+    OffboardControlMode{thrust_and_torque} beside (PX4's allocator keeps its job).
+
+    The law's motor thrusts (as for ActuatorMotors) become PX4's normalized collective
+    thrust and torques through PX4's mixing of the airframe (CA_ROTOR*); written in the order
+    mode, thrust, torque (a lockstep vehicle steps on the torque).
+
+    Parameters
+    ----------
+    airframe
+        ``airframe()``: the airframe the vehicle allocates for (the flight's, which follows
+        a live parameter change).
+    """
+
+    def __init__(
+        self,
+        transport: DdsTransport,
+        thr_mdl_fac: float,
+        airframe: Callable[[], Any],
+        sample_time_us: Callable[[], int] | None = None,
+    ) -> None:
+        super().__init__(transport, thr_mdl_fac, sample_time_us)
+        self.airframe = airframe
+
+    def send(self, u_px4: Sequence[float]) -> None:
+        u = check_command(u_px4)
+        torque, thrust = setpoints_from_thrusts(thrust_from_signal(u, self.thr_mdl_fac),
+                                                self.airframe())  # fmt: skip
+        now = self.transport.clock_us()
+        sample = int(self.sample_time_us())
+        tr = self.transport
+        tr.write("offboard_control_mode",
+                 px4.OffboardControlMode(timestamp=now, thrust_and_torque=True))  # fmt: skip
+        tr.write("vehicle_thrust_setpoint", px4.VehicleThrustSetpoint(
+            timestamp=now, timestamp_sample=sample, xyz=[float(v) for v in thrust]))
+        tr.write("vehicle_torque_setpoint", px4.VehicleTorqueSetpoint(
+            timestamp=now, timestamp_sample=sample, xyz=[float(v) for v in torque]))
+        self.sent += 1
+        tr.poll()
 

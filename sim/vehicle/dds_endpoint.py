@@ -5,7 +5,9 @@ here as one DDS participant in the vehicle process (``quadpayload sim --dds``), 
 MAVLink links:
 
 - read: OffboardControlMode (the offboard signal, :mod:`.dds_offboard`), ActuatorMotors
-  (motor thrusts, used in OFFBOARD with ``direct_actuator`` only), VehicleCommand (arm,
+  (motor thrusts, used in OFFBOARD with ``direct_actuator`` only), VehicleThrustSetpoint
+  and VehicleTorqueSetpoint (PX4's normalized units, with ``thrust_and_torque``: allocated
+  with PX4's mixing, :mod:`quadpayload.sim.wire.px4_mixing`), VehicleCommand (arm,
   DO_SET_MODE, land, takeoff, hold, termination; answered with VehicleCommandAck);
 - written at PX4's rates (:data:`.dds_telemetry.RATES_HZ`, vehicle time): VehicleOdometry,
   VehicleLocalPosition, VehicleAttitude, SensorCombined, EscStatus, VehicleStatus (and at
@@ -35,13 +37,16 @@ from quadpayload.sim.vehicle.dds_offboard import ActuatorCommandError, OffboardS
 from quadpayload.sim.vehicle.flight_controller import Mode
 from quadpayload.sim.wire import dds as px4
 from quadpayload.sim.wire.dialect import mavlink as mav
+from quadpayload.sim.wire.px4_mixing import effectiveness, normalized_mix, thrusts_from_setpoints
+from quadpayload.sim.wire.px4_thrust import signal_from_thrust
 
 log = logging.getLogger(__name__)
 
 #: Prefix of the message type names the runtime's dispatcher sees for DDS samples.
 DDS_TYPE_PREFIX = "DDS:"
 #: Topics the vehicle reads (PX4's /fmu/in).
-IN_TOPICS = ("offboard_control_mode", "actuator_motors", "vehicle_command")
+IN_TOPICS = ("offboard_control_mode", "actuator_motors", "vehicle_thrust_setpoint",
+             "vehicle_torque_setpoint", "vehicle_command")  # fmt: skip
 #: Topics the vehicle writes (PX4's /fmu/out).
 OUT_TOPICS = ("vehicle_odometry", "vehicle_local_position", "vehicle_attitude",
               "sensor_combined", "esc_status", "vehicle_status", "vehicle_command_ack")  # fmt: skip
@@ -93,6 +98,8 @@ class DdsVehicle:
     run_command
         ``run_command(command, params) -> MAV_RESULT``: the runtime's command handling, the
         same as for COMMAND_LONG.
+    airframe
+        ``airframe()``: the current airframe (thrust-and-torque mixing).
     sys_id, comp_id
         The vehicle's MAVLink ids (VehicleCommand targets, VehicleStatus).
     domain_id, release, namespace
@@ -115,6 +122,7 @@ class DdsVehicle:
         self,
         fc: Any,
         run_command: Callable[[int, Sequence[float]], int],
+        airframe: Callable[[], Any],
         sys_id: int,
         comp_id: int,
         domain_id: int = 0,
@@ -125,12 +133,16 @@ class DdsVehicle:
         self.fc = fc
         self.every_call = frozenset(every_call)
         self.run_command = run_command
+        self.airframe = airframe
+        self._mix: tuple[Any, Any] = (None, None)
+        self._thrust: list[float] | None = None
         self.sys_id, self.comp_id = sys_id, comp_id
         self.release = release
         self.signal = OffboardSignal()
         self.counters: dict[str, int] = {
             "dds_in": 0, "dds_out": 0, "actuator_motors": 0, "actuator_motors_unused": 0,
-            "actuator_motors_refused": 0, "vehicle_commands": 0,
+            "actuator_motors_refused": 0, "torque_setpoints": 0, "torque_setpoints_unused": 0,
+            "vehicle_commands": 0,
         }  # fmt: skip
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
@@ -193,6 +205,11 @@ class DdsVehicle:
             return False, False
         if sample.topic == "actuator_motors":
             return True, self._on_actuator_motors(sample.data, now_s, params)
+        if sample.topic == "vehicle_thrust_setpoint":
+            self._thrust = [float(v) for v in sample.data.xyz]
+            return False, False
+        if sample.topic == "vehicle_torque_setpoint":
+            return True, self._on_torque_setpoint(sample.data, now_s, params)
         if sample.topic == "vehicle_command":
             self._on_vehicle_command(sample.data)
         return False, False
@@ -208,7 +225,7 @@ class DdsVehicle:
     def _on_actuator_motors(self, msg: px4.ActuatorMotors, now_s: float, params: Any) -> bool:
         self.counters["actuator_motors"] += 1
         loss_s = float(params["COM_OF_LOSS_T"])
-        if not self.signal.actuators_enabled(now_s, loss_s):
+        if not self.signal.enabled("direct_actuator", now_s, loss_s):
             self.counters["actuator_motors_unused"] += 1
             return False
         try:
@@ -217,6 +234,29 @@ class DdsVehicle:
             self.counters["actuator_motors_refused"] += 1
             self.fc.refused_motor_commands += 1
             return False
+        return self.fc.motor_command(signals, now_s, int(msg.timestamp), "dds", signal=False)
+
+    def _on_torque_setpoint(
+        self, msg: px4.VehicleTorqueSetpoint, now_s: float, params: Any
+    ) -> bool:
+        """The torque setpoint completes a thrust-and-torque command (it comes after the
+        thrust): PX4's mixing gives the motor thrusts, the thrust curve the signals."""
+        self.counters["torque_setpoints"] += 1
+        torque = [float(v) for v in msg.xyz]
+        loss_s = float(params["COM_OF_LOSS_T"])
+        values = [*torque, *(self._thrust or [])]
+        if (
+            not self.signal.enabled("thrust_and_torque", now_s, loss_s)
+            or self._thrust is None
+            or not all(math.isfinite(v) and abs(v) <= 1.0 for v in values)
+        ):
+            self.counters["torque_setpoints_unused"] += 1
+            return False
+        airframe = self.airframe()
+        if self._mix[0] is not airframe:
+            self._mix = (airframe, normalized_mix(effectiveness(airframe))[0])
+        thrusts = thrusts_from_setpoints(torque, self._thrust, self._mix[1])
+        signals = signal_from_thrust(thrusts, float(params["THR_MDL_FAC"]))
         return self.fc.motor_command(signals, now_s, int(msg.timestamp), "dds", signal=False)
 
     def _on_vehicle_command(self, cmd: px4.VehicleCommand) -> None:

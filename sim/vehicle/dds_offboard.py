@@ -7,10 +7,10 @@ takes the COM_OBL_RC_ACT failsafe. Its flags say which setpoints the companion d
 bypassed), ``thrust_and_torque`` feeds VehicleThrustSetpoint / VehicleTorqueSetpoint to the
 allocator. Outside OFFBOARD, or without the flag, those setpoints are not used.
 
-This simulator flies ``direct_actuator`` only; an OffboardControlMode that asks for
-position, velocity, acceleration, attitude, rate or thrust-and-torque control and not for
-direct actuators is not counted as a signal (so OFFBOARD stays unavailable, or is lost),
-and the vehicle says so once.
+PX4 takes the first flag set in the order position, velocity, acceleration, attitude,
+body_rate, thrust_and_torque, direct_actuator. This simulator flies the last two; an
+OffboardControlMode whose first flag is one of the others is not counted as a signal (so
+OFFBOARD stays unavailable, or is lost), and the vehicle says so once.
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ import numpy as np
 from quadpayload.sim.wire import dds as px4
 from quadpayload.sim.wire.px4_thrust import signal_from_thrust
 
-_OTHER_FLAGS = ("position", "velocity", "acceleration", "attitude", "body_rate",
-                "thrust_and_torque")  # fmt: skip
+#: OffboardControlMode flags this simulator does not fly, in PX4's order of priority.
+_OTHER_FLAGS = ("position", "velocity", "acceleration", "attitude", "body_rate")
 
 
 @dataclass
@@ -32,25 +32,32 @@ class OffboardSignal:
     """The newest OffboardControlMode and when it arrived (vehicle time, s)."""
 
     last_s: float = -math.inf
-    direct_actuator: bool = False
+    #: The control the newest OffboardControlMode selects: ``direct_actuator``,
+    #: ``thrust_and_torque``, or None (a mode not simulated, or no flag).
+    control: str | None = None
     unsupported_said: bool = False
 
     def take(self, msg: px4.OffboardControlMode, now_s: float) -> bool:
         """Record one OffboardControlMode; True if it counts as the offboard signal."""
-        self.direct_actuator = bool(msg.direct_actuator)
-        if not self.direct_actuator:
+        self.control = None
+        if not any(getattr(msg, f) for f in _OTHER_FLAGS):
+            if msg.thrust_and_torque:
+                self.control = "thrust_and_torque"
+            elif msg.direct_actuator:
+                self.control = "direct_actuator"
+        if self.control is None:
             return False
         self.last_s = now_s
         return True
 
     def asks_unsupported(self, msg: px4.OffboardControlMode) -> bool:
-        """Whether ``msg`` asks only for setpoints this simulator does not fly."""
-        return not msg.direct_actuator and any(getattr(msg, f) for f in _OTHER_FLAGS)
+        """Whether ``msg`` selects a control this simulator does not fly."""
+        return any(getattr(msg, f) for f in _OTHER_FLAGS)
 
-    def actuators_enabled(self, now_s: float, loss_s: float) -> bool:
-        """ActuatorMotors are used: the newest mode asks for them and is not older than
-        ``loss_s`` (COM_OF_LOSS_T)."""
-        return self.direct_actuator and now_s - self.last_s <= loss_s
+    def enabled(self, control: str, now_s: float, loss_s: float) -> bool:
+        """Setpoints of ``control`` are used: the newest mode selects it and is not older
+        than ``loss_s`` (COM_OF_LOSS_T)."""
+        return self.control == control and now_s - self.last_s <= loss_s
 
 
 class ActuatorCommandError(ValueError):

@@ -619,6 +619,7 @@ def _open_dds(runtime: VehicleRuntime, config: VehicleConfig) -> Any:
     return DdsVehicle(
         runtime.fc,
         lambda command, params: commands.run(command, params, [], None),
+        lambda: runtime.airframe,
         runtime.sys_id,
         runtime.comp_id,
         domain_id=config.dds_domain,
