@@ -122,6 +122,21 @@ def test_a_run_beyond_the_envelope_stops_there_and_fails(airframe, gains):
         assert tilt[-1] > 0.5 and np.all(tilt[:-1] <= 0.5)
 
 
+def test_a_windy_run_feels_the_wind_and_replays_exactly(airframe, gains):
+    setup = run.Setup(airframe, gains, MissionSpec(kind="step", step_at_s=0.0, duration_s=3.0),
+                      SimConfig())  # fmt: skip
+    windy = {"wind_mean_m_s": 5.0, "gust_intensity_m_s": 7.7, "payload_drag_m2": 0.005}
+    calm = {**windy, "wind_mean_m_s": 0.0, "gust_intensity_m_s": 0.0}
+    a, ta = run.fly_traced(setup, 0, 5, windy)
+    b, _ = run.fly_traced(setup, 0, 5, windy)
+    c, tc = run.fly_traced(setup, 0, 5, calm)
+    assert a == b
+    assert not np.array_equal(ta.x, tc.x)
+    assert run.wind(calm, 5) == {}
+    mean = run.wind(windy, 5)["wind_mean_m_s"]
+    assert math.hypot(mean[0], mean[1]) == pytest.approx(5.0) and mean[2] == 0.0
+
+
 # -- the box and the plan ------------------------------------------------------------------
 
 
@@ -141,7 +156,7 @@ def test_default_box_scales_with_the_nominal_airframe(airframe):
         ("payload_mass_kg=-1:0.1", "physical bounds"),
         ("motor_tau_s=a:b", "numbers"),
         ("motor_tau_s", "NAME=LO:HI"),
-        ("wind_mean_m_s=0:5", "not in this tree yet"),
+        ("sensor_latency_s=0:0.02", "not in this tree yet"),
     ],
 )
 def test_bad_vary_is_refused_with_the_reason(airframe, text, message):
@@ -162,7 +177,9 @@ def test_lhs_puts_one_run_in_every_stratum_of_every_parameter(airframe):
     box = build_box(airframe)
     n = 16
     rows = sampling.plan(box, n, 11, "lhs")
-    for name, lo, hi in box.ranges:
+    varied = [(name, lo, hi) for name, lo, hi in box.ranges if hi > lo]
+    assert len(varied) == 9
+    for name, lo, hi in varied:
         strata = sorted(int((p[name] - lo) / (hi - lo) * n) for _, _, p in rows)
         assert strata == list(range(n)), name
 

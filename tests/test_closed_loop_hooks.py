@@ -7,6 +7,8 @@ is an LQR from scipy's Riccati solver (as in test_closed_loop.py), not a synthes
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import scipy.linalg as sla
@@ -148,3 +150,39 @@ def test_compiled_loop_hands_a_slackening_cable_to_the_hybrid_plant(plant, gain)
     slow = simulate(plant, law, ref, cfg, x0=x0)
     assert any("slack" in e.kind for e in slow.events)
     _assert_same(simulate_compiled(plant, law, ref, cfg, x0=x0), slow)
+
+
+def test_a_steady_wind_tilts_the_hovering_payloads_cable_by_its_drag(plant, gain):
+    """Hover in a 4 m/s north wind with C_d A = 0.005 m^2: at rest the drag
+    F = 0.5 rho CdA v^2 pushes the payload, the integrators hold it in place, and the cable
+    leans by atan(F / (mP g)) towards the wind's downstream side."""
+    from quadpayload.bridge.analysis.metrics import cable_angle
+    from quadpayload.sim.plant.turbulence import AIR_DENSITY_KG_M3
+
+    ref = StepReference(plant, target_m=(0.0, 0.0, 0.0), duration_s=15.0)
+    cfg = SimConfig(duration_s=15.0, wind_mean_m_s=(4.0, 0.0, 0.0), payload_drag_m2=0.005)
+    law = TrackingLaw(gain, LawConfig(plant.omega_max_rad_s))
+    traj = simulate(plant, law, ref, cfg)
+    af = plant.airframe
+    force = 0.5 * AIR_DENSITY_KG_M3 * 0.005 * 4.0**2
+    want = math.atan(force / (af.payload_mass_kg * af.gravity_m_s2))
+    assert cable_angle(traj.x[-1:])[0] == pytest.approx(want, rel=0.02)
+    assert np.linalg.norm(traj.position_m[-1]) < 0.01
+    # Calm air is today's run, and a windy run is the Python loop's even when compiled.
+    calm = simulate(plant, law, ref, SimConfig(duration_s=15.0))
+    assert cable_angle(calm.x[-1:])[0] < 1e-6
+    _assert_same(simulate_compiled(plant, law, ref, cfg), traj)
+
+
+def test_gusts_are_seeded_and_move_the_payload(plant, gain):
+    ref = StepReference(plant, target_m=(0.0, 0.0, 0.0), duration_s=5.0)
+    law = TrackingLaw(gain, LawConfig(plant.omega_max_rad_s))
+
+    def run(seed):
+        cfg = SimConfig(duration_s=5.0, wind_mean_m_s=(3.0, 2.0, 0.0), wind_w20_m_s=7.7,
+                        payload_drag_m2=0.005, seed=seed)  # fmt: skip
+        return simulate(plant, law, ref, cfg)
+
+    a, b, c = run(1), run(1), run(2)
+    np.testing.assert_array_equal(a.x, b.x)
+    assert not np.array_equal(a.x, c.x)

@@ -32,6 +32,7 @@ from quadpayload.sim.plant.state import (
     N_STATES,
     N_TRACKING,
     PAYLOAD_POSITION,
+    PAYLOAD_VELOCITY,
     PHI,
     THETA,
 )
@@ -70,9 +71,16 @@ class SimConfig:
         command arrives the rotors hold their initial speeds. 0: the command applies at once.
     hybrid_cable
         Fly the hybrid plant (:class:`quadpayload.sim.plant.hybrid.HybridIntegrator`, no
-        ground): the cable may
-        go slack and taut again. While it stays taut the trajectory is bitwise that of the
-        taut-only model (False, the paper's hypothesis).
+        ground): the cable may go slack and taut again. While it stays taut the trajectory
+        is bitwise that of the taut-only model (False, the paper's hypothesis).
+    wind_mean_m_s
+        Mean wind, the air's velocity, world NWU, m/s (the vehicle's ``SIM_WIND_N/E``).
+    wind_w20_m_s
+        MIL-F-8785C turbulence: wind speed at 20 ft, m/s (``SIM_WIND_W20``; 0: no gusts).
+    payload_drag_m2
+        Payload drag area C_d A, m^2 (``SIM_DRAG_PAY``): the wind acts through the drag on
+        the payload, as on the vehicle (:mod:`quadpayload.sim.plant.turbulence`), updated
+        once per control period from the payload's velocity; 0: no wind force.
     """
 
     duration_s: float = 20.0
@@ -84,11 +92,15 @@ class SimConfig:
     wind_force_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
     loop_delay_s: float = 0.0
     hybrid_cable: bool = False
+    wind_mean_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    wind_w20_m_s: float = 0.0
+    payload_drag_m2: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("duration_s", "physics_rate_hz", "control_rate_hz"):
             check_positive(name, getattr(self, name), SimConfigError)
-        for name in ("motor_lag_s", "noise_std_rad_s", "loop_delay_s"):
+        for name in ("motor_lag_s", "noise_std_rad_s", "loop_delay_s", "wind_w20_m_s",
+                     "payload_drag_m2"):  # fmt: skip
             check_positive(name, getattr(self, name), SimConfigError, allow_zero=True)
         ratio = self.physics_rate_hz / self.control_rate_hz
         if ratio < 1 or abs(ratio - round(ratio)) > 1e-9:
@@ -99,6 +111,14 @@ class SimConfig:
         wind = np.asarray(self.wind_force_n, dtype=float)
         if wind.shape != (3,) or not np.all(np.isfinite(wind)):
             raise SimConfigError(f"wind_force_n must be three finite numbers (N), got {wind}")
+        mean = np.asarray(self.wind_mean_m_s, dtype=float)
+        if mean.shape != (3,) or not np.all(np.isfinite(mean)):
+            raise SimConfigError(f"wind_mean_m_s must be three finite numbers (m/s), got {mean}")
+
+    @property
+    def windy(self) -> bool:
+        """Whether the payload feels a wind force that changes with its motion."""
+        return self.payload_drag_m2 > 0.0
 
     @property
     def substeps(self) -> int:
@@ -229,6 +249,7 @@ def simulate(
         )
     integ.ext_force_n = np.asarray(config.wind_force_n, dtype=float).copy()
     rng = np.random.default_rng(config.seed)
+    air = _PayloadWind(config) if config.windy else None
     omega_max = plant.omega_max_rad_s
     substeps = config.substeps
     delay = config.delay_steps
@@ -268,6 +289,8 @@ def simulate(
             if reason:
                 stopped, n = str(reason), k + 1
                 break
+        if air is not None:
+            integ.ext_force_n = air.force_n(1.0 / config.control_rate_hz, x[k])
         try:
             if delay == 0:
                 integ.step(applied[k], substeps)
@@ -284,6 +307,37 @@ def simulate(
         t, x, x_d_tab, u_d_tab = t[:n], x[:n], x_d_tab[:n], u_d_tab[:n]
         cmd, applied, du, ebar, sat = cmd[:n], applied[:n], du[:n], ebar[:n], sat[:n]
     return Trajectory(t, x, x_d_tab, u_d_tab, cmd, applied, du, ebar, sat, events, stopped)
+
+
+class _PayloadWind:
+    """Mean wind plus Dryden gusts and the payload's drag, held for a control period.
+
+    The same models and composition as the vehicle's wind: the gusts of
+    :class:`quadpayload.sim.plant.turbulence.DrydenTurbulence` (their own generator, seeded
+    from the run's seed, so the input noise draws do not change), turned into world NWU
+    around the mean wind, and the quadratic drag of the air's velocity relative to the
+    payload, plus the constant ``wind_force_n``.
+    """
+
+    def __init__(self, config: SimConfig) -> None:
+        from quadpayload.sim.plant import turbulence
+
+        self._t = turbulence
+        self.mean = np.asarray(config.wind_mean_m_s, dtype=float)
+        self.drag_m2 = float(config.payload_drag_m2)
+        self.extra = np.asarray(config.wind_force_n, dtype=float)
+        rng = np.random.default_rng([int(config.seed), 1])
+        speed = float(np.hypot(self.mean[0], self.mean[1]))
+        self.gusts = turbulence.DrydenTurbulence(config.wind_w20_m_s, speed, rng)
+
+    def force_n(self, dt_s: float, x: np.ndarray) -> np.ndarray:
+        """Advance the gusts ``dt_s`` and return the force on the payload at state x, N."""
+        air = self.mean
+        if self.gusts.w20_m_s > 0.0:
+            self.gusts.set_altitude(float(x[PAYLOAD_POSITION[2]]))
+            air = self.mean + self._t.gust_to_world(self.gusts.step(dt_s), self.mean)
+        rel = air - x[list(PAYLOAD_VELOCITY)]
+        return self.extra + self._t.drag_force_n(self.drag_m2, rel)
 
 
 def _step_delayed(
@@ -346,12 +400,13 @@ def simulate_compiled(
     Runs whose cable tension comes within :data:`SLACK_MARGIN` of zero (with
     ``hybrid_cable``), or whose plant or law breaks down, are flown again by :func:`simulate`,
     so slack phases, events and errors are exactly its; so is a law other than a plain
-    :class:`TrackingLaw` (e.g. one with an observer or a prefilter of its own). The law
-    object is only read (its gain and limits); it is left reset, not advanced.
+    :class:`TrackingLaw` (e.g. one with an observer or a prefilter of its own) and a windy
+    run (its force follows the payload's motion). The law object is only read (its gain
+    and limits); it is left reset, not advanced.
     """
     from quadpayload.bridge.analysis import closed_loop_kernel as ck
 
-    if type(law) is not TrackingLaw:
+    if type(law) is not TrackingLaw or config.windy:
         return simulate(plant, law, reference, config, x0=x0, stop=envelope)
 
     n = config.n_updates

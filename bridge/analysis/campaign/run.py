@@ -158,6 +158,20 @@ def initial_state(x_start: np.ndarray, params: dict[str, float], seed: int) -> n
     return x0
 
 
+def wind(params: dict[str, float], seed: int) -> dict[str, Any]:
+    """The closed loop's wind settings of a run: the mean wind's speed in a horizontal
+    direction drawn from the run's seed (its own stream: the start's draws do not change),
+    the gust intensity, the payload's drag area; calm (no drag) when there is no wind."""
+    speed = params.get("wind_mean_m_s", 0.0)
+    w20 = params.get("gust_intensity_m_s", 0.0)
+    if speed == 0.0 and w20 == 0.0:
+        return {}
+    azimuth = np.random.default_rng([int(seed), 2]).uniform(0.0, 2.0 * math.pi)
+    mean = (speed * math.cos(azimuth), speed * math.sin(azimuth), 0.0)
+    return {"wind_mean_m_s": mean, "wind_w20_m_s": w20,
+            "payload_drag_m2": params.get("payload_drag_m2", 0.0)}  # fmt: skip
+
+
 def simulate_run(
     setup: Setup, seed: int, params: dict[str, float]
 ) -> tuple[Trajectory, Any, np.ndarray]:
@@ -173,6 +187,7 @@ def simulate_run(
         loop_delay_s=params.get("loop_delay_s", 0.0),
         seed=seed,
         hybrid_cable=True,
+        **wind(params, seed),
     )
     true_plant = Plant.from_airframe(true_airframe(af, params))
     law = make_law(setup.gains, LawConfig(af.omega_max_rad_s))

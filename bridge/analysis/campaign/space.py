@@ -80,14 +80,20 @@ PARAMETERS: tuple[Parameter, ...] = (
               "initial cable swing from the vertical, rad (direction drawn from the run seed)"),
     Parameter("position_offset_m", 0.0, 0.3, 0.0, 10.0,
               "initial payload offset from the mission start, m (direction from the run seed)"),
+    # Calm by default (held at 0), so the default box stays the one docs/campaign.md reports
+    # on; --vary wind_mean_m_s=0:5 --vary gust_intensity_m_s=0:7.7 is the harsh preset's air.
+    Parameter("wind_mean_m_s", 0.0, 0.0, 0.0, 50.0,
+              "mean wind speed, m/s, horizontal (direction from the run seed)"),
+    Parameter("gust_intensity_m_s", 0.0, 0.0, 0.0, 50.0,
+              "MIL-F-8785C turbulence: wind speed at 20 ft (SIM_WIND_W20), m/s"),
+    Parameter("payload_drag_m2", 0.005, 0.005, 0.0, 10.0,
+              "payload drag area C_d A (SIM_DRAG_PAY; harsh preset 0.005), m^2"),
 )  # fmt: skip
 
 #: Parameters that need models not in this tree yet -> what they need.
 PENDING: dict[str, str] = {
-    "wind_mean_m_s": "the wind model of the sensing work (issue 14)",
-    "gust_intensity_m_s": "the wind model of the sensing work (issue 14)",
-    "sensor_noise_scale": "the sensor models (issue 14) and the estimator (issue 15)",
-    "sensor_latency_s": "the sensor models (issue 14) and the estimator (issue 15)",
+    "sensor_noise_scale": "the estimator (issue 15) in the closed loop",
+    "sensor_latency_s": "the estimator (issue 15) in the closed loop",
 }
 
 BY_NAME: dict[str, Parameter] = {p.name: p for p in PARAMETERS}
