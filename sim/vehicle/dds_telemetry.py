@@ -102,11 +102,11 @@ def vehicle_local_position(s: tm.Snapshot, release: str) -> object:
 
 def sensor_combined(s: tm.Snapshot, period_us: int = 10_000) -> px4.SensorCombined:
     """SensorCombined: gyro (rad/s) and accelerometer (specific force, m/s^2), body FRD."""
-    acc = tm.specific_force_frd(s)
-    gyro = np.asarray(s.rates_frd, dtype=float)
-    if s.imu_noise is not None:
-        acc = acc + s.imu_noise[:3]
-        gyro = gyro + s.imu_noise[3:6]
+    e = s.estimate
+    if e is None or e is tm.NOT_YET:  # exact (ideal realism), or no IMU sample yet
+        acc, gyro = tm.specific_force_frd(s), np.asarray(s.rates_frd, dtype=float)
+    else:  # the IMU model's sample (noise, bias), as HIGHRES_IMU sends it
+        acc, gyro = np.asarray(e.imu_accel_frd), np.asarray(e.imu_gyro_frd)
     return px4.SensorCombined(
         timestamp=s.time_usec,
         gyro_rad=[float(v) for v in gyro],
