@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -53,6 +54,12 @@ class SimConfig:
         Seed of the noise generator.
     wind_force_n
         Constant world-frame force on the payload, N (paper frame).
+    loop_delay_s
+        Delay from the state sample to the rotors, s (rounded to physics steps): each
+        command reaches the plant this much after the state it was computed from.
+    rotor_telemetry
+        Hand the law the plant's rotor speeds before each update (ESC telemetry), when the
+        law takes them (``set_rotor_speeds``).
     """
 
     duration_s: float = 20.0
@@ -62,13 +69,15 @@ class SimConfig:
     noise_std_rad_s: float = 0.0
     seed: int = 0
     wind_force_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    loop_delay_s: float = 0.0
+    rotor_telemetry: bool = False
 
     def __post_init__(self) -> None:
         for name in ("duration_s", "physics_rate_hz", "control_rate_hz"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise SimConfigError(f"{name} must be positive and finite, got {value}")
-        for name in ("motor_lag_s", "noise_std_rad_s"):
+        for name in ("motor_lag_s", "noise_std_rad_s", "loop_delay_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise SimConfigError(f"{name} must be >= 0, got {value}")
@@ -194,10 +203,17 @@ def simulate(
     ebar = np.empty((n, N_STATES + 3))
     sat = np.empty((n, N_INPUTS), dtype=bool)
     law.reset()
+    # Commands in flight to the rotors, one per physics step (only with a loop delay, so the
+    # paper's runs take exactly the path they always took).
+    delay_steps = int(round(config.loop_delay_s * config.physics_rate_hz))
+    pending = deque([u_d_tab[0].copy()] * delay_steps)
+    telemetry = config.rotor_telemetry and hasattr(law, "set_rotor_speeds")
     report_every = max(1, n // 10)
     for k in range(n):
         x[k] = integ.x
         ref = ReferenceSample(x_d_tab[k], u_d_tab[k])
+        if telemetry:
+            law.set_rotor_speeds(integ.omega.copy(), float(t[k]))
         cmd[k] = law.update(float(t[k]), x[k], ref)
         du[k] = law.last_du
         ebar[k] = law.last_ebar
@@ -209,7 +225,12 @@ def simulate(
         if k == n - 1:
             break
         try:
-            integ.step(applied[k], config.substeps)
+            if delay_steps:
+                for _ in range(config.substeps):
+                    pending.append(applied[k])
+                    integ.step(pending.popleft(), 1)
+            else:
+                integ.step(applied[k], config.substeps)
         except ModelError as exc:
             raise ModelError(f"at t = {t[k]:.3f} s: {exc}") from exc
         if progress is not None and (k + 1) % report_every == 0:

@@ -1,0 +1,194 @@
+"""A reference prefilter: set-point jumps become feasible, overshoot-free moves.
+
+The paper's step is a set-point jump: at once the whole step is payload position error
+while the integrals of that error (the integrator channels of ebar) start at zero, so the
+integrators wind up during the move and the payload overshoots by 40-50 %. A user moving a
+payload wants the move without the overshoot. The prefilter leaves the law and its gain as
+they are and changes only what they are asked to follow:
+
+- a **jump** of the reference (a change of the payload position that the reference's own
+  velocity does not explain) is taken out as an offset ``d = x_f - x_d`` (16 states) that
+  then decays along a *reference model*, the hover linearization driven by a gentle LQR
+  gain: ``d' = (A - B K_r) d``, with the feed-forward ``u_f = u_d - K_r d``. The filtered
+  reference (x_f, u_f) is thereby a trajectory of the linearized plant: the law, following
+  it, sees almost no error during the move, so its integrators do not wind up, and the
+  move has the reference model's shape (no overshoot with the default weights: 0.6 % on
+  the linear model, 5 % settling 3.7 s for the paper's step, peak feed-forward change
+  60 rad/s);
+- a **smooth** reference (the star, a mission's polynomial legs) passes unchanged, as
+  nothing of it is a jump;
+- on the first sample (or :meth:`Prefilter.engage`) the offset starts at the measured state
+  minus the reference, so a set-point given away from the payload is a move too.
+
+Off for ``quadpayload paper`` (the paper's step, as printed); on by default for flights.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from quadpayload.bridge.control.reference import ReferenceSample
+from quadpayload.firmware_params import QuadPayloadError
+from quadpayload.sim.plant.state import ANGLES as ANGLE_INDEX
+from quadpayload.sim.plant.state import N_STATES as N_STATE
+from quadpayload.sim.plant.state import PAYLOAD_POSITION as POSITION_INDEX
+from quadpayload.sim.plant.state import PAYLOAD_VELOCITY as VELOCITY_INDEX
+from quadpayload.sim.plant.state import RATES
+
+
+class PrefilterError(QuadPayloadError, ValueError):
+    """A prefilter setting is out of range."""
+
+
+@dataclass(frozen=True)
+class PrefilterConfig:
+    """Weights of the reference model's LQR gain (each 1 / acceptable error, SI units).
+
+    Attributes
+    ----------
+    position, velocity, angle, rate
+        State weights: payload position (1/m), velocities (s/m), angles (1/rad: swing,
+        tilt, yaw), angular rates (s/rad).
+    input
+        Rotor-speed weight, per rad/s: larger is a gentler, slower move.
+    jump_threshold_m
+        A change of the payload set-point that its velocity does not explain by more than
+        this (m, any axis) is a jump.
+    """
+
+    position: float = 1.0
+    velocity: float = 0.8
+    angle: float = 1.0
+    rate: float = 1.0
+    input: float = 0.02
+    jump_threshold_m: float = 1e-3
+
+    def __post_init__(self) -> None:
+        for name in ("position", "velocity", "angle", "rate", "input", "jump_threshold_m"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise PrefilterError(f"prefilter {name} must be positive, got {v!r}")
+
+    def state_weights(self) -> np.ndarray:
+        w = np.empty(N_STATE)
+        w[list(POSITION_INDEX)] = self.position
+        w[list(VELOCITY_INDEX)] = self.velocity
+        w[list(ANGLE_INDEX)] = self.angle
+        w[[i for i in RATES if i not in VELOCITY_INDEX]] = self.rate
+        return w
+
+
+def reference_gain(A: np.ndarray, B: np.ndarray, config: PrefilterConfig) -> np.ndarray:
+    """LQR gain K_r (4 x 16) of the reference model ``d' = (A - B K_r) d``.
+
+    Raises
+    ------
+    PrefilterError
+        If the Riccati equation has no stabilizing solution.
+    """
+    Q = np.diag(config.state_weights() ** 2)
+    R = config.input**2 * np.eye(B.shape[1])
+    try:
+        P = scipy.linalg.solve_continuous_are(A, B, Q, R)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise PrefilterError(f"no reference model for these weights: {exc}") from None
+    return np.linalg.solve(R, B.T @ P)
+
+
+class Prefilter:
+    """The set-point prefilter of one airframe.
+
+    Parameters
+    ----------
+    A, B
+        Hover linearization (16 x 16, 16 x 4; :func:`sim.model.linearize`).
+    config
+        Weights of the reference model.
+    """
+
+    def __init__(self, A: np.ndarray, B: np.ndarray, config: PrefilterConfig | None = None) -> None:
+        self.config = config or PrefilterConfig()
+        self.A = np.asarray(A, dtype=float)
+        self.B = np.asarray(B, dtype=float)
+        self.K = reference_gain(self.A, self.B, self.config)
+        self._Acl = self.A - self.B @ self.K
+        self._phi: tuple[float, np.ndarray] | None = None
+        self.reset()
+
+    @classmethod
+    def for_airframe(cls, airframe, config: PrefilterConfig | None = None) -> Prefilter:
+        from quadpayload.sim.plant.model import Plant, linearize
+
+        lin = linearize(Plant.from_airframe(airframe))
+        return cls(lin.A, lin.B, config)
+
+    def reset(self) -> None:
+        self._d = np.zeros(N_STATE)
+        self._last: tuple[float, np.ndarray, np.ndarray] | None = None
+
+    @property
+    def offset(self) -> np.ndarray:
+        """Filtered minus raw reference state (16)."""
+        return self._d.copy()
+
+    def engage(self, t_s: float, x: np.ndarray, ref: ReferenceSample) -> None:
+        """Start the filtered reference at the measured state x (16)."""
+        x_d = np.asarray(ref.x_d, dtype=float)
+        d = np.asarray(x, dtype=float) - x_d
+        idx = list(ANGLE_INDEX)
+        d[idx] = np.remainder(d[idx] + math.pi, 2.0 * math.pi) - math.pi
+        self._d = d
+        self._last = (
+            float(t_s),
+            x_d[list(POSITION_INDEX)].copy(),
+            x_d[list(VELOCITY_INDEX)].copy(),
+        )
+
+    def _transition(self, dt: float) -> np.ndarray:
+        if self._phi is None or self._phi[0] != dt:
+            self._phi = (dt, scipy.linalg.expm(self._Acl * dt))
+        return self._phi[1]
+
+    def __call__(self, t_s: float, x: np.ndarray, ref: ReferenceSample) -> ReferenceSample:
+        """The filtered reference sample at t_s (x: the measured state, used on the first
+        call only)."""
+        if self._last is None:
+            self.engage(t_s, x, ref)
+        t_last, p_last, v_last = self._last
+        x_d = np.asarray(ref.x_d, dtype=float)
+        p = x_d[list(POSITION_INDEX)]
+        v = x_d[list(VELOCITY_INDEX)]
+        dt = max(float(t_s) - t_last, 0.0)
+        if dt > 0:
+            self._d = self._transition(dt) @ self._d
+        jump = p - (p_last + 0.5 * (v + v_last) * dt)
+        if np.any(np.abs(jump) > self.config.jump_threshold_m):
+            self._d[list(POSITION_INDEX)] -= jump
+        self._last = (float(t_s), p.copy(), v.copy())
+        return ReferenceSample(x_d + self._d, np.asarray(ref.u_d, dtype=float) - self.K @ self._d)
+
+
+class PrefilteredLaw:
+    """A law whose reference goes through a :class:`Prefilter` first (same interface)."""
+
+    def __init__(self, law, prefilter: Prefilter) -> None:
+        self.law = law
+        self.prefilter = prefilter
+
+    def __getattr__(self, name: str):
+        return getattr(self.law, name)
+
+    def reset(self) -> None:
+        self.law.reset()
+        self.prefilter.reset()
+
+    def engage(self, t_s, x, ref, omega_now_rad_s) -> None:
+        self.prefilter.engage(t_s, x, ref)
+        self.law.engage(t_s, x, self.prefilter(t_s, x, ref), omega_now_rad_s)
+
+    def update(self, t_s, x, ref):
+        return self.law.update(t_s, x, self.prefilter(t_s, x, ref))
