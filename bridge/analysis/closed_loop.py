@@ -203,10 +203,13 @@ def simulate(
     ebar = np.empty((n, N_STATES + 3))
     sat = np.empty((n, N_INPUTS), dtype=bool)
     law.reset()
-    # Commands in flight to the rotors, one per physics step (only with a loop delay, so the
-    # paper's runs take exactly the path they always took).
+    # A loop delay of q control periods and r physics steps: in period k the rotors get the
+    # command of update k - q - 1 for the first r steps and that of update k - q for the
+    # rest (before the first update: the hover speeds). Only with a delay, so the paper's
+    # runs take exactly the path they always took.
     delay_steps = int(round(config.loop_delay_s * config.physics_rate_hz))
-    pending = deque([u_d_tab[0].copy()] * delay_steps)
+    q, r = divmod(delay_steps, config.substeps)
+    sent = deque([u_d_tab[0].copy()] * (q + 1), maxlen=q + 2)
     telemetry = config.rotor_telemetry and hasattr(law, "set_rotor_speeds")
     report_every = max(1, n // 10)
     for k in range(n):
@@ -226,9 +229,10 @@ def simulate(
             break
         try:
             if delay_steps:
-                for _ in range(config.substeps):
-                    pending.append(applied[k])
-                    integ.step(pending.popleft(), 1)
+                sent.append(applied[k])
+                if r:
+                    integ.step(sent[0], r)
+                integ.step(sent[1], config.substeps - r)
             else:
                 integ.step(applied[k], config.substeps)
         except ModelError as exc:

@@ -153,6 +153,7 @@ class AugmentedLaw:
     # -- internals -----------------------------------------------------------------------
     def _phi(self, dt: float) -> np.ndarray:
         """ZOH transition of [omega_hat; xi] with held inputs [u_d; du] (one channel, 4x4)."""
+        dt = round(dt, 9)  # a fixed-rate loop's periods differ in the last bits
         if self._phi_cache is not None and self._phi_cache[0] == dt:
             return self._phi_cache[1]
         aug = self.augmentation

@@ -149,8 +149,10 @@ class Prefilter:
         )
 
     def _transition(self, dt: float) -> np.ndarray:
-        if self._phi is None or self._phi[0] != dt:
-            self._phi = (dt, scipy.linalg.expm(self._Acl * dt))
+        # keyed to the nanosecond: t_s - t_last of a fixed-rate loop differs in the last bits
+        key = round(dt, 9)
+        if self._phi is None or self._phi[0] != key:
+            self._phi = (key, scipy.linalg.expm(self._Acl * key))
         return self._phi[1]
 
     def __call__(self, t_s: float, x: np.ndarray, ref: ReferenceSample) -> ReferenceSample:
