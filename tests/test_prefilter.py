@@ -1,0 +1,81 @@
+"""The reference prefilter: jumps become moves of the linearized plant, smooth references pass."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from quadpayload.bridge.analysis import metrics
+from quadpayload.bridge.control.prefilter import Prefilter, PrefilterConfig, PrefilterError
+from quadpayload.bridge.control.reference import StarReference, StepReference
+from quadpayload.firmware_params import DEFAULT_PARAMS_PATH, Airframe
+from quadpayload.sim.plant.model import Plant, linearize
+from quadpayload.sim.plant.state import PAYLOAD_POSITION
+
+AIRFRAME = Airframe.from_file(DEFAULT_PARAMS_PATH)
+PLANT = Plant.from_airframe(AIRFRAME)
+LIN = linearize(PLANT)
+
+
+def test_a_smooth_reference_passes_unchanged():
+    star = StarReference(PLANT, segment_s=3.0)
+    f = Prefilter(LIN.A, LIN.B)
+    x0 = star.initial_state
+    for k in range(0, 3000, 7):
+        t = k * 0.004
+        raw = star.sample(t)
+        out = f(t, x0, raw)
+        assert out.x_d == pytest.approx(raw.x_d, abs=1e-12)
+        assert out.u_d == pytest.approx(raw.u_d, abs=1e-9)
+
+
+def test_a_jump_becomes_a_trajectory_of_the_linearized_plant():
+    # The paper's step: the filtered reference must satisfy x_f' = A (x_f - x_d) + B (u_f - u_d)
+    # (deviations from the target hover, which is an equilibrium), checked by central
+    # differences of the prefilter's own output.
+    step = StepReference(PLANT)
+    f = Prefilter(LIN.A, LIN.B)
+    raw = step.sample(0.0)
+    h = 1e-4
+    times = [0.0] + [t + d for t in np.arange(0.5, 4.0, 0.5) for d in (-h, 0.0, h)]
+    samples = {round(t, 6): f(t, step.initial_state, raw) for t in times}  # in time order
+    for t in np.arange(0.5, 4.0, 0.5):
+        a, b, c = (samples[round(t + d, 6)] for d in (-h, 0.0, h))
+        xdot = (c.x_d - a.x_d) / (2 * h)
+        model = LIN.A @ (b.x_d - raw.x_d) + LIN.B @ (b.u_d - raw.u_d)
+        assert xdot == pytest.approx(model, abs=1e-5 * max(1.0, np.abs(model).max()))
+
+
+def test_the_filtered_step_has_no_overshoot_and_settles_in_four_seconds():
+    step = StepReference(PLANT)
+    f = Prefilter(LIN.A, LIN.B)
+    t = np.arange(0.0, 10.0, 0.01)
+    p = np.array(
+        [f(tk, step.initial_state, step.sample(tk)).x_d[list(PAYLOAD_POSITION)] for tk in t]
+    )
+    target = np.array(step.target_m)
+    assert p[0] == pytest.approx(np.zeros(3), abs=1e-12)  # starts where the payload is
+    progress = metrics.step_progress(p, np.zeros(3), target)
+    assert metrics.overshoot(progress) < 0.01
+    err = np.linalg.norm(p - target, axis=1)
+    assert metrics.settling_time(t, err, 0.05 * np.linalg.norm(target)) < 4.0
+
+
+def test_a_second_jump_is_taken_out_too():
+    step = StepReference(PLANT, t_step_s=2.0)
+    f = Prefilter(LIN.A, LIN.B)
+    x0 = step.initial_state
+    before = f(1.996, x0, step.sample(1.996))
+    after = f(2.0, x0, step.sample(2.0))
+    # the filtered set-point does not move when the raw one jumps
+    assert after.x_d[list(PAYLOAD_POSITION)] == pytest.approx(
+        before.x_d[list(PAYLOAD_POSITION)], abs=1e-6
+    )
+    assert np.abs(step.sample(2.0).x_d - step.sample(1.996).x_d).max() > 0.9
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(PrefilterError, match="input"):
+        PrefilterConfig(input=0.0)
+    with pytest.raises(PrefilterError, match="velocity"):
+        PrefilterConfig(velocity=float("nan"))
