@@ -23,6 +23,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--gamma", type=float, help="H-infinity bound (hinf, mixed)")
     g.add_argument("--min-gamma", action="store_true", help="hinf: minimize gamma")
     parser.add_argument("--solver", default="CLARABEL", help="CLARABEL (default) or SCS")
+    parser.add_argument(
+        "--robust",
+        action="store_true",
+        help="polytopic design over the [robust] box of the config (default box: payload "
+        "0.5-1.5x, cable 0.7-1.3x, rotor lag 10-60 ms); implies the rotor model",
+    )
+    parser.add_argument(
+        "--rotor-lag", type=float, metavar="S", help="design on rotors with this lag (s)"
+    )
+    parser.add_argument("--delay", type=float, metavar="S", help="loop delay in the model (s)")
+    parser.add_argument(
+        "--control-rate", type=float, metavar="HZ", help="law rate in the model (its hold)"
+    )
     parser.add_argument("-o", "--output", metavar="FILE", help="write the gains JSON here")
 
 
@@ -35,6 +48,9 @@ def run(args: argparse.Namespace) -> int:
 
     airframe = Airframe.from_file(args.params or DEFAULT_PARAMS_PATH)
     config = load_design_config(args.config)
+    config = _with_overrides(config, args)
+    if args.robust or not config.model.is_nominal or config.robust is not None:
+        return _run_augmented(args, airframe, config)
     res = synthesize(
         args.design,
         airframe,
@@ -71,6 +87,77 @@ def run(args: argparse.Namespace) -> int:
         f"solver: {s['name']} ({s['status']}), canonicalize {s['canonicalize_s']:.3f} s, "
         f"solve {s['solve_s']:.3f} s, total {s['total_s']:.3f} s, "
         f"cond(X) {s['cond_X']:.3g}\n"
+    )
+    if args.output:
+        res.save(args.output)
+        out.write(f"wrote {args.output}\n")
+    return 0
+
+
+def _with_overrides(config, args: argparse.Namespace):
+    """The configuration with --rotor-lag/--delay/--control-rate/--robust applied."""
+    import dataclasses
+
+    from quadpayload.bridge.control.design import Augmentation, RobustBox
+
+    m = config.model
+    model = Augmentation(
+        rotor_lag_s=m.rotor_lag_s if args.rotor_lag is None else args.rotor_lag,
+        delay_s=m.delay_s if args.delay is None else args.delay,
+        control_rate_hz=m.control_rate_hz if args.control_rate is None else args.control_rate,
+    )
+    robust = config.robust if config.robust is not None or not args.robust else RobustBox()
+    return dataclasses.replace(config, model=model, robust=robust)
+
+
+def _run_augmented(args: argparse.Namespace, airframe, config) -> int:
+    from quadpayload.bridge.control.errors import SynthesisError
+    from quadpayload.bridge.control.robust import synthesize_augmented
+
+    if args.solver.upper() != "CLARABEL":
+        raise SynthesisError("augmented and robust designs are solved with CLARABEL only")
+    if args.min_gamma and args.design != "hinf":
+        raise SynthesisError("--min-gamma applies to the hinf design")
+    res = synthesize_augmented(args.design, airframe, config, gamma=args.gamma)
+    out = sys.stdout
+    m = res.model
+    out.write(
+        f"design: {res.design} on the augmented model (rotor lag {m['rotor_lag_s'] * 1e3:g} ms, "
+        f"delay {m['delay_s'] * 1e3:g} ms, control rate {m['control_rate_hz']} Hz; "
+        f"{len(m['state_order'])} states)\n"
+    )
+    b = res.bounds
+    fmt = lambda v: "-" if v is None else f"{v:.6g}"  # noqa: E731
+    out.write(f"LMI bounds (every vertex): H2 {fmt(b['h2'])}  Hinf {fmt(b['hinf'])}\n")
+    if res.robust is not None:
+        out.write(
+            f"{'payload x':>10}{'cable x':>9}{'tau ms':>8}{'H2':>10}{'Hinf':>10}{'max re':>9}\n"
+        )
+        for v in res.robust["vertices"]:
+            p, a = v["parameters"], v["achieved"]
+            out.write(
+                f"{p['payload_mass_scale']:>10.3g}{p['cable_length_scale']:>9.3g}"
+                f"{p['rotor_lag_s'] * 1e3:>8.3g}{a['h2']:>10.4g}{a['hinf']:>10.4g}"
+                f"{a['spectral_abscissa']:>9.3g}\n"
+            )
+    g = res.margins
+    out.write(
+        f"margins ({g['rotor_source']}): rotor lag up to {g['rotor_lag_s'] * 1e3:.1f} ms, loop "
+        f"delay up to {g['delay_s'] * 1e3:.1f} ms, disk {g['disk_gain_db']:.2f} dB / "
+        f"{g['disk_phase_deg']:.1f} deg per rotor, all at once "
+        f"{g['disk_all_at_once']['gain_db']:.2f} dB / "
+        f"{g['disk_all_at_once']['phase_deg']:.1f} deg\n"
+    )
+    for key in ("vertices", "grid"):
+        if key in g:
+            out.write(
+                f"stable on the {g[key]['points']} {key} points (slowest real part "
+                f"{g[key]['max_real_part']:.3g})\n"
+            )
+    s = res.solver
+    out.write(
+        f"solver: {s['name']} ({s['status']}), {s['vertices']} vertex(es), solve "
+        f"{s['solve_s']:.2f} s, total {s['total_s']:.2f} s\n"
     )
     if args.output:
         res.save(args.output)

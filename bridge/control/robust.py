@@ -432,11 +432,12 @@ def synthesize_augmented(
     constrained = design in cfg.constraints.apply_to and design != "lqr"
     g_used = None
     if design == "lqr":
+        c0 = time.process_time()
         K, X = _lqr_gain(nominal, cfg)
         sol = {
             "status": "optimal",
             "solve_s": time.perf_counter() - t0,
-            "cpu_s": math.nan,
+            "cpu_s": time.process_time() - c0,
             "h2": None,
             "hinf": None,
             "cond_X": float(np.linalg.cond(X)),
@@ -698,4 +699,17 @@ def certify_margins(
         )
     if misses:
         raise CertificateFailedError("margin certificate fails: " + "; ".join(misses))
-    return out
+    return _finite(out)
+
+
+def _finite(o: Any) -> Any:
+    """Plain JSON data: an infinite margin (a disk of size >= 2) is written as null."""
+    if isinstance(o, dict):
+        return {k: _finite(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [_finite(v) for v in o]
+    if isinstance(o, float | np.floating):
+        return float(o) if math.isfinite(o) else None
+    if isinstance(o, np.bool_):
+        return bool(o)
+    return o
