@@ -27,15 +27,17 @@ PROBE_STEPS = 200
 PROBE_BUDGET_S = 8.0
 
 
-def in_process(plant, K, x0, start, duration_s, omega_max):
+def in_process(plant, gains, x0, start, duration_s, omega_max):
     """The paper simulation of the same gains and step, in this process (float commands)."""
     from quadpayload.bridge.analysis.closed_loop import SimConfig, simulate
-    from quadpayload.bridge.control.law import LawConfig, TrackingLaw
+    from quadpayload.bridge.control.flight_designs import make_flight_law
+    from quadpayload.bridge.control.law import LawConfig
     from quadpayload.bridge.control.reference import StepReference
 
     ref = StepReference(plant, target_m=tuple(start + STEP), start_m=tuple(start),
                         t_step_s=0.5, duration_s=duration_s)  # fmt: skip
-    law = TrackingLaw(K, LawConfig(omega_max_rad_s=omega_max))
+    # the flight's own law: the gains behind the set-point prefilter (on by default)
+    law = make_flight_law(gains, LawConfig(omega_max_rad_s=omega_max), plant.airframe)
     cfg = SimConfig(duration_s=duration_s, physics_rate_hz=1000.0, control_rate_hz=250.0)
     return simulate(plant, law, ref, cfg, x0=x0)
 
@@ -117,7 +119,7 @@ def test_can_lockstep_step_matches_the_in_process_simulation(
     start = pos[0]
     assert np.linalg.norm(pos[-1] - (start + STEP)) < 0.02  # within 2 cm of the target
     np.testing.assert_allclose(np.diff(d["t_s"]), PERIOD_S, atol=1e-9)
-    sim = in_process(plant, result.K, d["x"][0], start, float(d["t_s"][-1]),
+    sim = in_process(plant, result, d["x"][0], start, float(d["t_s"][-1]),
                      airframe.omega_max_rad_s)  # fmt: skip
     n = len(d["t_s"])
     assert len(sim.t_s) == n
@@ -153,7 +155,7 @@ def test_real_time_step_over_can_reaches_the_target(can_channel, tmp_path, gains
     assert np.linalg.norm(pos[-1] - (pos[0] + STEP)) < 0.02
     # against the in-process simulation at the same vehicle times: real time adds at most
     # a physics tick of command delay (and late ticks under load)
-    sim = in_process(plant, result.K, d["x"][0], pos[0], float(d["t_s"][-1] - d["t_s"][0]),
+    sim = in_process(plant, result, d["x"][0], pos[0], float(d["t_s"][-1] - d["t_s"][0]),
                      airframe.omega_max_rad_s)  # fmt: skip
     k = np.clip(np.searchsorted(sim.t_s, d["t_s"] - d["t_s"][0] - 1e-9), 0, len(sim.t_s) - 1)
     gap = np.linalg.norm(pos - sim.position_m[k], axis=1)

@@ -50,15 +50,17 @@ def _wait_engaged(bridge, log_dir, timeout_s: float, poll_s: float) -> None:
     assert engaged, _why_not_engaged(bridge)
 
 
-def _in_process(plant, K, x0, start, t_step_s, duration_s, omega_max):
+def _in_process(plant, gains, x0, start, t_step_s, duration_s, omega_max):
     """The paper simulation of the same gains and reference, in this process."""
     from quadpayload.bridge.analysis.closed_loop import SimConfig, simulate
-    from quadpayload.bridge.control.law import LawConfig, TrackingLaw
+    from quadpayload.bridge.control.flight_designs import make_flight_law
+    from quadpayload.bridge.control.law import LawConfig
     from quadpayload.bridge.control.reference import StepReference
 
     ref = StepReference(plant, target_m=tuple(start + STEP), start_m=tuple(start),
                         t_step_s=t_step_s, duration_s=duration_s)  # fmt: skip
-    law = TrackingLaw(K, LawConfig(omega_max_rad_s=omega_max))
+    # the flight's own law: the gains behind the set-point prefilter (on by default)
+    law = make_flight_law(gains, LawConfig(omega_max_rad_s=omega_max), plant.airframe)
     cfg = SimConfig(duration_s=duration_s, physics_rate_hz=1000.0, control_rate_hz=250.0)
     return simulate(plant, law, ref, cfg, x0=x0)
 
@@ -84,7 +86,7 @@ def test_lockstep_step_matches_the_in_process_simulation(tmp_path, gains_cache, 
     assert np.linalg.norm(pos[-1] - (start + STEP)) < 0.02
     # control steps are one lockstep period apart, in vehicle time
     np.testing.assert_allclose(np.diff(d["t_s"]), 0.004, atol=1e-9)
-    sim = _in_process(plant, result.K, d["x"][0], start, 0.5, float(d["t_s"][-1]),
+    sim = _in_process(plant, result, d["x"][0], start, 0.5, float(d["t_s"][-1]),
                       airframe.omega_max_rad_s)  # fmt: skip
     n = len(d["t_s"])
     assert len(sim.t_s) == n
@@ -260,7 +262,7 @@ def test_can_output_flies_the_lockstep_step_to_the_same_result(tmp_path, gains_c
     d = read_internals(log_dir / "internals.csv")
     pos = d["x"][:, [0, 2, 4]]
     assert np.linalg.norm(pos[-1] - (pos[0] + STEP)) < 0.02
-    sim = _in_process(plant, result.K, d["x"][0], pos[0], 0.5, float(d["t_s"][-1]),
+    sim = _in_process(plant, result, d["x"][0], pos[0], 0.5, float(d["t_s"][-1]),
                       airframe.omega_max_rad_s)  # fmt: skip
     gap = np.linalg.norm(pos - sim.position_m, axis=1)
     # CAN carries int14 commands (u quantized to 1/8191): more than float32, still < 1 cm

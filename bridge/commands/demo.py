@@ -19,9 +19,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--design",
-        choices=("mixed", "hinf", "h2", "lqr"),
-        default="mixed",
-        help="synthesis design (default mixed)",
+        choices=("robust-mixed", "mixed", "hinf", "h2", "lqr"),
+        default="robust-mixed",
+        help="flight design (default robust-mixed: the mixed design on the rotor-lag and "
+        "delay model, robust over payload mass, cable length and rotor lag; mixed, hinf, h2 "
+        "and lqr are the paper's nominal designs)",
     )
     parser.add_argument(
         "--lockstep",

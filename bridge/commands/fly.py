@@ -18,9 +18,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--design",
-        choices=("mixed", "hinf", "h2", "lqr"),
-        default="mixed",
-        help="synthesis design (default mixed)",
+        choices=("robust-mixed", "mixed", "hinf", "h2", "lqr"),
+        default="robust-mixed",
+        help="flight design (default robust-mixed: the mixed design on the rotor-lag and "
+        "delay model, robust over payload mass, cable length and rotor lag; mixed, hinf, h2 "
+        "and lqr are the paper's nominal designs)",
+    )
+    parser.add_argument(
+        "--no-prefilter",
+        action="store_true",
+        help="fly the mission's set-point jumps as jumps (the paper's step as printed) instead "
+        "of through the set-point prefilter",
     )
     parser.add_argument(
         "--mission",
@@ -143,7 +151,8 @@ def run(args: argparse.Namespace) -> int:
     config = FlightConfig(design=args.design, rate_hz=args.rate, max_age_s=args.max_age,
                                  end_action=args.end, max_tilt_rad=math.radians(args.max_tilt),
                                  max_error_m=args.max_error,
-                                 arrival_tolerance_m=args.arrival_tolerance)  # fmt: skip
+                                 arrival_tolerance_m=args.arrival_tolerance,
+                                 prefilter=not args.no_prefilter)  # fmt: skip
     mission = MissionSpec.from_arg(args.mission)
     key = load_signing_key_file(args.signing_key) if args.signing_key else None
     log_dir = Path(args.log) if args.log else None

@@ -57,7 +57,7 @@ class AugmentedLaw:
         telemetry_max_age_s: float = 0.1,
     ) -> None:
         self.augmentation = augmentation
-        self.config = config
+        self._config = config
         self.telemetry_max_age_s = float(telemetry_max_age_s)
         self._split(K)
         self._inner = TrackingLaw(self._K[:, :N_EBAR], config)
@@ -80,6 +80,16 @@ class AugmentedLaw:
         if self.augmentation.has_delay:
             Kxi = K[:, col : col + N_IN]
         self._K, self._Kw, self._Kxi = K, Kw, Kxi
+
+    @property
+    def config(self) -> LawConfig:
+        """Limits and tuning (settable: the inner law follows)."""
+        return self._config
+
+    @config.setter
+    def config(self, value: LawConfig) -> None:
+        self._config = value
+        self._inner.config = value
 
     # -- state ---------------------------------------------------------------------------
     def reset(self) -> None:

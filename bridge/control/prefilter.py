@@ -184,6 +184,15 @@ class PrefilteredLaw:
     def __getattr__(self, name: str):
         return getattr(self.law, name)
 
+    @property
+    def config(self):
+        """The wrapped law's configuration (settable: a live airframe change sets it)."""
+        return self.law.config
+
+    @config.setter
+    def config(self, value) -> None:
+        self.law.config = value
+
     def reset(self) -> None:
         self.law.reset()
         self.prefilter.reset()

@@ -109,6 +109,7 @@ class AugmentedResult:
     solver: dict[str, Any] = field(default_factory=dict)
     gamma: float | None = None
     config: dict[str, Any] = field(default_factory=dict)
+    name: str | None = None
 
     @property
     def augmentation(self) -> Augmentation:
@@ -119,6 +120,7 @@ class AugmentedResult:
         data = {
             "format": JSON_FORMAT,
             "design": self.design,
+            "name": self.name or self.design,
             "K": self.K.tolist(),
             "model": self.model,
             "bounds": self.bounds,
@@ -183,6 +185,7 @@ class AugmentedResult:
             solver=dict(data.get("solver", {})),
             gamma=data.get("gamma"),
             config=config,
+            name=str(data.get("name") or data["design"]),
         )
 
     def save(self, path: str | Path) -> None:

@@ -32,7 +32,12 @@ class FlightConfig:
     Attributes
     ----------
     design
-        Synthesis design: ``mixed``, ``hinf``, ``h2`` or ``lqr``.
+        Flight design (:data:`quadpayload.bridge.control.flight_designs.FLIGHT_DESIGNS`):
+        ``robust-mixed`` (default), ``mixed``, ``hinf``, ``h2`` or ``lqr``.
+    prefilter
+        Pass the mission's reference through the set-point prefilter
+        (:mod:`quadpayload.bridge.control.prefilter`): a set-point jump becomes a move
+        without overshoot; smooth references pass unchanged.
     rate_hz
         Control rate, Hz; the vehicle is asked to stream ATTITUDE and PAYLOAD_STATE at it.
     max_age_s
@@ -56,7 +61,7 @@ class FlightConfig:
         stayed inside the envelope can still have failed to track.
     """
 
-    design: str = "mixed"
+    design: str = "robust-mixed"
     rate_hz: float = 250.0
     max_age_s: float = 0.25
     end_action: str = "hold"
@@ -66,6 +71,7 @@ class FlightConfig:
     max_tilt_rad: float = 0.8
     max_error_m: float = 3.0
     arrival_tolerance_m: float = 0.25
+    prefilter: bool = True
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.arrival_tolerance_m) and self.arrival_tolerance_m > 0):

@@ -156,7 +156,8 @@ class Flight:
         resynthesize: bool = True,
         executor: concurrent.futures.Executor | None = None,
     ) -> None:
-        from quadpayload.bridge.control.law import LawConfig, TrackingLaw
+        from quadpayload.bridge.control.flight_designs import make_flight_law
+        from quadpayload.bridge.control.law import LawConfig
         from quadpayload.sim.plant.model import Plant, hover
 
         self.conn = conn
@@ -175,7 +176,8 @@ class Flight:
         self.plant = Plant.from_airframe(self.airframe)
         self.hover_rad_s = hover(self.plant).u0
         self.hover_px4 = px4_command_from_model(self.hover_rad_s, self.airframe)
-        self.law = TrackingLaw(gains.K, LawConfig(omega_max_rad_s=self.airframe.omega_max_rad_s))
+        self.law = make_flight_law(gains, LawConfig(omega_max_rad_s=self.airframe.omega_max_rad_s),
+                                   self.airframe, prefilter=config.prefilter)
         self.telemetry = TelemetryState(max_age_s=config.max_age_s,
                                         system_id=conn.target_system)  # fmt: skip
         self.internals: InternalsLog | None = None
@@ -210,12 +212,14 @@ class Flight:
     def _warm_up(self) -> None:
         """Run the mission and law code once, off the clock: the first real step must not pay
         for imports and JIT compilation (it would arrive hundreds of ms late)."""
-        from quadpayload.bridge.control.law import LawConfig, TrackingLaw
+        from quadpayload.bridge.control.flight_designs import make_flight_law
+        from quadpayload.bridge.control.law import LawConfig
         from quadpayload.sim.plant.model import hover
 
         h = hover(self.plant, (0.0, 0.0, 1.0))
         ref, duration = self.mission.build(self.plant, h.x0[[0, 2, 4]])
-        law = TrackingLaw(self.gains.K, LawConfig(omega_max_rad_s=self.airframe.omega_max_rad_s))
+        law = make_flight_law(self.gains, LawConfig(omega_max_rad_s=self.airframe.omega_max_rad_s),
+                              self.airframe, prefilter=self.config.prefilter)
         law.engage(0.0, h.x0, HoverSample(h.x0, h.u0), h.u0)
         for t in (0.0, 0.5 * duration, duration):
             px4_command_from_model(law.update(t, h.x0, ref.sample(t)), self.airframe)
@@ -371,7 +375,9 @@ class Flight:
 
     def _start_resynthesis(self, airframe: Airframe) -> None:
         # A newer change supersedes a running one: its result is checked against the airframe.
-        self._pending = self._executor.submit(self.cache.get, self.gains.design, airframe)
+        from quadpayload.bridge.control.flight_designs import name_of
+
+        self._pending = self._executor.submit(self.cache.get, name_of(self.gains), airframe)
         self._pending_started = self.clock()
         self._pending_airframe = airframe
 

@@ -31,7 +31,8 @@ class GainsCache:
         Where the files live (created on the first store).
     synthesize
         ``synthesize(design, airframe) -> DesignResult``; by default
-        :func:`quadpayload.bridge.control.synthesis.synthesize`.
+        :func:`quadpayload.bridge.control.flight_designs.synthesize_named` (the paper's
+        designs and ``robust-mixed``).
     """
 
     def __init__(
@@ -45,17 +46,18 @@ class GainsCache:
 
     def load(self, design: str, airframe: Airframe) -> Any | None:
         """The cached result, or None (absent, unreadable, or for another airframe/design)."""
-        from quadpayload.bridge.control.synthesis import DesignResult
+        from quadpayload.bridge.control.flight_designs import name_of
+        from quadpayload.bridge.control.robust import load_gains
 
         path = self.path(design, airframe)
         if not path.exists():
             return None
         try:
-            result = DesignResult.load(path)
+            result = load_gains(path)
         except QuadPayloadError as exc:
             log.warning("ignoring unreadable gains cache %s: %s", path, exc)
             return None
-        if result.airframe_hash != airframe.params_hash() or result.design != design:
+        if result.airframe_hash != airframe.params_hash() or name_of(result) != design:
             log.warning("gains cache %s is for another airframe or design; ignored", path)
             return None
         return result
@@ -67,7 +69,7 @@ class GainsCache:
             return cached, True
         synth = self._synthesize
         if synth is None:
-            from quadpayload.bridge.control.synthesis import synthesize as synth
+            from quadpayload.bridge.control.flight_designs import synthesize_named as synth
         result = synth(design, airframe)
         try:
             self.directory.mkdir(parents=True, exist_ok=True)
@@ -83,9 +85,14 @@ def prepare_resynthesis(design: str, airframe: Airframe) -> float:
     A live re-synthesis then only re-solves it with new numbers (about 2 s for ``mixed``
     instead of about 5 s with the problem construction).
     """
+    from quadpayload.bridge.control.flight_designs import AUGMENTED
     from quadpayload.bridge.control.synthesis import synthesize
 
     t0 = time.monotonic()
+    if design in AUGMENTED:
+        # The polytopic LMIs are built per solve (nothing to keep): a live re-synthesis of
+        # robust-mixed takes minutes (benchmarks/synthesis.py --vertices).
+        return 0.0
     synthesize(design, airframe)
     return time.monotonic() - t0
 

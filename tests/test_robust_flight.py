@@ -1,0 +1,56 @@
+"""The bridge flies the robust mixed design (the default flight design) over MAVLink."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from quadpayload.bridge.control.flight_designs import DEFAULT_FLIGHT_DESIGN, shipped_gains
+from quadpayload.bridge.flight.gains_cache import GainsCache
+from quadpayload.bridge.flight.internals_log import read_internals
+from quadpayload.sim.plant.state import PAYLOAD_POSITION
+from tests.bridge_harness import fly, free_udp_port, vehicle
+
+STEP = np.array([-1.0, 1.0, 1.0])
+
+
+def test_robust_mixed_is_the_default_and_its_certified_gains_ship(tmp_path, airframe):
+    assert DEFAULT_FLIGHT_DESIGN == "robust-mixed"
+    gains, cached = GainsCache(tmp_path).get("robust-mixed", airframe)
+    assert not cached and gains.K.shape == (4, 27)
+    assert gains.margins["delay_s"] >= 0.04  # the certified, shipped file
+    again, cached = GainsCache(tmp_path).get("robust-mixed", airframe)
+    assert cached and np.array_equal(again.K, gains.K)
+    assert shipped_gains("robust-mixed", airframe) is not None
+
+
+@pytest.mark.slow
+def test_lockstep_step_with_the_robust_design_matches_the_in_process_simulation(
+    tmp_path, plant, airframe
+):
+    from quadpayload.bridge.analysis.closed_loop import SimConfig, simulate
+    from quadpayload.bridge.control.flight_designs import make_flight_law
+    from quadpayload.bridge.control.law import LawConfig
+    from quadpayload.bridge.control.reference import StepReference
+
+    cache = tmp_path / "gains"
+    gains, _ = GainsCache(cache).get("robust-mixed", airframe)
+    port = free_udp_port()
+    log_dir = tmp_path / "log"
+    with vehicle([port], "--lockstep", log_path=tmp_path / "sim.log"):
+        res = fly(port, log_dir, cache, "--no-resynthesis", "--max-age", "2")
+    assert res.returncode == 0, res.stderr
+    assert "robust-mixed" in res.stderr and "mission complete" in res.stderr
+    d = read_internals(log_dir / "internals.csv")
+    pos = d["x"][:, list(PAYLOAD_POSITION)]
+    start = pos[0]
+    assert np.linalg.norm(pos[-1] - (start + STEP)) < 0.02
+    ref = StepReference(plant, target_m=tuple(start + STEP), start_m=tuple(start),
+                        t_step_s=0.5, duration_s=float(d["t_s"][-1]))  # fmt: skip
+    law = make_flight_law(gains, LawConfig(omega_max_rad_s=airframe.omega_max_rad_s), airframe)
+    sim = simulate(plant, law, ref, SimConfig(duration_s=float(d["t_s"][-1])), x0=d["x"][0])
+    gap = np.linalg.norm(pos - sim.position_m, axis=1)
+    assert gap.max() < 0.01, f"largest gap {gap.max():.4f} m"
+    # the prefilter: no overshoot to speak of along the step
+    progress = (pos - start) @ STEP / (STEP @ STEP)
+    assert progress.max() < 1.05
