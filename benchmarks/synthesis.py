@@ -26,6 +26,12 @@ for a CPU, so the CPU time is the fairer figure.
 norms, sigma_max(T_zinf w) at 0.01 rad/s, step metrics on the linear and the nonlinear loop),
 with the step and metrics of tests/test_synthesis_paper.py.
 
+``--vertices 1,2,4,8`` times the robust synthesis of ``designs/robust.toml`` (issue 16) over
+boxes with that many vertices (nominal; rotor lag; + payload mass; + cable length), margin
+certificates included; ``--robust-table`` prints the table nominal vs robust of
+docs/synthesis.md (margins on a 30 ms / 4 ms airframe, the nonlinear step with and without
+the prefilter, norms).
+
 Run: ``.venv/bin/python benchmarks/synthesis.py [--behaviour] [--repeat N] [--designs h2,hinf,mixed]
 [--levers default,full,split,cold,unscaled,naive,scs,qdldl,refine]``. The machine's load is
 printed first: on a shared machine the figures scale with it.
@@ -141,15 +147,142 @@ def behaviour_table() -> None:
         )
 
 
+#: Boxes with 1, 2, 4 and 8 vertices (issue 16): nominal, rotor lag only, + payload mass, all.
+VERTEX_BOXES = {
+    1: dict(payload_mass_scale=(1.0, 1.0), cable_length_scale=(1.0, 1.0), rotor_lag_s=(0.03, 0.03)),
+    2: dict(payload_mass_scale=(1.0, 1.0), cable_length_scale=(1.0, 1.0), rotor_lag_s=(0.01, 0.06)),
+    4: dict(payload_mass_scale=(0.5, 1.5), cable_length_scale=(1.0, 1.0), rotor_lag_s=(0.01, 0.06)),
+    8: dict(payload_mass_scale=(0.5, 1.5), cable_length_scale=(0.7, 1.3), rotor_lag_s=(0.01, 0.06)),
+}
+
+
+def vertices_table(counts: list[int], designs: list[str]) -> None:
+    """Time of the robust synthesis (designs/robust.toml) per number of vertices."""
+    import dataclasses
+
+    from quadpayload.bridge.control.design import RobustBox, load_design_config
+    from quadpayload.bridge.control.flight_designs import DESIGN_DIR
+    from quadpayload.bridge.control.robust import synthesize_augmented
+
+    af = Airframe.from_file()
+    base = load_design_config(DESIGN_DIR / "robust.toml")
+    print(f"load average (1, 5, 15 min): {os.getloadavg()}, cpus: {os.cpu_count()}")
+    print(
+        f"{'design':<7}{'vertices':>9}{'wall s':>9}{'cpu s':>8}{'solve s':>9}{'margins s':>10}"
+        "  status / bounds / margins"
+    )
+    for design in designs:
+        for n in counts:
+            cfg = dataclasses.replace(base, robust=RobustBox(**VERTEX_BOXES[n]))
+            c0, t0 = time.process_time(), time.perf_counter()
+            try:
+                res = synthesize_augmented(design, af, cfg)
+                m = res.margins
+                b = {k: "-" if v is None else f"{v:.4g}" for k, v in res.bounds.items()}
+                note = (
+                    f"{res.solver['status']} / h2 {b['h2']} hinf {b['hinf']} / lag "
+                    f"{m['rotor_lag_s'] * 1e3:.0f} ms delay {m['delay_s'] * 1e3:.1f} ms disk "
+                    f"{m['disk_gain_db']:.1f} dB {m['disk_phase_deg']:.0f} deg"
+                )
+                solve, mt = res.solver["solve_s"], m["time_s"]
+            except SynthesisError as exc:
+                solve, mt, note = np.nan, np.nan, f"refused: {str(exc)[:90]}"
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            print(
+                f"{design:<7}{n:>9}{wall:>9.2f}{cpu:>8.2f}{solve:>9.2f}{mt:>10.2f}  {note}",
+                flush=True,
+            )
+
+
+def robust_table() -> None:
+    """Nominal (paper) against robust designs on a lagging, delayed airframe (docs table)."""
+    from quadpayload.bridge.analysis import metrics
+    from quadpayload.bridge.analysis.closed_loop import SimConfig, simulate
+    from quadpayload.bridge.control.augmented_law import make_law
+    from quadpayload.bridge.control.design import Augmentation, RobustBox
+    from quadpayload.bridge.control.errors import CertificateFailedError
+    from quadpayload.bridge.control.flight_designs import shipped_gains
+    from quadpayload.bridge.control.law import LawConfig
+    from quadpayload.bridge.control.prefilter import Prefilter, PrefilteredLaw
+    from quadpayload.bridge.control.reference import StepReference
+    from quadpayload.bridge.control.robust import certify_margins
+    from quadpayload.sim.plant.model import Plant
+
+    af = Airframe.from_file()
+    plant = Plant.from_airframe(af)
+    real = Augmentation(rotor_lag_s=0.03, delay_s=0.004, control_rate_hz=250.0)
+    rows = []
+    for name in ("h2", "hinf", "mixed", "lqr"):
+        res = synthesize(name, af)
+        rows.append((name, np.hstack([res.K, np.zeros((4, 8))]), res.achieved, None))
+    rm = shipped_gains("robust-mixed", af)
+    rows.append(("robust-mixed", rm.K, rm.achieved, rm.bounds))
+    print(
+        "plant: rotor lag 30 ms, loop delay 4 ms, law at 250 Hz (hold 2 ms); nominal gains "
+        "run without rotor states; robust-mixed with its rotor observer"
+    )
+    print(
+        f"{'design':<13}{'lag ms':>7}{'delay ms':>9}{'disk dB':>8}{'deg':>6}{'all dB':>7}"
+        f"{'all deg':>8}{'box max re':>11}{'over %':>7}{'settle s':>9}{'over pf %':>10}"
+        f"{'settle pf s':>12}{'H2':>8}{'Hinf':>8}"
+    )
+    for name, K, ach, _ in rows:
+        try:
+            m = certify_margins(K, real, af, RobustBox())
+        except CertificateFailedError as exc:
+            m = {"error": str(exc)}
+        step = []
+        for pf in (False, True):
+            law = make_law(K, real, LawConfig(omega_max_rad_s=af.omega_max_rad_s))
+            if pf:
+                law = PrefilteredLaw(law, Prefilter.for_airframe(af))
+            ref = StepReference(plant)
+            try:
+                tr = simulate(plant, law, ref, SimConfig(motor_lag_s=0.03, loop_delay_s=0.004))
+                target = np.array(ref.target_m)
+                err = np.linalg.norm(tr.position_m - target, axis=1)
+                over = metrics.overshoot(metrics.step_progress(tr.position_m, np.zeros(3), target))
+                settle = metrics.settling_time(tr.t_s, err, 0.05 * np.linalg.norm(target))
+                step += [100 * over, settle]
+            except Exception:  # noqa: BLE001 - a diverging run is a result here
+                step += [np.nan, np.nan]
+        if "error" in m:
+            print(f"{name:<13}  {m['error'][:80]}  step {step}")
+            continue
+        f = lambda v: np.nan if v is None else v  # noqa: E731
+        print(
+            f"{name:<13}{m['rotor_lag_s'] * 1e3:>7.0f}{m['delay_s'] * 1e3:>9.1f}"
+            f"{f(m['disk_gain_db']):>8.2f}{m['disk_phase_deg']:>6.1f}"
+            f"{f(m['disk_all_at_once']['gain_db']):>7.2f}{m['disk_all_at_once']['phase_deg']:>8.1f}"
+            f"{m['grid']['max_real_part']:>11.3f}{step[0]:>7.1f}{f(step[1]):>9.2f}{step[2]:>10.1f}"
+            f"{f(step[3]):>12.2f}{ach['h2']:>8.4f}{ach['hinf']:>8.4f}",
+            flush=True,
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--behaviour", action="store_true", help="print the Section 4 table")
+    ap.add_argument(
+        "--vertices", help="robust synthesis time for these vertex counts, e.g. 1,2,4,8"
+    )
+    ap.add_argument(
+        "--robust-table",
+        action="store_true",
+        help="margins and lagging-plant step of the nominal and robust designs",
+    )
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--designs", default="h2,hinf,mixed,lqr")
     ap.add_argument("--levers", default="default,full,split,cold,unscaled,naive,scs,qdldl,refine")
     args = ap.parse_args()
     if args.behaviour:
         behaviour_table()
+        return
+    if args.vertices:
+        vertices_table([int(v) for v in args.vertices.split(",")], args.designs.split(","))
+        return
+    if args.robust_table:
+        robust_table()
         return
     af = Airframe.paper()
     model = extended_model(af)
