@@ -30,6 +30,7 @@ import json
 import logging
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -337,7 +338,10 @@ def _solve_lmis(
     prob = cp.Problem(obj, cons)
     t0, c0 = time.perf_counter(), time.process_time()
     try:
-        prob.solve(solver="CLARABEL", **CLARABEL_OPTS)
+        with warnings.catch_warnings():
+            # "Solution may be inaccurate": the status says so, and the certificates decide.
+            warnings.simplefilter("ignore", UserWarning)
+            prob.solve(solver="CLARABEL", **CLARABEL_OPTS)
         status = str(prob.status)
     except cp.error.SolverError as exc:
         status = f"solver_error: {exc}"
