@@ -240,18 +240,32 @@ def test_without_the_prefilter_the_same_step_overshoots():
     assert over > 0.3
 
 
-def test_augmented_nominal_design_certifies_and_round_trips(tmp_path):
-    cfg = config_from_dict({"hinf": {"position": 1.0, "integral": 0.3}})
-    aug = Augmentation(rotor_lag_s=0.03, delay_s=0.004, control_rate_hz=250.0)
-    res = synthesize_augmented("mixed", AIRFRAME, cfg, aug)
-    assert res.K.shape == (4, 27) and res.robust is None
-    assert res.achieved["hinf"] <= res.bounds["hinf"] * (1 + 1e-6)
-    assert res.margins["delay_s"] > 0.02
+def _round_trip(res, tmp_path):
     path = tmp_path / "gains.json"
     res.save(path)
     back = load_gains(path)
     assert isinstance(back, AugmentedResult)
     assert np.array_equal(back.K, res.K) and back.margins == json.loads(res.to_json())["margins"]
+
+
+def test_augmented_h2_design_certifies_and_round_trips(tmp_path):
+    aug = Augmentation(rotor_lag_s=0.03, delay_s=0.004, control_rate_hz=250.0)
+    res = synthesize_augmented("h2", AIRFRAME, DesignConfig(), aug)
+    assert res.K.shape == (4, 27) and res.robust is None
+    assert res.achieved["h2"] <= res.bounds["h2"] * (1 + 1e-6)
+    assert res.margins["rotor_lag_s"] > 0.03
+    _round_trip(res, tmp_path)
+
+
+@pytest.mark.slow
+def test_augmented_mixed_design_certifies_and_round_trips(tmp_path):
+    cfg = config_from_dict({"hinf": {"position": 1.0, "integral": 0.3}})
+    aug = Augmentation(rotor_lag_s=0.03, delay_s=0.004, control_rate_hz=250.0)
+    res = synthesize_augmented("mixed", AIRFRAME, cfg, aug)
+    assert res.K.shape == (4, 27) and res.robust is None
+    assert res.achieved["hinf"] <= res.bounds["hinf"] * (1 + 1e-6)
+    assert res.margins["delay_s"] > 0.04  # 42.6 ms measured
+    _round_trip(res, tmp_path)
 
 
 def test_augmented_lqr_and_its_limits():
