@@ -14,8 +14,8 @@ Levers measured (each row changes one thing against "default"):
   for H2, the symmetric bounded-real LMI with its w block, a separate X > 0), built fresh.
 - ``scs``: the default path with SCS instead of Clarabel (its result is certified or refused).
 - ``qdldl``: the default path with Clarabel's own defaults (qdldl LDL, all threads) instead of
-  the settings in ``quadpayload.bridge.control.lmi_problem.CLARABEL_OPTS`` (faer LDL, one thread, no iterative
-  refinement).
+  the settings in ``quadpayload.bridge.control.lmi_problem.CLARABEL_OPTS`` (faer LDL, one
+  thread, no iterative refinement).
 - ``refine``: the default path with Clarabel's iterative refinement switched back on.
 
 Each row gives the median wall time and the median CPU time of this process
