@@ -22,3 +22,16 @@ def test_robust_lqr_is_a_one_line_user_error(capsys):
     assert main(["synth", "--design", "lqr", "--robust"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "no robust form" in err
+
+
+def test_nominal_gains_files_carry_their_margins(tmp_path, capsys):
+    # docs/paper.md measured the paper's H-infinity gain going unstable between 10 and 15 ms
+    # of rotor lag; the certificate, computed without the synthesis, says the same.
+    from quadpayload.bridge.control.gains_file import DesignResult
+
+    out = tmp_path / "hinf.json"
+    assert main(["synth", "--design", "hinf", "-o", str(out)]) == 0
+    res = DesignResult.load(out)
+    assert 0.010 < res.margins["rotor_lag_s"] < 0.015
+    assert res.margins["disk_gain_db"] < 6.0  # the paper's gains miss the goal
+    assert "rotor lag up to" in capsys.readouterr().out

@@ -59,6 +59,13 @@ def run(args: argparse.Namespace) -> int:
         min_gamma=args.min_gamma,
         solver=args.solver,
     )
+    # Margins of the paper's law on the paper's model (ideal rotors, no delay), computed
+    # independently of the synthesis and written into the gains file.
+    import dataclasses
+
+    from quadpayload.bridge.control.robust import certify_margins
+
+    res = dataclasses.replace(res, margins=certify_margins(res.K, config.model, airframe, None))
     out = sys.stdout
     out.write(f"design: {res.design}   airframe: {args.params or DEFAULT_PARAMS_PATH}\n")
     out.write(f"airframe hash: {res.airframe_hash[:16]}...\n")
@@ -88,10 +95,20 @@ def run(args: argparse.Namespace) -> int:
         f"solve {s['solve_s']:.3f} s, total {s['total_s']:.3f} s, "
         f"cond(X) {s['cond_X']:.3g}\n"
     )
+    g = res.margins
+    out.write(
+        f"margins (ideal rotors, no delay): rotor lag up to {g['rotor_lag_s'] * 1e3:.1f} ms, "
+        f"loop delay up to {g['delay_s'] * 1e3:.1f} ms, disk {_db(g['disk_gain_db'])} / "
+        f"{g['disk_phase_deg']:.1f} deg per rotor\n"
+    )
     if args.output:
         res.save(args.output)
         out.write(f"wrote {args.output}\n")
     return 0
+
+
+def _db(v) -> str:
+    return "inf dB" if v is None else f"{v:.2f} dB"
 
 
 def _with_overrides(config, args: argparse.Namespace):

@@ -64,6 +64,10 @@ class DesignResult:
         The gamma the H-infinity LMI used (None for h2/lqr).
     config
         The design configuration (plain data, see :meth:`DesignConfig.to_dict`).
+    margins
+        Margin certificates of the gain
+        (:func:`quadpayload.bridge.control.robust.certify_margins`; ``quadpayload synth``
+        writes them, for ideal rotors and no delay, the paper's model), or empty.
     """
 
     design: str
@@ -77,6 +81,7 @@ class DesignResult:
     solver: dict[str, Any] = field(default_factory=dict)
     gamma: float | None = None
     config: dict[str, Any] = field(default_factory=dict)
+    margins: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> str:
         """The gains file's text (JSON; complex poles as [re, im] pairs)."""
@@ -97,6 +102,8 @@ class DesignResult:
             "state_names": list(EXTENDED_STATE_NAMES),
             "input_names": ["u1", "u2", "u3", "u4"],
         }
+        if self.margins:
+            data["margins"] = self.margins
         return json.dumps(data, indent=1)
 
     @classmethod
@@ -143,6 +150,9 @@ class DesignResult:
                 config_from_dict(config)
             except DesignConfigError as exc:
                 raise GainsFileError(f"config: {exc}") from None
+        margins = data.get("margins", {})
+        if not isinstance(margins, dict):
+            raise GainsFileError("margins must be an object")
         return cls(
             design=design,
             K=K,
@@ -155,6 +165,7 @@ class DesignResult:
             solver=dict(data.get("solver", {})),
             gamma=None if gamma is None else float(gamma),
             config=config,
+            margins=margins,
         )
 
     def save(self, path: str | Path) -> None:
