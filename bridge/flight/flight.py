@@ -176,8 +176,12 @@ class Flight:
         self.plant = Plant.from_airframe(self.airframe)
         self.hover_rad_s = hover(self.plant).u0
         self.hover_px4 = px4_command_from_model(self.hover_rad_s, self.airframe)
-        self.law = make_flight_law(gains, LawConfig(omega_max_rad_s=self.airframe.omega_max_rad_s),
-                                   self.airframe, prefilter=config.prefilter)
+        self.law = make_flight_law(
+            gains,
+            LawConfig(omega_max_rad_s=self.airframe.omega_max_rad_s),
+            self.airframe,
+            prefilter=config.prefilter,
+        )
         self.telemetry = TelemetryState(max_age_s=config.max_age_s,
                                         system_id=conn.target_system)  # fmt: skip
         self.internals: InternalsLog | None = None
@@ -218,8 +222,12 @@ class Flight:
 
         h = hover(self.plant, (0.0, 0.0, 1.0))
         ref, duration = self.mission.build(self.plant, h.x0[[0, 2, 4]])
-        law = make_flight_law(self.gains, LawConfig(omega_max_rad_s=self.airframe.omega_max_rad_s),
-                              self.airframe, prefilter=self.config.prefilter)
+        law = make_flight_law(
+            self.gains,
+            LawConfig(omega_max_rad_s=self.airframe.omega_max_rad_s),
+            self.airframe,
+            prefilter=self.config.prefilter,
+        )
         law.engage(0.0, h.x0, HoverSample(h.x0, h.u0), h.u0)
         for t in (0.0, 0.5 * duration, duration):
             px4_command_from_model(law.update(t, h.x0, ref.sample(t)), self.airframe)
