@@ -7,7 +7,7 @@ import pytest
 
 from quadpayload.bridge.analysis import metrics
 from quadpayload.bridge.control.prefilter import Prefilter, PrefilterConfig, PrefilterError
-from quadpayload.bridge.control.reference import StarReference, StepReference
+from quadpayload.bridge.control.reference import ReferenceSample, StarReference, StepReference
 from quadpayload.firmware_params import DEFAULT_PARAMS_PATH, Airframe
 from quadpayload.sim.plant.model import Plant, linearize
 from quadpayload.sim.plant.state import PAYLOAD_POSITION
@@ -72,6 +72,21 @@ def test_a_second_jump_is_taken_out_too():
         before.x_d[list(PAYLOAD_POSITION)], abs=1e-6
     )
     assert np.abs(step.sample(2.0).x_d - step.sample(1.996).x_d).max() > 0.9
+
+
+def test_a_non_finite_sample_is_refused_and_changes_nothing():
+    step = StepReference(PLANT, t_step_s=1.0)
+    f = Prefilter(LIN.A, LIN.B)
+    x0 = step.initial_state
+    f(0.0, x0, step.sample(0.0))
+    x_bad = step.sample(0.5).x_d.copy()
+    x_bad[list(PAYLOAD_POSITION)[0]] = np.nan
+    bad = ReferenceSample(x_bad, step.sample(0.5).u_d)
+    with pytest.raises(PrefilterError):
+        f(0.5, x0, bad)
+    # the jump at 1 s is still taken out: the filter's state did not take the NaN
+    after = f(1.0, x0, step.sample(1.0))
+    assert after.x_d[list(PAYLOAD_POSITION)] == pytest.approx(np.zeros(3), abs=1e-9)
 
 
 def test_bad_settings_are_refused():

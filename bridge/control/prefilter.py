@@ -158,10 +158,17 @@ class Prefilter:
     def __call__(self, t_s: float, x: np.ndarray, ref: ReferenceSample) -> ReferenceSample:
         """The filtered reference sample at t_s (x: the measured state, used on the first
         call only)."""
+        x_d = np.asarray(ref.x_d, dtype=float)
+        u_d = np.asarray(ref.u_d, dtype=float)
+        if (x_d.shape != (N_STATE,) or u_d.shape != (self.B.shape[1],)
+                or not (np.all(np.isfinite(x_d)) and np.all(np.isfinite(u_d)))
+                or not math.isfinite(float(t_s))):  # fmt: skip
+            raise PrefilterError("reference sample malformed or not finite; nothing filtered")
         if self._last is None:
+            if not np.all(np.isfinite(np.asarray(x, dtype=float))):
+                raise PrefilterError("state not finite; the prefilter cannot start from it")
             self.engage(t_s, x, ref)
         t_last, p_last, v_last = self._last
-        x_d = np.asarray(ref.x_d, dtype=float)
         p = x_d[list(POSITION_INDEX)]
         v = x_d[list(VELOCITY_INDEX)]
         dt = max(float(t_s) - t_last, 0.0)
@@ -171,7 +178,7 @@ class Prefilter:
         if np.any(np.abs(jump) > self.config.jump_threshold_m):
             self._d[list(POSITION_INDEX)] -= jump
         self._last = (float(t_s), p.copy(), v.copy())
-        return ReferenceSample(x_d + self._d, np.asarray(ref.u_d, dtype=float) - self.K @ self._d)
+        return ReferenceSample(x_d + self._d, u_d - self.K @ self._d)
 
 
 class PrefilteredLaw:
