@@ -39,6 +39,9 @@ from quadpayload.sim.plant.state import PAYLOAD_POSITION as POSITION_INDEX
 from quadpayload.sim.plant.state import PAYLOAD_VELOCITY as VELOCITY_INDEX
 from quadpayload.sim.plant.state import RATES
 
+_POS = np.array(POSITION_INDEX)
+_VEL = np.array(VELOCITY_INDEX)
+
 
 class PrefilterError(QuadPayloadError, ValueError):
     """A prefilter setting is out of range."""
@@ -160,24 +163,26 @@ class Prefilter:
         call only)."""
         x_d = np.asarray(ref.x_d, dtype=float)
         u_d = np.asarray(ref.u_d, dtype=float)
+        t_s = float(t_s)
         if (x_d.shape != (N_STATE,) or u_d.shape != (self.B.shape[1],)
-                or not (np.all(np.isfinite(x_d)) and np.all(np.isfinite(u_d)))
-                or not math.isfinite(float(t_s))):  # fmt: skip
+                or not math.isfinite(x_d.sum() + u_d.sum() + t_s)):  # fmt: skip
             raise PrefilterError("reference sample malformed or not finite; nothing filtered")
         if self._last is None:
             if not np.all(np.isfinite(np.asarray(x, dtype=float))):
                 raise PrefilterError("state not finite; the prefilter cannot start from it")
             self.engage(t_s, x, ref)
         t_last, p_last, v_last = self._last
-        p = x_d[list(POSITION_INDEX)]
-        v = x_d[list(VELOCITY_INDEX)]
-        dt = max(float(t_s) - t_last, 0.0)
-        if dt > 0:
+        p = x_d[_POS]
+        v = x_d[_VEL]
+        dt = t_s - t_last if t_s > t_last else 0.0
+        if dt > 0 and self._d.any():  # a zero offset stays zero: skip the product
             self._d = self._transition(dt) @ self._d
         jump = p - (p_last + 0.5 * (v + v_last) * dt)
-        if np.any(np.abs(jump) > self.config.jump_threshold_m):
-            self._d[list(POSITION_INDEX)] -= jump
-        self._last = (float(t_s), p.copy(), v.copy())
+        if np.abs(jump).max() > self.config.jump_threshold_m:
+            self._d[_POS] -= jump
+        self._last = (t_s, p, v)
+        if not self._d.any():
+            return ReferenceSample(x_d, u_d)
         return ReferenceSample(x_d + self._d, u_d - self.K @ self._d)
 
 
