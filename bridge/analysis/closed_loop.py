@@ -1,4 +1,5 @@
-"""In-process closed loop: the plant (:class:`quadpayload.sim.plant.integrate.Integrator`) and the tracking law.
+"""In-process closed loop: the plant (:class:`quadpayload.sim.plant.integrate.Integrator`) and the
+tracking law.
 
 The physics runs with fixed RK4 steps at ``physics_rate_hz``; the law runs at
 ``control_rate_hz`` and its command is held (zero-order hold) for the physics steps between
@@ -22,9 +23,10 @@ import numpy as np
 from quadpayload.bridge.control.law import TrackingLaw
 from quadpayload.bridge.control.reference import Reference, ReferenceSample, tabulate
 from quadpayload.firmware_params import ModelError, QuadPayloadError
+from quadpayload.firmware_params.validate import check_positive
 from quadpayload.sim.plant.integrate import Integrator
 from quadpayload.sim.plant.model import Plant
-from quadpayload.sim.plant.state import N_INPUTS, N_STATES
+from quadpayload.sim.plant.state import N_INPUTS, N_STATES, N_TRACKING, PAYLOAD_POSITION
 
 log = logging.getLogger(__name__)
 
@@ -74,13 +76,9 @@ class SimConfig:
 
     def __post_init__(self) -> None:
         for name in ("duration_s", "physics_rate_hz", "control_rate_hz"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise SimConfigError(f"{name} must be positive and finite, got {value}")
+            check_positive(name, getattr(self, name), SimConfigError)
         for name in ("motor_lag_s", "noise_std_rad_s", "loop_delay_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise SimConfigError(f"{name} must be >= 0, got {value}")
+            check_positive(name, getattr(self, name), SimConfigError, allow_zero=True)
         ratio = self.physics_rate_hz / self.control_rate_hz
         if ratio < 1 or abs(ratio - round(ratio)) > 1e-9:
             raise SimConfigError(
@@ -141,11 +139,11 @@ class Trajectory:
     @property
     def position_m(self) -> np.ndarray:
         """Payload position (n, 3)."""
-        return self.x[:, 0:6:2]
+        return self.x[:, PAYLOAD_POSITION]
 
     @property
     def desired_position_m(self) -> np.ndarray:
-        return self.x_d[:, 0:6:2]
+        return self.x_d[:, PAYLOAD_POSITION]
 
 
 def simulate(
@@ -200,7 +198,7 @@ def simulate(
     cmd = np.empty((n, N_INPUTS))
     applied = np.empty((n, N_INPUTS))
     du = np.empty((n, N_INPUTS))
-    ebar = np.empty((n, N_STATES + 3))
+    ebar = np.empty((n, N_TRACKING))
     sat = np.empty((n, N_INPUTS), dtype=bool)
     law.reset()
     # A loop delay of q control periods and r physics steps: in period k the rotors get the

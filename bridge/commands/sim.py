@@ -12,6 +12,7 @@ import math
 from pathlib import Path
 
 from quadpayload.bridge.commands.cpu import add_cpu_argument, pin_to_cpus
+from quadpayload.bridge.commands.dds_args import add_dds_arguments
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -66,7 +67,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs=2,
         type=float,
         metavar=("ACC", "GYRO"),
-        help="HIGHRES_IMU noise standard deviations (m/s^2, rad/s)",
+        help="HIGHRES_IMU noise standard deviations (m/s^2, rad/s): sets SIM_ACC_NOISE and "
+        "SIM_GYR_NOISE",
+    )
+    parser.add_argument(
+        "--realism",
+        choices=("ideal", "nominal", "harsh"),
+        help="sensor, actuator and wind models: ideal (exact, immediate telemetry, ideal "
+        "rotors, calm air), nominal (RTK-grade estimate, 12-bit cable encoder, 30 ms rotors) "
+        "or harsh (plain-GNSS estimate, slower sensors, wind); replaces every SIM_* value. "
+        "Default: the --params file's SIM_* values (the shipped file's are nominal)",
+    )
+    parser.add_argument(
+        "--truth",
+        action="store_true",
+        help="also send the exact state (PAYLOAD_STATE) on the links, for evaluation; the "
+        "--log .tlog records it always",
+    )
+    parser.add_argument(
+        "--true-params",
+        metavar="FILE",
+        help="fly the airframe of FILE (mass, cable, inertia, rotors may differ) while the "
+        "parameter server and the onboard controller use --params",
     )
     parser.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     parser.add_argument(
@@ -92,6 +114,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--can-channel", metavar="NAME", help="CAN channel (e.g. can0)")
     parser.add_argument("--can-node-id", type=int, default=20, help="DroneCAN node id")
+    add_dds_arguments(parser)
+    parser.add_argument(
+        "--px4-params",
+        metavar="FILE",
+        help="serve this PX4 parameter dump over MAVLink instead of the project's set (a stock "
+        "PX4 as a companion sees it: no QP_*); its CA_ROTOR*/COM_*/THR_MDL_FAC apply, the "
+        "physics stays --params",
+    )
+    parser.add_argument(
+        "--dds",
+        action="store_true",
+        help="also speak PX4's uXRCE-DDS interface (/fmu/in, /fmu/out topics on Cyclone DDS), "
+        "as PX4 with uxrce_dds_client and a MicroXRCEAgent; MAVLink stays on",
+    )
+    parser.add_argument(
+        "--px4-backend",
+        action="store_true",
+        help="be the physics simulator of real PX4 SITL firmware: listen on TCP --port for "
+        "PX4's simulator_mavlink (HIL_SENSOR/HIL_GPS out, HIL_ACTUATOR_CONTROLS in, lockstep); "
+        "see docs/px4_sitl.md",
+    )
+    parser.add_argument(
+        "--port", type=int, default=4560, help="--px4-backend: TCP port PX4 connects to (4560)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -108,8 +154,11 @@ def run(args: argparse.Namespace) -> int:
         raise QuadPayloadError("--write-params needs --params FILE (the shipped file stays as is)")
     if not math.isfinite(args.spawn_altitude) or args.spawn_altitude < 0:
         raise QuadPayloadError("--spawn-altitude must be >= 0 m")
+    if args.px4_backend:
+        return _run_px4_backend(args)
     config = VehicleConfig(
         params_path=Path(args.params) if args.params else None,
+        px4_params_path=Path(args.px4_params) if args.px4_params else None,
         links=tuple(args.link) if args.link else DEFAULT_LINKS,
         lockstep=args.lockstep,
         lockstep_period_s=args.lockstep_period,
@@ -119,10 +168,17 @@ def run(args: argparse.Namespace) -> int:
         spawn=Spawn(kind=args.spawn, payload_position_nwu_m=(0.0, 0.0, args.spawn_altitude)),
         imu_noise_std=tuple(args.imu_noise) if args.imu_noise else None,
         seed=args.seed,
+        realism=args.realism,
+        truth=args.truth,
+        true_params_path=Path(args.true_params) if args.true_params else None,
         duration_s=args.duration,
         can_interface=args.can_interface,
         can_channel=args.can_channel,
         can_node_id=args.can_node_id,
+        dds=args.dds,
+        dds_domain=args.dds_domain,
+        dds_release=args.px4_release,
+        dds_namespace=args.dds_namespace,
     )
     if args.rt_priority is not None:
         _set_realtime_priority(args.rt_priority)
@@ -142,6 +198,38 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if args.stats_json:
             Path(args.stats_json).write_text(json.dumps(stats, indent=2, default=float))
+    return 0
+
+
+def _run_px4_backend(args: argparse.Namespace) -> int:
+    import logging
+    import sys
+
+    from quadpayload.sim.vehicle.flight_controller import Spawn
+    from quadpayload.sim.vehicle.px4_backend import Px4Backend, Px4BackendConfig
+
+    config = Px4BackendConfig(
+        params_path=Path(args.params) if args.params else None,
+        port=args.port,
+        seed=args.seed,
+        spawn=Spawn(kind=args.spawn, payload_position_nwu_m=(0.0, 0.0, args.spawn_altitude)),
+        duration_s=args.duration,
+        tlog_path=Path(args.log) if args.log else None,
+    )
+    if args.cpu:
+        pin_to_cpus(args.cpu)
+    backend = Px4Backend(config)
+    host, port = backend.address
+    print(f"quadpayload sim: PX4 backend listening on tcp {host}:{port}; start PX4 SITL "
+          "(docs/px4_sitl.md)", file=sys.stderr, flush=True)  # fmt: skip
+    logging.getLogger("sim").info("px4 backend on %s:%d", host, port)
+    try:
+        stats = backend.run()
+    except KeyboardInterrupt:
+        backend.close()
+        stats = {"vehicle_time_s": backend.now_s, "steps": backend.steps, **backend.counters}
+    if args.stats_json:
+        Path(args.stats_json).write_text(json.dumps(stats, indent=2, default=float))
     return 0
 
 

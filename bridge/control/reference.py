@@ -26,9 +26,31 @@ import numpy as np
 from numpy.polynomial import Polynomial
 
 from quadpayload.firmware_params import ModelError
+from quadpayload.firmware_params.validate import check_positive
 from quadpayload.sim.plant import kernels
 from quadpayload.sim.plant.model import Plant, hover
-from quadpayload.sim.plant.state import N_INPUTS, N_STATES
+from quadpayload.sim.plant.state import (
+    CABLE_ANGLES,
+    CABLE_RATES,
+    N_COORDINATES,
+    N_INPUTS,
+    N_STATES,
+    PAYLOAD_POSITION,
+    PAYLOAD_VELOCITY,
+    PSI,
+    Q_ALPHA,
+    Q_BETA,
+    Q_PAYLOAD_POSITION,
+    Q_PHI,
+    Q_THETA,
+    TILT,
+    TILT_RATES,
+)
+
+#: The flat map's angles (alpha, beta, phi, theta) in the state and in q.
+_SWING_TILT = np.concatenate([CABLE_ANGLES, TILT])
+_SWING_TILT_RATES = np.concatenate([CABLE_RATES, TILT_RATES])
+_Q_SWING_TILT = np.array([Q_ALPHA, Q_BETA, Q_PHI, Q_THETA])
 
 #: Derivatives of the time scaling that vanish at each vertex (C^6 junctions).
 SMOOTHNESS_ORDER = 6
@@ -213,11 +235,8 @@ class StarReference:
     def __post_init__(self) -> None:
         center = _position_vector(self.center_m, "center_m")
         for name in ("radius_m", "segment_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ReferenceError(f"{name} must be positive and finite, got {value}")
-        if not (math.isfinite(self.hold_s) and self.hold_s >= 0):
-            raise ReferenceError(f"hold_s must be >= 0, got {self.hold_s}")
+            check_positive(name, getattr(self, name), ReferenceError)
+        check_positive("hold_s", self.hold_s, ReferenceError, allow_zero=True)
         if not math.isfinite(self.yaw_rad):
             raise ReferenceError("yaw_rad must be finite")
         pts = pentagram_vertices(center, self.radius_m)
@@ -335,14 +354,14 @@ class StarReference:
         d1 = (am2 - 8.0 * am1 + 8.0 * ap1 - ap2) / (12.0 * h)
         d2 = (-am2 + 16.0 * am1 - 30.0 * ang + 16.0 * ap1 - ap2) / (12.0 * h**2)
         x = np.zeros((t.size, N_STATES))
-        x[:, 0:6:2] = p[0]
-        x[:, 1:6:2] = p[1]
-        x[:, 6:14:2] = ang
-        x[:, 7:14:2] = d1
-        x[:, 14] = self.yaw_rad
-        qdd = np.zeros((t.size, 8))
-        qdd[:, 0:3] = p[2]
-        qdd[:, 3:7] = d2
+        x[:, PAYLOAD_POSITION] = p[0]
+        x[:, PAYLOAD_VELOCITY] = p[1]
+        x[:, _SWING_TILT] = ang
+        x[:, _SWING_TILT_RATES] = d1
+        x[:, PSI] = self.yaw_rad
+        qdd = np.zeros((t.size, N_COORDINATES))
+        qdd[:, Q_PAYLOAD_POSITION] = p[2]
+        qdd[:, _Q_SWING_TILT] = d2
         return x, qdd
 
     def sample(self, t_s: float) -> ReferenceSample:
@@ -388,8 +407,7 @@ class TabulatedReference:
     @classmethod
     def of(cls, reference: Reference, rate_hz: float = 1000.0) -> TabulatedReference:
         """Tabulate ``reference`` at ``rate_hz`` over ``[0, reference.duration_s]``."""
-        if not (math.isfinite(rate_hz) and rate_hz > 0):
-            raise ReferenceError(f"rate_hz must be positive, got {rate_hz}")
+        check_positive("rate_hz", rate_hz, ReferenceError)
         n = int(math.ceil(reference.duration_s * rate_hz)) + 1
         t = np.arange(n) / rate_hz
         x, u = tabulate(reference, t)

@@ -19,8 +19,8 @@ Phases:
    rotors are never left on the last command.
 
 A PARAM_VALUE that changes a physics parameter starts a re-synthesis in a background thread;
-its gains are swapped in bumplessly (:meth:`quadpayload.bridge.control.law.TrackingLaw.set_gains`) and the swap is
-logged. Gains are cached on disk, keyed by design and airframe hash.
+its gains are swapped in bumplessly (:meth:`quadpayload.bridge.control.law.TrackingLaw.set_gains`)
+and the swap is logged. Gains are cached on disk, keyed by design and airframe hash.
 """
 
 from __future__ import annotations
@@ -54,6 +54,7 @@ from quadpayload.bridge.flight.outputs import MotorCommandError, MotorOutput, px
 from quadpayload.bridge.flight.priority import normal_priority
 from quadpayload.bridge.flight.telemetry import REQUIRED_INPUTS, TelemetryError, TelemetryState
 from quadpayload.firmware_params import PHYSICS_PARAMS, Airframe, QuadPayloadError
+from quadpayload.sim.plant.state import PAYLOAD_POSITION, PHI, THETA
 
 log = logging.getLogger(__name__)
 
@@ -115,7 +116,8 @@ class Flight:
     Parameters
     ----------
     conn
-        pymavlink connection (:func:`quadpayload.bridge.flight.connection.open_link` + ``wait_heartbeat``).
+        pymavlink connection (:func:`quadpayload.bridge.flight.connection.open_link` +
+        ``wait_heartbeat``).
     params
         The vehicle's parameters (:func:`quadpayload.bridge.flight.connection.fetch_params`).
     gains
@@ -155,12 +157,16 @@ class Flight:
         clock: Callable[[], float] = time.monotonic,
         resynthesize: bool = True,
         executor: concurrent.futures.Executor | None = None,
+        commander: Any = None,
     ) -> None:
         from quadpayload.bridge.control.flight_designs import make_flight_law
         from quadpayload.bridge.control.law import LawConfig
         from quadpayload.sim.plant.model import Plant, hover
 
         self.conn = conn
+        #: Mode and arming: the MAVLink functions of :mod:`.connection` by default, or an
+        #: object with its ``set_mode`` and ``arm`` (e.g. ``dds_transport.DdsCommander``).
+        self.commander = commander if commander is not None else link
         self.params = params
         self.airframe = params.airframe()
         if gains.airframe_hash != self.airframe.params_hash():
@@ -221,7 +227,7 @@ class Flight:
         from quadpayload.sim.plant.model import hover
 
         h = hover(self.plant, (0.0, 0.0, 1.0))
-        ref, duration = self.mission.build(self.plant, h.x0[[0, 2, 4]])
+        ref, duration = self.mission.build(self.plant, h.x0[PAYLOAD_POSITION])
         law = make_flight_law(
             self.gains,
             LawConfig(omega_max_rad_s=self.airframe.omega_max_rad_s),
@@ -294,7 +300,7 @@ class Flight:
 
     def _engage(self) -> None:
         x = self.telemetry.state(self.clock())
-        start = x[[0, 2, 4]]
+        start = x[PAYLOAD_POSITION]
         self._ref, self._duration_s = self.mission.build(self.plant, start)
         self._start_m = start
         self._t0 = self.vehicle_t_s
@@ -333,7 +339,7 @@ class Flight:
                                  self.gain_version, self.law.last_du,
                                  self.law.saturated)  # fmt: skip
         if t_m >= self._duration_s:
-            error = float(np.linalg.norm(x[[0, 2, 4]] - sample.x_d[[0, 2, 4]]))
+            error = float(np.linalg.norm(x[PAYLOAD_POSITION] - sample.x_d[PAYLOAD_POSITION]))
             if error > self.config.arrival_tolerance_m:
                 raise _Stop("off target", f"mission ended after {t_m:.2f} s with the payload "
                             f"{error:.2f} m from the reference (arrival tolerance "
@@ -344,8 +350,8 @@ class Flight:
     def _check_envelope(self, t_m: float, x: np.ndarray, x_d: np.ndarray) -> None:
         """End the flight (hand-back) when the vehicle leaves the region the law is made for:
         a diverging flight must never end as "mission complete"."""
-        tilt = math.acos(max(-1.0, min(1.0, math.cos(x[10]) * math.cos(x[12]))))
-        error = float(np.linalg.norm(x[[0, 2, 4]] - x_d[[0, 2, 4]]))
+        tilt = math.acos(max(-1.0, min(1.0, math.cos(x[PHI]) * math.cos(x[THETA]))))
+        error = float(np.linalg.norm(x[PAYLOAD_POSITION] - x_d[PAYLOAD_POSITION]))
         if tilt > self.config.max_tilt_rad:
             raise _Stop("safety limit", f"tilt {math.degrees(tilt):.0f} deg beyond the "
                         f"{math.degrees(self.config.max_tilt_rad):.0f} deg limit at "
@@ -367,7 +373,7 @@ class Flight:
         values = dict(self.params.values)
         values[name] = (value, int(msg.param_type))
         try:
-            new_params = link.VehicleParams(values)
+            new_params = dataclasses.replace(self.params, values=values)
             airframe = new_params.airframe()
         except QuadPayloadError as exc:
             self._event("param_rejected", name=name, value=value, error=str(exc))
@@ -473,7 +479,7 @@ class Flight:
         period and ask again (a vehicle whose clock ran late may not count the streak yet)."""
         for attempt in range(1, attempts + 1):
             try:
-                self._command(link.set_mode, "offboard", armed=True)
+                self._command(self.commander.set_mode, "offboard", armed=True)
                 return
             except link.CommandRefusedError as exc:
                 if attempt == attempts:
@@ -518,7 +524,7 @@ class Flight:
             self._request_offboard()
             self._event("mode", mode="offboard")
             if not self.armed:
-                self._command(link.arm, True)
+                self._command(self.commander.arm, True)
                 self._event("armed")
             self.phase = "engage"
             self._pump(lambda: self._stop is not None, math.inf, "flying")
@@ -544,8 +550,9 @@ class Flight:
         action = self.config.end_action
         if was in ("offboard", "engage", "engaged"):
             try:
-                link.set_mode(self.conn, action, armed=True, on_message=self._handle_quiet,
-                              timeout_s=self.config.mode_timeout_s)  # fmt: skip
+                self.commander.set_mode(self.conn, action, armed=True,
+                                        on_message=self._handle_quiet,
+                                        timeout_s=self.config.mode_timeout_s)  # fmt: skip
                 handed_back = True
                 tail = f"vehicle switched to {action.upper()}"
             except QuadPayloadError as exc:

@@ -1,9 +1,10 @@
 """Compiled (numba) kernels of the plant: accelerations and fixed-step RK4.
 
-Kept apart from :mod:`quadpayload.sim.plant.model` so the Python-facing API stays readable; these functions
-take plain arrays only. numba was chosen over a hand-written C extension because it compiles
-the generated straight-line code of :mod:`quadpayload.sim.plant._dynamics_generated` as it is, with no build
-step and no compiler at install time, and caches the machine code on disk (``cache=True``).
+Kept apart from :mod:`quadpayload.sim.plant.model` so the Python-facing API stays readable; these
+functions take plain arrays only. numba was chosen over a hand-written C extension because it
+compiles the generated straight-line code of :mod:`quadpayload.sim.plant._dynamics_generated` as it
+is, with no build step and no compiler at install time, and caches the machine code on disk
+(``cache=True``).
 
 Status codes: 0 ok, 1 singular M(q) (cos beta = 0 or cos theta = 0), 2 non-finite state
 after a step, 3 non-finite input.
@@ -17,6 +18,7 @@ import numba
 import numpy as np
 
 from quadpayload.sim.plant import _dynamics_generated as gen
+from quadpayload.sim.plant.state import BETA, COORDINATES, N_COORDINATES, RATES, THETA
 
 OK, SINGULAR, NONFINITE, NONFINITE_INPUT = 0, 1, 2, 3
 SINGULAR_COS = 1e-9
@@ -70,7 +72,7 @@ def wrench_from_speeds(omega, mixer, wrench):
 @_njit
 def accelerations(x, wrench, ext, p, qdd, M11, M22):
     """q'' (8) at state x for a body wrench and payload force; returns a status code."""
-    if abs(math.cos(x[8])) < SINGULAR_COS or abs(math.cos(x[12])) < SINGULAR_COS:
+    if abs(math.cos(x[BETA])) < SINGULAR_COS or abs(math.cos(x[THETA])) < SINGULAR_COS:
         return SINGULAR
     mass_and_forces(x, wrench, ext, p, M11, M22, qdd)
     b1 = qdd[0:5]
@@ -85,9 +87,9 @@ def derivative(x, omega, mixer, ext, p, dx, wrench, qdd, M11, M22):
     """State derivative (paper order) into dx; returns a status code."""
     wrench_from_speeds(omega, mixer, wrench)
     status = accelerations(x, wrench, ext, p, qdd, M11, M22)
-    for i in range(8):
-        dx[2 * i] = x[2 * i + 1]
-        dx[2 * i + 1] = qdd[i]
+    for i in range(N_COORDINATES):
+        dx[COORDINATES[i]] = x[RATES[i]]
+        dx[RATES[i]] = qdd[i]
     return status
 
 

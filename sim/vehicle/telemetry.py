@@ -20,12 +20,35 @@ from typing import Any
 
 import numpy as np
 
+from quadpayload.sim.plant.state import (
+    ALPHA,
+    BETA,
+    DALPHA,
+    DBETA,
+    DPHI,
+    DPSI,
+    DTHETA,
+    DXP,
+    DYP,
+    DZP,
+    PHI,
+    PSI,
+    Q_ALPHA,
+    Q_BETA,
+    Q_XP,
+    Q_YP,
+    Q_ZP,
+    THETA,
+    XP,
+    YP,
+    ZP,
+    euler_ned_from_paper,
+    flip3,
+)
 from quadpayload.sim.wire.dialect import mavlink as mav
 
 #: Mean Earth radius PX4 uses for its local projection (CONSTANTS_RADIUS_OF_EARTH), m.
 EARTH_RADIUS_M = 6371000.0
-#: Flip between the paper frame (NWU / FLU) and MAVLink's (NED / FRD).
-P_FLIP = np.array([1.0, -1.0, -1.0])
 #: Earth's magnetic field near Zurich (PX4 SIH's default origin), NED, gauss.
 MAG_NED_GAUSS = (0.21, 0.016, 0.43)
 
@@ -44,11 +67,6 @@ def _rho_rate(alpha: float, beta: float, da: float, db: float) -> tuple[float, f
 def cable_direction(alpha: float, beta: float) -> np.ndarray:
     """rho (NWU), the unit vector from the payload to the attachment point."""
     return np.array(_rho(alpha, beta))
-
-
-def cable_direction_rate(alpha: float, beta: float, da: float, db: float) -> np.ndarray:
-    """d(rho)/dt (NWU), 1/s."""
-    return np.array(_rho_rate(alpha, beta, da, db))
 
 
 def _rho_accel(
@@ -197,8 +215,14 @@ class Snapshot:
         Wall-clock UNIX time for SYSTEM_TIME (0 when unknown, e.g. in lockstep).
     status
         Flight-controller status.
-    imu_noise
-        Optional additive noise [accel (3, m/s^2), gyro (3, rad/s)] on HIGHRES_IMU.
+    estimate
+        What the estimator-like messages (ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED,
+        ODOMETRY, GLOBAL_POSITION_INT, HIGHRES_IMU) report: None for the exact state of this
+        snapshot, an :class:`quadpayload.sim.vehicle.sensors.estimate.EstimateSample` (its own
+        sample time), or :data:`NOT_YET` (no sample old enough yet: those messages wait).
+    esc
+        The newest ESC reading (:class:`quadpayload.sim.vehicle.sensors.esc.EscReading`) for
+        ESC_STATUS, or None (not sent).
     """
 
     time_s: float
@@ -212,7 +236,8 @@ class Snapshot:
     ext_force_n: np.ndarray = field(default_factory=lambda: np.zeros(3))
     unix_time_us: int = 0
     status: VehicleStatus = field(default_factory=VehicleStatus)
-    imu_noise: np.ndarray | None = None
+    estimate: Any = None
+    esc: Any = None
 
     @property
     def time_usec(self) -> int:
@@ -231,7 +256,7 @@ class Snapshot:
     @_once
     def _rot(self) -> tuple[float, ...]:
         x = self._xl
-        return _rotation(x[10], x[12], x[14])
+        return _rotation(x[PHI], x[THETA], x[PSI])
 
     @_once
     def euler(self) -> tuple[float, float, float]:
@@ -246,37 +271,55 @@ class Snapshot:
     @_once
     def quad_position_ned(self) -> tuple[float, float, float]:
         """The quad's position (NED), m."""
-        n, w, u = _quad_position_nwu(self._xl, self.cable_length_m)
-        return n, -w, -u
+        return flip3(*_quad_position_nwu(self._xl, self.cable_length_m))
 
     @_once
     def quad_velocity_ned(self) -> tuple[float, float, float]:
         """The quad's velocity (NED), m/s."""
-        n, w, u = _quad_velocity_nwu(self._xl, self.cable_length_m)
-        return n, -w, -u
+        return flip3(*_quad_velocity_nwu(self._xl, self.cable_length_m))
+
+    def attach(self, estimate: Any, esc: Any) -> Snapshot:
+        """Set :attr:`estimate` and :attr:`esc` (the runtime does it once, after the sensor
+        models sampled this snapshot and before any message is built from it); returns self."""
+        object.__setattr__(self, "estimate", estimate)
+        object.__setattr__(self, "esc", esc)
+        return self
+
+    @_once
+    def specific_force_frd(self) -> tuple[float, float, float]:
+        """What an exact accelerometer reads (FRD), m/s^2 (:func:`specific_force_frd`)."""
+        return _specific_force_frd(self)
 
     @property
     def time_boot_ms(self) -> int:
         return int(self.time_s * 1e3) & 0xFFFFFFFF
 
 
+#: :attr:`Snapshot.estimate` when the estimate model has no sample old enough yet.
+NOT_YET = object()
+
+
+def _reported(s: Snapshot) -> Any:
+    """The source of the estimator-like messages: the estimate sample, the snapshot itself
+    (exact), or None (nothing to send yet). Both carry ``time_usec``, ``time_boot_ms``,
+    ``euler``, ``rates_frd``, ``quad_position_ned``, ``quad_velocity_ned`` and ``_rot``."""
+    e = s.estimate
+    if e is None:
+        return s
+    return None if e is NOT_YET else e
+
+
 # --------------------------------------------------------------------------- derived
-def payload_position_nwu(x: np.ndarray) -> np.ndarray:
-    return np.array([x[0], x[2], x[4]])
-
-
-def payload_velocity_nwu(x: np.ndarray) -> np.ndarray:
-    return np.array([x[1], x[3], x[5]])
-
-
 def _quad_position_nwu(x: Sequence[float], cable_length_m: float) -> tuple[float, float, float]:
-    r0, r1, r2 = _rho(x[6], x[8])
-    return x[0] + cable_length_m * r0, x[2] + cable_length_m * r1, x[4] + cable_length_m * r2
+    r0, r1, r2 = _rho(x[ALPHA], x[BETA])
+    L = cable_length_m
+    return x[XP] + L * r0, x[YP] + L * r1, x[ZP] + L * r2
 
 
 def _quad_velocity_nwu(x: Sequence[float], cable_length_m: float) -> tuple[float, float, float]:
-    d0, d1, d2 = _rho_rate(x[6], x[8], x[7], x[9])
-    return x[1] + cable_length_m * d0, x[3] + cable_length_m * d1, x[5] + cable_length_m * d2
+    d0, d1, d2 = _rho_rate(x[ALPHA], x[BETA], x[DALPHA], x[DBETA])
+    L = cable_length_m
+    return x[DXP] + L * d0, x[DYP] + L * d1, x[DZP] + L * d2
 
 
 def quad_position_nwu(x: np.ndarray, cable_length_m: float) -> np.ndarray:
@@ -289,15 +332,11 @@ def quad_velocity_nwu(x: np.ndarray, cable_length_m: float) -> np.ndarray:
 
 
 def _body_rates_frd(x: Sequence[float]) -> tuple[float, float, float]:
-    sf, cf = math.sin(x[10]), math.cos(x[10])
-    st, ct = math.sin(x[12]), math.cos(x[12])
-    dphi, dtheta, dpsi = float(x[11]), float(x[13]), float(x[15])
+    sf, cf = math.sin(x[PHI]), math.cos(x[PHI])
+    st, ct = math.sin(x[THETA]), math.cos(x[THETA])
+    dphi, dtheta, dpsi = float(x[DPHI]), float(x[DTHETA]), float(x[DPSI])
     # W(phi, theta) [phi', theta', psi'] in FLU, then the flip to FRD.
-    return (
-        dphi - st * dpsi,
-        -(cf * dtheta + sf * ct * dpsi),
-        -(-sf * dtheta + cf * ct * dpsi),
-    )
+    return flip3(dphi - st * dpsi, cf * dtheta + sf * ct * dpsi, -sf * dtheta + cf * ct * dpsi)
 
 
 def body_rates_frd(x: np.ndarray) -> np.ndarray:
@@ -307,19 +346,19 @@ def body_rates_frd(x: np.ndarray) -> np.ndarray:
 
 def euler_ned(x: Sequence[float]) -> tuple[float, float, float]:
     """(roll, pitch, yaw) in MAVLink's convention, yaw wrapped to [-pi, pi)."""
-    return float(x[10]), float(-x[12]), wrap_pi(float(-x[14]))
+    roll, pitch, yaw = euler_ned_from_paper(float(x[PHI]), float(x[THETA]), float(x[PSI]))
+    return roll, pitch, wrap_pi(yaw)
 
 
 def _quad_acceleration_nwu(s: Snapshot) -> tuple[float, float, float]:
     x, q, lr = s._xl, s._ql, s.cable_length_m
-    r0, r1, r2 = _rho_accel(x[6], x[8], x[7], x[9], q[3], q[4])
-    return q[0] + lr * r0, q[1] + lr * r1, q[2] + lr * r2
+    r0, r1, r2 = _rho_accel(x[ALPHA], x[BETA], x[DALPHA], x[DBETA], q[Q_ALPHA], q[Q_BETA])
+    return q[Q_XP] + lr * r0, q[Q_YP] + lr * r1, q[Q_ZP] + lr * r2
 
 
 def _specific_force_frd(s: Snapshot) -> tuple[float, float, float]:
     a0, a1, a2 = _quad_acceleration_nwu(s)
-    f0, f1, f2 = _to_body(s._rot, (a0, a1, a2 + s.gravity_m_s2))
-    return f0, -f1, -f2
+    return flip3(*_to_body(s._rot, (a0, a1, a2 + s.gravity_m_s2)))
 
 
 def quad_acceleration_nwu(s: Snapshot) -> np.ndarray:
@@ -336,8 +375,9 @@ def cable_tension_n(s: Snapshot) -> float:
     """Cable force on the payload along rho, N (negative would mean the cable pushes)."""
     x, q, m = s._xl, s._ql, s.payload_mass_kg
     f0, f1, f2 = s.ext_force_n.tolist()
-    r0, r1, r2 = _rho(x[6], x[8])
-    return r0 * (m * q[0] - f0) + r1 * (m * q[1] - f1) + r2 * (m * (q[2] + s.gravity_m_s2) - f2)
+    r0, r1, r2 = _rho(x[ALPHA], x[BETA])
+    g = s.gravity_m_s2
+    return r0 * (m * q[Q_XP] - f0) + r1 * (m * q[Q_YP] - f1) + r2 * (m * (q[Q_ZP] + g) - f2)
 
 
 # --------------------------------------------------------------------------- messages
@@ -355,52 +395,79 @@ def heartbeat(s: Snapshot) -> mav.MAVLink_message:
     )
 
 
-def attitude(s: Snapshot) -> mav.MAVLink_message:
-    return mav.MAVLink_attitude_message(s.time_boot_ms, *s.euler, *s.rates_frd)
+def attitude(s: Snapshot) -> mav.MAVLink_message | None:
+    e = _reported(s)
+    if e is None:
+        return None
+    return mav.MAVLink_attitude_message(e.time_boot_ms, *e.euler, *e.rates_frd)
 
 
-def attitude_quaternion(s: Snapshot) -> mav.MAVLink_message:
-    w, qx, qy, qz = quaternion_from_euler(*s.euler)
+def attitude_quaternion(s: Snapshot) -> mav.MAVLink_message | None:
+    e = _reported(s)
+    if e is None:
+        return None
+    w, qx, qy, qz = quaternion_from_euler(*e.euler)
     return mav.MAVLink_attitude_quaternion_message(
-        s.time_boot_ms, w, qx, qy, qz, *s.rates_frd, [0.0, 0.0, 0.0, 0.0]
+        e.time_boot_ms, w, qx, qy, qz, *e.rates_frd, [0.0, 0.0, 0.0, 0.0]
     )
 
 
-def local_position_ned(s: Snapshot) -> mav.MAVLink_message:
+def local_position_ned(s: Snapshot) -> mav.MAVLink_message | None:
+    e = _reported(s)
+    if e is None:
+        return None
     return mav.MAVLink_local_position_ned_message(
-        s.time_boot_ms, *s.quad_position_ned, *s.quad_velocity_ned
+        e.time_boot_ms, *e.quad_position_ned, *e.quad_velocity_ned
     )
 
 
-def odometry(s: Snapshot) -> mav.MAVLink_message:
-    """ODOMETRY as PX4 sends it: pose in LOCAL_NED, velocity in BODY_FRD."""
-    quat = quaternion_from_euler(*s.euler)
-    vn, ve, vd = s.quad_velocity_ned
-    f, l, u = _to_body(s._rot, (vn, -ve, -vd))
-    v_frd = (f, -l, -u)
-    nan21 = [math.nan] * 21
+#: Upper-right-triangle indices (row-major, 6x6) of the diagonal of ODOMETRY's covariances.
+_COV_DIAGONAL = (0, 6, 11, 15, 18, 20)
+
+
+def odometry(s: Snapshot) -> mav.MAVLink_message | None:
+    """ODOMETRY as PX4 >= 1.14 sends EKF2's vehicle_odometry (mavlink ODOMETRY stream): pose in
+    LOCAL_NED, velocity in LOCAL_NED (EKF2 publishes VELOCITY_FRAME_NED), estimator type
+    AUTOPILOT, covariances NaN but their diagonals (position, attitude; velocity)."""
+    e = _reported(s)
+    if e is None:
+        return None
+    pose_cov = [math.nan] * 21
+    vel_cov = [math.nan] * 21
+    pv, vv, av = (
+        (0.0, 0.0, 0.0)
+        if e is s
+        else (e.position_var_m2, e.velocity_var_m2_s2, e.attitude_var_rad2)
+    )
+    for i, v in zip(_COV_DIAGONAL, (pv, pv, pv, av, av, av), strict=True):
+        pose_cov[i] = v
+    for i in _COV_DIAGONAL[:3]:
+        vel_cov[i] = vv
     return mav.MAVLink_odometry_message(
-        s.time_usec,
+        e.time_usec,
         mav.MAV_FRAME_LOCAL_NED,
-        mav.MAV_FRAME_BODY_FRD,
-        *s.quad_position_ned,
-        list(quat),
-        *v_frd,
-        *s.rates_frd,
-        nan21,
-        nan21,
+        mav.MAV_FRAME_LOCAL_NED,
+        *e.quad_position_ned,
+        list(quaternion_from_euler(*e.euler)),
+        *e.quad_velocity_ned,
+        *e.rates_frd,
+        pose_cov,
+        vel_cov,
         0,
-        mav.MAV_ESTIMATOR_TYPE_NAIVE,
+        mav.MAV_ESTIMATOR_TYPE_AUTOPILOT,
         100,
     )
 
 
-def global_position_int(s: Snapshot) -> mav.MAVLink_message:
-    pos, vel = s.quad_position_ned, s.quad_velocity_ned
+def global_position_int(s: Snapshot) -> mav.MAVLink_message | None:
+    e = _reported(s)
+    if e is None:
+        return None
+    pos, vel = e.quad_position_ned, e.quad_velocity_ned
     lat, lon = local_to_geodetic(pos[0], pos[1], s.origin.lat_e7 * 1e-7, s.origin.lon_e7 * 1e-7)
-    hdg = int(round(math.degrees(s.euler[2]) % 360.0 * 100)) % 36000
+    hdg = int(round(math.degrees(e.euler[2]) % 360.0 * 100)) % 36000
     return mav.MAVLink_global_position_int_message(
-        s.time_boot_ms,
+        e.time_boot_ms,
         int(round(lat * 1e7)),
         int(round(lon * 1e7)),
         int(round((s.origin.alt_m - pos[2]) * 1e3)),
@@ -427,19 +494,20 @@ def home_position(s: Snapshot) -> mav.MAVLink_message:
     )
 
 
-def highres_imu(s: Snapshot) -> mav.MAVLink_message:
-    acc = _specific_force_frd(s)
-    gyro = s.rates_frd
-    if s.imu_noise is not None:
-        acc = tuple(np.add(acc, s.imu_noise[:3]))
-        gyro = tuple(np.add(gyro, s.imu_noise[3:6]))
+def highres_imu(s: Snapshot) -> mav.MAVLink_message | None:
+    e = _reported(s)
+    if e is None:
+        return None
+    if e is s:
+        acc, gyro = s.specific_force_frd, s.rates_frd
+    else:
+        acc, gyro = e.imu_accel_frd, e.imu_gyro_frd
     # Earth's field near Zurich (NED, gauss) rotated into the body (FRD).
-    m0, m1, m2 = _to_body(s._rot, (MAG_NED_GAUSS[0], -MAG_NED_GAUSS[1], -MAG_NED_GAUSS[2]))
-    mag = (m0, -m1, -m2)
-    alt = s.origin.alt_m - s.quad_position_ned[2]
+    mag = flip3(*_to_body(e._rot, flip3(*MAG_NED_GAUSS)))
+    alt = s.origin.alt_m - e.quad_position_ned[2]
     pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
     return mav.MAVLink_highres_imu_message(
-        s.time_usec,
+        e.time_usec,
         *acc,
         *gyro,
         *mag,
@@ -458,16 +526,12 @@ def payload_state(s: Snapshot) -> mav.MAVLink_message:
     tension = cable_tension_n(s)
     return mav.MAVLink_payload_state_message(
         s.time_usec,
-        x[0],
-        -x[2],
-        -x[4],
-        x[1],
-        -x[3],
-        -x[5],
-        x[6],
-        x[8],
-        x[7],
-        x[9],
+        *flip3(x[XP], x[YP], x[ZP]),
+        *flip3(x[DXP], x[DYP], x[DZP]),
+        x[ALPHA],
+        x[BETA],
+        x[DALPHA],
+        x[DBETA],
         abs(tension),
         1 if tension > 0.0 else 0,
     )
@@ -524,6 +588,30 @@ def actuator_output_status(s: Snapshot) -> mav.MAVLink_message:
     return mav.MAVLink_actuator_output_status_message(s.time_usec, (1 << len(s.u_px4)) - 1, outputs)
 
 
+def esc_status(s: Snapshot) -> mav.MAVLink_message | None:
+    """ESC_STATUS (291): the ESCs' measured speed per PX4 motor (rpm), at the reading's sample
+    time; voltage and current are not simulated (0)."""
+    r = s.esc
+    if r is None:
+        return None
+    rpm = (list(r.rpm) + [0, 0, 0, 0])[:4]
+    return mav.MAVLink_esc_status_message(0, r.time_usec, rpm, [0.0] * 4, [0.0] * 4)
+
+
+def cable_sensor(reading: Any, sensor_id: int = 0) -> mav.MAVLink_message:
+    """CABLE_SENSOR from a :class:`quadpayload.sim.vehicle.sensors.cable_encoder.CableReading`."""
+    return mav.MAVLink_cable_sensor_message(
+        reading.time_usec,
+        reading.angle_x_rad,
+        reading.angle_y_rad,
+        reading.count_x,
+        reading.count_y,
+        reading.counts_per_rev,
+        sensor_id,
+        1 if reading.valid else 0,
+    )
+
+
 def _clamp_int16(value: float) -> int:
     return max(-32768, min(32767, int(round(value))))
 
@@ -543,6 +631,7 @@ BUILDERS = {
     "ODOMETRY": odometry,
     "GLOBAL_POSITION_INT": global_position_int,
     "ACTUATOR_OUTPUT_STATUS": actuator_output_status,
+    "ESC_STATUS": esc_status,
     "PAYLOAD_STATE": payload_state,
 }
 
@@ -564,6 +653,7 @@ ONBOARD_RATES_HZ: dict[str, float] = {
     "ODOMETRY": 30.0,
     "GLOBAL_POSITION_INT": 50.0,
     "ACTUATOR_OUTPUT_STATUS": 10.0,
+    "ESC_STATUS": 10.0,
     "PAYLOAD_STATE": 50.0,
 }
 
@@ -581,6 +671,7 @@ NORMAL_RATES_HZ: dict[str, float] = {
     "ODOMETRY": 0.0,
     "GLOBAL_POSITION_INT": 5.0,
     "ACTUATOR_OUTPUT_STATUS": 1.0,
+    "ESC_STATUS": 1.0,
     "PAYLOAD_STATE": 5.0,
 }
 
@@ -603,15 +694,26 @@ class StreamSchedule:
         Default rate of each stream, Hz (0 = off).
     every_tick
         Streams sent at every tick by default (lockstep's per-step state).
+    disabled
+        Streams that are off and stay off (:meth:`enabled` is False; the exact state
+        without ``--truth``).
     """
 
-    def __init__(self, defaults_hz: Mapping[str, float], every_tick: Iterable[str] = ()) -> None:
+    def __init__(
+        self,
+        defaults_hz: Mapping[str, float],
+        every_tick: Iterable[str] = (),
+        disabled: Iterable[str] = (),
+    ) -> None:
         self._defaults: dict[str, float | None] = {}
         for name in BUILDERS:
             hz = defaults_hz.get(name, 0.0)
             self._defaults[name] = (1.0 / hz) if hz > 0 else None
         for name in every_tick:
             self._defaults[name] = 0.0
+        self.disabled = frozenset(disabled)
+        for name in self.disabled:
+            self._defaults[name] = None
         self.interval_s: dict[str, float | None] = dict(self._defaults)
         self._next_s: dict[str, float] = {name: 0.0 for name in BUILDERS}
         self._earliest_s = 0.0
@@ -621,6 +723,10 @@ class StreamSchedule:
         self.interval_s[name] = interval_s
         self._next_s[name] = now_s
         self._earliest_s = min(self._earliest_s, now_s)
+
+    def enabled(self, name: str) -> bool:
+        """Whether the stream may be turned on (SET_MESSAGE_INTERVAL, REQUEST_MESSAGE)."""
+        return name not in self.disabled
 
     def reset(self, name: str, now_s: float) -> None:
         """Back to the default interval."""
