@@ -36,7 +36,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from quadpayload.bridge.control.design import Augmentation
-from quadpayload.bridge.control.tracking import N_EXT, N_IN, ExtendedModel, Output
+from quadpayload.bridge.control.tracking import ExtendedModel, Output
+from quadpayload.sim.plant.state import N_INPUTS as N_IN
+from quadpayload.sim.plant.state import N_TRACKING as N_EXT
 
 __all__ = ["Augmentation", "AugmentedModel", "augment", "pad_output"]
 

@@ -4,7 +4,13 @@ from __future__ import annotations
 
 from quadpayload.firmware_params import QuadPayloadError
 
-__all__ = ["CertificateFailedError", "GainsFileError", "InfeasibleDesignError", "SynthesisError"]
+__all__ = [
+    "CertificateFailedError",
+    "DesignConfigError",
+    "GainsFileError",
+    "InfeasibleDesignError",
+    "SynthesisError",
+]
 
 
 class SynthesisError(QuadPayloadError, ValueError):
@@ -21,3 +27,7 @@ class CertificateFailedError(SynthesisError):
 
 class GainsFileError(QuadPayloadError, ValueError):
     """A gains JSON file is malformed (shape, non-finite entries, unknown design...)."""
+
+
+class DesignConfigError(QuadPayloadError, ValueError):
+    """A design configuration (or its TOML file) is malformed or out of range."""

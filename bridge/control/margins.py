@@ -33,9 +33,10 @@ import scipy.optimize
 import scipy.signal
 
 from quadpayload.bridge.control.augment import Augmentation
-from quadpayload.bridge.control.tracking import N_EXT, N_IN
 from quadpayload.firmware_params import QuadPayloadError
+from quadpayload.sim.plant.state import N_INPUTS as N_IN
 from quadpayload.sim.plant.state import N_STATES as N_STATE
+from quadpayload.sim.plant.state import N_TRACKING as N_EXT
 from quadpayload.sim.plant.state import PAYLOAD_POSITION
 
 
