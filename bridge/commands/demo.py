@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from quadpayload.bridge.control.gains_file import DESIGNS
+from quadpayload.bridge.control.flight_designs import DEFAULT_FLIGHT_DESIGN, FLIGHT_DESIGNS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -21,9 +21,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--design",
-        choices=DESIGNS,
-        default="mixed",
-        help="synthesis design (default mixed)",
+        choices=FLIGHT_DESIGNS,
+        default=DEFAULT_FLIGHT_DESIGN,
+        help="flight design (default robust-mixed: the mixed design on the rotor-lag and "
+        "delay model, robust over payload mass, cable length and rotor lag; mixed, hinf, h2 "
+        "and lqr are the paper's nominal designs)",
     )
     parser.add_argument(
         "--lockstep",
