@@ -66,9 +66,12 @@ class SimConfig:
     wind_force_n
         Constant world-frame force on the payload, N (paper frame).
     loop_delay_s
-        Delay from the state the law reads to the instant its command reaches the rotors, s
-        (sensing plus computation plus link), rounded to whole physics steps; until the first
-        command arrives the rotors hold their initial speeds. 0: the command applies at once.
+        Delay from the state sample to the rotors, s (rounded to physics steps): each
+        command reaches the plant this much after the state it was computed from; before the
+        first command arrives the rotors hold their initial speeds.
+    rotor_telemetry
+        Hand the law the plant's rotor speeds before each update (ESC telemetry), when the
+        law takes them (``set_rotor_speeds``).
     hybrid_cable
         Fly the hybrid plant (:class:`quadpayload.sim.plant.hybrid.HybridIntegrator`, no
         ground): the cable may go slack and taut again. While it stays taut the trajectory
@@ -91,6 +94,7 @@ class SimConfig:
     seed: int = 0
     wind_force_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
     loop_delay_s: float = 0.0
+    rotor_telemetry: bool = False
     hybrid_cable: bool = False
     wind_mean_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     wind_w20_m_s: float = 0.0
@@ -251,11 +255,6 @@ def simulate(
     rng = np.random.default_rng(config.seed)
     air = _PayloadWind(config) if config.windy else None
     omega_max = plant.omega_max_rad_s
-    substeps = config.substeps
-    delay = config.delay_steps
-    # Commands on their way to the rotors: (physics step at which each takes effect, command).
-    pending: deque[tuple[int, np.ndarray]] = deque()
-    current = np.clip(u_d_tab[0], 0.0, omega_max)
 
     x = np.empty((n, N_STATES))
     cmd = np.empty((n, N_INPUTS))
@@ -264,11 +263,21 @@ def simulate(
     ebar = np.empty((n, N_TRACKING))
     sat = np.empty((n, N_INPUTS), dtype=bool)
     law.reset()
+    # A loop delay of q control periods and r physics steps: in period k the rotors get the
+    # command of update k - q - 1 for the first r steps and that of update k - q for the
+    # rest (before the first update: the hover speeds). Only with a delay, so the paper's
+    # runs take exactly the path they always took.
+    delay_steps = config.delay_steps
+    q, r = divmod(delay_steps, config.substeps)
+    sent = deque([u_d_tab[0].copy()] * (q + 1), maxlen=q + 2)
+    telemetry = config.rotor_telemetry and hasattr(law, "set_rotor_speeds")
     report_every = max(1, n // 10)
     stopped = ""
     for k in range(n):
         x[k] = integ.x
         ref = ReferenceSample(x_d_tab[k], u_d_tab[k])
+        if telemetry:
+            law.set_rotor_speeds(integ.omega.copy(), float(t[k]))
         cmd[k] = law.update(float(t[k]), x[k], ref)
         du[k] = law.last_du
         ebar[k] = law.last_ebar
@@ -280,8 +289,6 @@ def simulate(
         # (this runs at every update of every campaign run).
         u = np.minimum(np.maximum(u, 0.0), omega_max)
         applied[k] = u
-        if delay:
-            pending.append((k * substeps + delay, u))
         if k == n - 1:
             break
         if stop is not None:
@@ -292,10 +299,13 @@ def simulate(
         if air is not None:
             integ.ext_force_n = air.force_n(1.0 / config.control_rate_hz, x[k])
         try:
-            if delay == 0:
-                integ.step(applied[k], substeps)
+            if delay_steps:
+                sent.append(applied[k])
+                if r:
+                    integ.step(sent[0], r)
+                integ.step(sent[1], config.substeps - r)
             else:
-                current = _step_delayed(integ, pending, current, k * substeps, substeps)
+                integ.step(applied[k], config.substeps)
         except ModelError as exc:
             raise ModelError(f"at t = {t[k]:.3f} s: {exc}") from exc
         if progress is not None and (k + 1) % report_every == 0:
@@ -338,27 +348,6 @@ class _PayloadWind:
             air = self.mean + self._t.gust_to_world(self.gusts.step(dt_s), self.mean)
         rel = air - x[list(PAYLOAD_VELOCITY)]
         return self.extra + self._t.drag_force_n(self.drag_m2, rel)
-
-
-def _step_delayed(
-    integ: Integrator | HybridIntegrator,
-    pending: deque[tuple[int, np.ndarray]],
-    current: np.ndarray,
-    start: int,
-    substeps: int,
-) -> np.ndarray:
-    """Advance one control period of ``substeps`` physics steps from physics step ``start``,
-    switching to each pending command at the step it arrives (``current`` is in effect at
-    ``start``; the commands that arrive are consumed from ``pending``). Returns the command
-    in effect at the end."""
-    s, end = start, start + substeps
-    while s < end:
-        while pending and pending[0][0] <= s:
-            current = pending.popleft()[1]
-        nxt = min(end, pending[0][0]) if pending else end
-        integ.step(current, nxt - s)
-        s = nxt
-    return current
 
 
 @dataclass(frozen=True)
