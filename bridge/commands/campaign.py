@@ -11,7 +11,9 @@ import argparse
 import math
 import sys
 
-DESIGN_NAMES = ("mixed", "hinf", "h2", "lqr")
+#: The paper's designs, synthesized here (with ``--config``); ``robust-mixed`` and any other
+#: flight design come from :func:`quadpayload.bridge.control.flight_designs.synthesize_named`.
+PAPER_DESIGNS = ("mixed", "hinf", "h2", "lqr")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -32,9 +34,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="print the parameters a campaign varies and their default ranges",
     )
     parser.add_argument("--design", metavar="NAME|FILE",
-                        help="mixed, hinf, h2, lqr (synthesized on the nominal airframe) or a "
-                        "gains JSON file from quadpayload synth")  # fmt: skip
+                        help="robust-mixed, mixed, hinf, h2, lqr (made for the nominal "
+                        "airframe) or a gains JSON file from quadpayload synth")  # fmt: skip
     parser.add_argument("--params", metavar="FILE", help="nominal .params file (default: shipped)")
+    parser.add_argument("--prefilter", action="store_true",
+                        help="fly the law behind the set-point prefilter, as fly does by default "
+                        "(default here: the paper's set-point jump, as the results in "
+                        "docs/campaign.md)")  # fmt: skip
     parser.add_argument("--config", metavar="TOML", help="design configuration for a named design")
     parser.add_argument("--runs", type=int, default=100, metavar="N", help="runs (default 100)")
     parser.add_argument(
@@ -135,23 +141,29 @@ class _Progress:
 def _load_gains(args, airframe):
     from pathlib import Path
 
+    from quadpayload.bridge.analysis.campaign import CampaignError
+    from quadpayload.bridge.control.augmented_gains import load_gains
     from quadpayload.bridge.control.design import load_design_config
-    from quadpayload.bridge.control.gains_file import DesignResult
+    from quadpayload.bridge.control.flight_designs import FLIGHT_DESIGNS, synthesize_named
     from quadpayload.bridge.control.synthesis import synthesize
 
-    if args.design in DESIGN_NAMES:
+    if args.design in PAPER_DESIGNS:
         return synthesize(args.design, airframe, load_design_config(args.config))
-    from quadpayload.bridge.analysis.campaign import CampaignError
-
+    if args.design in FLIGHT_DESIGNS:
+        if args.config:
+            raise CampaignError(
+                f"--config applies to {', '.join(PAPER_DESIGNS)}, not {args.design}"
+            )
+        return synthesize_named(args.design, airframe)
     if args.config:
         raise CampaignError("--config applies to a named design, not to a gains file")
     path = Path(args.design)
     if not path.exists():
         raise CampaignError(
-            f"--design {args.design}: neither a design name ({', '.join(DESIGN_NAMES)}) nor a "
-            "gains file"
+            f"--design {args.design}: neither a design name ({', '.join(FLIGHT_DESIGNS)}) nor "
+            "a gains file"
         )
-    gains = DesignResult.load(path)
+    gains = load_gains(path)
     if gains.airframe_hash != airframe.params_hash():
         raise CampaignError(
             f"--design {path}: the gains were made for another airframe than --params "
@@ -232,7 +244,8 @@ def run(args: argparse.Namespace) -> int:
                                 sampler=args.sampler, box=box, mission=mission,
                                 control_rate_hz=args.control_rate,
                                 physics_rate_hz=args.physics_rate, criteria=criteria,
-                                state_source=args.state_source)  # fmt: skip
+                                state_source=args.state_source,
+                                prefilter=args.prefilter)  # fmt: skip
         directory = Path(args.out)
         if (directory / "campaign.json").exists():
             raise CampaignError(f"{directory} already holds a campaign; use --resume {directory}")

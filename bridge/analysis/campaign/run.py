@@ -24,7 +24,8 @@ from quadpayload.bridge.analysis.closed_loop import (
     simulate_compiled,
 )
 from quadpayload.bridge.analysis.metrics import cable_angle, settling_time, step_progress
-from quadpayload.bridge.control.law import LawConfig, LawError, TrackingLaw
+from quadpayload.bridge.control.flight_designs import make_flight_law
+from quadpayload.bridge.control.law import LawConfig, LawError
 from quadpayload.bridge.flight.config import FlightConfig
 from quadpayload.firmware_params import Airframe, ModelError, QuadPayloadError
 from quadpayload.firmware_params.validate import check_positive
@@ -105,6 +106,9 @@ class Setup:
         Rates and duration of the closed loop (lag and delay are per run).
     criteria
         Success criteria.
+    prefilter
+        Run the law behind the set-point prefilter, as ``fly`` does by default
+        (:mod:`quadpayload.bridge.control.prefilter`); off: the paper's set-point jump.
     """
 
     airframe: Airframe
@@ -112,11 +116,14 @@ class Setup:
     mission: Any
     sim: SimConfig
     criteria: Criteria = field(default_factory=Criteria)
+    prefilter: bool = False
 
 
-def make_law(gains: Any, config: LawConfig) -> TrackingLaw:
-    """The law that runs ``gains``: the one a flight runs them with (``u = u_d + K ebar``)."""
-    return TrackingLaw(gains.K, config)
+def make_law(setup: Setup, config: LawConfig) -> Any:
+    """The law a flight runs the setup's gains with (:func:`make_flight_law`: the paper's
+    ``TrackingLaw`` for 4 x 19 gains, ``AugmentedLaw`` with its rotor observer for an
+    augmented design, behind the prefilter if asked)."""
+    return make_flight_law(setup.gains, config, setup.airframe, prefilter=setup.prefilter)
 
 
 def true_airframe(nominal: Airframe, params: dict[str, float]) -> Airframe:
@@ -190,7 +197,7 @@ def simulate_run(
         **wind(params, seed),
     )
     true_plant = Plant.from_airframe(true_airframe(af, params))
-    law = make_law(setup.gains, LawConfig(af.omega_max_rad_s))
+    law = make_law(setup, LawConfig(af.omega_max_rad_s))
     envelope = Envelope(setup.criteria.max_tilt_rad, setup.criteria.max_error_m)
     traj = simulate_compiled(true_plant, law, reference, sim, x0=x0, envelope=envelope)
     return traj, reference, x0

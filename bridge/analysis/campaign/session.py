@@ -27,7 +27,7 @@ from quadpayload.bridge.analysis.campaign.sampling import SAMPLERS, plan
 from quadpayload.bridge.analysis.campaign.schedulers import check_scheduler, describe, run_tasks
 from quadpayload.bridge.analysis.campaign.space import PENDING, Box, CampaignError
 from quadpayload.bridge.analysis.closed_loop import SimConfig
-from quadpayload.bridge.control.gains_file import DesignResult
+from quadpayload.bridge.control.augmented_gains import load_gains
 from quadpayload.bridge.flight.mission import MissionSpec
 from quadpayload.firmware_params import Airframe, atomic_write_text
 
@@ -56,6 +56,8 @@ class Definition:
         Success criteria.
     state_source
         What the law reads: ``truth`` (the estimator is not in this tree yet).
+    prefilter
+        The law behind the set-point prefilter (``fly``'s default) or not (the paper's jump).
     """
 
     label: str
@@ -68,6 +70,7 @@ class Definition:
     physics_rate_hz: float = 1000.0
     criteria: Criteria = dataclasses.field(default_factory=Criteria)
     state_source: str = "truth"
+    prefilter: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.runs, int) or self.runs < 1:
@@ -109,6 +112,7 @@ class Definition:
             },
             "criteria": dataclasses.asdict(self.criteria),
             "state_source": self.state_source,
+            "prefilter": self.prefilter,
             "pending_parameters": dict(PENDING),
         }
 
@@ -126,6 +130,7 @@ class Definition:
                 physics_rate_hz=float(d["sim"]["physics_rate_hz"]),
                 criteria=Criteria(**d["criteria"]),
                 state_source=str(d["state_source"]),
+                prefilter=bool(d.get("prefilter", False)),
             )
         except (KeyError, TypeError, ValueError) as exc:
             if isinstance(exc, CampaignError):
@@ -137,7 +142,7 @@ def _now() -> str:
     return datetime.now(UTC).isoformat(timespec="seconds")
 
 
-def create(out_dir: Path, definition: Definition, airframe: Airframe, gains: DesignResult) -> None:
+def create(out_dir: Path, definition: Definition, airframe: Airframe, gains: Any) -> None:
     """Write a new campaign directory (definition, gains, plan); refuses an existing one."""
     out_dir = Path(out_dir)
     if (out_dir / store.DEFINITION).exists():
@@ -168,7 +173,7 @@ class Campaign:
     data: dict[str, Any]
     definition: Definition
     airframe: Airframe
-    gains: DesignResult
+    gains: Any  # DesignResult or AugmentedResult
     plan: list
     cols: list[str]
 
@@ -183,7 +188,7 @@ class Campaign:
                 f"{out_dir / store.DEFINITION}: the airframe does not match its hash"
             )
         try:
-            gains = DesignResult.load(out_dir / store.GAINS)
+            gains = load_gains(out_dir / store.GAINS)
         except Exception as exc:  # GainsFileError: say which campaign it belongs to
             raise CampaignError(f"{out_dir}: {exc}") from None
         entries = store.read_plan(out_dir, definition.box.names)
@@ -195,8 +200,9 @@ class Campaign:
                    store.columns(definition.box.names))  # fmt: skip
 
     def setup(self) -> Setup:
-        return Setup(self.airframe, self.gains, self.definition.mission,
-                     self.definition.sim_config(), self.definition.criteria)  # fmt: skip
+        d = self.definition
+        return Setup(self.airframe, self.gains, d.mission, d.sim_config(), d.criteria,
+                     d.prefilter)  # fmt: skip
 
     def rows(self) -> list[dict[str, Any]]:
         return store.read_runs(self.out_dir, self.cols)
