@@ -1,0 +1,156 @@
+"""Parameters of the payload-state estimator: noise, gates, timing and health bounds.
+
+Frozen and validated on construction, SI units in every name. The defaults are tuned for the
+simulated vehicle's ``nominal`` realism (docs/estimation.md gives the figures they reach).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from quadpayload.firmware_params import QuadPayloadError
+
+
+class EstimatorConfigError(QuadPayloadError, ValueError):
+    """An estimator parameter is out of range (names it and the range)."""
+
+
+def _positive(obj: object, name: str) -> None:
+    value = getattr(obj, name)
+    ok = isinstance(value, int | float) and not isinstance(value, bool)
+    if not (ok and math.isfinite(value) and value > 0):
+        raise EstimatorConfigError(
+            f"{type(obj).__name__}.{name} must be a positive finite number, got {value!r}"
+        )
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Standard deviations of the readings the filter fuses (white noise assumed).
+
+    Attributes
+    ----------
+    position_m, velocity_m_s
+        Quad position and velocity from PX4's estimate (LOCAL_POSITION_NED / ODOMETRY).
+    attitude_rad, body_rate_rad_s
+        Euler angles and body rates (ATTITUDE / ATTITUDE_QUATERNION / ODOMETRY).
+    cable_angle_rad
+        Each encoder angle (quantization and noise).
+    specific_force_m_s2
+        Accelerometer (HIGHRES_IMU), vibration included.
+    """
+
+    position_m: float = 0.01
+    velocity_m_s: float = 0.03
+    attitude_rad: float = 0.005
+    body_rate_rad_s: float = 0.02
+    cable_angle_rad: float = 0.004
+    specific_force_m_s2: float = 0.3
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            _positive(self, f.name)
+
+
+@dataclass(frozen=True)
+class ProcessNoise:
+    """Spectral densities of white noise on the generalized accelerations.
+
+    Covers what the model leaves out (wind, parameter errors, rotor-speed errors); each
+    (coordinate, rate) pair gets q [[dt^3/3, dt^2/2], [dt^2/2, dt]].
+
+    Attributes
+    ----------
+    payload_m2_s3
+        On xP'', yP'', zP''.
+    cable_rad2_s3
+        On alpha'', beta''.
+    attitude_rad2_s3
+        On phi'', theta'', psi''.
+    """
+
+    payload_m2_s3: float = 0.05
+    cable_rad2_s3: float = 0.05
+    attitude_rad2_s3: float = 0.5
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            _positive(self, f.name)
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """How the estimator runs and when it declares itself unfit to fly.
+
+    Attributes
+    ----------
+    sensor_noise, process_noise
+        See :class:`SensorNoise`, :class:`ProcessNoise`.
+    gate_probability
+        A reading whose NIS exceeds the chi-square quantile of this probability (for its
+        size) is dropped as an outlier and counted.
+    max_step_s
+        Longest prediction sub-step, s.
+    relinearize_s
+        The dynamics Jacobian is re-evaluated when it is this old, s (it changes with the
+        attitude and cable angles, slowly against the control period).
+    history_s
+        Readings up to this much older than the fusion horizon are still fused (roll back and
+        re-predict); older ones are refused as late and counted, s.
+    max_fusion_delay_s
+        The fusion horizon trails "now" by the largest recent sensor latency, at most this, s.
+    future_tolerance_s
+        A reading stamped more than this after "now" is refused (clock step), s.
+    max_clock_jump_s
+        "now" advancing by more than this at once is a clock step: refused, counted, and the
+        estimator hands back, s.
+    init_window_s
+        Initialization needs one reading of every required sensor within this span, s.
+    converge_min_s
+        Flight is refused until the filter has run this long after initialization, s.
+    converged_position_std_m, converged_angle_std_rad
+        ... and the payload position / cable angle standard deviations are below these.
+    max_position_std_m, max_angle_std_rad
+        In flight, a standard deviation beyond these hands back with reason "estimator".
+    max_sensor_age_s
+        A required sensor not fused for this long hands back with reason "estimator", s.
+    motor_lag_s
+        First-order rotor time constant the input model assumes for commanded speeds, s.
+    """
+
+    sensor_noise: SensorNoise = SensorNoise()
+    process_noise: ProcessNoise = ProcessNoise()
+    gate_probability: float = 0.9999
+    max_step_s: float = 0.004
+    relinearize_s: float = 0.01
+    history_s: float = 0.3
+    max_fusion_delay_s: float = 0.12
+    future_tolerance_s: float = 0.05
+    max_clock_jump_s: float = 0.5
+    init_window_s: float = 0.1
+    converge_min_s: float = 0.5
+    converged_position_std_m: float = 0.03
+    converged_angle_std_rad: float = math.radians(1.0)
+    max_position_std_m: float = 0.15
+    max_angle_std_rad: float = math.radians(5.0)
+    max_sensor_age_s: float = 0.5
+    motor_lag_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (0.5 < self.gate_probability < 1.0):
+            raise EstimatorConfigError(
+                f"gate_probability must be within (0.5, 1), got {self.gate_probability!r}"
+            )
+        for name in ("max_step_s", "relinearize_s", "history_s", "max_fusion_delay_s",
+                     "future_tolerance_s", "max_clock_jump_s", "init_window_s",
+                     "converged_position_std_m", "converged_angle_std_rad",
+                     "max_position_std_m", "max_angle_std_rad", "max_sensor_age_s"):  # fmt: skip
+            _positive(self, name)
+        for name in ("converge_min_s", "motor_lag_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise EstimatorConfigError(f"{name} must be a finite number >= 0, got {value!r}")
+        if self.max_fusion_delay_s >= self.history_s:
+            raise EstimatorConfigError("max_fusion_delay_s must be below history_s")
+

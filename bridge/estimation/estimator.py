@@ -1,0 +1,607 @@
+"""The payload-state estimator: an EKF on the paper's 8-DOF model, with time done right.
+
+Readings (:class:`Reading`) carry their sample time on the filter's clock. They wait in a
+queue until the *fusion horizon*, which trails "now" by the largest latency seen recently (at
+most ``max_fusion_delay_s``), and are fused in time order: predict to the reading's instant
+with the rotor speeds of that instant (:class:`~.rotors.RotorSpeeds`), then update. A reading
+that arrives behind the horizon anyway rolls the filter back to the last snapshot before it
+and re-fuses what came after (the short history); one older than ``history_s`` is refused as
+late. The law gets :meth:`PayloadEstimator.estimate` at the instant its command applies: the
+fused state propagated over the delay with the rotor speeds known for it. This is the
+delayed-horizon scheme of PX4's EKF2 (fusion horizon plus output predictor) on our model.
+
+Bad data never reaches the state: non-finite, malformed or out-of-range readings are refused
+and counted; readings whose innovation fails the chi-square gate are dropped and counted;
+readings stamped in the future and jumps of "now" are clock steps. A silent or rejected
+sensor lets the covariance grow; :meth:`PayloadEstimator.health` names the first bound
+crossed (sensor age, standard deviation, clock step), which the flight turns into a hand-back
+with reason "estimator".
+
+Pure: no I/O, no clock of its own; the caller says what time it is.
+"""
+
+from __future__ import annotations
+
+import bisect
+import heapq
+import itertools
+import math
+from collections import deque
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import chi2
+
+from quadpayload.bridge.estimation import kernels as k
+from quadpayload.bridge.estimation.config import EstimatorConfig
+from quadpayload.bridge.estimation.rotors import RotorSpeeds
+from quadpayload.firmware_params import QuadPayloadError
+from quadpayload.sim.plant.state import (
+    ALPHA,
+    BETA,
+    CABLE_ANGLES,
+    CABLE_RATES,
+    DPHI,
+    DPSI,
+    DTHETA,
+    EULER_ANGLES,
+    N_STATES,
+    PAYLOAD_POSITION,
+    PAYLOAD_VELOCITY,
+    PHI,
+    PSI,
+    THETA,
+    euler_rate_matrix,
+    frd_to_flu,
+)
+
+QUAD_POS, QUAD_VEL, ATTITUDE, BODY_RATES, CABLE, ACCEL = (
+    k.QUAD_POS, k.QUAD_VEL, k.ATTITUDE, k.BODY_RATES, k.CABLE, k.ACCEL,
+)  # fmt: skip
+KIND_NAMES = ("quad_position", "quad_velocity", "attitude", "body_rates", "cable", "accel")
+
+#: Largest magnitude accepted per component of each kind (beyond: refused as out of range):
+#: 10 km, 50 m/s, any angle, 35 rad/s (a 2000 deg/s gyro), 80 deg of encoder angle, 16 g.
+KIND_LIMITS = (1e4, 50.0, 4.0 * math.pi, 35.0, math.radians(80.0), 160.0)
+_LIMITS = np.array(KIND_LIMITS)
+
+_PAYLOAD_POS = list(PAYLOAD_POSITION)
+_CABLE_ANGLES = list(CABLE_ANGLES)
+
+
+class EstimatorError(QuadPayloadError, ValueError):
+    """A reading the estimator cannot take (malformed: a programming error, not bad data),
+    or an estimate asked for before initialization."""
+
+
+@dataclass(frozen=True)
+class Reading:
+    """One sensor reading, in the paper frame (see :mod:`.kernels` for each kind).
+
+    Attributes
+    ----------
+    sensor
+        The source's name (``position``, ``attitude``, ``cable``, ``imu``...): counters,
+        staleness and latency are kept per sensor.
+    t_s
+        Sample time on the filter's clock, s.
+    kinds
+        What ``z`` holds, in order (e.g. ``(QUAD_POS, QUAD_VEL)``).
+    z
+        The values.
+    std
+        Their standard deviations (white noise), same length.
+    valid
+        False when the source itself flags the reading invalid (refused, counted).
+    """
+
+    sensor: str
+    t_s: float
+    kinds: tuple[int, ...]
+    z: np.ndarray
+    std: np.ndarray
+    valid: bool = True
+
+    def __post_init__(self) -> None:
+        # Float arrays once here, so the compiled kernels take them as they are.
+        object.__setattr__(self, "z", np.asarray(self.z, dtype=float))
+        object.__setattr__(self, "std", np.asarray(self.std, dtype=float))
+        object.__setattr__(self, "kinds", tuple(int(v) for v in self.kinds))
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """The state estimate at one instant.
+
+    Attributes
+    ----------
+    t_s
+        The instant, s.
+    x
+        State (16, paper order and frame).
+    P
+        Its covariance (16 x 16), at the fusion horizon grown over the prediction.
+    horizon_s
+        Where the fused information ends, s.
+    """
+
+    t_s: float
+    x: np.ndarray
+    P: np.ndarray
+    horizon_s: float
+
+    @property
+    def std(self) -> np.ndarray:
+        return np.sqrt(np.clip(np.diag(self.P), 0.0, None))
+
+
+@dataclass
+class SensorStats:
+    """Per-sensor bookkeeping (counters are totals over the flight)."""
+
+    received: int = 0
+    fused: int = 0
+    gated: int = 0
+    refused: int = 0
+    late: int = 0
+    last_fused_s: float = -math.inf
+    first_gated_s: float | None = None
+    latency_s: float = 0.0
+    last_innovation: np.ndarray | None = None
+    last_nis: float = math.nan
+    kinds: tuple[int, ...] = ()
+
+
+@dataclass
+class _Snapshot:
+    t_s: float
+    x: np.ndarray
+    P: np.ndarray
+
+
+@dataclass
+class Counters:
+    """Totals over all sensors: what happened to every reading."""
+
+    received: int = 0
+    fused: int = 0
+    gated: int = 0
+    nonfinite: int = 0
+    out_of_range: int = 0
+    invalid: int = 0
+    late: int = 0
+    future: int = 0
+    clock_steps: int = 0
+    rollbacks: int = 0
+    singular: int = 0
+
+    @property
+    def outliers_dropped(self) -> int:
+        """Readings that reached the filter and were not fused as bad data."""
+        return self.gated + self.nonfinite + self.out_of_range + self.invalid
+
+    def as_dict(self) -> dict[str, int]:
+        d = dict(self.__dict__)
+        d["outliers_dropped"] = self.outliers_dropped
+        return d
+
+
+@dataclass
+class _Fused:
+    t_s: float
+    seq: int
+    reading: Reading
+    outcome: str = ""
+
+
+class PayloadEstimator:
+    """EKF of the 16-state paper vector from quad pose, rates, cable angles, IMU, rotors.
+
+    Parameters
+    ----------
+    plant
+        :class:`sim.plant` Plant (its ``mixer`` and ``params`` arrays drive the kernels).
+    hover_rad_s
+        Rotor speeds assumed before any command or ESC reading (model order, rad/s).
+    config
+        Noise, gates, timing, bounds.
+    required
+        Sensors needed to initialize and to fly (a sensor in it that goes silent or is
+        rejected for ``max_sensor_age_s`` makes :meth:`health` fail).
+    """
+
+    def __init__(
+        self,
+        plant: object,
+        hover_rad_s: np.ndarray,
+        config: EstimatorConfig | None = None,
+        required: Iterable[str] = ("position", "attitude", "cable"),
+    ) -> None:
+        config = config or EstimatorConfig()
+        self.config = config
+        self.required = tuple(required)
+        self._mixer = np.ascontiguousarray(plant.mixer, dtype=float)
+        self._params = np.ascontiguousarray(plant.params, dtype=float)
+        self.cable_length_m = float(self._params[2])
+        pn = config.process_noise
+        self._q = np.array([pn.payload_m2_s3] * 3 + [pn.cable_rad2_s3] * 2
+                           + [pn.attitude_rad2_s3] * 3)  # fmt: skip
+        self.rotors = RotorSpeeds(hover_rad_s, config.motor_lag_s, history_s=2 * config.history_s)
+        self.counters = Counters()
+        self.sensors: dict[str, SensorStats] = {}
+        self._gates: dict[int, float] = {}
+        self._seq = itertools.count()
+        self._pending: list[tuple[float, int, _Fused]] = []
+        self._fused: deque[_Fused] = deque()
+        self._snapshots: deque[_Snapshot] = deque()
+        self._latest: dict[str, deque[Reading]] = {}
+        self.x = np.zeros(N_STATES)
+        self.P = np.zeros((N_STATES, N_STATES))
+        self._A = np.zeros((N_STATES, N_STATES))
+        self._A_t = -math.inf
+        self.t_s = -math.inf
+        self.now_s: float | None = None
+        self.initialized_s: float | None = None
+        self.clock_fault: str | None = None
+        self.fault: str | None = None
+        self.last_step_nis: dict[str, float] = {}
+
+    # ---------------------------------------------------------------- inputs
+    def command(self, t_apply_s: float, omega_rad_s: np.ndarray) -> None:
+        """The rotor speeds commanded from ``t_apply_s`` on (model order, rad/s)."""
+        self.rotors.command(t_apply_s, omega_rad_s)
+
+    def rotor_speeds_measured(self, t_s: float, omega_rad_s: np.ndarray) -> bool:
+        """ESC-measured rotor speeds sampled at ``t_s``; refused (False) if not finite/in range."""
+        omega = np.asarray(omega_rad_s, dtype=float)
+        if omega.shape != (4,) or not np.all(np.isfinite(omega)) or not math.isfinite(t_s):
+            self.counters.nonfinite += 1
+            return False
+        if np.any(omega < 0.0) or np.any(omega > 1e4):
+            self.counters.out_of_range += 1
+            return False
+        return self.rotors.measured(t_s, omega)
+
+    def add(self, reading: Reading) -> str:
+        """Take one reading; returns ``queued`` or why it was refused (and counts it)."""
+        c = self.counters
+        c.received += 1
+        st = self.sensors.setdefault(reading.sensor, SensorStats(kinds=reading.kinds))
+        st.received += 1
+        z, std = reading.z, reading.std
+        m = sum(k.KIND_SIZES[kind] for kind in reading.kinds)
+        if z.shape != (m,) or std.shape != (m,):
+            raise EstimatorError(f"{reading.sensor}: z and std need {m} entries for kinds "
+                                 f"{reading.kinds}, got {z.shape} and {std.shape}")  # fmt: skip
+        if not reading.valid:
+            c.invalid += 1
+            st.refused += 1
+            return "invalid"
+        check = k.check_reading(reading.kinds, z, std, _LIMITS)
+        if check == 1 or not math.isfinite(reading.t_s):
+            c.nonfinite += 1
+            st.refused += 1
+            return "nonfinite"
+        if check == 2:
+            c.out_of_range += 1
+            st.refused += 1
+            return "out of range"
+        now = self.now_s
+        if now is not None:
+            if reading.t_s > now + self.config.future_tolerance_s:
+                c.future += 1
+                st.refused += 1
+                return "future"
+            lag = max(0.0, now - reading.t_s)
+            st.latency_s = max(lag, 0.98 * st.latency_s)
+        if self.initialized_s is None:
+            self._latest.setdefault(reading.sensor, deque(maxlen=64)).append(reading)
+            self._push(reading)
+            return "queued"
+        if reading.t_s < self.t_s:
+            if not self._roll_back_for(reading.t_s):
+                c.late += 1
+                st.late += 1
+                return "late"
+        self._push(reading)
+        return "queued"
+
+    def _push(self, reading: Reading) -> None:
+        seq = next(self._seq)
+        heapq.heappush(self._pending, (reading.t_s, seq, _Fused(reading.t_s, seq, reading)))
+
+    # ---------------------------------------------------------------- time
+    @property
+    def fusion_delay_s(self) -> float:
+        """How far the fusion horizon trails "now": the largest recent latency, bounded."""
+        lat = max((s.latency_s for s in self.sensors.values()), default=0.0)
+        return min(self.config.max_fusion_delay_s, lat + 1e-4)
+
+    def advance(self, now_s: float) -> None:
+        """Move "now" to ``now_s`` and fuse every reading up to the fusion horizon."""
+        if not math.isfinite(now_s):
+            self.counters.nonfinite += 1
+            return
+        if self.now_s is not None:
+            jump = now_s - self.now_s
+            if jump > self.config.max_clock_jump_s or jump < -self.config.future_tolerance_s:
+                self.counters.clock_steps += 1
+                if self.clock_fault is None:
+                    self.clock_fault = (f"clock step of {jump:+.3f} s (limit "
+                                        f"{self.config.max_clock_jump_s:g} s)")  # fmt: skip
+                return
+            if jump < 0:
+                return
+        self.now_s = now_s
+        if self.initialized_s is None and not self._try_initialize():
+            return
+        horizon = now_s - self.fusion_delay_s
+        self.last_step_nis = {}
+        while self._pending and self._pending[0][0] <= horizon:
+            t, _, item = heapq.heappop(self._pending)
+            self._predict_to(t)
+            self._fuse(item)
+        if horizon > self.t_s:
+            self._predict_to(horizon)
+        self._prune()
+
+    def _predict_to(self, t_s: float) -> None:
+        cfg = self.config
+        while t_s - self.t_s > 1e-7:
+            dt = min(cfg.max_step_s, t_s - self.t_s)
+            omega = self.rotors.speed(self.t_s + 0.5 * dt)
+            relin = self.t_s - self._A_t >= cfg.relinearize_s - 1e-9
+            status = k.predict(self.x, self.P, self._A, omega, self._mixer, self._params,
+                               self._q, dt, relin)  # fmt: skip
+            if status != 0:
+                self.counters.singular += 1
+                self.fault = "the model became singular or non-finite in the prediction"
+                return
+            if relin:
+                self._A_t = self.t_s
+            self.t_s += dt
+            self._snapshots.append(_Snapshot(self.t_s, self.x.copy(), self.P.copy()))
+
+    def _gate(self, m: int) -> float:
+        g = self._gates.get(m)
+        if g is None:
+            g = self._gates[m] = float(chi2.ppf(self.config.gate_probability, m))
+        return g
+
+    def _fuse(self, item: _Fused) -> None:
+        r = item.reading
+        st = self.sensors[r.sensor]
+        m = r.z.shape[0]
+        y = np.empty(m)
+        nis = np.empty(1)
+        omega = self.rotors.speed(item.t_s)
+        status = k.update(r.kinds, r.z, r.std, self.x, self.P, omega, self._mixer,
+                          self._params, self._gate(m), y, nis)  # fmt: skip
+        outcome = {k.FUSED: "fused", k.GATED: "gated"}.get(status, "singular")
+        self._count(item, outcome)
+        st.last_innovation = y
+        st.last_nis = float(nis[0])
+        self.last_step_nis[r.sensor] = float(nis[0])
+        if outcome == "fused":
+            st.last_fused_s = max(st.last_fused_s, item.t_s)
+            st.first_gated_s = None
+            self._snapshots.append(_Snapshot(self.t_s, self.x.copy(), self.P.copy()))
+        elif outcome == "gated" and st.first_gated_s is None:
+            st.first_gated_s = item.t_s
+        self._fused.append(item)
+
+    def _count(self, item: _Fused, outcome: str) -> None:
+        """Count a fusion's outcome once per reading (a re-fusion after a rollback replaces
+        the reading's earlier outcome instead of adding to it)."""
+        c, st = self.counters, self.sensors[item.reading.sensor]
+        if item.outcome == outcome:
+            return
+        for name, delta in ((item.outcome, -1), (outcome, +1)):
+            if name == "fused":
+                c.fused += delta
+                st.fused += delta
+            elif name == "gated":
+                c.gated += delta
+                st.gated += delta
+            elif name == "singular":
+                c.singular += delta
+        item.outcome = outcome
+
+    def _roll_back_for(self, t_s: float) -> bool:
+        """Restore the newest snapshot at or before ``t_s`` and re-queue what was fused after
+        it; False if the history does not reach back that far."""
+        snaps = self._snapshots
+        if not snaps or snaps[0].t_s > t_s:
+            return False
+        times = [s.t_s for s in snaps]
+        i = bisect.bisect_right(times, t_s) - 1
+        snap = snaps[i]
+        while len(snaps) > i + 1:
+            snaps.pop()
+        self.x = snap.x.copy()
+        self.P = snap.P.copy()
+        self.t_s = snap.t_s
+        self._A_t = -math.inf
+        # Readings at the snapshot's own instant are in it already (snapshots follow fusions).
+        while self._fused and self._fused[-1].t_s > snap.t_s:
+            item = self._fused.pop()
+            heapq.heappush(self._pending, (item.t_s, item.seq, item))
+        self.counters.rollbacks += 1
+        return True
+
+    def _prune(self) -> None:
+        cut = self.t_s - self.config.history_s
+        while self._snapshots and self._snapshots[0].t_s < cut and len(self._snapshots) > 1:
+            self._snapshots.popleft()
+        while self._fused and self._fused[0].t_s < cut:
+            self._fused.popleft()
+
+    # ---------------------------------------------------------------- initialization
+    def _try_initialize(self) -> bool:
+        """Start from the newest reading of every required sensor, once they are consistent
+        (finite, sampled within ``init_window_s`` of each other)."""
+        latest = self._latest
+        if any(name not in latest for name in self.required):
+            return False
+        # Around the newest reading of the most delayed required sensor, the reading of every
+        # sensor nearest in time (sensors have different latencies).
+        t_ref = min(latest[name][-1].t_s for name in self.required)
+        chosen = [min(rs, key=lambda r: abs(r.t_s - t_ref)) for rs in latest.values()]
+        chosen = [r for r in chosen if abs(r.t_s - t_ref) <= self.config.init_window_s]
+        by_kind: dict[int, tuple[Reading, np.ndarray]] = {}
+        for r in chosen:
+            at = 0
+            for kind in r.kinds:
+                size = k.KIND_SIZES[kind]
+                if kind not in by_kind:
+                    by_kind[kind] = (r, r.z[at : at + size])
+                at += size
+        kinds_needed = {QUAD_POS, QUAD_VEL, ATTITUDE, BODY_RATES}
+        if not kinds_needed <= set(by_kind):
+            return False
+        if {r.sensor for r in chosen} < set(self.required):
+            return False
+        used = [by_kind[kd][0] for kd in by_kind if kd in kinds_needed | {CABLE}]
+        t0 = max(r.t_s for r in used)
+        x, P = initial_state(
+            by_kind[QUAD_POS][1], by_kind[QUAD_VEL][1], by_kind[ATTITUDE][1],
+            by_kind[BODY_RATES][1], by_kind[CABLE][1] if CABLE in by_kind else None,
+            self.cable_length_m,
+        )  # fmt: skip
+        self.x, self.P, self.t_s = x, P, t0
+        self.initialized_s = t0
+        for st in self.sensors.values():
+            st.last_fused_s = t0
+        # Readings up to t0 went into the initial state (or are older than it).
+        self._pending = [e for e in self._pending if e[0] > t0]
+        heapq.heapify(self._pending)
+        self._latest.clear()
+        self._snapshots.append(_Snapshot(t0, x.copy(), P.copy()))
+        return True
+
+    # ---------------------------------------------------------------- outputs
+    @property
+    def initialized(self) -> bool:
+        return self.initialized_s is not None
+
+    def estimate(self, t_s: float | None = None, with_covariance: bool = True) -> Estimate:
+        """The state at ``t_s`` (default "now"): the fused state propagated over the rest.
+
+        Raises
+        ------
+        EstimatorError
+            Before initialization.
+        """
+        if self.initialized_s is None:
+            raise EstimatorError("the estimator is not initialized yet")
+        t = self.now_s if t_s is None else float(t_s)
+        x = self.x.copy()
+        P = self.P
+        span = t - self.t_s
+        if span > 1e-7:
+            n = max(1, math.ceil(span / self.config.max_step_s - 1e-9))
+            h = span / n
+            omegas = np.array([self.rotors.speed(self.t_s + (i + 0.5) * h) for i in range(n)])
+            dts = np.full(n, h)
+            if k.propagate_state(x, omegas, dts, self._mixer, self._params) != 0:
+                x = self.x.copy()
+            if with_covariance:
+                P = self.P.copy()
+                xc = self.x.copy()
+                A = self._A.copy()
+                if k.predict(xc, P, A, omegas[0], self._mixer, self._params, self._q, span,
+                             False) != 0:  # fmt: skip
+                    P = self.P
+        return Estimate(t, x, P.copy(), self.t_s)
+
+    def converged(self) -> bool:
+        """Initialized for ``converge_min_s``, healthy, standard deviations within bounds."""
+        if self.initialized_s is None or self.now_s is None:
+            return False
+        cfg = self.config
+        if self.now_s - self.initialized_s < cfg.converge_min_s or self.health() is not None:
+            return False
+        d = np.sqrt(np.diag(self.P))
+        return bool(d[_PAYLOAD_POS].max() <= cfg.converged_position_std_m
+                    and d[_CABLE_ANGLES].max() <= cfg.converged_angle_std_rad)  # fmt: skip
+
+    def health(self) -> str | None:
+        """None while the estimate is fit to fly on, else the first bound crossed (one line)."""
+        if self.clock_fault is not None:
+            return self.clock_fault
+        if self.fault is not None:
+            return self.fault
+        if self.initialized_s is None or self.now_s is None:
+            return "not initialized"
+        cfg = self.config
+        for name in self.required:
+            st = self.sensors.get(name)
+            if st is None:
+                return f"no {name} readings"
+            age = self.now_s - st.last_fused_s
+            if age > cfg.max_sensor_age_s:
+                why = ("every reading gated as an outlier" if st.first_gated_s is not None
+                       else "silent or refused")  # fmt: skip
+                return (f"{name} sensor not fused for {age:.2f} s ({why}; limit "
+                        f"{cfg.max_sensor_age_s:g} s)")  # fmt: skip
+        d = np.sqrt(np.clip(np.diag(self.P), 0.0, None))
+        pos = float(d[_PAYLOAD_POS].max())
+        if not pos <= cfg.max_position_std_m:
+            return (f"payload position std {pos * 100:.1f} cm beyond "
+                    f"{cfg.max_position_std_m * 100:.1f} cm")  # fmt: skip
+        ang = float(d[_CABLE_ANGLES].max())
+        if not ang <= cfg.max_angle_std_rad:
+            return (f"cable angle std {math.degrees(ang):.2f} deg beyond "
+                    f"{math.degrees(cfg.max_angle_std_rad):.2f} deg")  # fmt: skip
+        return None
+
+
+def initial_state(
+    quad_pos: np.ndarray,
+    quad_vel: np.ndarray,
+    euler: np.ndarray,
+    body_rates: np.ndarray,
+    cable: np.ndarray | None,
+    cable_length_m: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(x0, P0) from one reading of each: the cable direction from the encoder angles rotated
+    by the attitude (hanging straight down without a sensor), the payload L below along it,
+    cable rates zero; P0 generous enough for the first updates to pull it in."""
+    phi, theta, psi = (float(v) for v in euler)
+    x = np.zeros(N_STATES)
+    x[PHI], x[THETA], x[PSI] = phi, theta, psi
+    x[DPHI], x[DTHETA], x[DPSI] = np.linalg.solve(euler_rate_matrix(phi, theta),
+                                                  np.asarray(body_rates, dtype=float))
+    if cable is not None:
+        ax, ay = float(cable[0]), float(cable[1])
+        d_frd = np.array([math.sin(ay), -math.sin(ax) * math.cos(ay), math.cos(ax) * math.cos(ay)])
+        rho = -(rotation(phi, theta, psi) @ frd_to_flu(d_frd))
+        beta = math.asin(max(-1.0, min(1.0, -rho[0])))
+        alpha = math.atan2(rho[2], -rho[1])
+    else:
+        rho = np.array([0.0, 0.0, 1.0])
+        alpha, beta = math.pi / 2, 0.0
+    x[ALPHA], x[BETA] = alpha, beta
+    x[list(PAYLOAD_POSITION)] = np.asarray(quad_pos, dtype=float) - cable_length_m * rho
+    x[list(PAYLOAD_VELOCITY)] = np.asarray(quad_vel, dtype=float)
+    angle_std = 0.02 if cable is not None else 0.1
+    std = np.empty(N_STATES)
+    std[list(PAYLOAD_POSITION)] = 0.05
+    std[list(PAYLOAD_VELOCITY)] = 0.2
+    std[list(CABLE_ANGLES)] = angle_std
+    std[list(CABLE_RATES)] = 0.3
+    std[list(EULER_ANGLES)] = (0.02, 0.02, 0.05)
+    std[[DPHI, DTHETA, DPSI]] = 0.1
+    P = np.diag(std**2)
+    # The payload position inherits the cable angle's uncertainty through L.
+    for i_pos in PAYLOAD_POSITION[:2]:
+        P[i_pos, i_pos] += (cable_length_m * angle_std) ** 2
+    return x, P
+
+
+def rotation(phi: float, theta: float, psi: float) -> np.ndarray:
+    """R = Rz(psi) Ry(theta) Rx(phi): body FLU -> world NWU."""
+    R = np.empty((3, 3))
+    k._rotation(phi, theta, psi, R)
+    return R

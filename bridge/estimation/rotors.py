@@ -1,0 +1,106 @@
+"""The rotor speeds the filter predicts with: ESC-measured where known, else commanded.
+
+From each ESC sample on, the speed follows the commands through the first-order lag
+omega' = (omega_cmd - omega) / tau, exactly (commands are held between updates); with no ESC
+telemetry, from the first command on. A command takes effect at the instant the bridge
+expects it to apply. (Interpolating between ESC samples instead would miss the commands'
+steps in between: ESC_STATUS comes at 50 Hz, commands at 250 Hz.)
+
+The speed at every command instant is kept (and recomputed when an ESC sample arrives that
+precedes it), so a query costs two bisections and one exponential.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+
+import numpy as np
+
+
+class RotorSpeeds:
+    """History of commanded and measured rotor speeds (model rotor order, rad/s).
+
+    Parameters
+    ----------
+    initial_rad_s
+        The speed assumed before any command or measurement (e.g. hover).
+    lag_s
+        First-order time constant of the rotors, s (0: speeds equal the command at once).
+    history_s
+        Entries older than this behind the newest are forgotten, s.
+    """
+
+    def __init__(self, initial_rad_s: np.ndarray, lag_s: float = 0.0, history_s: float = 1.0):
+        self.lag_s = float(lag_s)
+        self.history_s = float(history_s)
+        self._initial = np.array(initial_rad_s, dtype=float)
+        self._cmd_t: list[float] = []
+        self._cmd: list[np.ndarray] = []
+        self._cmd_w: list[np.ndarray] = []  # speed at each command's instant
+        self._esc_t: list[float] = []
+        self._esc: list[np.ndarray] = []
+
+    @property
+    def has_measurements(self) -> bool:
+        return bool(self._esc_t)
+
+    def command(self, t_s: float, omega_rad_s: np.ndarray) -> None:
+        """A command that applies from ``t_s`` on (a time before the previous one is moved
+        up to it: commands apply in the order they are sent)."""
+        t_s = float(t_s)
+        if self._cmd_t and t_s < self._cmd_t[-1]:
+            t_s = self._cmd_t[-1]
+        w = self._propagate(t_s)
+        self._cmd_t.append(t_s)
+        self._cmd.append(np.array(omega_rad_s, dtype=float))
+        self._cmd_w.append(w)
+        self._prune()
+
+    def measured(self, t_s: float, omega_rad_s: np.ndarray) -> bool:
+        """An ESC measurement sampled at ``t_s``; an out-of-order one is ignored (False)."""
+        t_s = float(t_s)
+        if self._esc_t and t_s <= self._esc_t[-1]:
+            return False
+        self._esc_t.append(t_s)
+        self._esc.append(np.array(omega_rad_s, dtype=float))
+        # Commands after this sample start from the measured speed.
+        for i in range(bisect.bisect_right(self._cmd_t, t_s), len(self._cmd_t)):
+            self._cmd_w[i] = self._propagate(self._cmd_t[i], before=i)
+        self._prune()
+        return True
+
+    def _prune(self) -> None:
+        for ts, lists in ((self._cmd_t, (self._cmd, self._cmd_w)), (self._esc_t, (self._esc,))):
+            if not ts:
+                continue
+            cut = bisect.bisect_left(ts, ts[-1] - self.history_s)
+            if cut > 1:
+                del ts[: cut - 1]
+                for v in lists:
+                    del v[: cut - 1]
+
+    def _propagate(self, t_s: float, before: int | None = None) -> np.ndarray:
+        """Lag-model speed at t_s from the newest known instant before it (a command among
+        the first ``before`` ones, or an ESC sample, whichever is later)."""
+        n = bisect.bisect_right(self._cmd_t, t_s) if before is None else before
+        while n > 0 and self._cmd_t[n - 1] > t_s:
+            n -= 1
+        j = bisect.bisect_right(self._esc_t, t_s) - 1
+        cmd = self._cmd[n - 1] if n > 0 else None
+        t_c = self._cmd_t[n - 1] if n > 0 else -math.inf
+        if j >= 0 and self._esc_t[j] >= t_c:
+            t0, w0 = self._esc_t[j], self._esc[j]
+        elif n > 0:
+            t0, w0 = t_c, self._cmd_w[n - 1]
+        else:
+            return self._initial
+        if cmd is None:
+            return w0
+        if self.lag_s <= 0.0:
+            return cmd
+        return cmd + (w0 - cmd) * math.exp(-(t_s - t0) / self.lag_s)
+
+    def speed(self, t_s: float) -> np.ndarray:
+        """Rotor speeds at ``t_s``, rad/s (a shared array: do not modify it)."""
+        return self._propagate(t_s)
