@@ -70,6 +70,11 @@ _PAYLOAD_POS = list(PAYLOAD_POSITION)
 _CABLE_ANGLES = list(CABLE_ANGLES)
 
 
+#: Instants closer than this are one for the filter (no prediction between them), s: the
+#: readings of one vehicle tick then share one prediction step.
+_SAME_INSTANT_S = 2.5e-4
+
+
 class EstimatorError(QuadPayloadError, ValueError):
     """A reading the estimator cannot take (malformed: a programming error, not bad data),
     or an estimate asked for before initialization."""
@@ -105,9 +110,16 @@ class Reading:
 
     def __post_init__(self) -> None:
         # Float arrays once here, so the compiled kernels take them as they are.
-        object.__setattr__(self, "z", np.asarray(self.z, dtype=float))
-        object.__setattr__(self, "std", np.asarray(self.std, dtype=float))
-        object.__setattr__(self, "kinds", tuple(int(v) for v in self.kinds))
+        z = np.asarray(self.z, dtype=float)
+        std = np.asarray(self.std, dtype=float)
+        kinds = tuple(int(v) for v in self.kinds)
+        m = sum(k.KIND_SIZES[kind] for kind in kinds)
+        if z.shape != (m,) or std.shape != (m,):
+            raise EstimatorError(f"{self.sensor}: z and std need {m} entries for kinds "
+                                 f"{kinds}, got {z.shape} and {std.shape}")  # fmt: skip
+        object.__setattr__(self, "z", z)
+        object.__setattr__(self, "std", std)
+        object.__setattr__(self, "kinds", kinds)
 
 
 @dataclass(frozen=True)
@@ -240,6 +252,8 @@ class PayloadEstimator:
         self.P = np.zeros((N_STATES, N_STATES))
         self._A = np.zeros((N_STATES, N_STATES))
         self._A_t = -math.inf
+        self._omega_t = -math.inf
+        self._omega = np.asarray(hover_rad_s, dtype=float)
         self.t_s = -math.inf
         self.now_s: float | None = None
         self.initialized_s: float | None = None
@@ -267,13 +281,11 @@ class PayloadEstimator:
         """Take one reading; returns ``queued`` or why it was refused (and counts it)."""
         c = self.counters
         c.received += 1
-        st = self.sensors.setdefault(reading.sensor, SensorStats(kinds=reading.kinds))
+        st = self.sensors.get(reading.sensor)
+        if st is None:
+            st = self.sensors[reading.sensor] = SensorStats(kinds=reading.kinds)
         st.received += 1
         z, std = reading.z, reading.std
-        m = sum(k.KIND_SIZES[kind] for kind in reading.kinds)
-        if z.shape != (m,) or std.shape != (m,):
-            raise EstimatorError(f"{reading.sensor}: z and std need {m} entries for kinds "
-                                 f"{reading.kinds}, got {z.shape} and {std.shape}")  # fmt: skip
         if not reading.valid:
             c.invalid += 1
             st.refused += 1
@@ -342,15 +354,17 @@ class PayloadEstimator:
             t, _, item = heapq.heappop(self._pending)
             self._predict_to(t)
             self._fuse(item)
-        if horizon > self.t_s:
+        if horizon - self.t_s > _SAME_INSTANT_S:
             self._predict_to(horizon)
+            self._snapshots.append(_Snapshot(self.t_s, self.x.copy(), self.P.copy()))
         self._prune()
 
     def _predict_to(self, t_s: float) -> None:
         cfg = self.config
-        while t_s - self.t_s > 1e-7:
+        while t_s - self.t_s > _SAME_INSTANT_S:
             dt = min(cfg.max_step_s, t_s - self.t_s)
-            omega = self.rotors.speed(self.t_s + 0.5 * dt)
+            self._omega_t = self.t_s + 0.5 * dt
+            omega = self._omega = self.rotors.speed(self._omega_t)
             relin = self.t_s - self._A_t >= cfg.relinearize_s - 1e-9
             status = k.predict(self.x, self.P, self._A, omega, self._mixer, self._params,
                                self._q, dt, relin)  # fmt: skip
@@ -361,7 +375,6 @@ class PayloadEstimator:
             if relin:
                 self._A_t = self.t_s
             self.t_s += dt
-            self._snapshots.append(_Snapshot(self.t_s, self.x.copy(), self.P.copy()))
 
     def _gate(self, m: int) -> float:
         g = self._gates.get(m)
@@ -375,7 +388,10 @@ class PayloadEstimator:
         m = r.z.shape[0]
         y = np.empty(m)
         nis = np.empty(1)
-        omega = self.rotors.speed(item.t_s)
+        if abs(item.t_s - self._omega_t) <= _SAME_INSTANT_S:
+            omega = self._omega
+        else:
+            omega = self.rotors.speed(item.t_s)
         status = k.update(r.kinds, r.z, r.std, self.x, self.P, omega, self._mixer,
                           self._params, self._gate(m), y, nis)  # fmt: skip
         outcome = {k.FUSED: "fused", k.GATED: "gated"}.get(status, "singular")
@@ -396,6 +412,11 @@ class PayloadEstimator:
         the reading's earlier outcome instead of adding to it)."""
         c, st = self.counters, self.sensors[item.reading.sensor]
         if item.outcome == outcome:
+            return
+        if not item.outcome and outcome == "fused":  # the usual case, first and short
+            c.fused += 1
+            st.fused += 1
+            item.outcome = outcome
             return
         for name, delta in ((item.outcome, -1), (outcome, +1)):
             if name == "fused":
@@ -499,21 +520,21 @@ class PayloadEstimator:
         x = self.x.copy()
         P = self.P
         span = t - self.t_s
-        if span > 1e-7:
-            n = max(1, math.ceil(span / self.config.max_step_s - 1e-9))
+        if span > _SAME_INSTANT_S:
+            # Steps of up to two prediction steps: the state alone is cheap to predict
+            # accurately (RK4), and the speeds are taken at each step's middle.
+            n = max(1, math.ceil(span / (2.0 * self.config.max_step_s) - 1e-9))
             h = span / n
-            omegas = np.array([self.rotors.speed(self.t_s + (i + 0.5) * h) for i in range(n)])
-            dts = np.full(n, h)
-            if k.propagate_state(x, omegas, dts, self._mixer, self._params) != 0:
+            speed = self.rotors.speed
+            omegas = np.array([speed(self.t_s + (i + 0.5) * h) for i in range(n)])
+            if k.propagate_state(x, omegas, np.full(n, h), self._mixer, self._params) != 0:
                 x = self.x.copy()
             if with_covariance:
                 P = self.P.copy()
-                xc = self.x.copy()
-                A = self._A.copy()
-                if k.predict(xc, P, A, omegas[0], self._mixer, self._params, self._q, span,
-                             False) != 0:  # fmt: skip
+                if k.predict(self.x.copy(), P, self._A, omegas[0], self._mixer,
+                             self._params, self._q, span, False) != 0:  # fmt: skip
                     P = self.P
-        return Estimate(t, x, P.copy(), self.t_s)
+        return Estimate(t, x, P if P is not self.P else P.copy(), self.t_s)
 
     def converged(self) -> bool:
         """Initialized for ``converge_min_s``, healthy, standard deviations within bounds."""

@@ -99,7 +99,12 @@ class RotorSpeeds:
             return w0
         if self.lag_s <= 0.0:
             return cmd
-        return cmd + (w0 - cmd) * math.exp(-(t_s - t0) / self.lag_s)
+        # Python floats: numpy's per-call overhead on 4-vectors costs more than the arithmetic.
+        e = math.exp(-(t_s - t0) / self.lag_s)
+        c0, c1, c2, c3 = cmd.tolist()
+        w00, w01, w02, w03 = w0.tolist()
+        return np.array([c0 + (w00 - c0) * e, c1 + (w01 - c1) * e, c2 + (w02 - c2) * e,
+                         c3 + (w03 - c3) * e])  # fmt: skip
 
     def speed(self, t_s: float) -> np.ndarray:
         """Rotor speeds at ``t_s``, rad/s (a shared array: do not modify it)."""
