@@ -232,3 +232,97 @@ def replay(flight: Flight, estimator, start_s: float = 0.0, use_esc: bool = True
             Ps.append(est.P)
             xt.append(flight.truth_at(now))
     return Replay(np.array(ts), np.array(xh), np.array(Ps), np.array(xt))
+
+
+@dataclass
+class ClosedLoop:
+    """A flight of the tracking law on the estimate (or the truth), in process."""
+
+    t_s: np.ndarray
+    x_true: np.ndarray
+    x_law: np.ndarray
+    handback: str | None
+
+
+def closed_loop(
+    law,
+    reference,
+    duration_s: float,
+    estimator=None,
+    seed: int = 1,
+    sensors: tuple[SensorSpec, ...] = DEFAULT_SENSORS,
+    motor_lag_s: float = 0.02,
+    engage_after_s: float = 1.5,
+    cable_counts_per_rev: int = 4096,
+) -> ClosedLoop:
+    """Hover under the vehicle's controller for ``engage_after_s`` (the estimator converging,
+    as in the bridge's pre-stream), then fly ``reference`` with ``law`` on the estimate
+    (``estimator`` given) or on the truth. ESC speeds at 50 Hz, 5 ms late."""
+    rng = np.random.default_rng(seed)
+    plant = Plant.from_airframe(Airframe.paper())
+    af = plant.airframe
+    L, g = af.cable_length_m, af.gravity_m_s2
+    start = reference.sample(0.0).x_d
+    h = hover(plant, tuple(start[list(PAYLOAD_POSITION)]))
+    integ = Integrator(plant, h.x0, dt_s=1e-3, motor_lag_s=motor_lag_s, omega=h.u0)
+    hold = HoldController(design_hold_gain(plant), af.omega_max_rad_s,
+                          h.x0[list(PAYLOAD_POSITION)], 0.0)  # fmt: skip
+    periods = {s.name: max(1, int(round(1000.0 / s.rate_hz))) for s in sensors}
+    queue: list[tuple[float, Reading]] = []
+    esc_queue: list[tuple[float, float, np.ndarray]] = []
+    n = int(round((engage_after_s + duration_s) * 1000))
+    ts, xt, xl = [], [], []
+    cmd = h.u0.copy()
+    engaged = False
+    handback = None
+    for i in range(n + 1):
+        t = i * 1e-3
+        x = integ.x.copy()
+        qdd = None
+        for s in sensors:
+            if i % periods[s.name]:
+                continue
+            if qdd is None:
+                qdd = accelerations(plant, x, integ.omega)
+            z = truth_values(s.name, x, qdd, L, g)
+            if s.name == "cable":
+                q = 2 * math.pi / cable_counts_per_rev
+                z = np.round(z / q) * q
+            z = z + rng.normal(0.0, s.std)
+            queue.append((t + s.latency_s, Reading(s.name, t, KINDS[s.name], z,
+                                                   np.array(s.std))))  # fmt: skip
+        if i % 20 == 0:
+            esc_queue.append((t + 0.005, t, integ.omega.copy()))
+        if i % 4 == 0:
+            if estimator is not None:
+                for e in [e for e in queue if e[0] <= t + 1e-9]:
+                    estimator.add(e[1])
+                queue = [e for e in queue if e[0] > t + 1e-9]
+                for e in [e for e in esc_queue if e[0] <= t + 1e-9]:
+                    estimator.rotor_speeds_measured(e[1], e[2])
+                esc_queue = [e for e in esc_queue if e[0] > t + 1e-9]
+                estimator.advance(t)
+            x_law = x
+            if estimator is not None and estimator.initialized:
+                x_law = estimator.estimate(t, with_covariance=False).x
+            if t < engage_after_s - 1e-9:
+                cmd = hold.command(x, 0.004)
+            else:
+                t_m = t - engage_after_s
+                if estimator is not None and handback is None:
+                    handback = estimator.health()
+                if handback is not None:
+                    break
+                if not engaged:
+                    law.engage(0.0, x_law, reference.sample(0.0), integ.omega.copy())
+                    engaged = True
+                cmd = law.update(t_m, x_law, reference.sample(t_m))
+                ts.append(t_m)
+                xt.append(x)
+                xl.append(x_law)
+            if estimator is not None:
+                estimator.command(t, cmd)
+        if i == n:
+            break
+        integ.step(cmd)
+    return ClosedLoop(np.array(ts), np.array(xt), np.array(xl), handback)

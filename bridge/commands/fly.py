@@ -112,6 +112,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="keep the gains when a physics parameter changes in flight",
     )
     parser.add_argument(
+        "--state-source",
+        choices=("estimate", "truth"),
+        default="truth",
+        help="what the law flies on: the estimator (from PX4's estimate, the IMU, ESCs and the "
+        "cable sensor) or the truth (PAYLOAD_STATE, the vehicle's --truth) (default truth)",
+    )
+    parser.add_argument(
+        "--cable-sensor",
+        choices=("mavlink", "none"),
+        default="mavlink",
+        help="the cable-angle encoder's input for --state-source estimate: CABLE_SENSOR "
+        "messages, or none fitted (default mavlink)",
+    )
+    parser.add_argument(
+        "--motor-lag",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="rotor time constant the estimator assumes for commanded speeds, s (default 0; "
+        "ESC_STATUS speeds are used where the vehicle sends them)",
+    )
+    parser.add_argument(
         "--heartbeat-timeout",
         type=float,
         default=10.0,
@@ -150,7 +172,7 @@ def run(args: argparse.Namespace) -> int:
     if log_dir is not None:
         log_dir.mkdir(parents=True, exist_ok=True)
     session = connect(args.connect, config.rate_hz, args.heartbeat_timeout, log_dir,
-                             key, say)  # fmt: skip
+                             key, say, state_source=args.state_source)  # fmt: skip
     cache = GainsCache(args.gains_cache)
     say(f"gains: {args.design} design for airframe {session.airframe.params_hash()[:16]} ...")
     gains, cached = cache.get(args.design, session.airframe)
@@ -183,11 +205,16 @@ def run(args: argparse.Namespace) -> int:
     else:
         output = MavlinkMotorOutput(session.conn, session.conn.target_system,
                                     session.conn.target_component)  # fmt: skip
+    estimated = None
+    if args.state_source == "estimate":
+        from quadpayload.bridge.flight.state_estimate import for_session
+
+        estimated = for_session(session, args.cable_sensor, args.motor_lag, log_dir, say)
     try:
         flight = Flight(session.conn, session.params, gains, mission, output, config,
                                log_dir, cache, say,
                                resynthesize=not args.no_resynthesis,
-                               executor=executor)  # fmt: skip
+                               executor=executor, estimated=estimated)  # fmt: skip
         outcome = flight.run()
     finally:
         if executor is not None:

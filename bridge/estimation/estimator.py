@@ -536,6 +536,26 @@ class PayloadEstimator:
                     P = self.P
         return Estimate(t, x, P if P is not self.P else P.copy(), self.t_s)
 
+    def convergence(self) -> str | None:
+        """None once :meth:`converged`, else why not (one line)."""
+        if self.initialized_s is None or self.now_s is None:
+            return "not initialized"
+        cfg = self.config
+        ran = self.now_s - self.initialized_s
+        if ran < cfg.converge_min_s:
+            return f"running {ran:.2f} s of the {cfg.converge_min_s:g} s needed"
+        reason = self.health()
+        if reason is not None:
+            return reason
+        d = np.sqrt(np.diag(self.P))
+        pos, ang = float(d[_PAYLOAD_POS].max()), float(d[_CABLE_ANGLES].max())
+        if pos > cfg.converged_position_std_m or ang > cfg.converged_angle_std_rad:
+            return (f"payload position std {pos * 100:.1f} cm (needs <= "
+                    f"{cfg.converged_position_std_m * 100:.1f}), cable angle std "
+                    f"{math.degrees(ang):.2f} deg (needs <= "
+                    f"{math.degrees(cfg.converged_angle_std_rad):.2f})")  # fmt: skip
+        return None
+
     def converged(self) -> bool:
         """Initialized for ``converge_min_s``, healthy, standard deviations within bounds."""
         if self.initialized_s is None or self.now_s is None:

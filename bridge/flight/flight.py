@@ -18,6 +18,12 @@ Phases:
    vehicle does not confirm, its own offboard-loss failsafe (COM_OF_LOSS_T) takes over: the
    rotors are never left on the last command.
 
+State source: the truth (PAYLOAD_STATE, the vehicle's ``--truth``) or, with an
+:class:`~quadpayload.bridge.flight.state_estimate.EstimatedState`, the estimator: then every
+sensor message goes to it, the tick is ATTITUDE's, the law's time is the instant its command
+applies (on the vehicle's clock), OFFBOARD is requested only once the estimate has converged,
+and an estimator whose health bound is crossed ends the flight with reason "estimator".
+
 A PARAM_VALUE that changes a physics parameter starts a re-synthesis in a background thread;
 its gains are swapped in bumplessly (:meth:`quadpayload.bridge.control.law.TrackingLaw.set_gains`) and the swap is
 logged. Gains are cached on disk, keyed by design and airframe hash.
@@ -139,6 +145,9 @@ class Flight:
     executor
         Where re-synthesis runs: by default a thread; :func:`resynthesis_worker` gives a
         separate process, which does not compete with the loop for the GIL.
+    estimated
+        :class:`~quadpayload.bridge.flight.state_estimate.EstimatedState` to fly on the
+        estimate (None: on the truth, PAYLOAD_STATE).
     """
 
     def __init__(
@@ -155,6 +164,7 @@ class Flight:
         clock: Callable[[], float] = time.monotonic,
         resynthesize: bool = True,
         executor: concurrent.futures.Executor | None = None,
+        estimated: Any = None,
     ) -> None:
         from quadpayload.bridge.control.law import LawConfig, TrackingLaw
         from quadpayload.sim.plant.model import Plant, hover
@@ -205,6 +215,8 @@ class Flight:
         self._pending: concurrent.futures.Future | None = None
         self._pending_started = 0.0
         self._stop: _Stop | None = None
+        self.estimated = estimated
+        self._tick_message = "PAYLOAD_STATE" if estimated is None else "ATTITUDE"
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -219,6 +231,10 @@ class Flight:
         law.engage(0.0, h.x0, HoverSample(h.x0, h.u0), h.u0)
         for t in (0.0, 0.5 * duration, duration):
             px4_command_from_model(law.update(t, h.x0, ref.sample(t)), self.airframe)
+        if self.estimated is not None:
+            from quadpayload.bridge.flight.state_estimate import warm_up
+
+            warm_up(self.plant, h)
 
     # -- events -------------------------------------------------------------------------
     def _event(self, event: str, **fields: Any) -> None:
@@ -256,10 +272,15 @@ class Flight:
         if kind == "PARAM_VALUE":
             self._on_param(msg)
             return
+        if self.estimated is not None:
+            self.estimated.on_message(msg)
         if not self.telemetry.update(msg, now):
             return
-        if kind == "PAYLOAD_STATE":
-            self.vehicle_t_s = msg.time_usec * 1e-6
+        if kind == self._tick_message:
+            if self.estimated is None:
+                self.vehicle_t_s = msg.time_usec * 1e-6
+            else:
+                self.vehicle_t_s = self.estimated.advance(now)
             self._on_tick(now)
 
     def _on_tick(self, arrived: float) -> None:
@@ -279,9 +300,24 @@ class Flight:
         self.output.send(u_px4)
         self._last_cmd_px4 = u_px4
         self._last_send_s = self.clock()
+        if self.estimated is not None and self.phase in ("offboard", "engage", "engaged"):
+            # Applied from now on (in Hold the vehicle's own controller drives the rotors).
+            from quadpayload.bridge.flight.outputs import model_speeds_from_px4
+
+            self.estimated.command_sent(self.vehicle_t_s, model_speeds_from_px4(u_px4,
+                                                                                self.airframe))
+
+    def _state(self) -> np.ndarray:
+        """The state the law gets: the truth, or the estimate where the command applies."""
+        if self.estimated is None:
+            return self.telemetry.state(self.clock())
+        reason = self.estimated.health()
+        if reason is not None:
+            raise _Stop("estimator", f"estimator: {reason}")
+        return self.estimated.state(self.vehicle_t_s)
 
     def _engage(self) -> None:
-        x = self.telemetry.state(self.clock())
+        x = self._state()
         start = x[[0, 2, 4]]
         self._ref, self._duration_s = self.mission.build(self.plant, start)
         self._start_m = start
@@ -296,14 +332,14 @@ class Flight:
         self.phase = "engaged"
         self._event("engaged", start_m=start, mission=self.mission.kind,
                     duration_s=self._duration_s, design=self.gains.design,
-                    airframe_hash=self.gains.airframe_hash)  # fmt: skip
+                    airframe_hash=self.gains.airframe_hash, vehicle_t0_s=self._t0,
+                    state_source="truth" if self.estimated is None else "estimate")  # fmt: skip
         self.say(f"engaged: flying the {self.mission.kind} mission ({self._duration_s:g} s) "
                  f"with the {self.gains.design} design")  # fmt: skip
 
     def _control_step(self, arrived: float) -> None:
-        now = self.clock()
         try:
-            x = self.telemetry.state(now)
+            x = self._state()
         except TelemetryError as exc:
             raise _Stop("stale telemetry", str(exc)) from None
         t_m = self.mission_time_s
@@ -320,6 +356,8 @@ class Flight:
             self.internals.write(t_m, x, sample.x_d, self.law.last_ebar, omega, latency,
                                  self.gain_version, self.law.last_du,
                                  self.law.saturated)  # fmt: skip
+        if self.estimated is not None:
+            self.estimated.write_log(t_m)
         if t_m >= self._duration_s:
             error = float(np.linalg.norm(x[[0, 2, 4]] - sample.x_d[[0, 2, 4]]))
             if error > self.config.arrival_tolerance_m:
@@ -439,7 +477,7 @@ class Flight:
         self._poll_resynthesis()
         if (
             self.phase == "prestream"
-            and "PAYLOAD_STATE" not in self.telemetry.samples
+            and self._tick_message not in self.telemetry.samples
             and now - self._last_send_s > 0.1
         ):
             # No tick yet: a lockstep vehicle may be waiting for a command before its first
@@ -453,6 +491,17 @@ class Flight:
                 self.telemetry.check(now, required=present)
             except TelemetryError as exc:
                 raise _Stop("stale telemetry", str(exc)) from None
+
+    def _wait_for_estimate(self) -> None:
+        """Keep streaming hover until the estimate has converged: flight is refused before."""
+        try:
+            self._pump(lambda: self.estimated.not_ready() is None, self.config.start_timeout_s,
+                       "waiting for the estimator")  # fmt: skip
+        except FlightError:
+            raise FlightError(f"the estimator did not converge within "
+                              f"{self.config.start_timeout_s:g} s ({self.estimated.not_ready()}"
+                              "); flight refused") from None  # fmt: skip
+        self._event("estimator_converged", **self.estimated.estimator.counters.as_dict())
 
     def _request_offboard(self, attempts: int = 3) -> None:
         """DO_SET_MODE OFFBOARD; on a refusal keep streaming hover for another pre-stream
@@ -492,13 +541,15 @@ class Flight:
         self._drain()
         try:
             self.phase = "prestream"
-            self._pump(lambda: bool(self.telemetry.samples.get("PAYLOAD_STATE")),
+            self._pump(lambda: bool(self.telemetry.samples.get(self._tick_message)),
                        cfg.start_timeout_s, "waiting for telemetry")  # fmt: skip
             self._pump(
                 lambda: self._pre_start_t is not None and self.vehicle_t_s is not None
                 and self.vehicle_t_s - self._pre_start_t >= cfg.pre_stream_s,
                 cfg.start_timeout_s, "streaming hover commands before OFFBOARD",
             )  # fmt: skip
+            if self.estimated is not None:
+                self._wait_for_estimate()
             self._event("prestream_done", hover_u=self.hover_px4)
             self.phase = "offboard"
             self._request_offboard()
@@ -541,8 +592,12 @@ class Flight:
         else:
             tail = "the vehicle was never in OFFBOARD"
             handed_back = True
+        extra = {}
+        if self.estimated is not None:
+            extra["estimator"] = self.estimated.estimator.counters.as_dict()
+            self.estimated.close()
         self._event("end", reason=reason, message=message, handed_back=handed_back,
-                    end_action=action, steps=self.steps)  # fmt: skip
+                    end_action=action, steps=self.steps, **extra)  # fmt: skip
         self.say(f"{message}; {tail}")
         if self._own_executor:
             self._executor.shutdown(wait=False, cancel_futures=True)

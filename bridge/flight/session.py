@@ -39,8 +39,12 @@ def connect(
     log_dir: str | Path | None = None,
     signing_key: bytes | None = None,
     say: Callable[[str], None] | None = None,
+    state_source: str = "truth",
 ) -> Session:
     """Open the link, wait for the heartbeat, fetch parameters, set stream rates, TIMESYNC.
+
+    ``state_source`` ``estimate`` asks for the streams the estimator fuses (ATTITUDE at the
+    control rate, LOCAL_POSITION_NED, HIGHRES_IMU and ESC_STATUS) instead of PAYLOAD_STATE.
 
     Raises
     ------
@@ -68,12 +72,20 @@ def connect(
     say(f"{len(params.values)} parameters; airframe hash {airframe.params_hash()[:16]}")
     from quadpayload.sim.wire.dialect import mavlink as dialect
 
-    for name, hz in (("ATTITUDE", rate_hz), ("PAYLOAD_STATE", rate_hz),
-                     ("LOCAL_POSITION_NED", min(rate_hz, 50.0))):  # fmt: skip
-        link.set_message_interval(conn, getattr(dialect, f"MAVLINK_MSG_ID_{name}"), hz)
+    streams = [("ATTITUDE", rate_hz), ("PAYLOAD_STATE", rate_hz),
+               ("LOCAL_POSITION_NED", min(rate_hz, 50.0))]  # fmt: skip
+    unused = UNUSED_STREAMS
+    if state_source == "estimate":
+        streams = [("ATTITUDE", rate_hz), ("LOCAL_POSITION_NED", min(rate_hz, 50.0)),
+                   ("HIGHRES_IMU", min(rate_hz, 50.0)), ("ESC_STATUS", min(rate_hz, 50.0))]
+        unused = tuple(n for n in UNUSED_STREAMS if n != "HIGHRES_IMU")  # fmt: skip
+    for name, hz in streams:
+        msg_id = getattr(dialect, f"MAVLINK_MSG_ID_{name}", None)
+        if msg_id is not None:
+            link.set_message_interval(conn, msg_id, hz)
     # Streams the loop does not use cost it parsing time (about 40 % of the packets at PX4's
     # onboard rates); rates are per link, so a ground station's link keeps them.
-    for name in UNUSED_STREAMS:
+    for name in unused:
         msg_id = getattr(dialect, f"MAVLINK_MSG_ID_{name}", None)
         if msg_id is not None:
             link.set_message_interval(conn, msg_id, 0.0)

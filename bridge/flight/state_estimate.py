@@ -1,0 +1,299 @@
+"""The flight's state from the estimator: MAVLink messages in, the law's 16-state out.
+
+:class:`EstimatedState` feeds every sensor message the bridge receives to
+:class:`~quadpayload.bridge.estimation.PayloadEstimator` as a reading at its sample time,
+registers every motor command at the instant it applies, and gives the law the estimate
+propagated to that instant. Its log (``estimator.csv``, :mod:`.estimator_log`) holds the
+estimate, standard deviations, covariance and innovations of every control step.
+
+Time: readings carry the vehicle's sample time. "Now" on the vehicle's clock is the
+companion's clock plus the TIMESYNC offset (vehicle minus companion, measured at connection)
+while that agrees with the stamps (never behind the newest one, at most
+``VehicleClock.max_lead_s`` ahead); a vehicle whose clock does not run with ours (lockstep)
+breaks that agreement at once, and "now" is then the newest sample time seen. A command
+applies at now + the link's one-way delay.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from quadpayload.bridge.estimation import (
+    ACCEL,
+    ATTITUDE,
+    BODY_RATES,
+    CABLE,
+    QUAD_POS,
+    QUAD_VEL,
+    Estimate,
+    EstimatorConfig,
+    PayloadEstimator,
+    Reading,
+)
+from quadpayload.bridge.flight import sensor_inputs as si
+from quadpayload.bridge.flight.estimator_log import ESTIMATOR_FILE, EstimatorLog
+
+log = logging.getLogger(__name__)
+
+#: State sources of ``fly --state-source``.
+STATE_SOURCES = ("estimate", "truth")
+#: Quad telemetry the estimator fuses (ODOMETRY and ATTITUDE_QUATERNION carry the same PX4
+#: estimate again: fusing both would count it twice).
+DEFAULT_INPUTS: tuple[str, ...] = ("LOCAL_POSITION_NED", "ATTITUDE", "HIGHRES_IMU")
+#: Without a cable sensor: the cable angle std the estimate must reach before flight, rad.
+NO_SENSOR_ANGLE_STD = math.radians(4.0)
+#: The message whose arrival closes a vehicle tick and triggers a control step.
+TICK_MESSAGE = "ATTITUDE"
+
+
+@dataclass
+class VehicleClock:
+    """"Now" on the vehicle's clock, from the TIMESYNC offset or the newest sample time.
+
+    Parameters
+    ----------
+    offset_s
+        Vehicle minus companion clock from TIMESYNC (None: unknown).
+    max_lead_s
+        How far "now" from the offset may run ahead of the newest stamp before the offset is
+        declared not to hold (a lockstep vehicle), s.
+    """
+
+    offset_s: float | None = None
+    max_lead_s: float = 0.25
+    max_jump_s: float = 0.5
+    newest_stamp_s: float = -math.inf
+    offset_holds: bool = True
+    on_change: Callable[[str], None] | None = None
+    jumps_ignored: int = 0
+
+    def stamp(self, t_s: float) -> None:
+        """A sample time seen; one more than ``max_jump_s`` past the newest is not believed
+        (a corrupted stamp, or a clock step: the estimator then sees its readings as coming
+        from the future and refuses them, which ends the flight as its sensors go stale)."""
+        newest = self.newest_stamp_s
+        if t_s > newest:
+            if math.isfinite(newest) and t_s - newest > self.max_jump_s:
+                self.jumps_ignored += 1
+                return
+            self.newest_stamp_s = t_s
+
+    def now_s(self, companion_now_s: float) -> float:
+        newest = self.newest_stamp_s
+        if self.offset_s is not None and self.offset_holds and math.isfinite(newest):
+            now = companion_now_s + self.offset_s
+            lead = now - newest
+            if -0.01 <= lead <= self.max_lead_s:
+                return max(now, newest)
+            self.offset_holds = False
+            if self.on_change is not None:
+                self.on_change(f"the TIMESYNC offset does not hold ({lead * 1e3:+.0f} ms "
+                               "from the newest stamp): a lockstep vehicle? Now = the newest "
+                               "sample time from here on")  # fmt: skip
+        return newest
+
+
+@dataclass
+class EstimatedState:
+    """Messages -> readings -> estimator -> the state the law gets.
+
+    Parameters
+    ----------
+    estimator
+        The filter (its plant and configuration).
+    model_order
+        PX4 motor index of each model rotor (ESC_STATUS is in PX4 order).
+    cable
+        The cable sensor's input (``--cable-sensor``).
+    noise
+        Reading noise for the quad's telemetry (from the estimator's configuration).
+    clock
+        The vehicle clock.
+    command_delay_s
+        From sending a command to it applying on the vehicle, s.
+    inputs
+        Quad telemetry fused (names of :data:`sensor_inputs.CONVERTERS`).
+    system_id
+        Only messages from this MAVLink system are taken.
+    log_path
+        Where ``estimator.csv`` goes (None: no log).
+    """
+
+    estimator: PayloadEstimator
+    model_order: tuple[int, ...]
+    cable: si.CableSensorInput
+    clock: VehicleClock = field(default_factory=VehicleClock)
+    command_delay_s: float = 0.0
+    inputs: tuple[str, ...] = DEFAULT_INPUTS
+    system_id: int | None = None
+    log_path: str | Path | None = None
+    malformed: int = 0
+    esc_samples: int = 0
+    last: Estimate | None = None
+
+    def __post_init__(self) -> None:
+        self.noise = self.estimator.config.sensor_noise
+        self._converters = {name: si.CONVERTERS[name] for name in self.inputs}
+        self.log = EstimatorLog(self.log_path) if self.log_path is not None else None
+
+    @classmethod
+    def build(
+        cls,
+        plant: Any,
+        hover_rad_s: np.ndarray,
+        model_order: tuple[int, ...],
+        cable_sensor: str,
+        config: EstimatorConfig | None = None,
+        **kwargs: Any,
+    ) -> EstimatedState:
+        """An estimator for ``plant`` with the cable sensor named by ``--cable-sensor``."""
+        config = config or EstimatorConfig()
+        cable = si.CABLE_SENSORS[cable_sensor](config.sensor_noise, kwargs.get("system_id"))
+        required = [si.POSITION, si.ATTITUDE_SENSOR]
+        if cable_sensor != "none":
+            required.append(si.CABLE_SENSOR)
+        else:
+            # The swing is observable through the quad's motion only, weakly at hover (the
+            # angle's std settles near 2.6 deg there, docs/estimation.md): bounds to match.
+            config = dataclasses.replace(
+                config,
+                converged_angle_std_rad=max(config.converged_angle_std_rad, NO_SENSOR_ANGLE_STD),
+                max_angle_std_rad=max(config.max_angle_std_rad, 2 * NO_SENSOR_ANGLE_STD),
+            )  # fmt: skip
+        est = PayloadEstimator(plant, hover_rad_s, config, required=required)
+        return cls(est, tuple(model_order), cable, **kwargs)
+
+    # -- input --------------------------------------------------------------------------
+    def on_message(self, msg: Any) -> None:
+        """Take a message if it carries a reading (others are ignored)."""
+        kind = msg.get_type()
+        if self.system_id is not None and msg.get_srcSystem() != self.system_id:
+            return
+        try:
+            cable = self.cable.from_message(msg)
+            if cable is not None:
+                self._add(cable)
+                return
+            conv = self._converters.get(kind)
+            if conv is not None:
+                out = conv(msg, self.noise)
+                for r in out if isinstance(out, list) else (out,):
+                    self._add(r)
+            elif kind == "ESC_STATUS":
+                t = si.sample_time_s(msg)
+                self.clock.stamp(t)
+                if self.estimator.rotor_speeds_measured(t, si.esc_speeds_rad_s(msg,
+                                                                              self.model_order)):
+                    self.esc_samples += 1
+        except (AttributeError, KeyError, TypeError, ValueError, IndexError):
+            self.malformed += 1
+
+    def _add(self, reading: Any) -> None:
+        if reading.valid and math.isfinite(reading.t_s):
+            self.clock.stamp(reading.t_s)
+        self.estimator.add(reading)
+
+    def poll(self) -> None:
+        for r in self.cable.poll():
+            self._add(r)
+
+    # -- output -------------------------------------------------------------------------
+    def advance(self, companion_now_s: float) -> float:
+        """Fuse up to the horizon; returns the instant the next command applies (vehicle s).
+
+        The link's delay counts only on a vehicle whose clock runs with ours: a lockstep
+        vehicle waits for the command at the instant it sent its telemetry.
+        """
+        now = self.clock.now_s(companion_now_s)
+        if math.isfinite(now):
+            self.estimator.advance(now)
+        return now + (self.command_delay_s if self.clock.offset_holds else 0.0)
+
+    def state(self, t_apply_s: float) -> np.ndarray:
+        """The estimate at ``t_apply_s`` (16, paper order)."""
+        self.last = self.estimator.estimate(t_apply_s)
+        return self.last.x
+
+    def command_sent(self, t_apply_s: float, omega_model_rad_s: np.ndarray) -> None:
+        self.estimator.command(t_apply_s, omega_model_rad_s)
+
+    def not_ready(self) -> str | None:
+        """Why the flight may not engage yet (None: converged)."""
+        est = self.estimator
+        if not est.initialized:
+            missing = [n for n in est.required if n not in est.sensors]
+            return ("waiting for " + ", ".join(missing) + " readings") if missing else (
+                "waiting for consistent first readings")  # fmt: skip
+        return est.convergence()
+
+    def health(self) -> str | None:
+        return self.estimator.health()
+
+    def write_log(self, t_m: float) -> None:
+        if self.log is not None and self.last is not None:
+            self.log.write(t_m, self.last, self.estimator)
+
+    def close(self) -> None:
+        if self.log is not None:
+            self.log.close()
+
+
+def warm_up(plant: Any, hover: Any) -> None:
+    """Run every estimator kernel once (each reading layout compiles its own specialization),
+    so the first control steps do not pay for loading the machine code."""
+    from quadpayload.bridge.estimation import kernels as k
+
+    est = PayloadEstimator(plant, hover.u0, required=(si.POSITION, si.ATTITUDE_SENSOR))
+    x, omega = hover.x0, hover.u0
+    layouts = {si.POSITION: (QUAD_POS, QUAD_VEL), si.ATTITUDE_SENSOR: (ATTITUDE, BODY_RATES),
+               si.CABLE_SENSOR: (CABLE,), si.IMU: (ACCEL,)}  # fmt: skip
+    for i in range(3):
+        t = 0.004 * i
+        for name, kinds in layouts.items():
+            m = sum(k.KIND_SIZES[kd] for kd in kinds)
+            z = np.empty(m)
+            k.measure_stack(kinds, x, omega, plant.mixer, plant.params, z)
+            est.add(Reading(name, t, kinds, z, np.full(m, 0.01)))
+        est.command(t, omega)
+        est.advance(t + 0.004)
+        if est.initialized:
+            est.estimate(t + 0.008)
+
+
+def for_session(
+    session: Any,
+    cable_sensor: str,
+    motor_lag_s: float = 0.0,
+    log_dir: str | Path | None = None,
+    say: Callable[[str], None] | None = None,
+    config: EstimatorConfig | None = None,
+) -> EstimatedState:
+    """The estimator for a connected vehicle (:class:`~.session.Session`): its airframe, the
+    TIMESYNC offset and round trip, the cable sensor named by ``--cable-sensor``."""
+    from quadpayload.sim.plant.model import Plant, hover
+
+    say = say or log.info
+    config = config or EstimatorConfig()
+    if motor_lag_s:
+        config = dataclasses.replace(config, motor_lag_s=motor_lag_s)
+    plant = Plant.from_airframe(session.airframe)
+    ts = session.timesync
+    clock = VehicleClock(offset_s=None if ts is None else ts.offset_s, on_change=say)
+    state = EstimatedState.build(
+        plant, hover(plant).u0, session.airframe.model_order, cable_sensor, config,
+        clock=clock, command_delay_s=0.0 if ts is None else ts.rtt_s / 2,
+        system_id=session.conn.target_system,
+        log_path=None if log_dir is None else Path(log_dir) / ESTIMATOR_FILE,
+    )  # fmt: skip
+    say(f"state: estimated (cable sensor: {cable_sensor}, inputs "
+        f"{', '.join(state.inputs)}, ESC_STATUS where sent)")  # fmt: skip
+    return state
+
