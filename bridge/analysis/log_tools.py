@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from quadpayload.bridge.flight.estimator_log import ESTIMATOR_FILE
 from quadpayload.bridge.flight.internals_log import (
     EVENTS_FILE,
     INTERNALS_FILE,
@@ -71,14 +72,30 @@ def flight_metrics(data: Mapping[str, np.ndarray], kind: str) -> dict[str, Any]:
     return {k: (math.nan if v is None else v) for k, v in m.to_dict().items()}
 
 
-def summarize(log_dir: str | Path) -> dict[str, Any]:
-    """Every metric of a log directory: the paper report's, latency, gain swaps, the end."""
+def summarize(log_dir: str | Path, truth_tlog: str | Path | None = None) -> dict[str, Any]:
+    """Every metric of a log directory: the paper report's, latency, gain swaps, the end.
+
+    With ``truth_tlog`` (the vehicle's own ``.tlog`` of a ``--truth`` run) the tracking
+    figures come from the true payload, and an ``estimation`` block scores the estimator's
+    log (``estimator.csv``) against the truth
+    (:mod:`quadpayload.bridge.analysis.estimation_score`).
+    """
     log_dir = Path(log_dir)
     data = read_internals(log_dir / INTERNALS_FILE)
     events_path = log_dir / EVENTS_FILE
     events = read_events(events_path) if events_path.exists() else []
     t = data["t_s"]
     kind = mission_kind(data, events)
+    truth = None
+    if truth_tlog is not None:
+        from quadpayload.bridge.analysis import estimation_score as score
+
+        truth = score.read_truth(truth_tlog)
+        t0 = next((e.get("vehicle_t0_s") for e in events if e.get("event") == "engaged"), None)
+        if t0 is None:
+            raise score.TruthError(f"{events_path}: no engagement with its vehicle time "
+                                   "(vehicle_t0_s): cannot line the flight up with the truth")
+        data = score.true_internals(data, truth, float(t0))
     out: dict[str, Any] = {
         "mission": kind,
         "steps": int(len(t)),
@@ -90,11 +107,26 @@ def summarize(log_dir: str | Path) -> dict[str, Any]:
     out["gain_swaps"] = int(sum(e.get("event") == "gains_swapped" for e in events))
     ends = [e for e in events if e.get("event") == "end"]
     out["end_reason"] = ends[-1].get("reason", "") if ends else ""
+    engaged = [e for e in events if e.get("event") == "engaged"]
+    out["state_source"] = engaged[-1].get("state_source", "truth") if engaged else ""
+    est_path = log_dir / ESTIMATOR_FILE
+    if truth is not None and est_path.exists():
+        from quadpayload.bridge.analysis import estimation_score as score
+        from quadpayload.bridge.flight.estimator_log import read_estimator_log
+
+        out["estimation"] = score.estimation_metrics(read_estimator_log(est_path), truth)
     return out
 
 
 def format_table(summary: Mapping[str, Any]) -> str:
     """The summary as an aligned two-column text table (metric, value with unit)."""
+    flat: dict[str, Any] = {}
+    for key, value in summary.items():
+        if isinstance(value, Mapping):
+            flat.update({f"{key}.{k}": v for k, v in value.items()})
+        else:
+            flat[key] = value
+    summary = flat
     width = max(len(k) for k in summary)
     lines = []
     for key, value in summary.items():

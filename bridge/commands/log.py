@@ -13,6 +13,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     summary = sub.add_parser("summary", help="print the metrics table of a log directory")
     summary.add_argument("dir", metavar="DIR", help="log directory (quadpayload fly --log DIR)")
     summary.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    summary.add_argument("--truth", metavar="VEHICLE.tlog",
+                         help="score against the truth in the vehicle's own .tlog (quadpayload "
+                         "sim --truth --log FILE): tracking from the true payload, and an "
+                         "estimation block")  # fmt: skip
     plot = sub.add_parser("plot", help="draw the figures of a log directory as PNG files")
     plot.add_argument("dir", metavar="DIR", help="log directory (quadpayload fly --log DIR)")
     plot.add_argument("--out", metavar="OUTDIR", help="where to write them (default: DIR)")
@@ -22,11 +26,9 @@ def run(args: argparse.Namespace) -> int:
     from quadpayload.bridge.analysis import log_tools
 
     if args.log_command == "summary":
-        summary = log_tools.summarize(args.dir)
+        summary = log_tools.summarize(args.dir, args.truth)
         if args.json:
-            clean = {k: (None if isinstance(v, float) and math.isnan(v) else v)
-                     for k, v in summary.items()}  # fmt: skip
-            json.dump(clean, sys.stdout, indent=2)
+            json.dump(_clean(summary), sys.stdout, indent=2)
             sys.stdout.write("\n")
         else:
             sys.stdout.write(log_tools.format_table(summary))
@@ -34,3 +36,12 @@ def run(args: argparse.Namespace) -> int:
     for path in log_tools.plot(args.dir, args.out):
         print(path)
     return 0
+
+
+def _clean(value):
+    """NaN -> None (JSON has no NaN), through nested blocks."""
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_clean(v) for v in value]
+    return None if isinstance(value, float) and math.isnan(value) else value

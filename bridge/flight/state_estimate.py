@@ -218,8 +218,9 @@ class EstimatedState:
         return now + (self.command_delay_s if self.clock.offset_holds else 0.0)
 
     def state(self, t_apply_s: float) -> np.ndarray:
-        """The estimate at ``t_apply_s`` (16, paper order)."""
-        self.last = self.estimator.estimate(t_apply_s)
+        """The estimate at ``t_apply_s`` (16, paper order); its covariance is propagated
+        only for the log, after the command has left (:meth:`write_log`)."""
+        self.last = self.estimator.estimate(t_apply_s, with_covariance=False)
         return self.last.x
 
     def command_sent(self, t_apply_s: float, omega_model_rad_s: np.ndarray) -> None:
@@ -238,8 +239,11 @@ class EstimatedState:
         return self.estimator.health()
 
     def write_log(self, t_m: float) -> None:
+        """Log the step: the estimate the law got, with its covariance at that instant."""
         if self.log is not None and self.last is not None:
-            self.log.write(t_m, self.last, self.estimator)
+            full = self.estimator.estimate(self.last.t_s)
+            self.log.write(t_m, Estimate(self.last.t_s, self.last.x, full.P, full.horizon_s),
+                           self.estimator)  # fmt: skip
 
     def close(self) -> None:
         if self.log is not None:
