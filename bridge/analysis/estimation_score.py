@@ -3,8 +3,10 @@
 The simulated vehicle with ``--truth`` sends PAYLOAD_STATE (payload position and velocity,
 cable angles and rates, at the physics instant) and logs every packet in its ``.tlog``
 (``quadpayload sim --log``). The truth of the quad's attitude is HIL_STATE_QUATERNION where
-the vehicle sends it (PX4's simulator ground truth); otherwise the vehicle's ATTITUDE is used
-and the block says so (``attitude_truth``), since on a noisy vehicle that is PX4's estimate.
+the vehicle logs it (PX4's simulator ground truth); otherwise ``attitude_rms_rad`` is taken
+against the vehicle's ATTITUDE and the block says so (``attitude_truth``): on a noisy
+vehicle that is PX4's estimate, so the figure is then its noise floor, not the estimator's
+error, and the NEES leaves the attitude out.
 
 Pure functions of arrays, plus :func:`read_truth` (the file). The estimate is the one the law
 got, at the instant its command applied (``estimator.csv``'s ``t_vehicle_s``); the truth is
@@ -186,10 +188,13 @@ def estimation_metrics(est: dict[str, np.ndarray], truth: Truth,
         "cable_rate_peak_rad_s": _peak(e[:, list(CABLE_RATES)]),
         "attitude_rms_rad": _rms(e[:, list(EULER_ANGLES)]),
         "attitude_peak_rad": _peak(e[:, list(EULER_ANGLES)]),
-        "attitude_truth": truth.attitude_source,
+        "attitude_truth": (truth.attitude_source if truth.attitude_source != "ATTITUDE" else
+                           "ATTITUDE (the vehicle's estimate, not the truth)"),  # fmt: skip
     }
     # NEES over the scored components the truth knows (all of them, or all but attitude).
-    known = [i for i, idx in enumerate(SCORED_INDEX) if np.any(np.isfinite(x_true[:, idx]))]
+    exact_attitude = truth.attitude_source == "HIL_STATE_QUATERNION"
+    known = [i for i, idx in enumerate(SCORED_INDEX) if np.any(np.isfinite(x_true[:, idx]))
+             and (exact_attitude or idx not in EULER_ANGLES)]  # fmt: skip
     cov = est["cov"][sel][:, known][:, :, known]
     err = e[:, [SCORED_INDEX[i] for i in known]]
     ok = np.all(np.isfinite(err), axis=1)

@@ -41,12 +41,12 @@ class SensorNoise:
         Accelerometer (HIGHRES_IMU), vibration included.
     """
 
-    position_m: float = 0.01
+    position_m: float = 0.02
     velocity_m_s: float = 0.03
     attitude_rad: float = 0.005
-    body_rate_rad_s: float = 0.02
-    cable_angle_rad: float = 0.004
-    specific_force_m_s2: float = 0.3
+    body_rate_rad_s: float = 0.005
+    cable_angle_rad: float = 0.003
+    specific_force_m_s2: float = 0.15
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -68,11 +68,14 @@ class ProcessNoise:
         On alpha'', beta''.
     attitude_rad2_s3
         On phi'', theta'', psi''.
+    cable_offset_rad2_s
+        Random walk of the cable encoder's mounting offsets (nearly constant).
     """
 
     payload_m2_s3: float = 0.05
-    cable_rad2_s3: float = 0.05
+    cable_rad2_s3: float = 0.01
     attitude_rad2_s3: float = 0.5
+    cable_offset_rad2_s: float = 1e-8
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -117,6 +120,11 @@ class EstimatorConfig:
         A required sensor not fused for this long hands back with reason "estimator", s.
     motor_lag_s
         First-order rotor time constant the input model assumes for commanded speeds, s.
+    cable_offset_std_rad
+        Prior standard deviation of the encoder's mounting offset per axis, rad: estimated
+        with the state (weakly observable; the uncertainty keeps the covariance honest).
+    esc_weight
+        Share of an ESC sample's difference from the rotor model that is believed (0..1].
     """
 
     sensor_noise: SensorNoise = SensorNoise()
@@ -136,6 +144,8 @@ class EstimatorConfig:
     max_angle_std_rad: float = math.radians(5.0)
     max_sensor_age_s: float = 0.5
     motor_lag_s: float = 0.0
+    esc_weight: float = 0.5
+    cable_offset_std_rad: float = 0.005
 
     def __post_init__(self) -> None:
         if not (0.5 < self.gate_probability < 1.0):
@@ -145,12 +155,15 @@ class EstimatorConfig:
         for name in ("max_step_s", "relinearize_s", "history_s", "max_fusion_delay_s",
                      "future_tolerance_s", "max_clock_jump_s", "init_window_s",
                      "converged_position_std_m", "converged_angle_std_rad",
-                     "max_position_std_m", "max_angle_std_rad", "max_sensor_age_s"):  # fmt: skip
+                     "max_position_std_m", "max_angle_std_rad", "max_sensor_age_s",
+                     "cable_offset_std_rad"):  # fmt: skip
             _positive(self, name)
         for name in ("converge_min_s", "motor_lag_s"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise EstimatorConfigError(f"{name} must be a finite number >= 0, got {value!r}")
+        if not (isinstance(self.esc_weight, int | float) and 0.0 < self.esc_weight <= 1.0):
+            raise EstimatorConfigError(f"esc_weight must be within (0, 1], got {self.esc_weight!r}")
         if self.max_fusion_delay_s >= self.history_s:
             raise EstimatorConfigError("max_fusion_delay_s must be below history_s")
 

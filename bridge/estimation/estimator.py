@@ -238,8 +238,9 @@ class PayloadEstimator:
         self.cable_length_m = float(self._params[2])
         pn = config.process_noise
         self._q = np.array([pn.payload_m2_s3] * 3 + [pn.cable_rad2_s3] * 2
-                           + [pn.attitude_rad2_s3] * 3)  # fmt: skip
-        self.rotors = RotorSpeeds(hover_rad_s, config.motor_lag_s, history_s=2 * config.history_s)
+                           + [pn.attitude_rad2_s3] * 3 + [pn.cable_offset_rad2_s])  # fmt: skip
+        self.rotors = RotorSpeeds(hover_rad_s, config.motor_lag_s, 2 * config.history_s,
+                                  config.esc_weight)  # fmt: skip
         self.counters = Counters()
         self.sensors: dict[str, SensorStats] = {}
         self._gates: dict[int, float] = {}
@@ -248,9 +249,10 @@ class PayloadEstimator:
         self._fused: deque[_Fused] = deque()
         self._snapshots: deque[_Snapshot] = deque()
         self._latest: dict[str, deque[Reading]] = {}
-        self.x = np.zeros(N_STATES)
-        self.P = np.zeros((N_STATES, N_STATES))
-        self._A = np.zeros((N_STATES, N_STATES))
+        # The filter's state: the plant's, then the encoder's offsets (kernels.NF).
+        self.x = np.zeros(k.NF)
+        self.P = np.zeros((k.NF, k.NF))
+        self._A = np.zeros((k.NF, k.NF))
         self._A_t = -math.inf
         self._omega_t = -math.inf
         self._omega = np.asarray(hover_rad_s, dtype=float)
@@ -485,11 +487,17 @@ class PayloadEstimator:
             return False
         used = [by_kind[kd][0] for kd in by_kind if kd in kinds_needed | {CABLE}]
         t0 = max(r.t_s for r in used)
-        x, P = initial_state(
+        x16, P16 = initial_state(
             by_kind[QUAD_POS][1], by_kind[QUAD_VEL][1], by_kind[ATTITUDE][1],
             by_kind[BODY_RATES][1], by_kind[CABLE][1] if CABLE in by_kind else None,
             self.cable_length_m,
         )  # fmt: skip
+        x = np.zeros(k.NF)
+        x[:N_STATES] = x16
+        P = np.zeros((k.NF, k.NF))
+        P[:N_STATES, :N_STATES] = P16
+        P[k.OFFSET_X, k.OFFSET_X] = P[k.OFFSET_Y, k.OFFSET_Y] = (
+            self.config.cable_offset_std_rad**2)  # fmt: skip
         self.x, self.P, self.t_s = x, P, t0
         self.initialized_s = t0
         for st in self.sensors.values():
@@ -502,6 +510,12 @@ class PayloadEstimator:
         return True
 
     # ---------------------------------------------------------------- outputs
+    @property
+    def cable_offsets_rad(self) -> tuple[np.ndarray, np.ndarray]:
+        """The encoder's mounting offsets (angle_x, angle_y) as estimated, and their stds."""
+        i = [k.OFFSET_X, k.OFFSET_Y]
+        return self.x[i].copy(), np.sqrt(np.diag(self.P)[i])
+
     @property
     def initialized(self) -> bool:
         return self.initialized_s is not None
@@ -534,7 +548,7 @@ class PayloadEstimator:
                 if k.predict(self.x.copy(), P, self._A, omegas[0], self._mixer,
                              self._params, self._q, span, False) != 0:  # fmt: skip
                     P = self.P
-        return Estimate(t, x, P if P is not self.P else P.copy(), self.t_s)
+        return Estimate(t, x[:N_STATES].copy(), P[:N_STATES, :N_STATES].copy(), self.t_s)
 
     def convergence(self) -> str | None:
         """None once :meth:`converged`, else why not (one line)."""

@@ -15,7 +15,8 @@ QUAD_POS      3   quad position p_P + L rho (NWU, m)
 QUAD_VEL      3   quad velocity v_P + L rho' (NWU, m/s)
 ATTITUDE      3   Euler angles (phi, theta, psi) (rad; innovations wrapped to [-pi, pi))
 BODY_RATES    3   body rates W(phi, theta) eta' (FLU, rad/s)
-CABLE         2   encoder angles (angle_x, angle_y) of d = R^T (-rho) in FRD (rad)
+CABLE         2   encoder angles (angle_x, angle_y) of d = R^T (-rho) in FRD, plus the
+                  encoder's mounting offsets (filter states OFFSET_X, OFFSET_Y) (rad)
 ACCEL         3   specific force of the quad R^T (a_Q + g e3) (FLU, m/s^2)
 ==========  ====  ===========================================================================
 
@@ -57,6 +58,10 @@ KIND_SIZES_ARRAY = np.array(KIND_SIZES, dtype=np.int64)
 FUSED, GATED, SINGULAR, NONFINITE = 0, 1, 2, 3
 
 N = N_STATES
+#: The filter's state: the plant's 16, then the cable encoder's mounting offsets (angle_x,
+#: angle_y; rad), constant unknowns that every encoder reading carries.
+OFFSET_X, OFFSET_Y = N, N + 1
+NF = N + 2
 #: Entries of the plant's parameter vector (:class:`~quadpayload.sim.plant.model.Plant`).
 _LR, _G = 2, 3
 _njit = numba.njit(cache=True, nogil=True)
@@ -69,7 +74,10 @@ def _wrap(a):
 
 @_njit
 def _derivative(x, omega, mixer, p, dx):
+    """x' of the filter state (the plant's; constant offsets beyond it)."""
     ext = np.zeros(3)
+    for i in range(N, x.shape[0]):
+        dx[i] = 0.0
     return plant_kernels.derivative(
         x, omega, mixer, ext, p, dx, np.empty(6), np.empty(8), np.empty((5, 5)), np.empty((3, 3))
     )
@@ -132,9 +140,12 @@ def measure(kind, x, omega, mixer, p, out):
         dx, dy, dz = fx, -fy, -fz
         out[0] = math.atan2(-dy, dz)
         out[1] = math.asin(min(1.0, max(-1.0, dx)))
+        if x.shape[0] > OFFSET_Y:
+            out[0] += x[OFFSET_X]
+            out[1] += x[OFFSET_Y]
         return 0
     # ACCEL: a_Q = p_P'' + L rho'', rho'' from the model's q''.
-    dxv = np.empty(N)
+    dxv = np.empty(x.shape[0])
     status = _derivative(x, omega, mixer, p, dxv)
     if status != 0:
         return status
@@ -159,9 +170,10 @@ def _step_size(v):
 
 @_njit
 def dynamics_jacobian(x, f0, omega, mixer, p, A):
-    """A = d(x')/dx (16 x 16) by forward differences from f0 = x'(x); plant status code."""
+    """A = d(x')/dx (n x n) by forward differences from f0 = x'(x); plant status code."""
+    n = x.shape[0]
     xp = x.copy()
-    fp = np.empty(N)
+    fp = np.empty(n)
     for j in range(N):
         h = _step_size(x[j])
         xp[j] = x[j] + h
@@ -169,14 +181,17 @@ def dynamics_jacobian(x, f0, omega, mixer, p, A):
         xp[j] = x[j]
         if s != 0:
             return s
-        for i in range(N):
+        for i in range(n):
             A[i, j] = (fp[i] - f0[i]) / h
+    for j in range(N, n):  # nothing depends on the offsets
+        for i in range(n):
+            A[i, j] = 0.0
     return 0
 
 
 @_njit
 def _rk4(x, omega, mixer, p, dt):
-    k1 = np.empty(N)
+    k1 = np.empty(x.shape[0])
     s = _derivative(x, omega, mixer, p, k1)
     if s != 0:
         return s
@@ -186,23 +201,24 @@ def _rk4(x, omega, mixer, p, dt):
 @_njit
 def _rk4_from(x, k1, omega, mixer, p, dt):
     """One RK4 step of x (in place) given k1 = x'(x)."""
-    k2 = np.empty(N)
-    k3 = np.empty(N)
-    k4 = np.empty(N)
-    xt = np.empty(N)
+    n = x.shape[0]
+    k2 = np.empty(n)
+    k3 = np.empty(n)
+    k4 = np.empty(n)
+    xt = np.empty(n)
     s = 0
-    for i in range(N):
+    for i in range(n):
         xt[i] = x[i] + 0.5 * dt * k1[i]
     s |= _derivative(xt, omega, mixer, p, k2)
-    for i in range(N):
+    for i in range(n):
         xt[i] = x[i] + 0.5 * dt * k2[i]
     s |= _derivative(xt, omega, mixer, p, k3)
-    for i in range(N):
+    for i in range(n):
         xt[i] = x[i] + dt * k3[i]
     s |= _derivative(xt, omega, mixer, p, k4)
     if s != 0:
         return s
-    for i in range(N):
+    for i in range(n):
         x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     return 0
 
@@ -227,18 +243,20 @@ def propagate_state(x, omegas, dts, mixer, p):
 def predict(x, P, A, omega, mixer, p, q_accel, dt, relinearize):
     """One EKF prediction step over dt seconds (in place): x by RK4, P by the linearization.
 
-    ``A`` (16 x 16) is the dynamics Jacobian: re-evaluated at x when ``relinearize``, else
+    ``A`` (n x n) is the dynamics Jacobian: re-evaluated at x when ``relinearize``, else
     reused from the previous step (the caller bounds how old it gets; the measurement
     instants of one control period are often under a millisecond apart). ``q_accel`` (8) holds
     the spectral densities of white noise on the generalized accelerations (xP'', yP'', zP'',
     alpha'', beta'', phi'', theta'', psi''), units^2/s^3: each (coordinate, rate) pair gets
-    the discrete noise of a white-noise acceleration, q [[dt^3/3, dt^2/2], [dt^2/2, dt]].
-    The transition is I + A dt + (A dt)^2 / 2. Returns a status code; on failure nothing
-    changes.
+    the discrete noise of a white-noise acceleration, q [[dt^3/3, dt^2/2], [dt^2/2, dt]];
+    ``q_accel[8]``, where the state carries the encoder offsets, is their random walk's
+    density (rad^2/s). The transition is I + A dt + (A dt)^2 / 2. Returns a status code; on
+    failure nothing changes.
     """
     if dt <= 0.0:
         return 0
-    f0 = np.empty(N)
+    n = x.shape[0]
+    f0 = np.empty(n)
     if _derivative(x, omega, mixer, p, f0) != 0:
         return SINGULAR
     if relinearize and dynamics_jacobian(x, f0, omega, mixer, p, A) != 0:
@@ -250,7 +268,7 @@ def predict(x, P, A, omega, mixer, p, q_accel, dt, relinearize):
         if not math.isfinite(xn[i]):
             return NONFINITE
     Ah = A * dt
-    Phi = np.eye(N) + Ah + 0.5 * (Ah @ Ah)
+    Phi = np.eye(n) + Ah + 0.5 * (Ah @ Ah)
     Pn = Phi @ P @ Phi.T
     for k in range(8):
         q = q_accel[k]
@@ -259,6 +277,8 @@ def predict(x, P, A, omega, mixer, p, q_accel, dt, relinearize):
         Pn[i, j] += q * dt * dt / 2.0
         Pn[j, i] += q * dt * dt / 2.0
         Pn[j, j] += q * dt
+    for i in range(N, n):
+        Pn[i, i] += q_accel[8] * dt
     x[:] = xn
     P[:, :] = 0.5 * (Pn + Pn.T)
     return 0
@@ -291,11 +311,11 @@ def _angle_mask(kinds, m):
 
 @_njit
 def measurement_jacobian(kinds, x, hx, omega, mixer, p, wrap, H):
-    """H = dh/dx (m x 16) by forward differences from hx = h(x); plant status code."""
+    """H = dh/dx (m x n) by forward differences from hx = h(x); plant status code."""
     m = hx.shape[0]
     xp = x.copy()
     hp = np.empty(m)
-    for j in range(N):
+    for j in range(x.shape[0]):
         h = _step_size(x[j])
         xp[j] = x[j] + h
         s = measure_stack(kinds, xp, omega, mixer, p, hp)
@@ -338,6 +358,7 @@ def update(kinds, z, std, x, P, omega, mixer, p, gate, y, nis_out):
     positive: a fifth of the cost of Joseph's form, which the optimal gain does not need.
     """
     m = z.shape[0]
+    n = x.shape[0]
     hx = np.empty(m)
     if measure_stack(kinds, x, omega, mixer, p, hx) != 0:
         return SINGULAR
@@ -346,7 +367,7 @@ def update(kinds, z, std, x, P, omega, mixer, p, gate, y, nis_out):
         y[i] = z[i] - hx[i]
         if wrap[i]:
             y[i] = _wrap(y[i])
-    H = np.empty((m, N))
+    H = np.empty((m, n))
     if measurement_jacobian(kinds, x, hx, omega, mixer, p, wrap, H) != 0:
         return SINGULAR
     R = np.zeros((m, m))
@@ -368,14 +389,14 @@ def update(kinds, z, std, x, P, omega, mixer, p, gate, y, nis_out):
         return GATED
     K = np.linalg.solve(S, PHt.T).T  # S is symmetric: K = P H' S^-1
     dx = K @ y
-    for i in range(N):
+    for i in range(n):
         if not math.isfinite(dx[i]):
             return NONFINITE
-    for i in range(N):
+    for i in range(n):
         x[i] += dx[i]
     Pn = P - K @ (H @ P)
-    for i in range(N):
-        for j in range(i + 1, N):
+    for i in range(n):
+        for j in range(i + 1, n):
             v = 0.5 * (Pn[i, j] + Pn[j, i])
             Pn[i, j] = v
             Pn[j, i] = v

@@ -29,10 +29,15 @@ class RotorSpeeds:
         First-order time constant of the rotors, s (0: speeds equal the command at once).
     history_s
         Entries older than this behind the newest are forgotten, s.
+    esc_weight
+        How much of an ESC sample's difference from the lag model is believed (1: all of it;
+        less smooths the ESCs' rpm noise, the model carrying the rest).
     """
 
-    def __init__(self, initial_rad_s: np.ndarray, lag_s: float = 0.0, history_s: float = 1.0):
+    def __init__(self, initial_rad_s: np.ndarray, lag_s: float = 0.0, history_s: float = 1.0,
+                 esc_weight: float = 1.0):  # fmt: skip
         self.lag_s = float(lag_s)
+        self.esc_weight = float(esc_weight)
         self.history_s = float(history_s)
         self._initial = np.array(initial_rad_s, dtype=float)
         self._cmd_t: list[float] = []
@@ -62,8 +67,12 @@ class RotorSpeeds:
         t_s = float(t_s)
         if self._esc_t and t_s <= self._esc_t[-1]:
             return False
+        measured = np.array(omega_rad_s, dtype=float)
+        if self.esc_weight < 1.0 and (self._esc_t or self._cmd_t):
+            model = self._propagate(t_s)
+            measured = model + self.esc_weight * (measured - model)
         self._esc_t.append(t_s)
-        self._esc.append(np.array(omega_rad_s, dtype=float))
+        self._esc.append(measured)
         # Commands after this sample start from the measured speed.
         for i in range(bisect.bisect_right(self._cmd_t, t_s), len(self._cmd_t)):
             self._cmd_w[i] = self._propagate(self._cmd_t[i], before=i)

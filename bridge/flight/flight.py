@@ -280,7 +280,7 @@ class Flight:
             if self.estimated is None:
                 self.vehicle_t_s = msg.time_usec * 1e-6
             else:
-                self.vehicle_t_s = self.estimated.advance(now)
+                self.vehicle_t_s = self.estimated.advance(now, msg)
             self._on_tick(now)
 
     def _on_tick(self, arrived: float) -> None:

@@ -74,6 +74,7 @@ class VehicleClock:
     offset_holds: bool = True
     on_change: Callable[[str], None] | None = None
     jumps_ignored: int = 0
+    _last: tuple[float, float] = (-math.inf, -math.inf)
 
     def stamp(self, t_s: float) -> None:
         """A sample time seen; one more than ``max_jump_s`` past the newest is not believed
@@ -86,20 +87,34 @@ class VehicleClock:
                 return
             self.newest_stamp_s = t_s
 
-    def now_s(self, companion_now_s: float) -> float:
+    def now_s(self, companion_now_s: float, tick_stamp_s: float | None = None) -> float:
+        """"Now" on the vehicle clock when the tick message (stamped ``tick_stamp_s``) came.
+
+        Without a holding offset: the newest stamp, but never less than the previous "now"
+        advanced by the tick message's own stamp step (the vehicle's time per tick), so it
+        keeps moving when the newest stamp happens not to (sensors' latencies differ).
+        """
         newest = self.newest_stamp_s
+        now = newest
         if self.offset_s is not None and self.offset_holds and math.isfinite(newest):
             now = companion_now_s + self.offset_s
             lead = now - newest
             if -0.01 <= lead <= self.max_lead_s:
-                return max(now, newest)
-            self.offset_holds = False
-            if self.on_change is not None:
-                self.on_change(f"the TIMESYNC offset does not hold ({lead * 1e3:+.0f} ms "
-                               "from the newest stamp): a lockstep vehicle? Now = the newest "
-                               "sample time from here on")  # fmt: skip
-        return newest
-
+                now = max(now, newest)
+            else:
+                self.offset_holds = False
+                now = newest
+                if self.on_change is not None:
+                    self.on_change(f"the TIMESYNC offset does not hold ({lead * 1e3:+.0f} ms "
+                                   "from the newest stamp): a lockstep vehicle? Now = the "
+                                   "newest sample time from here on")  # fmt: skip
+        if tick_stamp_s is not None and math.isfinite(tick_stamp_s):
+            last_now, last_tick = self._last
+            step = tick_stamp_s - last_tick
+            if math.isfinite(last_now) and 0.0 < step <= self.max_jump_s:
+                now = max(now, last_now + step)
+            self._last = (now, tick_stamp_s)
+        return now
 
 @dataclass
 class EstimatedState:
@@ -206,13 +221,20 @@ class EstimatedState:
             self._add(r)
 
     # -- output -------------------------------------------------------------------------
-    def advance(self, companion_now_s: float) -> float:
+    def advance(self, companion_now_s: float, tick_msg: Any = None) -> float:
         """Fuse up to the horizon; returns the instant the next command applies (vehicle s).
 
-        The link's delay counts only on a vehicle whose clock runs with ours: a lockstep
-        vehicle waits for the command at the instant it sent its telemetry.
+        ``tick_msg`` is the message that triggered the step (its stamp paces "now" on a
+        lockstep vehicle). The link's delay counts only on a vehicle whose clock runs with
+        ours: a lockstep vehicle waits for the command at the instant it sent its telemetry.
         """
-        now = self.clock.now_s(companion_now_s)
+        tick = None
+        if tick_msg is not None:
+            try:
+                tick = si.sample_time_s(tick_msg)
+            except (AttributeError, KeyError, TypeError, ValueError):
+                tick = None
+        now = self.clock.now_s(companion_now_s, tick)
         if math.isfinite(now):
             self.estimator.advance(now)
         return now + (self.command_delay_s if self.clock.offset_holds else 0.0)
