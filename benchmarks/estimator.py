@@ -5,7 +5,7 @@ Run: ``.venv/bin/python benchmarks/estimator.py``. Goal (issue 15): median updat
 that arrived since the last step (ATTITUDE at 250 Hz, cable encoder at 100 Hz, position and
 IMU at 50 Hz, ESC at 50 Hz), fuse up to the horizon, and propagate the estimate to the
 instant the command applies, with its covariance. The readings come from the in-process truth
-of ``tests/estimation_support.py`` (a swinging step flight), replayed through the filter
+of ``benchmarks/estimation_sim.py`` (a swinging step flight), replayed through the filter
 once to warm up and once timed.
 """
 
@@ -21,10 +21,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks import estimation_sim as es  # noqa: E402
 from quadpayload.bridge.estimation import EstimatorConfig, PayloadEstimator  # noqa: E402
 from quadpayload.bridge.estimation import kernels as k  # noqa: E402
 from quadpayload.sim.plant.model import hover  # noqa: E402
-from tests import estimation_support as es  # noqa: E402
 
 
 def _timed_replay(flight: es.Flight) -> list[float]:

@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 
+from benchmarks.estimation_sim import encoder_angles
 from quadpayload.bridge.analysis import estimation_score as score
 from quadpayload.bridge.estimation import Estimate, PayloadEstimator
 from quadpayload.bridge.estimation import kernels as k
@@ -27,8 +28,6 @@ from quadpayload.sim.plant.model import accelerations, hover
 from quadpayload.sim.plant.state import ALPHA, BETA, PSI, STATE_NAMES, XP
 from quadpayload.sim.vehicle import telemetry as tm
 from quadpayload.sim.wire.dialect import mavlink as mav
-
-from .estimation_support import encoder_angles
 
 NOISE = si.SensorNoise()
 

@@ -13,7 +13,8 @@ from quadpayload.bridge.estimation.config import (
     ProcessNoise,
     SensorNoise,
 )
-from quadpayload.bridge.estimation.estimator import (
+from quadpayload.bridge.estimation.estimator import PayloadEstimator
+from quadpayload.bridge.estimation.readings import (
     ACCEL,
     ATTITUDE,
     BODY_RATES,
@@ -24,7 +25,6 @@ from quadpayload.bridge.estimation.estimator import (
     Counters,
     Estimate,
     EstimatorError,
-    PayloadEstimator,
     Reading,
 )
 

@@ -70,12 +70,17 @@ class ProcessNoise:
         On phi'', theta'', psi''.
     cable_offset_rad2_s
         Random walk of the cable encoder's mounting offsets (nearly constant).
+    position_bias_m2_s
+        Random walk of the bias of the quad position the autopilot reports (an EKF2-like
+        estimate drifts; unobservable here, so it widens the payload position's covariance
+        as it would widen the true error).
     """
 
     payload_m2_s3: float = 0.05
-    cable_rad2_s3: float = 0.01
+    cable_rad2_s3: float = 0.001
     attitude_rad2_s3: float = 0.5
     cable_offset_rad2_s: float = 1e-8
+    position_bias_m2_s: float = 2e-6
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -123,6 +128,8 @@ class EstimatorConfig:
     cable_offset_std_rad
         Prior standard deviation of the encoder's mounting offset per axis, rad: estimated
         with the state (weakly observable; the uncertainty keeps the covariance honest).
+    position_bias_std_m
+        Prior standard deviation of the reported quad position's bias per axis, m.
     esc_weight
         Share of an ESC sample's difference from the rotor model that is believed (0..1].
     """
@@ -146,6 +153,7 @@ class EstimatorConfig:
     motor_lag_s: float = 0.0
     esc_weight: float = 0.5
     cable_offset_std_rad: float = 0.005
+    position_bias_std_m: float = 0.003
 
     def __post_init__(self) -> None:
         if not (0.5 < self.gate_probability < 1.0):
@@ -156,7 +164,7 @@ class EstimatorConfig:
                      "future_tolerance_s", "max_clock_jump_s", "init_window_s",
                      "converged_position_std_m", "converged_angle_std_rad",
                      "max_position_std_m", "max_angle_std_rad", "max_sensor_age_s",
-                     "cable_offset_std_rad"):  # fmt: skip
+                     "cable_offset_std_rad", "position_bias_std_m"):  # fmt: skip
             _positive(self, name)
         for name in ("converge_min_s", "motor_lag_s"):
             value = getattr(self, name)

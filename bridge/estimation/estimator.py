@@ -35,36 +35,26 @@ from scipy.stats import chi2
 
 from quadpayload.bridge.estimation import kernels as k
 from quadpayload.bridge.estimation.config import EstimatorConfig
+from quadpayload.bridge.estimation.initial import initial_state
+from quadpayload.bridge.estimation.readings import (
+    ATTITUDE,
+    BODY_RATES,
+    CABLE,
+    LIMITS,
+    QUAD_POS,
+    QUAD_VEL,
+    Counters,
+    Estimate,
+    EstimatorError,
+    Reading,
+    SensorStats,
+)
 from quadpayload.bridge.estimation.rotors import RotorSpeeds
-from quadpayload.firmware_params import QuadPayloadError
 from quadpayload.sim.plant.state import (
-    ALPHA,
-    BETA,
     CABLE_ANGLES,
-    CABLE_RATES,
-    DPHI,
-    DPSI,
-    DTHETA,
-    EULER_ANGLES,
     N_STATES,
     PAYLOAD_POSITION,
-    PAYLOAD_VELOCITY,
-    PHI,
-    PSI,
-    THETA,
-    euler_rate_matrix,
-    frd_to_flu,
 )
-
-QUAD_POS, QUAD_VEL, ATTITUDE, BODY_RATES, CABLE, ACCEL = (
-    k.QUAD_POS, k.QUAD_VEL, k.ATTITUDE, k.BODY_RATES, k.CABLE, k.ACCEL,
-)  # fmt: skip
-KIND_NAMES = ("quad_position", "quad_velocity", "attitude", "body_rates", "cable", "accel")
-
-#: Largest magnitude accepted per component of each kind (beyond: refused as out of range):
-#: 10 km, 50 m/s, any angle, 35 rad/s (a 2000 deg/s gyro), 80 deg of encoder angle, 16 g.
-KIND_LIMITS = (1e4, 50.0, 4.0 * math.pi, 35.0, math.radians(80.0), 160.0)
-_LIMITS = np.array(KIND_LIMITS)
 
 _PAYLOAD_POS = list(PAYLOAD_POSITION)
 _CABLE_ANGLES = list(CABLE_ANGLES)
@@ -75,128 +65,11 @@ _CABLE_ANGLES = list(CABLE_ANGLES)
 _SAME_INSTANT_S = 2.5e-4
 
 
-class EstimatorError(QuadPayloadError, ValueError):
-    """A reading the estimator cannot take (malformed: a programming error, not bad data),
-    or an estimate asked for before initialization."""
-
-
-@dataclass(frozen=True)
-class Reading:
-    """One sensor reading, in the paper frame (see :mod:`.kernels` for each kind).
-
-    Attributes
-    ----------
-    sensor
-        The source's name (``position``, ``attitude``, ``cable``, ``imu``...): counters,
-        staleness and latency are kept per sensor.
-    t_s
-        Sample time on the filter's clock, s.
-    kinds
-        What ``z`` holds, in order (e.g. ``(QUAD_POS, QUAD_VEL)``).
-    z
-        The values.
-    std
-        Their standard deviations (white noise), same length.
-    valid
-        False when the source itself flags the reading invalid (refused, counted).
-    """
-
-    sensor: str
-    t_s: float
-    kinds: tuple[int, ...]
-    z: np.ndarray
-    std: np.ndarray
-    valid: bool = True
-
-    def __post_init__(self) -> None:
-        # Float arrays once here, so the compiled kernels take them as they are.
-        z = np.asarray(self.z, dtype=float)
-        std = np.asarray(self.std, dtype=float)
-        kinds = tuple(int(v) for v in self.kinds)
-        m = sum(k.KIND_SIZES[kind] for kind in kinds)
-        if z.shape != (m,) or std.shape != (m,):
-            raise EstimatorError(f"{self.sensor}: z and std need {m} entries for kinds "
-                                 f"{kinds}, got {z.shape} and {std.shape}")  # fmt: skip
-        object.__setattr__(self, "z", z)
-        object.__setattr__(self, "std", std)
-        object.__setattr__(self, "kinds", kinds)
-
-
-@dataclass(frozen=True)
-class Estimate:
-    """The state estimate at one instant.
-
-    Attributes
-    ----------
-    t_s
-        The instant, s.
-    x
-        State (16, paper order and frame).
-    P
-        Its covariance (16 x 16), at the fusion horizon grown over the prediction.
-    horizon_s
-        Where the fused information ends, s.
-    """
-
-    t_s: float
-    x: np.ndarray
-    P: np.ndarray
-    horizon_s: float
-
-    @property
-    def std(self) -> np.ndarray:
-        return np.sqrt(np.clip(np.diag(self.P), 0.0, None))
-
-
-@dataclass
-class SensorStats:
-    """Per-sensor bookkeeping (counters are totals over the flight)."""
-
-    received: int = 0
-    fused: int = 0
-    gated: int = 0
-    refused: int = 0
-    late: int = 0
-    last_fused_s: float = -math.inf
-    first_gated_s: float | None = None
-    latency_s: float = 0.0
-    last_innovation: np.ndarray | None = None
-    last_nis: float = math.nan
-    kinds: tuple[int, ...] = ()
-
-
 @dataclass
 class _Snapshot:
     t_s: float
     x: np.ndarray
     P: np.ndarray
-
-
-@dataclass
-class Counters:
-    """Totals over all sensors: what happened to every reading."""
-
-    received: int = 0
-    fused: int = 0
-    gated: int = 0
-    nonfinite: int = 0
-    out_of_range: int = 0
-    invalid: int = 0
-    late: int = 0
-    future: int = 0
-    clock_steps: int = 0
-    rollbacks: int = 0
-    singular: int = 0
-
-    @property
-    def outliers_dropped(self) -> int:
-        """Readings that reached the filter and were not fused as bad data."""
-        return self.gated + self.nonfinite + self.out_of_range + self.invalid
-
-    def as_dict(self) -> dict[str, int]:
-        d = dict(self.__dict__)
-        d["outliers_dropped"] = self.outliers_dropped
-        return d
 
 
 @dataclass
@@ -238,7 +111,8 @@ class PayloadEstimator:
         self.cable_length_m = float(self._params[2])
         pn = config.process_noise
         self._q = np.array([pn.payload_m2_s3] * 3 + [pn.cable_rad2_s3] * 2
-                           + [pn.attitude_rad2_s3] * 3 + [pn.cable_offset_rad2_s])  # fmt: skip
+                           + [pn.attitude_rad2_s3] * 3 + [pn.cable_offset_rad2_s]
+                           + [pn.position_bias_m2_s])  # fmt: skip
         self.rotors = RotorSpeeds(hover_rad_s, config.motor_lag_s, 2 * config.history_s,
                                   config.esc_weight)  # fmt: skip
         self.counters = Counters()
@@ -292,7 +166,7 @@ class PayloadEstimator:
             c.invalid += 1
             st.refused += 1
             return "invalid"
-        check = k.check_reading(reading.kinds, z, std, _LIMITS)
+        check = k.check_reading(reading.kinds, z, std, LIMITS)
         if check == 1 or not math.isfinite(reading.t_s):
             c.nonfinite += 1
             st.refused += 1
@@ -498,6 +372,8 @@ class PayloadEstimator:
         P[:N_STATES, :N_STATES] = P16
         P[k.OFFSET_X, k.OFFSET_X] = P[k.OFFSET_Y, k.OFFSET_Y] = (
             self.config.cable_offset_std_rad**2)  # fmt: skip
+        for i in (k.BIAS_X, k.BIAS_Y, k.BIAS_Z):
+            P[i, i] = self.config.position_bias_std_m**2
         self.x, self.P, self.t_s = x, P, t0
         self.initialized_s = t0
         for st in self.sensors.values():
@@ -610,53 +486,3 @@ class PayloadEstimator:
             return (f"cable angle std {math.degrees(ang):.2f} deg beyond "
                     f"{math.degrees(cfg.max_angle_std_rad):.2f} deg")  # fmt: skip
         return None
-
-
-def initial_state(
-    quad_pos: np.ndarray,
-    quad_vel: np.ndarray,
-    euler: np.ndarray,
-    body_rates: np.ndarray,
-    cable: np.ndarray | None,
-    cable_length_m: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """(x0, P0) from one reading of each: the cable direction from the encoder angles rotated
-    by the attitude (hanging straight down without a sensor), the payload L below along it,
-    cable rates zero; P0 generous enough for the first updates to pull it in."""
-    phi, theta, psi = (float(v) for v in euler)
-    x = np.zeros(N_STATES)
-    x[PHI], x[THETA], x[PSI] = phi, theta, psi
-    x[DPHI], x[DTHETA], x[DPSI] = np.linalg.solve(euler_rate_matrix(phi, theta),
-                                                  np.asarray(body_rates, dtype=float))
-    if cable is not None:
-        ax, ay = float(cable[0]), float(cable[1])
-        d_frd = np.array([math.sin(ay), -math.sin(ax) * math.cos(ay), math.cos(ax) * math.cos(ay)])
-        rho = -(rotation(phi, theta, psi) @ frd_to_flu(d_frd))
-        beta = math.asin(max(-1.0, min(1.0, -rho[0])))
-        alpha = math.atan2(rho[2], -rho[1])
-    else:
-        rho = np.array([0.0, 0.0, 1.0])
-        alpha, beta = math.pi / 2, 0.0
-    x[ALPHA], x[BETA] = alpha, beta
-    x[list(PAYLOAD_POSITION)] = np.asarray(quad_pos, dtype=float) - cable_length_m * rho
-    x[list(PAYLOAD_VELOCITY)] = np.asarray(quad_vel, dtype=float)
-    angle_std = 0.02 if cable is not None else 0.1
-    std = np.empty(N_STATES)
-    std[list(PAYLOAD_POSITION)] = 0.05
-    std[list(PAYLOAD_VELOCITY)] = 0.2
-    std[list(CABLE_ANGLES)] = angle_std
-    std[list(CABLE_RATES)] = 0.3
-    std[list(EULER_ANGLES)] = (0.02, 0.02, 0.05)
-    std[[DPHI, DTHETA, DPSI]] = 0.1
-    P = np.diag(std**2)
-    # The payload position inherits the cable angle's uncertainty through L.
-    for i_pos in PAYLOAD_POSITION[:2]:
-        P[i_pos, i_pos] += (cable_length_m * angle_std) ** 2
-    return x, P
-
-
-def rotation(phi: float, theta: float, psi: float) -> np.ndarray:
-    """R = Rz(psi) Ry(theta) Rx(phi): body FLU -> world NWU."""
-    R = np.empty((3, 3))
-    k._rotation(phi, theta, psi, R)
-    return R

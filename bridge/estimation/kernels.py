@@ -11,7 +11,7 @@ Measurement kinds (paper frame, SI units; see :mod:`.measurements` for the Pytho
 ==========  ====  ===========================================================================
 kind        size  h(x, omega)
 ==========  ====  ===========================================================================
-QUAD_POS      3   quad position p_P + L rho (NWU, m)
+QUAD_POS      3   quad position p_P + L rho, plus the reported position's bias (NWU, m)
 QUAD_VEL      3   quad velocity v_P + L rho' (NWU, m/s)
 ATTITUDE      3   Euler angles (phi, theta, psi) (rad; innovations wrapped to [-pi, pi))
 BODY_RATES    3   body rates W(phi, theta) eta' (FLU, rad/s)
@@ -59,9 +59,11 @@ FUSED, GATED, SINGULAR, NONFINITE = 0, 1, 2, 3
 
 N = N_STATES
 #: The filter's state: the plant's 16, then the cable encoder's mounting offsets (angle_x,
-#: angle_y; rad), constant unknowns that every encoder reading carries.
+#: angle_y; rad), constant unknowns that every encoder reading carries, then the bias of the
+#: quad position the autopilot reports (NWU, m), a random walk (PX4's estimate drifts).
 OFFSET_X, OFFSET_Y = N, N + 1
-NF = N + 2
+BIAS_X, BIAS_Y, BIAS_Z = N + 2, N + 3, N + 4
+NF = N + 5
 #: Entries of the plant's parameter vector (:class:`~quadpayload.sim.plant.model.Plant`).
 _LR, _G = 2, 3
 _njit = numba.njit(cache=True, nogil=True)
@@ -110,6 +112,10 @@ def measure(kind, x, omega, mixer, p, out):
         out[0] = x[XP] - L * sb
         out[1] = x[YP] - L * ca * cb
         out[2] = x[ZP] + L * sa * cb
+        if x.shape[0] > BIAS_Z:
+            out[0] += x[BIAS_X]
+            out[1] += x[BIAS_Y]
+            out[2] += x[BIAS_Z]
         return 0
     if kind == QUAD_VEL:
         out[0] = x[DXP] - L * cb * db
@@ -248,10 +254,10 @@ def predict(x, P, A, omega, mixer, p, q_accel, dt, relinearize):
     instants of one control period are often under a millisecond apart). ``q_accel`` (8) holds
     the spectral densities of white noise on the generalized accelerations (xP'', yP'', zP'',
     alpha'', beta'', phi'', theta'', psi''), units^2/s^3: each (coordinate, rate) pair gets
-    the discrete noise of a white-noise acceleration, q [[dt^3/3, dt^2/2], [dt^2/2, dt]];
-    ``q_accel[8]``, where the state carries the encoder offsets, is their random walk's
-    density (rad^2/s). The transition is I + A dt + (A dt)^2 / 2. Returns a status code; on
-    failure nothing changes.
+    the discrete noise of a white-noise acceleration, q [[dt^3/3, dt^2/2], [dt^2/2, dt]].
+    ``q_accel[8]`` and ``q_accel[9]``, where the state carries the encoder offsets and the
+    position bias, are their random walks' densities (rad^2/s, m^2/s). The transition is
+    I + A dt + (A dt)^2 / 2. Returns a status code; on failure nothing changes.
     """
     if dt <= 0.0:
         return 0
@@ -278,7 +284,7 @@ def predict(x, P, A, omega, mixer, p, q_accel, dt, relinearize):
         Pn[j, i] += q * dt * dt / 2.0
         Pn[j, j] += q * dt
     for i in range(N, n):
-        Pn[i, i] += q_accel[8] * dt
+        Pn[i, i] += q_accel[8 if i <= OFFSET_Y else 9] * dt
     x[:] = xn
     P[:, :] = 0.5 * (Pn + Pn.T)
     return 0

@@ -18,11 +18,9 @@ Phases:
    vehicle does not confirm, its own offboard-loss failsafe (COM_OF_LOSS_T) takes over: the
    rotors are never left on the last command.
 
-State source: the truth (PAYLOAD_STATE, the vehicle's ``--truth``) or, with an
-:class:`~quadpayload.bridge.flight.state_estimate.EstimatedState`, the estimator: then every
-sensor message goes to it, the tick is ATTITUDE's, the law's time is the instant its command
-applies (on the vehicle's clock), OFFBOARD is requested only once the estimate has converged,
-and an estimator whose health bound is crossed ends the flight with reason "estimator".
+On the estimate (:mod:`~quadpayload.bridge.flight.state_estimate`) the tick is ATTITUDE's,
+the law's time the instant its command applies, OFFBOARD waits for convergence, and a crossed
+health bound ends the flight with reason "estimator".
 
 A PARAM_VALUE that changes a physics parameter starts a re-synthesis in a background thread;
 its gains are swapped in bumplessly (:meth:`quadpayload.bridge.control.law.TrackingLaw.set_gains`) and the swap is
@@ -232,10 +230,6 @@ class Flight:
         law.engage(0.0, h.x0, HoverSample(h.x0, h.u0), h.u0)
         for t in (0.0, 0.5 * duration, duration):
             px4_command_from_model(law.update(t, h.x0, ref.sample(t)), self.airframe)
-        if self.estimated is not None:
-            from quadpayload.bridge.flight.state_estimate import warm_up
-
-            warm_up(self.plant, h)
 
     # -- events -------------------------------------------------------------------------
     def _event(self, event: str, **fields: Any) -> None:
@@ -302,11 +296,7 @@ class Flight:
         self._last_cmd_px4 = u_px4
         self._last_send_s = self.clock()
         if self.estimated is not None and self.phase in ("offboard", "engage", "engaged"):
-            # Applied from now on (in Hold the vehicle's own controller drives the rotors).
-            from quadpayload.bridge.flight.outputs import model_speeds_from_px4
-
-            self.estimated.command_sent(self.vehicle_t_s, model_speeds_from_px4(u_px4,
-                                                                                self.airframe))
+            self.estimated.command_sent(self.vehicle_t_s, u_px4)  # applied (not in Hold)
 
     def _state(self) -> np.ndarray:
         """The state the law gets: the truth, or the estimate where the command applies."""
@@ -493,17 +483,6 @@ class Flight:
             except TelemetryError as exc:
                 raise _Stop("stale telemetry", str(exc)) from None
 
-    def _wait_for_estimate(self) -> None:
-        """Keep streaming hover until the estimate has converged: flight is refused before."""
-        try:
-            self._pump(lambda: self.estimated.not_ready() is None, self.config.start_timeout_s,
-                       "waiting for the estimator")  # fmt: skip
-        except FlightError:
-            raise FlightError(f"the estimator did not converge within "
-                              f"{self.config.start_timeout_s:g} s ({self.estimated.not_ready()}"
-                              "); flight refused") from None  # fmt: skip
-        self._event("estimator_converged", **self.estimated.estimator.counters.as_dict())
-
     def _request_offboard(self, attempts: int = 3) -> None:
         """DO_SET_MODE OFFBOARD; on a refusal keep streaming hover for another pre-stream
         period and ask again (a vehicle whose clock ran late may not count the streak yet)."""
@@ -549,8 +528,10 @@ class Flight:
                 and self.vehicle_t_s - self._pre_start_t >= cfg.pre_stream_s,
                 cfg.start_timeout_s, "streaming hover commands before OFFBOARD",
             )  # fmt: skip
-            if self.estimated is not None:
-                self._wait_for_estimate()
+            if self.estimated is not None:  # hover on until converged: flight refused before
+                est, deadline = self.estimated, self.clock() + cfg.start_timeout_s
+                self._pump(lambda: est.converged_by(deadline, self.clock()), math.inf, "")
+                self._event("estimator_converged", **est.counters())
             self._event("prestream_done", hover_u=self.hover_px4)
             self.phase = "offboard"
             self._request_offboard()
@@ -593,10 +574,7 @@ class Flight:
         else:
             tail = "the vehicle was never in OFFBOARD"
             handed_back = True
-        extra = {}
-        if self.estimated is not None:
-            extra["estimator"] = self.estimated.estimator.counters.as_dict()
-            self.estimated.close()
+        extra = {} if self.estimated is None else {"estimator": self.estimated.close()}
         self._event("end", reason=reason, message=message, handed_back=handed_back,
                     end_action=action, steps=self.steps, **extra)  # fmt: skip
         self.say(f"{message}; {tail}")

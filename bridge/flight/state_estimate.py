@@ -39,6 +39,7 @@ from quadpayload.bridge.estimation import (
     Reading,
 )
 from quadpayload.bridge.flight import sensor_inputs as si
+from quadpayload.bridge.flight.config import FlightError
 from quadpayload.bridge.flight.estimator_log import ESTIMATOR_FILE, EstimatorLog
 
 log = logging.getLogger(__name__)
@@ -150,6 +151,7 @@ class EstimatedState:
     inputs: tuple[str, ...] = DEFAULT_INPUTS
     system_id: int | None = None
     log_path: str | Path | None = None
+    omega_max_rad_s: float = 1.0
     malformed: int = 0
     esc_samples: int = 0
     last: Estimate | None = None
@@ -245,8 +247,22 @@ class EstimatedState:
         self.last = self.estimator.estimate(t_apply_s, with_covariance=False)
         return self.last.x
 
-    def command_sent(self, t_apply_s: float, omega_model_rad_s: np.ndarray) -> None:
-        self.estimator.command(t_apply_s, omega_model_rad_s)
+    def command_sent(self, t_apply_s: float, u_px4: np.ndarray) -> None:
+        """A normalized command (PX4 motor order) that applies from ``t_apply_s`` on."""
+        u = np.asarray(u_px4, dtype=float)
+        self.estimator.command(t_apply_s, u[list(self.model_order)] * self.omega_max_rad_s)
+
+    def converged_by(self, deadline_s: float, now_s: float) -> bool:
+        """Whether the estimate has converged; past ``deadline_s`` (the caller's clock) a
+        :class:`FlightError` saying why not: flight is refused before convergence."""
+        reason = self.not_ready()
+        if reason is not None and now_s > deadline_s:
+            raise FlightError(f"the estimator did not converge in time ({reason}); flight "
+                              "refused")  # fmt: skip
+        return reason is None
+
+    def counters(self) -> dict[str, int]:
+        return self.estimator.counters.as_dict()
 
     def not_ready(self) -> str | None:
         """Why the flight may not engage yet (None: converged)."""
@@ -267,9 +283,11 @@ class EstimatedState:
             self.log.write(t_m, Estimate(self.last.t_s, self.last.x, full.P, full.horizon_s),
                            self.estimator)  # fmt: skip
 
-    def close(self) -> None:
+    def close(self) -> dict[str, int]:
+        """Close the log; returns the final counters."""
         if self.log is not None:
             self.log.close()
+        return self.counters()
 
 
 def warm_up(plant: Any, hover: Any) -> None:
@@ -313,8 +331,11 @@ def for_session(
     plant = Plant.from_airframe(session.airframe)
     ts = session.timesync
     clock = VehicleClock(offset_s=None if ts is None else ts.offset_s, on_change=say)
+    h = hover(plant)
+    warm_up(plant, h)
     state = EstimatedState.build(
-        plant, hover(plant).u0, session.airframe.model_order, cable_sensor, config,
+        plant, h.u0, session.airframe.model_order, cable_sensor, config,
+        omega_max_rad_s=session.airframe.omega_max_rad_s,
         clock=clock, command_delay_s=0.0 if ts is None else ts.rtt_s / 2,
         system_id=session.conn.target_system,
         log_path=None if log_dir is None else Path(log_dir) / ESTIMATOR_FILE,
