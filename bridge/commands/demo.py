@@ -32,6 +32,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--rate", type=float, default=250.0, metavar="HZ", help="control rate, Hz (default 250)"
     )
     parser.add_argument("--params", metavar="FILE", help=".params file for the vehicle")
+    parser.add_argument(
+        "--state-source",
+        choices=("estimate", "truth"),
+        default="truth",
+        help="what the bridge flies on (fly --state-source; default truth)",
+    )
+    parser.add_argument(
+        "--realism",
+        choices=("ideal", "nominal", "harsh"),
+        help="the vehicle's sensor, actuator and wind models (sim --realism; default: the "
+        "vehicle's own)",
+    )
+    parser.add_argument(
+        "--motor-lag",
+        type=float,
+        default=0.03,
+        metavar="S",
+        help="rotor time constant the estimator assumes, s (fly --motor-lag; default 0.03)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -65,6 +84,11 @@ def run(args: argparse.Namespace) -> int:
         sim_cmd += ["--link", f"udpout:127.0.0.1:{gcs_port}"]
     if args.params:
         sim_cmd += ["--params", args.params]
+    if args.realism:
+        sim_cmd += ["--realism", args.realism]
+    # The vehicle's own log holds the truth (PAYLOAD_STATE) the flights are scored against.
+    truth_log = out / "vehicle.tlog"
+    sim_cmd += ["--log", str(truth_log)]
     say(f"starting the simulated vehicle: {' '.join(sim_cmd[2:])}")
     sim_log = open(out / "vehicle.log", "w")  # noqa: SIM115 - closed below
     sim = subprocess.Popen(sim_cmd, stdout=sim_log, stderr=subprocess.STDOUT)
@@ -77,7 +101,9 @@ def run(args: argparse.Namespace) -> int:
             cmd = [*cli, "fly", "--connect", f"udpin:127.0.0.1:{port}", "--design", args.design,
                    "--mission", mission, "--rate", f"{args.rate:g}", "--log", str(log_dir),
                    "--gains-cache", str(out / "gains-cache"), "--end", end,
-                   "--no-resynthesis"]  # fmt: skip
+                   "--no-resynthesis", "--state-source", args.state_source]  # fmt: skip
+            if args.state_source == "estimate":
+                cmd += ["--cable-sensor", "mavlink", "--motor-lag", f"{args.motor_lag:g}"]
             if args.lockstep:
                 # Lockstep has no wall-clock deadline: a loaded machine may pause the vehicle
                 # process for longer than the real-time limit without anything being wrong.
@@ -89,7 +115,8 @@ def run(args: argparse.Namespace) -> int:
             if res.returncode != 0:
                 raise QuadPayloadError(f"the {mission} flight failed (exit {res.returncode}); "
                                        f"its logs are in {log_dir}")  # fmt: skip
-            summary = log_tools.summarize(log_dir)
+            summary = log_tools.summarize(log_dir, truth_log if truth_log.exists() else None)
+            summary.update(realism=args.realism, motor_lag_s=args.motor_lag)
             figures = log_tools.plot(log_dir)
             flights.append((mission, end, summary, figures))
         if not args.lockstep:
@@ -105,11 +132,19 @@ def run(args: argparse.Namespace) -> int:
     report = out / "report.md"
     report.write_text(_report(flights, args, out))
     (out / "metrics.json").write_text(json.dumps(
-        {m: {k: (None if isinstance(v, float) and v != v else v) for k, v in s.items()}
-         for m, _, s, _ in flights}, indent=2) + "\n")  # fmt: skip
+        {m: _json_clean(s) for m, _, s, _ in flights}, indent=2) + "\n")  # fmt: skip
     say(f"report: {report}")
     print(report)
     return 0
+
+
+def _json_clean(value):
+    """NaN -> None (JSON has no NaN), through nested blocks (``estimation``)."""
+    if isinstance(value, dict):
+        return {k: _json_clean(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_json_clean(v) for v in value]
+    return None if isinstance(value, float) and value != value else value
 
 
 def _free_port() -> int:
@@ -194,7 +229,13 @@ def _report(flights: list, args: argparse.Namespace, out: object) -> str:
     ]
     for mission, end, summary, figures in flights:
         lines += [f"## {mission} (ends in {end.upper()})", "", "| metric | value |", "|---|---|"]
+        flat = {}
         for key, value in summary.items():
+            if isinstance(value, dict):  # the estimation block, beside the tracking figures
+                flat.update({f"{key}.{k}": v for k, v in value.items()})
+            else:
+                flat[key] = value
+        for key, value in flat.items():
             if isinstance(value, float):
                 text = "n/a" if math.isnan(value) else f"{value:.4g}"
             else:

@@ -41,11 +41,11 @@ class SensorNoise:
         Accelerometer (HIGHRES_IMU), vibration included.
     """
 
-    position_m: float = 0.02
+    position_m: float = 0.01
     velocity_m_s: float = 0.03
     attitude_rad: float = 0.005
     body_rate_rad_s: float = 0.005
-    cable_angle_rad: float = 0.003
+    cable_angle_rad: float = 0.0015
     specific_force_m_s2: float = 0.15
 
     def __post_init__(self) -> None:
@@ -80,7 +80,7 @@ class ProcessNoise:
     cable_rad2_s3: float = 0.001
     attitude_rad2_s3: float = 0.5
     cable_offset_rad2_s: float = 1e-8
-    position_bias_m2_s: float = 2e-6
+    position_bias_m2_s: float = 1.7e-6
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -153,7 +153,7 @@ class EstimatorConfig:
     motor_lag_s: float = 0.0
     esc_weight: float = 0.5
     cable_offset_std_rad: float = 0.005
-    position_bias_std_m: float = 0.003
+    position_bias_std_m: float = 0.002
 
     def __post_init__(self) -> None:
         if not (0.5 < self.gate_probability < 1.0):

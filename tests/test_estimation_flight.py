@@ -1,0 +1,75 @@
+"""The bridge flying on its estimate against the simulated vehicle (two processes, lockstep).
+
+The oracle is the truth in the vehicle's own .tlog (``sim --log``): ``quadpayload log summary
+DIR --truth VEHICLE.tlog`` scores the tracking from the true payload and the estimate against
+the true state. Long flights: marked slow.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+
+import pytest
+
+from quadpayload.bridge.flight.gains_cache import GainsCache
+from tests.bridge_harness import cli, fly, free_udp_port, vehicle
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def gains_cache(tmp_path_factory, airframe):
+    d = tmp_path_factory.mktemp("gains")
+    GainsCache(d).get("mixed", airframe)
+    return d
+
+
+def _vehicle_has(flag: str) -> bool:
+    out = subprocess.run(cli("sim", "--help"), capture_output=True, text=True, timeout=120)
+    return flag in out.stdout
+
+
+def _summary(log_dir, truth):
+    res = subprocess.run(cli("log", "summary", str(log_dir), "--truth", str(truth), "--json"),
+                         capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    return json.loads(res.stdout)
+
+
+def _fly(tmp_path, cache, sim_extra, fly_extra):
+    port = free_udp_port()
+    truth = tmp_path / "vehicle.tlog"
+    with vehicle([port], "--lockstep", "--log", str(truth), *sim_extra,
+                 log_path=tmp_path / "sim.log"):  # fmt: skip
+        res = fly(port, tmp_path / "log", cache, "--design", "mixed", "--no-resynthesis",
+                  "--max-age", "2", "--state-source", "estimate", *fly_extra)  # fmt: skip
+    return res, tmp_path / "log", truth
+
+
+def test_step_on_the_estimate_at_nominal_realism(tmp_path, gains_cache):
+    if not _vehicle_has("--realism"):
+        pytest.skip("the vehicle has no --realism yet (the sensing models, issue 14)")
+    res, log_dir, truth = _fly(tmp_path, gains_cache, ["--realism", "nominal"],
+                               ["--cable-sensor", "mavlink", "--motor-lag", "0.03"])  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert "mission complete" in res.stderr
+    s = _summary(log_dir, truth)
+    assert s["state_source"] == "estimate"
+    assert s["final_error_m"] <= 0.03  # the true payload
+    est = s["estimation"]
+    assert est["payload_position_rms_m"] <= 0.02
+    assert est["cable_angle_rms_rad"] <= math.radians(0.5)
+    assert est["cable_rate_rms_rad_s"] <= math.radians(3.0)
+    assert est["outliers_dropped"] == 0
+
+
+def test_step_on_the_estimate_without_a_cable_sensor(tmp_path, gains_cache):
+    """The swing from the quad's motion alone (the exact vehicle: what the estimator adds)."""
+    sim_extra = ["--realism", "ideal"] if _vehicle_has("--realism") else []
+    res, log_dir, truth = _fly(tmp_path, gains_cache, sim_extra, ["--cable-sensor", "none"])
+    assert res.returncode == 0, res.stderr
+    s = _summary(log_dir, truth)
+    assert s["final_error_m"] <= 0.03
+    assert s["estimation"]["cable_angle_rms_rad"] <= math.radians(3.0)
