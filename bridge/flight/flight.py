@@ -269,13 +269,14 @@ class Flight:
             return
         if self.estimated is not None:
             self.estimated.on_message(msg)
+            if kind == self._tick_message:  # a repeated sample still closes a tick
+                self.telemetry.update(msg, now)
+                self.vehicle_t_s = self.estimated.advance(now, msg)
+                return self._on_tick(now)
         if not self.telemetry.update(msg, now):
             return
         if kind == self._tick_message:
-            if self.estimated is None:
-                self.vehicle_t_s = msg.time_usec * 1e-6
-            else:
-                self.vehicle_t_s = self.estimated.advance(now, msg)
+            self.vehicle_t_s = msg.time_usec * 1e-6
             self._on_tick(now)
 
     def _on_tick(self, arrived: float) -> None:

@@ -75,7 +75,9 @@ class VehicleClock:
     offset_holds: bool = True
     on_change: Callable[[str], None] | None = None
     jumps_ignored: int = 0
+    tick_s: float | None = None
     _last: tuple[float, float] = (-math.inf, -math.inf)
+    _ticks: int = 0
 
     def stamp(self, t_s: float) -> None:
         """A sample time seen; one more than ``max_jump_s`` past the newest is not believed
@@ -110,11 +112,21 @@ class VehicleClock:
                                    "from the newest stamp): a lockstep vehicle? Now = the "
                                    "newest sample time from here on")  # fmt: skip
         if tick_stamp_s is not None and math.isfinite(tick_stamp_s):
+            # The tick message may repeat its sample (an estimate slower than the ticks): the
+            # vehicle's time per tick is its stamp step over the ticks it took.
             last_now, last_tick = self._last
+            self._ticks += 1
             step = tick_stamp_s - last_tick
             if math.isfinite(last_now) and 0.0 < step <= self.max_jump_s:
-                now = max(now, last_now + step)
-            self._last = (now, tick_stamp_s)
+                per_tick = step / self._ticks
+                old = per_tick if self.tick_s is None else self.tick_s
+                self.tick_s = 0.8 * old + 0.2 * per_tick
+                self._ticks = 0
+            if math.isfinite(last_now) and self.tick_s is not None and step >= 0.0:
+                now = max(now, min(last_now + self.tick_s, newest + self.max_lead_s))
+            if step != 0.0 or not math.isfinite(last_tick):
+                last_tick = tick_stamp_s
+            self._last = (now, last_tick)
         return now
 
 @dataclass
@@ -153,6 +165,7 @@ class EstimatedState:
     log_path: str | Path | None = None
     omega_max_rad_s: float = 1.0
     malformed: int = 0
+    repeats: int = 0
     esc_samples: int = 0
     last: Estimate | None = None
 
@@ -160,6 +173,7 @@ class EstimatedState:
         self.noise = self.estimator.config.sensor_noise
         self._converters = {name: si.CONVERTERS[name] for name in self.inputs}
         self.log = EstimatorLog(self.log_path) if self.log_path is not None else None
+        self._last_t: dict[tuple, float] = {}
 
     @classmethod
     def build(
@@ -214,6 +228,12 @@ class EstimatedState:
             self.malformed += 1
 
     def _add(self, reading: Any) -> None:
+        # A stream faster than its source repeats the sample: fuse it once.
+        key = (reading.sensor, reading.kinds)
+        if self._last_t.get(key) == reading.t_s:
+            self.repeats += 1
+            return
+        self._last_t[key] = reading.t_s
         if reading.valid and math.isfinite(reading.t_s):
             self.clock.stamp(reading.t_s)
         self.estimator.add(reading)
