@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -39,6 +40,7 @@ def connect(
     log_dir: str | Path | None = None,
     signing_key: bytes | None = None,
     say: Callable[[str], None] | None = None,
+    local_params: Any = None,
     state_source: str = "truth",
 ) -> Session:
     """Open the link, wait for the heartbeat, fetch parameters, set stream rates, TIMESYNC.
@@ -68,6 +70,9 @@ def connect(
     say(f"vehicle {conn.target_system}/{conn.target_component}: mode "
         f"{link.mode_name(hb).upper()}; fetching parameters ...")  # fmt: skip
     params = link.fetch_params(conn)
+    if local_params is not None:
+        # --airframe FILE: what a stock PX4 does not serve (QP_*) comes from the file.
+        params = dataclasses.replace(params, local=local_params)
     airframe = params.airframe()
     say(f"{len(params.values)} parameters; airframe hash {airframe.params_hash()[:16]}")
     from quadpayload.sim.wire.dialect import mavlink as dialect
@@ -77,7 +82,7 @@ def connect(
     unused = UNUSED_STREAMS
     if state_source == "estimate":
         streams = [("ATTITUDE", rate_hz), ("LOCAL_POSITION_NED", min(rate_hz, 50.0)),
-                   ("HIGHRES_IMU", min(rate_hz, 50.0)), ("ESC_STATUS", min(rate_hz, 50.0))]
+                   ("HIGHRES_IMU", min(rate_hz, 50.0)), ("ESC_STATUS", min(rate_hz, 100.0))]
         unused = tuple(n for n in UNUSED_STREAMS if n != "HIGHRES_IMU")  # fmt: skip
     for name, hz in streams:
         msg_id = getattr(dialect, f"MAVLINK_MSG_ID_{name}", None)
