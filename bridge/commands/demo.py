@@ -11,6 +11,9 @@ import argparse
 
 from quadpayload.bridge.control.gains_file import DESIGNS
 
+#: SIM_MOT_TAU of each realism preset (docs/vehicle.md), s.
+MOTOR_LAG_S = {"ideal": 0.0, "nominal": 0.030, "harsh": 0.050}
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
@@ -43,16 +46,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--realism",
         choices=("ideal", "nominal", "harsh"),
-        help="the vehicle's sensor, actuator and wind models (sim --realism; default: the "
-        "vehicle's own)",
+        default="ideal",
+        help="the vehicle's sensor, actuator and wind models (sim --realism; default ideal)",
     )
-    parser.add_argument(
-        "--motor-lag",
-        type=float,
-        default=0.03,
-        metavar="S",
-        help="rotor time constant the estimator assumes, s (fly --motor-lag; default 0.03)",
-    )
+
 
 
 def run(args: argparse.Namespace) -> int:
@@ -76,10 +73,11 @@ def run(args: argparse.Namespace) -> int:
         port = s.getsockname()[1]
         gcs_port = _free_port()  # while ``port`` is held, so the two differ
     cli = [sys.executable, "-m", "quadpayload.bridge.cli"]
-    # --truth: the bridge flies on PAYLOAD_STATE until its estimator lands (issue 15).
-    # --realism ideal: the mixed design has no margin for the nominal 30 ms rotor lag yet
-    # (issue 16); with it the star's peak error was 0.21 m instead of under 5 cm.
-    sim_cmd = [*cli, "sim", "--truth", "--realism", "ideal", "--link", f"udpout:127.0.0.1:{port}"]
+    # --truth: PAYLOAD_STATE for --state-source truth (the default until the estimate is).
+    # --realism ideal by default: the mixed design has no margin for the nominal 30 ms rotor
+    # lag yet (issue 16); with it the star's peak error was 0.21 m instead of under 5 cm.
+    sim_cmd = [*cli, "sim", "--truth", "--realism", args.realism,
+               "--link", f"udpout:127.0.0.1:{port}"]  # fmt: skip
     if args.lockstep:
         # Lockstep advances only on motor commands, so nothing could fly a takeoff: start in
         # the air (armed, in Hold), as after one.
@@ -89,8 +87,6 @@ def run(args: argparse.Namespace) -> int:
         sim_cmd += ["--link", f"udpout:127.0.0.1:{gcs_port}"]
     if args.params:
         sim_cmd += ["--params", args.params]
-    if args.realism:
-        sim_cmd += ["--realism", args.realism]
     # The vehicle's own log holds the truth (PAYLOAD_STATE) the flights are scored against.
     truth_log = out / "vehicle.tlog"
     sim_cmd += ["--log", str(truth_log)]
@@ -98,6 +94,9 @@ def run(args: argparse.Namespace) -> int:
     sim_log = open(out / "vehicle.log", "w")  # noqa: SIM115 - closed below
     sim = subprocess.Popen(sim_cmd, stdout=sim_log, stderr=subprocess.STDOUT)
     flights = []
+    # The presets' rotor time constant (SIM_MOT_TAU), which the estimator is told (a real
+    # airframe's would come from its ESC and motor data).
+    motor_lag_s = MOTOR_LAG_S[args.realism]
     try:
         if not args.lockstep:
             _take_off(gcs_port, say)
@@ -108,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
                    "--gains-cache", str(out / "gains-cache"), "--end", end,
                    "--no-resynthesis", "--state-source", args.state_source]  # fmt: skip
             if args.state_source == "estimate":
-                cmd += ["--cable-sensor", "mavlink", "--motor-lag", f"{args.motor_lag:g}"]
+                cmd += ["--cable-sensor", "mavlink", "--motor-lag", f"{motor_lag_s:g}"]
             if args.lockstep:
                 # Lockstep has no wall-clock deadline: a loaded machine may pause the vehicle
                 # process for longer than the real-time limit without anything being wrong.
@@ -121,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
                 raise QuadPayloadError(f"the {mission} flight failed (exit {res.returncode}); "
                                        f"its logs are in {log_dir}")  # fmt: skip
             summary = log_tools.summarize(log_dir, truth_log if truth_log.exists() else None)
-            summary.update(realism=args.realism, motor_lag_s=args.motor_lag)
+            summary.update(realism=args.realism, motor_lag_s=motor_lag_s)
             figures = log_tools.plot(log_dir)
             flights.append((mission, end, summary, figures))
         if not args.lockstep:
