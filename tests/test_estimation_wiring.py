@@ -158,6 +158,19 @@ class TestVehicleClock:
         clock.stamp(107.004)
         assert clock.now_s(0.5) == 107.004
 
+    def test_lockstep_now_advances_every_tick_when_the_tick_message_repeats(self):
+        # ATTITUDE from a 100 Hz estimate on 250 Hz ticks: the same stamp 2-3 ticks running.
+        clock = VehicleClock(offset_s=None)
+        nows = []
+        for tick in range(60):
+            t_vehicle = 0.004 * tick
+            stamp = math.floor(t_vehicle / 0.01) * 0.01
+            clock.stamp(stamp)
+            nows.append(clock.now_s(0.0, stamp))
+        steps = np.diff(nows[20:])
+        assert np.all(steps > 0), "now must move on every tick"
+        assert np.mean(steps) == pytest.approx(0.004, rel=0.1)
+
     def test_a_stamp_far_ahead_is_not_believed(self):
         clock = VehicleClock()
         clock.stamp(1.0)
