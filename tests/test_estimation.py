@@ -289,6 +289,20 @@ class TestInitialization:
         assert est.initialized
         assert not est.converged()
 
+    def test_readings_noisier_than_configured_refuse_flight(self, flight):
+        rng = np.random.default_rng(5)
+
+        def noisy(rd):  # 5 cm of position noise where 1 cm is claimed
+            if rd.sensor == "position":
+                return dataclasses.replace(rd, z=rd.z + rng.normal(0.0, 0.05, rd.z.size))
+            return rd
+
+        est = _estimator()
+        es.replay(dataclasses.replace(flight, t_s=flight.t_s[:1500]), est, tamper=noisy)
+        reason = est.convergence()
+        assert not est.converged()
+        assert reason is not None and "position" in reason and "disagree" in reason
+
     def test_config_is_validated(self):
         with pytest.raises(EstimatorConfigError, match="gate_probability"):
             EstimatorConfig(gate_probability=1.5)

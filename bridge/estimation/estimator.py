@@ -63,6 +63,10 @@ _CABLE_ANGLES = list(CABLE_ANGLES)
 #: Instants closer than this are one for the filter (no prediction between them), s: the
 #: readings of one vehicle tick then share one prediction step.
 _SAME_INSTANT_S = 2.5e-4
+#: Flight is refused while a required sensor's mean NIS per degree of freedom exceeds this
+#: (consistent noise gives 1): readings the filter keeps disagreeing with mean a noise model
+#: that does not fit, and an estimate that only its own covariance calls converged.
+_MAX_NIS_RATIO = 4.0
 
 
 @dataclass
@@ -274,6 +278,8 @@ class PayloadEstimator:
         self._count(item, outcome)
         st.last_innovation = y
         st.last_nis = float(nis[0])
+        ratio = min(float(nis[0]) / m, 100.0)  # bounded: one outlier must not dominate
+        st.nis_ratio = ratio if math.isnan(st.nis_ratio) else 0.98 * st.nis_ratio + 0.02 * ratio
         self.last_step_nis[r.sensor] = float(nis[0])
         if outcome == "fused":
             st.last_fused_s = max(st.last_fused_s, item.t_s)
@@ -437,6 +443,12 @@ class PayloadEstimator:
         reason = self.health()
         if reason is not None:
             return reason
+        for name in self.required:
+            st = self.sensors[name]
+            if st.first_gated_s is not None or not st.nis_ratio <= _MAX_NIS_RATIO:
+                return (f"{name} readings disagree with the estimate (mean NIS {st.nis_ratio:.1f}"
+                        f" x their dof, at most {_MAX_NIS_RATIO:g}): is the noise configured for "
+                        "them too small?")  # fmt: skip
         d = np.sqrt(np.diag(self.P))
         pos, ang = float(d[_PAYLOAD_POS].max()), float(d[_CABLE_ANGLES].max())
         if pos > cfg.converged_position_std_m or ang > cfg.converged_angle_std_rad:
@@ -447,15 +459,9 @@ class PayloadEstimator:
         return None
 
     def converged(self) -> bool:
-        """Initialized for ``converge_min_s``, healthy, standard deviations within bounds."""
-        if self.initialized_s is None or self.now_s is None:
-            return False
-        cfg = self.config
-        if self.now_s - self.initialized_s < cfg.converge_min_s or self.health() is not None:
-            return False
-        d = np.sqrt(np.diag(self.P))
-        return bool(d[_PAYLOAD_POS].max() <= cfg.converged_position_std_m
-                    and d[_CABLE_ANGLES].max() <= cfg.converged_angle_std_rad)  # fmt: skip
+        """Initialized for ``converge_min_s``, healthy, its readings consistent with it, and
+        the standard deviations within bounds (:meth:`convergence` says why not)."""
+        return self.convergence() is None
 
     def health(self) -> str | None:
         """None while the estimate is fit to fly on, else the first bound crossed (one line)."""

@@ -113,6 +113,8 @@ class SensorStats:
     latency_s: float = 0.0
     last_innovation: np.ndarray | None = None
     last_nis: float = math.nan
+    #: Running mean of NIS / degrees of freedom (about 1 for noise as configured).
+    nis_ratio: float = math.nan
     kinds: tuple[int, ...] = ()
 
 
