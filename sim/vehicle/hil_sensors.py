@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from quadpayload.sim.plant.state import flip3
 from quadpayload.sim.vehicle import telemetry as tm
 from quadpayload.sim.wire.dialect import mavlink as mav
 
@@ -86,10 +87,9 @@ def isa_altitude_m(pressure_hpa: float) -> float:
 
 def magnetic_field_frd(s: tm.Snapshot) -> tuple[float, float, float]:
     """Earth's field (:data:`quadpayload.sim.vehicle.telemetry.MAG_NED_GAUSS`) in FRD, gauss."""
-    n, e, d = tm.MAG_NED_GAUSS
     r = np.array(s._rot).reshape(3, 3)  # body FLU -> world NWU
-    b_flu = r.T @ np.array([n, -e, -d])
-    return float(b_flu[0]), float(-b_flu[1]), float(-b_flu[2])
+    b_flu = r.T @ np.array(flip3(*tm.MAG_NED_GAUSS))
+    return flip3(float(b_flu[0]), float(b_flu[1]), float(b_flu[2]))
 
 
 def altitude_msl_m(s: tm.Snapshot) -> float:

@@ -21,6 +21,7 @@ import numpy as np
 
 from quadpayload.firmware_params import Airframe
 from quadpayload.sim.plant.model import Plant, hover
+from quadpayload.sim.plant.state import flip3
 from quadpayload.sim.wire.dialect import mavlink as mav
 
 
@@ -119,7 +120,7 @@ class Px4Peer:
             rate_sp = np.asarray(self.setpoint.rates_frd_rad_s, dtype=float)
         ix, iy, iz = self.airframe.inertia_kg_m2
         tau_frd = np.array([ix, iy, iz]) * 25.0 * (rate_sp - gyro)
-        wrench_flu = np.array([thrust, tau_frd[0], -tau_frd[1], -tau_frd[2]])
+        wrench_flu = np.array([thrust, *flip3(*tau_frd)])
         omega2 = np.linalg.solve(self.mixer, wrench_flu)
         omega = np.sqrt(np.clip(omega2, 0.0, None))
         u_model = np.clip(omega / self.airframe.omega_max_rad_s, 0.0, 1.0)
