@@ -85,7 +85,8 @@ class Rig:
 
     def __init__(self, params_path: Path | None = None) -> None:
         vport = free_udp_port()
-        cfg = replace(VehicleConfig(spawn=Spawn(kind="hover")), params_path=params_path,
+        # --truth: the companion flies on PAYLOAD_STATE until its estimator lands.
+        cfg = replace(VehicleConfig(spawn=Spawn(kind="hover"), truth=True), params_path=params_path,
                       links=(f"udpin:127.0.0.1:{vport}",))  # fmt: skip
         self.vehicle = VehicleRuntime(cfg)
         self.thread = threading.Thread(target=self.vehicle.run, name="vehicle", daemon=True)
@@ -242,7 +243,8 @@ class TlogCheck:
 def read_tlog(path: Path, t_kill: float, received: bytes | None = None) -> TlogCheck:
     """Read every record with pymavlink; count the unreadable ones. With ``received`` (the
     datagrams a listener got from the writer, concatenated), count the packets it got that the
-    log lacks: the log must hold every one of them, in the order they were sent."""
+    log lacks: the log must hold every one of them, in the order they were sent (other records
+    may come between them)."""
     from pymavlink import mavutil
 
     log = mavutil.mavlink_connection(str(path), dialect="quadpayload", robust_parsing=True)
@@ -265,9 +267,16 @@ def read_tlog(path: Path, t_kill: float, received: bytes | None = None) -> TlogC
         return TlogCheck(n, bad, last, t_kill - last)
     got = _packets(received)
     held = _packets(bytes(logged))
-    kept = 0
-    while kept < min(len(got), len(held)) and got[kept] == held[kept]:
+    # The vehicle's log also holds records it never sends (its truth, PAYLOAD_STATE without
+    # --truth): every packet received must be in the log, in order, among those.
+    kept, j = 0, 0
+    for packet in got:
+        while j < len(held) and held[j] != packet:
+            j += 1
+        if j == len(held):
+            break
         kept += 1
+        j += 1
     return TlogCheck(n, bad, last, t_kill - last, received=len(got), missing=len(got) - kept)
 
 
