@@ -29,8 +29,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks._support import cli, free_udp_port, stop_process  # noqa: E402
 from quadpayload.bridge.flight.internals_log import read_internals  # noqa: E402
-from tests.bridge_harness import cli, free_udp_port, stop_process  # noqa: E402
 
 
 def run_once(transport: str, work: Path, domain: int, cpu: str | None) -> dict:
@@ -75,10 +75,12 @@ def main() -> None:
         for transport in ("mavlink", "dds"):
             r = run_once(transport, Path(tmp), args.domain, args.cpu)
             rep = r["reply"]
-            print(f"{transport:8s} telemetry sample -> motor command at the vehicle: median "
-                  f"{rep['median'] * 1e3:.3f} ms, p99 {rep['p99'] * 1e3:.3f} ms, max "
-                  f"{rep['max'] * 1e3:.2f} ms ({rep['n']} steps); bridge compute median "
-                  f"{r['bridge_median'] * 1e3:.3f} ms, p99 {r['bridge_p99'] * 1e3:.3f} ms")
+            print(
+                f"{transport:8s} telemetry sample -> motor command at the vehicle: median "
+                f"{rep['median'] * 1e3:.3f} ms, p99 {rep['p99'] * 1e3:.3f} ms, max "
+                f"{rep['max'] * 1e3:.2f} ms ({rep['n']} steps); bridge compute median "
+                f"{r['bridge_median'] * 1e3:.3f} ms, p99 {r['bridge_p99'] * 1e3:.3f} ms"
+            )
 
 
 if __name__ == "__main__":

@@ -60,9 +60,7 @@ def parse_param_dump(text: str, path: str | Path | None = None) -> list[DumpEntr
         except ValueError:
             raise ParamFileError(f"value {value_txt!r} is not an {ptype.name} number", path=path,
                                  line=lineno, name=name) from None  # fmt: skip
-        if not math.isfinite(value) or (
-            ptype is ParamType.INT32 and not -(2**31) <= value < 2**31
-        ):
+        if not math.isfinite(value) or (ptype is ParamType.INT32 and not -(2**31) <= value < 2**31):
             raise ParamFileError(f"value {value_txt!r} is out of range", path=path, line=lineno,
                                  name=name)  # fmt: skip
         seen[name] = lineno

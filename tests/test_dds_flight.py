@@ -65,8 +65,7 @@ def test_a_stock_px4_parameter_set_needs_the_airframe_file(tmp_path, gains_cache
     port = free_udp_port()
     with vehicle([port], "--lockstep", "--px4-params", str(STOCK),
                  log_path=tmp_path / "sim.log"):  # fmt: skip
-        res = fly(port, tmp_path / "log", gains_cache, "--no-resynthesis", *_PATIENT,
-                  timeout_s=120)
+        res = fly(port, tmp_path / "log", gains_cache, "--no-resynthesis", *_PATIENT, timeout_s=120)
     assert res.returncode == 2, res.stderr[-2000:]
     lines = [ln for ln in res.stderr.splitlines() if "error" in ln]
     assert len(lines) == 1 and "--airframe FILE" in lines[0] and "QP_MASS_QUAD" in lines[0]

@@ -42,8 +42,17 @@ def test_type_names_are_the_ros2_dds_names():
             assert cls.__idl_typename__ == f"px4_msgs::msg::dds_::{msg}_"
 
 
-@pytest.mark.parametrize("name", ["OffboardControlMode", "ActuatorMotors", "VehicleCommand",
-                                  "VehicleCommandAck", "VehicleOdometry", "VehicleStatus"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "OffboardControlMode",
+        "ActuatorMotors",
+        "VehicleCommand",
+        "VehicleCommandAck",
+        "VehicleOdometry",
+        "VehicleStatus",
+    ],
+)
 def test_the_wire_types_serialize_as_types_built_from_px4s_msg_text(name):
     """Field for field: the same values give the same CDR bytes with both declarations."""
     ours = {"VehicleStatus": px4.VehicleStatusV115}.get(name, getattr(px4, name))

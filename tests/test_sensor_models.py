@@ -15,6 +15,7 @@ import pytest
 
 from quadpayload.firmware_params import Airframe, ParamSet
 from quadpayload.firmware_params.schema import SCHEMA
+from quadpayload.sim.plant.kinematics import rotation as _rotation
 from quadpayload.sim.plant.turbulence import DrydenTurbulence, drag_force_n, dryden_scales
 from quadpayload.sim.vehicle.sensors.actuators import quantize_command, rotors_with_error
 from quadpayload.sim.vehicle.sensors.cable_encoder import (
@@ -38,7 +39,6 @@ from quadpayload.sim.vehicle.sensors.realism import (
     Realism,
     preset,
 )
-from quadpayload.sim.vehicle.telemetry import _rotation
 
 NOMINAL = Realism.from_params(ParamSet.defaults())
 DT = 0.004

@@ -5,8 +5,8 @@ land beside the payload, disarm by itself. Over loopback with a pymavlink client
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest

@@ -130,7 +130,7 @@ def test_a_seed_repeats_a_run_and_another_seed_does_not():
 
 
 def _rotation_ned_frd(att) -> np.ndarray:
-    from quadpayload.sim.vehicle.telemetry import _rotation
+    from quadpayload.sim.plant.kinematics import rotation as _rotation
 
     r = np.array(_rotation(att.roll, -att.pitch, -att.yaw)).reshape(3, 3)  # NWU <- FLU
     flip = np.diag([1.0, -1.0, -1.0])

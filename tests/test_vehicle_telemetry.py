@@ -13,6 +13,7 @@ from pymavlink.quaternion import Quaternion
 from quadpayload.sim.plant.integrate import Integrator
 from quadpayload.sim.plant.model import Plant, accelerations, hover
 from quadpayload.sim.plant.state import ALPHA, DALPHA, DBETA, DXP, DYP, DZP, PHI, PSI, THETA
+from quadpayload.sim.vehicle import streams
 from quadpayload.sim.vehicle import telemetry as tm
 
 angles = st.floats(-1.2, 1.2)
@@ -116,19 +117,19 @@ def test_geodetic_projection_keeps_distances():
 
 @pytest.mark.parametrize("tick_s", [0.001, 0.004])
 def test_stream_schedule_keeps_every_rate_over_10_s(tick_s):
-    sched = tm.StreamSchedule(tm.ONBOARD_RATES_HZ)
+    sched = streams.StreamSchedule(streams.ONBOARD_RATES_HZ)
     counts = dict.fromkeys(tm.BUILDERS, 0)
     n = int(round(10.0 / tick_s))
     for k in range(n):
         for name in sched.due(k * tick_s):
             counts[name] += 1
-    for name, hz in tm.ONBOARD_RATES_HZ.items():
+    for name, hz in streams.ONBOARD_RATES_HZ.items():
         expected = min(hz, 1 / tick_s) * 10.0
         assert counts[name] == pytest.approx(expected, abs=1.01), name
 
 
 def test_stream_interval_change_and_off():
-    sched = tm.StreamSchedule(tm.ONBOARD_RATES_HZ)
+    sched = streams.StreamSchedule(streams.ONBOARD_RATES_HZ)
     sched.set_interval("ATTITUDE", 0.1, 0.0)
     sched.set_interval("ODOMETRY", None, 0.0)
     counts = dict.fromkeys(tm.BUILDERS, 0)

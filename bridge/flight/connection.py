@@ -31,6 +31,12 @@ from quadpayload.firmware_params import (
 )
 from quadpayload.firmware_params.paramfile import check_value
 from quadpayload.firmware_params.schema import SCHEMA
+from quadpayload.sim.wire.px4_modes import (
+    PX4_MAIN_AUTO,
+    PX4_MAIN_OFFBOARD,
+    PX4_SUB_AUTO_LAND,
+    PX4_SUB_AUTO_LOITER,
+)
 
 log = logging.getLogger(__name__)
 
@@ -38,10 +44,6 @@ log = logging.getLogger(__name__)
 COMPANION_COMPONENT_ID = 191
 
 # PX4 main / sub modes (custom_mode = main << 16 | sub << 24).
-PX4_MAIN_AUTO = 4
-PX4_MAIN_OFFBOARD = 6
-PX4_SUB_AUTO_LOITER = 3
-PX4_SUB_AUTO_LAND = 6
 MODES: dict[str, tuple[int, int]] = {
     "offboard": (PX4_MAIN_OFFBOARD, 0),
     "hold": (PX4_MAIN_AUTO, PX4_SUB_AUTO_LOITER),

@@ -292,8 +292,12 @@ class ActuatorMotorsOutput:
         tr = self.transport
         tr.write("offboard_control_mode",
                  px4.OffboardControlMode(timestamp=now, direct_actuator=True))  # fmt: skip
-        tr.write("actuator_motors", px4.ActuatorMotors(
-            timestamp=now, timestamp_sample=int(self.sample_time_us()), control=control))
+        tr.write(
+            "actuator_motors",
+            px4.ActuatorMotors(
+                timestamp=now, timestamp_sample=int(self.sample_time_us()), control=control
+            ),
+        )
         self.sent += 1
         tr.poll()
 
@@ -335,10 +339,17 @@ class ThrustTorqueOutput(ActuatorMotorsOutput):
         tr = self.transport
         tr.write("offboard_control_mode",
                  px4.OffboardControlMode(timestamp=now, thrust_and_torque=True))  # fmt: skip
-        tr.write("vehicle_thrust_setpoint", px4.VehicleThrustSetpoint(
-            timestamp=now, timestamp_sample=sample, xyz=[float(v) for v in thrust]))
-        tr.write("vehicle_torque_setpoint", px4.VehicleTorqueSetpoint(
-            timestamp=now, timestamp_sample=sample, xyz=[float(v) for v in torque]))
+        tr.write(
+            "vehicle_thrust_setpoint",
+            px4.VehicleThrustSetpoint(
+                timestamp=now, timestamp_sample=sample, xyz=[float(v) for v in thrust]
+            ),
+        )
+        tr.write(
+            "vehicle_torque_setpoint",
+            px4.VehicleTorqueSetpoint(
+                timestamp=now, timestamp_sample=sample, xyz=[float(v) for v in torque]
+            ),
+        )
         self.sent += 1
         tr.poll()
-

@@ -219,8 +219,11 @@ class DdsVehicle:
             self.fc.offboard_signal(now_s)
         elif self.signal.asks_unsupported(msg) and not self.signal.unsupported_said:
             self.signal.unsupported_said = True
-            self.fc.events.append(_event(mav.MAV_SEVERITY_WARNING,
-                                         "Offboard: only direct_actuator control is simulated"))
+            self.fc.events.append(
+                _event(
+                    mav.MAV_SEVERITY_WARNING, "Offboard: only direct_actuator control is simulated"
+                )
+            )
 
     def _on_actuator_motors(self, msg: px4.ActuatorMotors, now_s: float, params: Any) -> bool:
         self.counters["actuator_motors"] += 1

@@ -42,6 +42,7 @@ from quadpayload.sim.plant.model import Plant
 from quadpayload.sim.plant.state import PAYLOAD_POSITION, PSI, ZP
 from quadpayload.sim.vehicle.ground_control import QuadOnlyController
 from quadpayload.sim.vehicle.hold import LAND_SPEED_M_S, HoldController, HoldGain
+from quadpayload.sim.wire import px4_modes as px4
 from quadpayload.sim.wire.dialect import mavlink as mav
 
 log = logging.getLogger(__name__)
@@ -73,21 +74,14 @@ HANDOVER_S = 0.5
 #: Takeoff ends (HOLD) when the payload is within this height of its target, m.
 TAKEOFF_DONE_M = 0.1
 
-PX4_MAIN_MANUAL = 1
-PX4_MAIN_AUTO = 4
-PX4_MAIN_OFFBOARD = 6
-PX4_SUB_AUTO_TAKEOFF = 2
-PX4_SUB_AUTO_LOITER = 3
-PX4_SUB_AUTO_LAND = 6
-
 
 class Mode(enum.Enum):
     """Flight modes the simulated vehicle implements."""
 
-    HOLD = (PX4_MAIN_AUTO, PX4_SUB_AUTO_LOITER)
-    TAKEOFF = (PX4_MAIN_AUTO, PX4_SUB_AUTO_TAKEOFF)
-    LAND = (PX4_MAIN_AUTO, PX4_SUB_AUTO_LAND)
-    OFFBOARD = (PX4_MAIN_OFFBOARD, 0)
+    HOLD = (px4.PX4_MAIN_AUTO, px4.PX4_SUB_AUTO_LOITER)
+    TAKEOFF = (px4.PX4_MAIN_AUTO, px4.PX4_SUB_AUTO_TAKEOFF)
+    LAND = (px4.PX4_MAIN_AUTO, px4.PX4_SUB_AUTO_LAND)
+    OFFBOARD = (px4.PX4_MAIN_OFFBOARD, 0)
 
     @property
     def custom_mode(self) -> int:
@@ -244,7 +238,7 @@ class FlightController:
     @property
     def custom_mode(self) -> int:
         if self.terminated:
-            return PX4_MAIN_MANUAL << 16
+            return px4.PX4_MAIN_MANUAL << 16
         return self.mode.custom_mode
 
     @property

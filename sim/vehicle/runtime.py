@@ -40,6 +40,7 @@ from quadpayload.firmware_params import (
 )
 from quadpayload.sim.plant.integrate import Integrator
 from quadpayload.sim.plant.model import Plant, accelerations, hover
+from quadpayload.sim.vehicle import streams
 from quadpayload.sim.vehicle import telemetry as tm
 from quadpayload.sim.vehicle.clock import LockstepClock, RealTimeClock
 from quadpayload.sim.vehicle.flight_controller import (
@@ -245,15 +246,15 @@ class VehicleRuntime:
         every_tick = ("ATTITUDE", "PAYLOAD_STATE") if config.lockstep else ()
         # Without --truth the exact state leaves only into the vehicle's own .tlog.
         disabled = () if config.truth else ("PAYLOAD_STATE",)
-        self.schedules: dict[Link, tm.StreamSchedule] = {
-            link: tm.StreamSchedule(tm.RATE_TABLES[link.spec.mode], every_tick, disabled)
+        self.schedules: dict[Link, streams.StreamSchedule] = {
+            link: streams.StreamSchedule(streams.RATE_TABLES[link.spec.mode], every_tick, disabled)
             for link in self.links.links
         }
-        self._truth_log: tuple[tm.StreamSchedule, mav.MAVLink] | None = None
+        self._truth_log: tuple[streams.StreamSchedule, mav.MAVLink] | None = None
         if self.tlog is not None and not config.truth:
-            rate = {"PAYLOAD_STATE": tm.ONBOARD_RATES_HZ["PAYLOAD_STATE"]}
+            rate = {"PAYLOAD_STATE": streams.ONBOARD_RATES_HZ["PAYLOAD_STATE"]}
             self._truth_log = (
-                tm.StreamSchedule(rate, ("PAYLOAD_STATE",) if config.lockstep else ()),
+                streams.StreamSchedule(rate, ("PAYLOAD_STATE",) if config.lockstep else ()),
                 mav.MAVLink(None, self.sys_id, self.comp_id),
             )
         self._warm_up(plant, x0)

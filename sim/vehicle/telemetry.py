@@ -14,12 +14,24 @@ payload travels in the dialect's PAYLOAD_STATE. Every message built from one
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from quadpayload.sim.plant.kinematics import (  # noqa: F401 - public ones re-exported
+    cable_direction,
+    cable_direction_accel,
+    quaternion_from_euler,
+    rotation_nwu_flu,
+    wrap_pi,
+)
+from quadpayload.sim.plant.kinematics import rho as _rho
+from quadpayload.sim.plant.kinematics import rho_accel as _rho_accel
+from quadpayload.sim.plant.kinematics import rho_rate as _rho_rate
+from quadpayload.sim.plant.kinematics import rotation as _rotation
+from quadpayload.sim.plant.kinematics import to_body as _to_body
 from quadpayload.sim.plant.state import (
     ALPHA,
     BETA,
@@ -54,84 +66,6 @@ MAG_NED_GAUSS = (0.21, 0.016, 0.43)
 
 
 # --------------------------------------------------------------------------- kinematics
-def _rho(alpha: float, beta: float) -> tuple[float, float, float]:
-    sa, ca, sb, cb = math.sin(alpha), math.cos(alpha), math.sin(beta), math.cos(beta)
-    return -sb, -ca * cb, sa * cb
-
-
-def _rho_rate(alpha: float, beta: float, da: float, db: float) -> tuple[float, float, float]:
-    sa, ca, sb, cb = math.sin(alpha), math.cos(alpha), math.sin(beta), math.cos(beta)
-    return -cb * db, sa * cb * da + ca * sb * db, ca * cb * da - sa * sb * db
-
-
-def cable_direction(alpha: float, beta: float) -> np.ndarray:
-    """rho (NWU), the unit vector from the payload to the attachment point."""
-    return np.array(_rho(alpha, beta))
-
-
-def _rho_accel(
-    alpha: float, beta: float, da: float, db: float, dda: float, ddb: float
-) -> tuple[float, float, float]:
-    sa, ca, sb, cb = math.sin(alpha), math.cos(alpha), math.sin(beta), math.cos(beta)
-    s2 = da * da + db * db
-    return (
-        sb * db * db - cb * ddb,
-        ca * cb * s2 - 2.0 * sa * sb * da * db + sa * cb * dda + ca * sb * ddb,
-        -sa * cb * s2 - 2.0 * ca * sb * da * db + ca * cb * dda - sa * sb * ddb,
-    )
-
-
-def cable_direction_accel(
-    alpha: float, beta: float, da: float, db: float, dda: float, ddb: float
-) -> np.ndarray:
-    """d^2(rho)/dt^2 (NWU), 1/s^2."""
-    return np.array(_rho_accel(alpha, beta, da, db, dda, ddb))
-
-
-def _rotation(phi: float, theta: float, psi: float) -> tuple[float, ...]:
-    """The 9 entries of :func:`rotation_nwu_flu`, row by row."""
-    sf, cf = math.sin(phi), math.cos(phi)
-    st, ct = math.sin(theta), math.cos(theta)
-    sp, cp = math.sin(psi), math.cos(psi)
-    return (
-        cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf,
-        sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf,
-        -st, ct * sf, ct * cf,
-    )  # fmt: skip
-
-
-def _to_body(r: Sequence[float], v: Sequence[float]) -> tuple[float, float, float]:
-    """R^T v for R given by :func:`_rotation`: a world (NWU) vector in the body (FLU)."""
-    return (
-        r[0] * v[0] + r[3] * v[1] + r[6] * v[2],
-        r[1] * v[0] + r[4] * v[1] + r[7] * v[2],
-        r[2] * v[0] + r[5] * v[1] + r[8] * v[2],
-    )
-
-
-def rotation_nwu_flu(phi: float, theta: float, psi: float) -> np.ndarray:
-    """R = Rz(psi) Ry(theta) Rx(phi): body FLU -> world NWU."""
-    return np.array(_rotation(phi, theta, psi)).reshape(3, 3)
-
-
-def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, ...]:
-    """(w, x, y, z) of the Z-Y-X Euler angles (MAVLink convention, Hamilton)."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )
-
-
-def wrap_pi(angle: float) -> float:
-    """Angle wrapped to [-pi, pi)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def local_to_geodetic(
     north_m: float, east_m: float, lat0_deg: float, lon0_deg: float
 ) -> tuple[float, float]:
@@ -638,125 +572,3 @@ BUILDERS = {
 #: Message name -> MAVLink id, for SET_MESSAGE_INTERVAL / REQUEST_MESSAGE.
 STREAM_IDS: dict[str, int] = {name: getattr(mav, f"MAVLINK_MSG_ID_{name}") for name in BUILDERS}
 STREAM_NAMES: dict[int, str] = {v: k for k, v in STREAM_IDS.items()}
-
-#: PX4's onboard-mode default rates, Hz (the companion link).
-ONBOARD_RATES_HZ: dict[str, float] = {
-    "HEARTBEAT": 1.0,
-    "SYS_STATUS": 5.0,
-    "EXTENDED_SYS_STATE": 5.0,
-    "SYSTEM_TIME": 1.0,
-    "HOME_POSITION": 0.5,
-    "HIGHRES_IMU": 50.0,
-    "ATTITUDE": 100.0,
-    "ATTITUDE_QUATERNION": 50.0,
-    "LOCAL_POSITION_NED": 30.0,
-    "ODOMETRY": 30.0,
-    "GLOBAL_POSITION_INT": 50.0,
-    "ACTUATOR_OUTPUT_STATUS": 10.0,
-    "ESC_STATUS": 10.0,
-    "PAYLOAD_STATE": 50.0,
-}
-
-#: PX4's normal-mode (ground station) default rates, Hz; 0 = not streamed.
-NORMAL_RATES_HZ: dict[str, float] = {
-    "HEARTBEAT": 1.0,
-    "SYS_STATUS": 1.0,
-    "EXTENDED_SYS_STATE": 1.0,
-    "SYSTEM_TIME": 1.0,
-    "HOME_POSITION": 0.5,
-    "HIGHRES_IMU": 0.0,
-    "ATTITUDE": 15.0,
-    "ATTITUDE_QUATERNION": 0.0,
-    "LOCAL_POSITION_NED": 1.0,
-    "ODOMETRY": 0.0,
-    "GLOBAL_POSITION_INT": 5.0,
-    "ACTUATOR_OUTPUT_STATUS": 1.0,
-    "ESC_STATUS": 1.0,
-    "PAYLOAD_STATE": 5.0,
-}
-
-RATE_TABLES: dict[str, Mapping[str, float]] = {
-    "onboard": ONBOARD_RATES_HZ,
-    "normal": NORMAL_RATES_HZ,
-}
-
-
-class StreamSchedule:
-    """Which streams are due at a vehicle time, per link (PX4 keeps rates per link).
-
-    Intervals are in seconds of vehicle time; an interval of 0 means "every tick"; ``None``
-    means off. Due times advance by whole intervals, so the long-run rate is exact even when
-    the tick period does not divide the interval.
-
-    Parameters
-    ----------
-    defaults_hz
-        Default rate of each stream, Hz (0 = off).
-    every_tick
-        Streams sent at every tick by default (lockstep's per-step state).
-    disabled
-        Streams that are off and stay off (:meth:`enabled` is False; the exact state
-        without ``--truth``).
-    """
-
-    def __init__(
-        self,
-        defaults_hz: Mapping[str, float],
-        every_tick: Iterable[str] = (),
-        disabled: Iterable[str] = (),
-    ) -> None:
-        self._defaults: dict[str, float | None] = {}
-        for name in BUILDERS:
-            hz = defaults_hz.get(name, 0.0)
-            self._defaults[name] = (1.0 / hz) if hz > 0 else None
-        for name in every_tick:
-            self._defaults[name] = 0.0
-        self.disabled = frozenset(disabled)
-        for name in self.disabled:
-            self._defaults[name] = None
-        self.interval_s: dict[str, float | None] = dict(self._defaults)
-        self._next_s: dict[str, float] = {name: 0.0 for name in BUILDERS}
-        self._earliest_s = 0.0
-
-    def set_interval(self, name: str, interval_s: float | None, now_s: float) -> None:
-        """Set a stream's interval (None = off); the next sample goes out at once."""
-        self.interval_s[name] = interval_s
-        self._next_s[name] = now_s
-        self._earliest_s = min(self._earliest_s, now_s)
-
-    def enabled(self, name: str) -> bool:
-        """Whether the stream may be turned on (SET_MESSAGE_INTERVAL, REQUEST_MESSAGE)."""
-        return name not in self.disabled
-
-    def reset(self, name: str, now_s: float) -> None:
-        """Back to the default interval."""
-        self.set_interval(name, self._defaults[name], now_s)
-
-    def interval_us(self, name: str) -> int:
-        """MESSAGE_INTERVAL's encoding: -1 off, else microseconds."""
-        iv = self.interval_s[name]
-        return -1 if iv is None else int(round(iv * 1e6))
-
-    def due(self, now_s: float, eps_s: float = 1e-9) -> list[str]:
-        """Streams due at ``now_s`` (in batch order); advances their next due time."""
-        if now_s + eps_s < self._earliest_s:
-            return []  # the common case at 1 kHz: nothing due this tick
-        out = []
-        earliest = math.inf
-        next_s = self._next_s
-        soon = now_s + eps_s
-        for name, iv in self.interval_s.items():
-            if iv is None:
-                continue
-            nxt = next_s[name]
-            if soon >= nxt:
-                out.append(name)
-                nxt += iv
-                # After a pause (or an interval change) do not send a burst to catch up.
-                if not nxt > soon - iv:
-                    nxt = now_s + iv
-                next_s[name] = nxt
-            if nxt < earliest:
-                earliest = nxt
-        self._earliest_s = earliest
-        return out

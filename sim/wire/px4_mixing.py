@@ -75,9 +75,7 @@ def setpoints_from_thrusts(
     return c[:3], c[3:]
 
 
-def thrusts_from_setpoints(
-    torque: np.ndarray, thrust: np.ndarray, mix: np.ndarray
-) -> np.ndarray:
+def thrusts_from_setpoints(torque: np.ndarray, thrust: np.ndarray, mix: np.ndarray) -> np.ndarray:
     """Relative motor thrusts (PX4 order, clipped to [0, 1]) for normalized setpoints."""
     c = np.concatenate([np.asarray(torque, dtype=float), np.asarray(thrust, dtype=float)])
     return np.clip(mix @ c, 0.0, 1.0)

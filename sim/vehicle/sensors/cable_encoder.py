@@ -44,7 +44,7 @@ def cable_direction_frd(
     alpha: float, beta: float, rot_nwu_flu: Sequence[float]
 ) -> tuple[float, float, float]:
     """The true attachment-to-payload direction in FRD from the paper's cable angles and the
-    body-to-world rotation (row by row, :func:`..telemetry._rotation`).
+    body-to-world rotation (row by row, :func:`quadpayload.sim.plant.kinematics.rotation`).
 
     rho (NWU) points from the payload to the quad, so d = -rho; d_FLU = R^T d; FRD flips y, z.
     """

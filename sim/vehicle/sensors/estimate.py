@@ -14,9 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from quadpayload.sim.plant.kinematics import rotation as _rotation
+from quadpayload.sim.plant.kinematics import wrap_pi
 from quadpayload.sim.vehicle.sensors.processes import DelayLine, RateSampler
 from quadpayload.sim.vehicle.sensors.realism import Realism
-from quadpayload.sim.vehicle.telemetry import _rotation, wrap_pi
 
 Vec3 = tuple[float, float, float]
 
