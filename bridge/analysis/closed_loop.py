@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -55,6 +56,12 @@ class SimConfig:
         Seed of the noise generator.
     wind_force_n
         Constant world-frame force on the payload, N (paper frame).
+    loop_delay_s
+        Delay from the state sample to the rotors, s (rounded to physics steps): each
+        command reaches the plant this much after the state it was computed from.
+    rotor_telemetry
+        Hand the law the plant's rotor speeds before each update (ESC telemetry), when the
+        law takes them (``set_rotor_speeds``).
     """
 
     duration_s: float = 20.0
@@ -64,11 +71,13 @@ class SimConfig:
     noise_std_rad_s: float = 0.0
     seed: int = 0
     wind_force_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    loop_delay_s: float = 0.0
+    rotor_telemetry: bool = False
 
     def __post_init__(self) -> None:
         for name in ("duration_s", "physics_rate_hz", "control_rate_hz"):
             check_positive(name, getattr(self, name), SimConfigError)
-        for name in ("motor_lag_s", "noise_std_rad_s"):
+        for name in ("motor_lag_s", "noise_std_rad_s", "loop_delay_s"):
             check_positive(name, getattr(self, name), SimConfigError, allow_zero=True)
         ratio = self.physics_rate_hz / self.control_rate_hz
         if ratio < 1 or abs(ratio - round(ratio)) > 1e-9:
@@ -192,10 +201,20 @@ def simulate(
     ebar = np.empty((n, N_TRACKING))
     sat = np.empty((n, N_INPUTS), dtype=bool)
     law.reset()
+    # A loop delay of q control periods and r physics steps: in period k the rotors get the
+    # command of update k - q - 1 for the first r steps and that of update k - q for the
+    # rest (before the first update: the hover speeds). Only with a delay, so the paper's
+    # runs take exactly the path they always took.
+    delay_steps = int(round(config.loop_delay_s * config.physics_rate_hz))
+    q, r = divmod(delay_steps, config.substeps)
+    sent = deque([u_d_tab[0].copy()] * (q + 1), maxlen=q + 2)
+    telemetry = config.rotor_telemetry and hasattr(law, "set_rotor_speeds")
     report_every = max(1, n // 10)
     for k in range(n):
         x[k] = integ.x
         ref = ReferenceSample(x_d_tab[k], u_d_tab[k])
+        if telemetry:
+            law.set_rotor_speeds(integ.omega.copy(), float(t[k]))
         cmd[k] = law.update(float(t[k]), x[k], ref)
         du[k] = law.last_du
         ebar[k] = law.last_ebar
@@ -207,7 +226,13 @@ def simulate(
         if k == n - 1:
             break
         try:
-            integ.step(applied[k], config.substeps)
+            if delay_steps:
+                sent.append(applied[k])
+                if r:
+                    integ.step(sent[0], r)
+                integ.step(sent[1], config.substeps - r)
+            else:
+                integ.step(applied[k], config.substeps)
         except ModelError as exc:
             raise ModelError(f"at t = {t[k]:.3f} s: {exc}") from exc
         if progress is not None and (k + 1) % report_every == 0:
