@@ -37,8 +37,7 @@ import numpy as np
 
 from quadpayload.bridge.control.design import Augmentation
 from quadpayload.bridge.control.tracking import ExtendedModel, Output
-from quadpayload.sim.plant.state import N_INPUTS as N_IN
-from quadpayload.sim.plant.state import N_TRACKING as N_EXT
+from quadpayload.sim.plant.state import N_INPUTS, N_TRACKING
 
 __all__ = ["Augmentation", "AugmentedModel", "augment", "pad_output"]
 
@@ -79,23 +78,23 @@ class AugmentedModel:
 def augment(model: ExtendedModel, aug: Augmentation) -> AugmentedModel:
     """Append rotor-lag and delay states to the 19-state model (see the module docstring)."""
     Bu = model.Bu
-    n_r = N_IN if aug.has_rotors else 0
-    n_d = N_IN if aug.has_delay else 0
-    n = N_EXT + n_r + n_d
+    n_r = N_INPUTS if aug.has_rotors else 0
+    n_d = N_INPUTS if aug.has_delay else 0
+    n = N_TRACKING + n_r + n_d
     A = np.zeros((n, n))
-    B2 = np.zeros((n, N_IN))
-    A[:N_EXT, :N_EXT] = model.Abar
-    eye = np.eye(N_IN)
-    r0, d0 = N_EXT, N_EXT + n_r
+    B2 = np.zeros((n, N_INPUTS))
+    A[:N_TRACKING, :N_TRACKING] = model.Abar
+    eye = np.eye(N_INPUTS)
+    r0, d0 = N_TRACKING, N_TRACKING + n_r
     # The delayed command deviation du_h enters the rows that it drives with gain G: the
     # rotor errors (e_w' = -(e_w + du_h) / tau) or, without rotors, ebar' = ... - Bu du_h.
     if aug.has_rotors:
         inv_tau = 1.0 / aug.rotor_lag_s
-        A[:N_EXT, r0 : r0 + n_r] = Bu
+        A[:N_TRACKING, r0 : r0 + n_r] = Bu
         A[r0 : r0 + n_r, r0 : r0 + n_r] = -inv_tau * eye
         rows, G = slice(r0, r0 + n_r), -inv_tau * eye
     else:
-        rows, G = slice(0, N_EXT), -Bu
+        rows, G = slice(0, N_TRACKING), -Bu
     if aug.has_delay:
         c = 2.0 / aug.model_delay_s
         A[d0 : d0 + n_d, d0 : d0 + n_d] = -c * eye
@@ -104,8 +103,8 @@ def augment(model: ExtendedModel, aug: Augmentation) -> AugmentedModel:
         B2[rows] = -G
     else:
         B2[rows] = G
-    B1 = np.zeros((n, N_IN))
-    B1[:N_EXT] = model.Bw
+    B1 = np.zeros((n, N_INPUTS))
+    B1[:N_TRACKING] = model.Bw
     return AugmentedModel(A, B1, B2, model, aug)
 
 

@@ -19,7 +19,7 @@ from quadpayload.bridge.control.design import DesignConfig, DesignConfigError, c
 from quadpayload.bridge.control.errors import GainsFileError
 from quadpayload.bridge.control.uncertainty import Augmentation
 from quadpayload.firmware_params import QuadPayloadError, atomic_write_text
-from quadpayload.sim.plant.state import N_INPUTS as N_IN
+from quadpayload.sim.plant.state import N_INPUTS
 
 JSON_FORMAT = "quadpayload-gains-augmented/1"
 DESIGN_NAMES = ("h2", "hinf", "mixed", "lqr")
@@ -118,7 +118,7 @@ class AugmentedResult:
         n = len(names)
         if data["design"] not in DESIGN_NAMES:
             raise GainsFileError(f"unknown design {data['design']!r}")
-        K = _matrix(data["K"], (N_IN, n), "K")
+        K = _matrix(data["K"], (N_INPUTS, n), "K")
         X = _matrix(data.get("X", np.eye(n).tolist()), (n, n), "X")
         poles = np.array(data.get("poles", []), dtype=float).reshape(-1, 2)
         config = data.get("config", {})

@@ -34,10 +34,7 @@ import scipy.signal
 
 from quadpayload.bridge.control.augment import Augmentation
 from quadpayload.firmware_params import QuadPayloadError
-from quadpayload.sim.plant.state import N_INPUTS as N_IN
-from quadpayload.sim.plant.state import N_STATES as N_STATE
-from quadpayload.sim.plant.state import N_TRACKING as N_EXT
-from quadpayload.sim.plant.state import PAYLOAD_POSITION
+from quadpayload.sim.plant.state import N_INPUTS, N_STATES, N_TRACKING, PAYLOAD_POSITION
 
 
 class MarginError(QuadPayloadError, ArithmeticError):
@@ -100,19 +97,19 @@ def plant_state_space(
     ``measure_rotors`` appends e_w to the output (ESC telemetry).
     """
     if rotor_lag_s > 0:
-        n = N_STATE + N_IN
+        n = N_STATES + N_INPUTS
         A = np.zeros((n, n))
-        A[:N_STATE, :N_STATE] = A16
-        A[:N_STATE, N_STATE:] = B16
-        A[N_STATE:, N_STATE:] = -np.eye(N_IN) / rotor_lag_s
-        B = np.zeros((n, N_IN))
-        B[N_STATE:] = -np.eye(N_IN) / rotor_lag_s
-        C = np.eye(n) if measure_rotors else np.eye(n)[:N_STATE]
+        A[:N_STATES, :N_STATES] = A16
+        A[:N_STATES, N_STATES:] = B16
+        A[N_STATES:, N_STATES:] = -np.eye(N_INPUTS) / rotor_lag_s
+        B = np.zeros((n, N_INPUTS))
+        B[N_STATES:] = -np.eye(N_INPUTS) / rotor_lag_s
+        C = np.eye(n) if measure_rotors else np.eye(n)[:N_STATES]
     else:
         if measure_rotors:
             raise MarginError("no rotor states to measure without a rotor lag")
-        A, B, C = A16.copy(), -B16, np.eye(N_STATE)
-    return StateSpace(A, B, C, np.zeros((C.shape[0], N_IN)))
+        A, B, C = A16.copy(), -B16, np.eye(N_STATES)
+    return StateSpace(A, B, C, np.zeros((C.shape[0], N_INPUTS)))
 
 
 def law_state_space(
@@ -127,38 +124,38 @@ def law_state_space(
     """
     K = np.asarray(K, dtype=float)
     names = aug.state_names()
-    if K.shape != (N_IN, len(names)):
+    if K.shape != (N_INPUTS, len(names)):
         raise MarginError(f"K must be 4 x {len(names)} for this model, got {K.shape}")
-    Kx, Ki = K[:, :N_STATE], K[:, N_STATE:N_EXT]
-    col = N_EXT
+    Kx, Ki = K[:, :N_STATES], K[:, N_STATES:N_TRACKING]
+    col = N_TRACKING
     Kw = Kxi = None
     if aug.has_rotors:
-        Kw, col = K[:, col : col + N_IN], col + N_IN
+        Kw, col = K[:, col : col + N_INPUTS], col + N_INPUTS
     if aug.has_delay:
-        Kxi = K[:, col : col + N_IN]
+        Kxi = K[:, col : col + N_INPUTS]
     # controller states: [i (3); xi (4)?; e_w_hat (4)? (observer only)]
     blocks = [("i", 3)]
     if Kxi is not None:
-        blocks.append(("xi", N_IN))
+        blocks.append(("xi", N_INPUTS))
     observe = Kw is not None and not measure_rotors
     if observe:
-        blocks.append(("w", N_IN))
+        blocks.append(("w", N_INPUTS))
     off, o = {}, 0
     for name, size in blocks:
         off[name] = slice(o, o + size)
         o += size
     nc = o
-    ny = N_STATE + (N_IN if measure_rotors else 0)
-    Cc = np.zeros((N_IN, nc))
-    Dc = np.zeros((N_IN, ny))
+    ny = N_STATES + (N_INPUTS if measure_rotors else 0)
+    Cc = np.zeros((N_INPUTS, nc))
+    Dc = np.zeros((N_INPUTS, ny))
     Cc[:, off["i"]] = Ki
-    Dc[:, :N_STATE] = Kx
+    Dc[:, :N_STATES] = Kx
     if Kxi is not None:
         Cc[:, off["xi"]] = Kxi
     if observe:
         Cc[:, off["w"]] = Kw
     elif measure_rotors:
-        Dc[:, N_STATE:] = Kw
+        Dc[:, N_STATES:] = Kw
     Ac = np.zeros((nc, nc))
     Bc = np.zeros((nc, ny))
     F = np.zeros((3, ny))
@@ -167,15 +164,15 @@ def law_state_space(
     if Kxi is not None:
         c = 2.0 / aug.model_delay_s
         Ac[off["xi"]] += c * Cc
-        Ac[off["xi"], off["xi"]] -= c * np.eye(N_IN)
+        Ac[off["xi"], off["xi"]] -= c * np.eye(N_INPUTS)
         Bc[off["xi"]] += c * Dc
     if observe:
         it = 1.0 / aug.rotor_lag_s
         s_w = off["w"]
-        Ac[s_w, s_w] -= it * np.eye(N_IN)
+        Ac[s_w, s_w] -= it * np.eye(N_INPUTS)
         # du_h = 2 xi - du (delay) or du
         if Kxi is not None:
-            Ac[s_w, off["xi"]] -= 2.0 * it * np.eye(N_IN)
+            Ac[s_w, off["xi"]] -= 2.0 * it * np.eye(N_INPUTS)
             Ac[s_w] += it * Cc
             Bc[s_w] += it * Dc
         else:
@@ -226,7 +223,7 @@ def closed_loop_matrix(
     delay plus the hold's half period), as a [pade_order/pade_order] Pade approximant.
     """
     plant = plant_state_space(A16, B16, rotor_lag_s, measure_rotors=measure_rotors)
-    plant = series(pade_delay(delay_s, pade_order, N_IN), plant)
+    plant = series(pade_delay(delay_s, pade_order, N_INPUTS), plant)
     return feedback_matrix(plant, law_state_space(K, aug, measure_rotors=measure_rotors))
 
 

@@ -33,14 +33,10 @@ import scipy.linalg
 
 from quadpayload.bridge.control.reference import ReferenceSample
 from quadpayload.firmware_params import QuadPayloadError
-from quadpayload.sim.plant.state import ANGLES as ANGLE_INDEX
-from quadpayload.sim.plant.state import N_STATES as N_STATE
-from quadpayload.sim.plant.state import PAYLOAD_POSITION as POSITION_INDEX
-from quadpayload.sim.plant.state import PAYLOAD_VELOCITY as VELOCITY_INDEX
-from quadpayload.sim.plant.state import RATES
+from quadpayload.sim.plant.state import ANGLES, N_STATES, PAYLOAD_POSITION, PAYLOAD_VELOCITY, RATES
 
-_POS = np.array(POSITION_INDEX)
-_VEL = np.array(VELOCITY_INDEX)
+_POS = np.array(PAYLOAD_POSITION)
+_VEL = np.array(PAYLOAD_VELOCITY)
 
 
 class PrefilterError(QuadPayloadError, ValueError):
@@ -77,11 +73,11 @@ class PrefilterConfig:
                 raise PrefilterError(f"prefilter {name} must be positive, got {v!r}")
 
     def state_weights(self) -> np.ndarray:
-        w = np.empty(N_STATE)
-        w[list(POSITION_INDEX)] = self.position
-        w[list(VELOCITY_INDEX)] = self.velocity
-        w[list(ANGLE_INDEX)] = self.angle
-        w[[i for i in RATES if i not in VELOCITY_INDEX]] = self.rate
+        w = np.empty(N_STATES)
+        w[list(PAYLOAD_POSITION)] = self.position
+        w[list(PAYLOAD_VELOCITY)] = self.velocity
+        w[list(ANGLES)] = self.angle
+        w[[i for i in RATES if i not in PAYLOAD_VELOCITY]] = self.rate
         return w
 
 
@@ -130,7 +126,7 @@ class Prefilter:
         return cls(lin.A, lin.B, config)
 
     def reset(self) -> None:
-        self._d = np.zeros(N_STATE)
+        self._d = np.zeros(N_STATES)
         self._last: tuple[float, np.ndarray, np.ndarray] | None = None
 
     @property
@@ -142,13 +138,13 @@ class Prefilter:
         """Start the filtered reference at the measured state x (16)."""
         x_d = np.asarray(ref.x_d, dtype=float)
         d = np.asarray(x, dtype=float) - x_d
-        idx = list(ANGLE_INDEX)
+        idx = list(ANGLES)
         d[idx] = np.remainder(d[idx] + math.pi, 2.0 * math.pi) - math.pi
         self._d = d
         self._last = (
             float(t_s),
-            x_d[list(POSITION_INDEX)].copy(),
-            x_d[list(VELOCITY_INDEX)].copy(),
+            x_d[list(PAYLOAD_POSITION)].copy(),
+            x_d[list(PAYLOAD_VELOCITY)].copy(),
         )
 
     def _transition(self, dt: float) -> np.ndarray:
@@ -164,7 +160,7 @@ class Prefilter:
         x_d = np.asarray(ref.x_d, dtype=float)
         u_d = np.asarray(ref.u_d, dtype=float)
         t_s = float(t_s)
-        if (x_d.shape != (N_STATE,) or u_d.shape != (self.B.shape[1],)
+        if (x_d.shape != (N_STATES,) or u_d.shape != (self.B.shape[1],)
                 or not math.isfinite(x_d.sum() + u_d.sum() + t_s)):  # fmt: skip
             raise PrefilterError("reference sample malformed or not finite; nothing filtered")
         if self._last is None:

@@ -53,9 +53,7 @@ from quadpayload.bridge.control.synthesis import CERT_RTOL, MAX_COND_X
 from quadpayload.bridge.control.tracking import extended_model, weighted_output
 from quadpayload.bridge.control.uncertainty import Requirements, RobustBox, Vertex
 from quadpayload.firmware_params import Airframe
-from quadpayload.sim.plant.state import N_INPUTS as N_IN
-from quadpayload.sim.plant.state import N_TRACKING as N_EXT
-from quadpayload.sim.plant.state import TRACKING_STATE_NAMES
+from quadpayload.sim.plant.state import N_INPUTS, N_TRACKING, TRACKING_STATE_NAMES
 
 log = logging.getLogger(__name__)
 
@@ -81,7 +79,9 @@ def nominal_vertex(aug: Augmentation) -> Vertex:
 
 
 def _scales(cfg: DesignConfig, n: int) -> tuple[np.ndarray, float]:
-    sx = np.concatenate([cfg.scaling.state_vector(), np.full(n - N_EXT, cfg.scaling.input_rad_s)])
+    sx = np.concatenate(
+        [cfg.scaling.state_vector(), np.full(n - N_TRACKING, cfg.scaling.input_rad_s)]
+    )
     return sx, cfg.scaling.input_rad_s
 
 
@@ -106,31 +106,31 @@ def _solve_lmis(
     c = cfg.constraints
     eye = np.eye
     X = cp.Variable((n, n), symmetric=True, name="X")
-    R = cp.Variable((N_IN, n), name="R")
-    U = cp.Variable((N_IN, N_IN), symmetric=True, name="U")
+    R = cp.Variable((N_INPUTS, n), name="R")
+    U = cp.Variable((N_INPUTS, N_INPUTS), symmetric=True, name="U")
     cons = []
     e0 = np.zeros(n)
     if c.initial_error:
-        e0[:N_EXT] = c.initial_error
+        e0[:N_TRACKING] = c.initial_error
     e0 = e0 * inv
     if constrained:
         alpha = c.alpha
         if np.any(e0):
-            cv = cp.Variable((N_IN, 1))
+            cv = cp.Variable((N_INPUTS, 1))
             cons.append(
                 cp.bmat(
                     [[U, cv, R], [cv.T, np.array([[alpha]]), e0[None, :]], [R.T, e0[:, None], X]]
                 )
-                >> margin * eye(n + N_IN + 1)
+                >> margin * eye(n + N_INPUTS + 1)
             )
         else:
-            cons.append(cp.bmat([[U, R], [R.T, X]]) >> margin * eye(n + N_IN))
+            cons.append(cp.bmat([[U, R], [R.T, X]]) >> margin * eye(n + N_INPUTS))
         cons.append(cp.diag(U) <= (c.input_max_rad_s / su) ** 2 / alpha)
         for name, bound in c.outputs.items():
             j = TRACKING_STATE_NAMES.index(name)
             cons.append(X[j, j] <= (bound * inv[j]) ** 2 / alpha)
     elif design in ("h2", "mixed"):
-        cons.append(cp.bmat([[U, R], [R.T, X]]) >> margin * eye(n + N_IN))
+        cons.append(cp.bmat([[U, R], [R.T, X]]) >> margin * eye(n + N_INPUTS))
     else:
         cons.append(X >> margin * eye(n))
     mu = None
@@ -188,8 +188,8 @@ def _lqr_gain(model: AugmentedModel, cfg: DesignConfig) -> np.ndarray:
 
     out = pad_output(weighted_output(cfg.lqr), model.n)
     Q, Rm = out.C.T @ out.C, out.D.T @ out.D
-    if model.n > N_EXT:  # a small weight on the added states keeps the Riccati solvable
-        Q = Q + np.diag(np.concatenate([np.zeros(N_EXT), np.full(model.n - N_EXT, 1e-8)]))
+    if model.n > N_TRACKING:  # a small weight on the added states keeps the Riccati solvable
+        Q = Q + np.diag(np.concatenate([np.zeros(N_TRACKING), np.full(model.n - N_TRACKING, 1e-8)]))
     try:
         P = sla.solve_continuous_are(model.A, model.B2, Q, Rm)
     except (np.linalg.LinAlgError, ValueError) as exc:
@@ -360,11 +360,11 @@ def _constraint_certificate(models, K, X, cfg: DesignConfig, constrained: bool) 
     n = X.shape[0]
     e0 = np.zeros(n)
     if c.initial_error:
-        e0[:N_EXT] = c.initial_error
+        e0[:N_TRACKING] = c.initial_error
     level = cert.ellipsoid_level(e0, X) if np.any(e0) else 0.0
     alpha = c.alpha if constrained else max(level, 1e-300)
     decrease = max(cert.lyapunov_decrease(m.closed_loop(K), X) for m in models)
-    u_sup = [float(cert.ellipsoid_support(K[i], X, alpha)) for i in range(N_IN)]
+    u_sup = [float(cert.ellipsoid_support(K[i], X, alpha)) for i in range(N_INPUTS)]
     z_sup = {}
     for name in c.outputs:
         row = np.zeros(n)
