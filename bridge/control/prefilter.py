@@ -33,6 +33,7 @@ import scipy.linalg
 
 from quadpayload.bridge.control.reference import ReferenceSample
 from quadpayload.firmware_params import QuadPayloadError
+from quadpayload.firmware_params.validate import check_positive
 from quadpayload.sim.plant.state import ANGLES, N_STATES, PAYLOAD_POSITION, PAYLOAD_VELOCITY, RATES
 
 _POS = np.array(PAYLOAD_POSITION)
@@ -68,9 +69,7 @@ class PrefilterConfig:
 
     def __post_init__(self) -> None:
         for name in ("position", "velocity", "angle", "rate", "input", "jump_threshold_m"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise PrefilterError(f"prefilter {name} must be positive, got {v!r}")
+            check_positive(f"prefilter {name}", getattr(self, name), PrefilterError)
 
     def state_weights(self) -> np.ndarray:
         w = np.empty(N_STATES)

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from quadpayload.bridge.control.errors import DesignConfigError
+from quadpayload.firmware_params.validate import check_positive
 from quadpayload.sim.plant.state import TRACKING_STATE_NAMES
 
 __all__ = ["Augmentation", "Requirements", "RobustBox", "Vertex"]
@@ -54,10 +55,8 @@ class Augmentation:
             ):
                 raise DesignConfigError(f"[model] {name} must be a number in [0, 1) s, got {v!r}")
         r = self.control_rate_hz
-        if r is not None and not (
-            isinstance(r, int | float) and not isinstance(r, bool) and math.isfinite(r) and r > 0
-        ):
-            raise DesignConfigError(f"[model] control_rate_hz must be positive, got {r!r}")
+        if r is not None:
+            check_positive("[model] control_rate_hz", r, DesignConfigError)
 
     @property
     def hold_delay_s(self) -> float:

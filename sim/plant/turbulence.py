@@ -28,6 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import linalg
 
+from quadpayload.firmware_params.validate import check_positive
+
 FT_M = 0.3048
 #: MIL-F-8785C's low-altitude model holds from 10 ft up to 1000 ft.
 MIN_ALTITUDE_M = 10 * FT_M
@@ -122,8 +124,7 @@ class DrydenTurbulence:
         rng: np.random.Generator,
         altitude_m: float = MIN_ALTITUDE_M,
     ) -> None:
-        if not (math.isfinite(airspeed_m_s) and airspeed_m_s >= 0):
-            raise ValueError(f"airspeed_m_s must be finite and >= 0, got {airspeed_m_s}")
+        check_positive("airspeed_m_s", airspeed_m_s, ValueError, allow_zero=True)
         self.w20_m_s = float(w20_m_s)
         self.airspeed_m_s = max(float(airspeed_m_s), MIN_AIRSPEED_M_S)
         self._rng = rng
@@ -160,8 +161,7 @@ class DrydenTurbulence:
         """Advance ``dt_s`` seconds; the gust (u, v, w), m/s."""
         if self.w20_m_s == 0.0:
             return np.zeros(3)
-        if not (dt_s > 0 and math.isfinite(dt_s)):
-            raise ValueError(f"dt_s must be positive, got {dt_s}")
+        check_positive("dt_s", dt_s, ValueError)
         n = self._rng.standard_normal(5)
         if self._state is None:
             self._state = self._S0 @ n

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from quadpayload.firmware_params.validate import check_positive
 from quadpayload.sim.plant.state import flip3
 from quadpayload.sim.vehicle import telemetry as tm
 from quadpayload.sim.wire.dialect import mavlink as mav
@@ -68,8 +69,7 @@ class HilNoise:
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"HilNoise.{name} must be finite and >= 0, got {value!r}")
+            check_positive(f"HilNoise.{name}", value, ValueError, allow_zero=True)
 
 
 NO_NOISE = HilNoise(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)

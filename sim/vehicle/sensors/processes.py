@@ -14,6 +14,8 @@ from typing import Generic, TypeVar
 
 import numpy as np
 
+from quadpayload.firmware_params.validate import check_positive
+
 T = TypeVar("T")
 
 #: Models that draw noise, each with its own stream of the seed (order fixed: append only).
@@ -35,8 +37,7 @@ class RateSampler:
     """
 
     def __init__(self, rate_hz: float) -> None:
-        if not (math.isfinite(rate_hz) and rate_hz >= 0):
-            raise ValueError(f"sample rate must be finite and >= 0 Hz, got {rate_hz}")
+        check_positive("sample rate (Hz)", rate_hz, ValueError, allow_zero=True)
         self.period_s = 1.0 / rate_hz if rate_hz > 0 else 0.0
         self._next_s = -math.inf
 
@@ -58,8 +59,7 @@ class DelayLine(Generic[T]):
     """
 
     def __init__(self, latency_s: float) -> None:
-        if not (math.isfinite(latency_s) and latency_s >= 0):
-            raise ValueError(f"latency must be finite and >= 0 s, got {latency_s}")
+        check_positive("latency (s)", latency_s, ValueError, allow_zero=True)
         self.latency_s = float(latency_s)
         self._queue: deque[tuple[float, T]] = deque()
         self._current: tuple[float, T] | None = None
