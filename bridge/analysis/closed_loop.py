@@ -35,6 +35,7 @@ from quadpayload.sim.plant.state import (
     PAYLOAD_VELOCITY,
     PHI,
     THETA,
+    ZP,
 )
 
 log = logging.getLogger(__name__)
@@ -344,7 +345,7 @@ class _PayloadWind:
         """Advance the gusts ``dt_s`` and return the force on the payload at state x, N."""
         air = self.mean
         if self.gusts.w20_m_s > 0.0:
-            self.gusts.set_altitude(float(x[PAYLOAD_POSITION[2]]))
+            self.gusts.set_altitude(float(x[ZP]))
             air = self.mean + self._t.gust_to_world(self.gusts.step(dt_s), self.mean)
         rel = air - x[list(PAYLOAD_VELOCITY)]
         return self.extra + self._t.drag_force_n(self.drag_m2, rel)
