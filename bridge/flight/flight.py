@@ -35,7 +35,6 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -54,6 +53,7 @@ from quadpayload.bridge.flight.internals_log import (
     InternalsLog,
 )
 from quadpayload.bridge.flight.mission import MissionSpec
+from quadpayload.bridge.flight.outcome import FlightOutcome, FlightStop, HoverSample
 from quadpayload.bridge.flight.outputs import MotorCommandError, MotorOutput, px4_command_from_model
 from quadpayload.bridge.flight.priority import normal_priority
 from quadpayload.bridge.flight.telemetry import REQUIRED_INPUTS, TelemetryError, TelemetryState
@@ -62,55 +62,10 @@ from quadpayload.sim.plant.state import PAYLOAD_POSITION, PHI, THETA
 
 log = logging.getLogger(__name__)
 
+# The loop raises its stops under this name (the rates flight too).
+_Stop = FlightStop
+
 _MAV_MODE_FLAG_SAFETY_ARMED = 128
-
-
-@dataclass(frozen=True)
-class HoverSample:
-    """A reference sample holding hover at one point (what the vehicle does when engaged)."""
-
-    x_d: np.ndarray
-    u_d: np.ndarray
-
-
-# ------------------------------------------------------------------------------- outcome
-@dataclass
-class FlightOutcome:
-    """How a flight ended.
-
-    Attributes
-    ----------
-    reason
-        ``mission complete``, ``off target`` (the mission's time ran out with the payload
-        beyond the arrival tolerance), ``safety limit``, ``interrupted``, ``stale telemetry``,
-        ``vehicle left OFFBOARD`` or ``error``.
-    message
-        One line for the user.
-    handed_back
-        Whether the vehicle acknowledged the end mode (Hold / Land).
-    steps
-        Control steps flown.
-    gain_swaps
-        Live re-synthesis swaps.
-    """
-
-    reason: str
-    message: str
-    handed_back: bool
-    steps: int
-    gain_swaps: int = 0
-    latency_s: list[float] = field(default_factory=list, repr=False)
-
-    @property
-    def ok(self) -> bool:
-        return self.reason == "mission complete" and self.handed_back
-
-
-class _Stop(Exception):
-    def __init__(self, reason: str, message: str) -> None:
-        super().__init__(message)
-        self.reason = reason
-        self.message = message
 
 
 # -------------------------------------------------------------------------------- flight
