@@ -57,10 +57,7 @@ from quadpayload.sim.vehicle.mavlink_link import (
 )
 from quadpayload.sim.vehicle.param_server import ParamServer
 from quadpayload.sim.vehicle.physics import Physics
-from quadpayload.sim.vehicle.sensors.actuators import quantize_command, rotors_with_error
-from quadpayload.sim.vehicle.sensors.cable_encoder import CABLE_SENSOR_COMPONENT
-from quadpayload.sim.vehicle.sensors.realism import Realism, apply_realism
-from quadpayload.sim.vehicle.sensors.suite import SensorSuite
+from quadpayload.sim.vehicle.sensing import Sensing, served_params
 from quadpayload.sim.vehicle.services.commands import CommandService
 from quadpayload.sim.vehicle.services.ftp import FtpService
 from quadpayload.sim.vehicle.services.params import ParamService
@@ -116,18 +113,13 @@ class VehicleConfig:
     spawn
         Start condition.
     imu_noise_std
-        (accel m/s^2, gyro rad/s) standard deviations of HIGHRES_IMU noise (sets
-        SIM_ACC_NOISE, SIM_GYR_NOISE), or None.
+        (accel m/s^2, gyro rad/s): sets SIM_ACC_NOISE and SIM_GYR_NOISE, or None.
     seed
         Seed of every sensor model's noise (one stream each: lockstep runs repeat).
-    realism
-        ``"ideal"``, ``"nominal"`` or ``"harsh"``: replaces every ``SIM_*`` parameter with the
-        preset's (:mod:`quadpayload.sim.vehicle.sensors.realism`); None keeps the file's.
-    truth
-        Also send the exact state (PAYLOAD_STATE) on the links; the ``.tlog`` has it always.
-    true_params_path
-        Fly the airframe of this ``.params`` file while serving ``params_path`` (what the
-        autopilot and a companion believe), or None (the same file).
+    realism, truth, true_params_path
+        ``--realism`` (a preset replacing every ``SIM_*`` value; None keeps the file's),
+        ``--truth`` (PAYLOAD_STATE on the links too), ``--true-params`` (the airframe that
+        flies, if not ``params_path``'s): see :class:`quadpayload.sim.vehicle.sensing.Sensing`.
     dt_s
         Physics step, s.
     duration_s
@@ -170,27 +162,18 @@ class VehicleRuntime:
         self.config = config
         path = config.params_path or DEFAULT_PARAMS_PATH
         pfile: ParamFile = read_params(path)
-        try:
-            params = apply_realism(pfile.params, config.realism)
-        except ValueError as exc:
-            raise QuadPayloadError(str(exc)) from None
-        if config.imu_noise_std is not None:
-            sa, sg = config.imu_noise_std
-            params = params.replace(SIM_ACC_NOISE=sa, SIM_GYR_NOISE=sg)
+        params = served_params(pfile.params, config.realism, config.imu_noise_std)
         pfile = dataclasses.replace(pfile, params=params)
         self.sys_id = int(params["MAV_SYS_ID"])
         self.comp_id = int(params["MAV_COMP_ID"])
         # The autopilot's knowledge (served, the onboard controller's model) and the airframe
         # that flies (--true-params, and the rotors' coefficient error).
         self.airframe = Airframe.from_params(params)
-        self.true_params: ParamSet | None = (
-            read_params(config.true_params_path).params if config.true_params_path else None
-        )
-        self.realism = _realism(params)
+        self.tlog = TlogWriter(config.tlog_path) if config.tlog_path else None
+        self.sensing = Sensing(params, config, self.tlog, self.sys_id, self.comp_id)
         self.gain: HoldGain = design_hold_gain(Plant.from_airframe(self.airframe))
-        plant = self._physics_plant(params)
-        self.physics = Physics(plant, config.spawn, config.dt_s, self.realism.motor_tau_s)
-        self.sensors = SensorSuite(self.realism, config.seed)
+        plant = self.sensing.physics_plant(params)
+        self.physics = Physics(plant, config.spawn, config.dt_s, self.sensing.realism.motor_tau_s)
         x0 = self.physics.x.copy()
         self.params = ParamServer(
             pfile,
@@ -207,7 +190,6 @@ class VehicleRuntime:
             config.spawn,
         )
         self.origin = _origin(pfile.params)
-        self.tlog = TlogWriter(config.tlog_path) if config.tlog_path else None
         signing = None
         self.links = LinkSet()
         try:
@@ -228,13 +210,6 @@ class VehicleRuntime:
             link: tm.StreamSchedule(tm.RATE_TABLES[link.spec.mode], every_tick, disabled)
             for link in self.links.links
         }
-        self._truth_log: tuple[tm.StreamSchedule, mav.MAVLink] | None = None
-        if self.tlog is not None and not config.truth:
-            rate = {"PAYLOAD_STATE": tm.ONBOARD_RATES_HZ["PAYLOAD_STATE"]}
-            self._truth_log = (
-                tm.StreamSchedule(rate, ("PAYLOAD_STATE",) if config.lockstep else ()),
-                mav.MAVLink(None, self.sys_id, self.comp_id),
-            )
         self._warm_up(plant, x0)
         self.can = None
         if config.can_interface:
@@ -279,40 +254,26 @@ class VehicleRuntime:
         accelerations(plant, x0, u0, np.zeros(3))
 
     # ------------------------------------------------------------------ parameters
-    def _physics_plant(self, params: ParamSet) -> Plant:
-        """The plant that flies: the true airframe (or the served one) with the rotors'
-        coefficient error of ``params``' SIM_CT_ERR / SIM_KM_ERR."""
-        r = _realism(params)
-        base = self.true_params if self.true_params is not None else params
-        return Plant.from_airframe(
-            Airframe.from_params(rotors_with_error(base, r.ct_error, r.km_error))
-        )
-
     def _validate_params(self, candidate: ParamSet) -> None:
         af = Airframe.from_params(candidate)
         plant = Plant.from_airframe(af)
         hover(plant)
         design_hold_gain(plant)
-        hover(self._physics_plant(candidate))
+        hover(self.sensing.physics_plant(candidate))
 
     def _params_changed(self, params: ParamSet, name: str) -> None:
         self.fc.params = params
         if name.startswith(("QP_", "CA_")):
             self.airframe = Airframe.from_params(params)
             self.gain = design_hold_gain(Plant.from_airframe(self.airframe))
-            if self.true_params is None:
-                self.physics.set_plant(self._physics_plant(params))
+            true_airframe = self.sensing.true_params is not None
+            if not true_airframe:
+                self.physics.set_plant(self.sensing.physics_plant(params))
             self.fc.set_gain(self.gain, self.airframe.omega_max_rad_s, self.physics.x)
-            what = "physics updated" if self.true_params is None else "autopilot's model updated"
+            what = "autopilot's model updated" if true_airframe else "physics updated"
             self.say(mav.MAV_SEVERITY_INFO, f"{name} changed: {what}")
         elif name.startswith("SIM_"):
-            self.realism = _realism(params)
-            self.sensors.configure(self.realism)
-            self.physics.set_motor_lag(self.realism.motor_tau_s)
-            if self.sensors.wind is None:
-                self.physics.set_payload_force(np.zeros(3))
-            if name in ("SIM_CT_ERR", "SIM_KM_ERR"):
-                self.physics.set_plant(self._physics_plant(params))
+            self.sensing.params_changed(params, name, self.physics)
         elif name.startswith("SIH_LOC"):
             self.origin = _origin(params)
         elif name in ("MAV_SYS_ID", "MAV_COMP_ID"):
@@ -432,14 +393,11 @@ class VehicleRuntime:
                 self._rotor_cmd = fc.rotor_command(x, dt * (m if m > 1 else HOLD_DIVIDER), contact)
             elif not fc.armed or fc.terminated:
                 self._rotor_cmd = np.zeros(4)
-            if self.sensors.wind is not None:
-                it = self.physics.integrator
-                self.physics.set_payload_force(
-                    self.sensors.wind.payload_force_n(
-                        m * dt, it.payload_position_m, it.payload_velocity_m_s
-                    )
-                )
-            self.physics.step(self._actuated(self._rotor_cmd), m)
+            self.sensing.payload_force(self.physics, m * dt)
+            cmd = self.sensing.actuated(
+                self._rotor_cmd, self.airframe.omega_max_rad_s, self.physics.plant.omega_max_rad_s
+            )
+            self.physics.step(cmd, m)
             self._tick += m
             done += m
             landed = self.physics.landed
@@ -450,19 +408,8 @@ class VehicleRuntime:
         self.counters["steps"] += 1
         if self.can is not None and self.now_s + 1e-9 >= self._next_esc_status_s:
             self._next_esc_status_s = self.now_s + ESC_STATUS_PERIOD_S
-            self.can.publish_status(self._measured_omega_px4())
+            self.can.publish_status(self.sensing.measured_omega_px4(self._omega_px4()))
         self.flush_events()
-
-    def _actuated(self, omega_cmd: np.ndarray) -> np.ndarray:
-        """What the ESCs make of a rotor-speed command: the normalized command u (the
-        autopilot's omega / QP_OMEGA_MAX) quantized to SIM_MOT_STEPS, driving the true rotors
-        (their own QP_OMEGA_MAX under --true-params)."""
-        steps = self.realism.motor_steps
-        om_cmd = self.airframe.omega_max_rad_s
-        om_true = self.physics.plant.omega_max_rad_s
-        if steps == 0 and om_cmd == om_true:
-            return omega_cmd
-        return quantize_command(omega_cmd, om_cmd, steps, om_true / om_cmd)
 
     def _omega_px4(self) -> np.ndarray:
         # PX4 motor i is model rotor argsort(model_order)[i].
@@ -470,14 +417,6 @@ class VehicleRuntime:
         if self._px4_index[0] is not af:
             self._px4_index = (af, np.argsort(af.model_order))
         return self.physics.omega[self._px4_index[1]]
-
-    def _measured_omega_px4(self) -> np.ndarray:
-        """The ESCs' measured speeds (esc.Status): exact when the ESC model is, else the
-        newest ESC reading."""
-        reading = self.sensors.esc_reading()
-        if self.sensors.esc_exact or reading is None:
-            return self._omega_px4()
-        return reading.omega_rad_s
 
     # ------------------------------------------------------------------ telemetry
     def truth_snapshot(self, with_accel: bool = True) -> tm.Snapshot:
@@ -514,10 +453,7 @@ class VehicleRuntime:
     def snapshot(self, with_accel: bool = True) -> tm.Snapshot:
         """What the vehicle reports now: the truth snapshot with the estimate and the ESC
         reading the messages carry (see :class:`quadpayload.sim.vehicle.telemetry.Snapshot`)."""
-        return self._reported(self.truth_snapshot(with_accel))
-
-    def _reported(self, truth: tm.Snapshot) -> tm.Snapshot:
-        return truth.attach(self.sensors.estimate_at(self.now_s), self.sensors.esc_reading())
+        return self.sensing.reported(self.truth_snapshot(with_accel), self.now_s)
 
     @property
     def now_s_us(self) -> int:
@@ -529,25 +465,13 @@ class VehicleRuntime:
         now = self.now_s
         due = {link: sched.due(now) for link, sched in self.schedules.items()}
         streams = any(due.values())
-        sensors = self.sensors
-        wants = sensors.wants(now, streams)
-        truth_due = self._truth_log is not None and bool(self._truth_log[0].due(now))
-        if not (streams or truth_due or any(wants)):
-            self._send_cable(sensors.cable_readings(now))
+        truth = self.sensing.sample(now, streams, self.truth_snapshot, self._omega_px4,
+                                    self.links.links)  # fmt: skip
+        if truth is None or not streams:
             return
         if self._tick % 1000 == 0:
             self._update_load()
-        truth = self.truth_snapshot()
-        if any(wants):
-            sensors.take(truth, wants, self._omega_px4())
-        self._send_cable(sensors.cable_readings(now))
-        if truth_due:
-            sched, enc = self._truth_log
-            self.tlog.write_packet(tm.payload_state(truth).pack(enc))
-            enc.seq = (enc.seq + 1) % 256
-        if not streams:
-            return
-        snap = self._reported(truth)
+        snap = self.sensing.reported(truth, now)
         built: dict[str, mav.MAVLink_message | None] = {}
         for link, names in due.items():
             for name in names:
@@ -556,14 +480,6 @@ class VehicleRuntime:
                     msg = built[name] = tm.BUILDERS[name](snap)
                 if msg is not None:  # None: nothing to report yet (an estimate still late)
                     link.broadcast(msg)
-
-    def _send_cable(self, readings: list) -> None:
-        """CABLE_SENSOR from the encoder's own component, on the onboard links."""
-        for r in readings:
-            msg = tm.cable_sensor(r)
-            for link in self.links.links:
-                if link.spec.mode == "onboard":
-                    link.broadcast(msg, CABLE_SENSOR_COMPONENT)
 
     def _update_load(self) -> None:
         cpu, wall = time.process_time(), time.monotonic()
@@ -662,14 +578,6 @@ class VehicleRuntime:
 
 
 _UNBUILT = object()
-
-
-def _realism(params: ParamSet) -> Realism:
-    """The ``SIM_*`` models of a parameter set (a bad combination is a user error)."""
-    try:
-        return Realism.from_params(params)
-    except ValueError as exc:
-        raise QuadPayloadError(str(exc)) from None
 
 
 def _origin(params: ParamSet) -> tm.Origin:

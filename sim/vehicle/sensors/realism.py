@@ -15,7 +15,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 
-from quadpayload.firmware_params import ParamSet
+from quadpayload.firmware_params import ParamSet, QuadPayloadError
 
 REALISM_LEVELS: tuple[str, ...] = ("ideal", "nominal", "harsh")
 
@@ -83,6 +83,15 @@ HARSH: dict[str, float] = {
     "SIM_WIND_W20": 7.7,
     "SIM_DRAG_PAY": 0.005,
 }
+
+
+def realism_of(params: Mapping[str, float]) -> Realism:
+    """The ``SIM_*`` models of a parameter set; a bad combination is a user error
+    (:class:`QuadPayloadError` naming the parameter)."""
+    try:
+        return Realism.from_params(params)
+    except ValueError as exc:
+        raise QuadPayloadError(str(exc)) from None
 
 
 def apply_realism(params: ParamSet, level: str | None) -> ParamSet:
