@@ -2,8 +2,8 @@
 
 No I/O here: :class:`FlightController` takes decoded commands and motor commands with the
 vehicle time, and says what the rotors do, what the status messages show and which events a
-user should see (STATUSTEXT). The runtime (:mod:`quadpayload.sim.vehicle.runtime`) feeds it from the links and
-the physics.
+user should see (STATUSTEXT). The runtime (:mod:`quadpayload.sim.vehicle.runtime`) feeds it from the
+links and the physics.
 
 PX4 behaviour kept (DESIGN.md; PX4 wins where they differ):
 
@@ -18,13 +18,13 @@ PX4 behaviour kept (DESIGN.md; PX4 wins where they differ):
   refuses the whole command (counted, never applied).
 
 Ground operations (the physics is the hybrid slack/taut cable + ground model,
-:mod:`quadpayload.sim.plant.hybrid`): the vehicle spawns landed and disarmed (``Spawn("landed")``, PX4 SITL's
-start) or hanging in HOLD (``Spawn("hover")``). TAKEOFF (AUTO sub mode 2) climbs on the
-quad-only law (:mod:`quadpayload.sim.vehicle.ground_control`) until the payload hangs, then on the LQR hold to
-the takeoff altitude, then switches to HOLD. LAND lowers the payload on the LQR until it
-rests on the ground, then lands the quad beside it on the quad-only law; the quad's landed
-detector ends the landing, COM_DISARM_LAND later it disarms. Arming on the ground without
-a takeoff disarms after COM_DISARM_PRFLT.
+:mod:`quadpayload.sim.plant.hybrid`): the vehicle spawns landed and disarmed (``Spawn("landed")``,
+PX4 SITL's start) or hanging in HOLD (``Spawn("hover")``). TAKEOFF (AUTO sub mode 2) climbs on the
+quad-only law (:mod:`quadpayload.sim.vehicle.ground_control`) until the payload hangs, then on the
+LQR hold to the takeoff altitude, then switches to HOLD. LAND lowers the payload on the LQR until it
+rests on the ground, then lands the quad beside it on the quad-only law; the quad's landed detector
+ends the landing, COM_DISARM_LAND later it disarms. Arming on the ground without a takeoff disarms
+after COM_DISARM_PRFLT.
 """
 
 from __future__ import annotations
@@ -298,6 +298,7 @@ class FlightController:
         now_s: float,
         time_usec: int = 0,
         source: object = None,
+        signal: bool = True,
     ) -> bool:
         """A motor command (normalized, PX4 motor order, the first 4 used).
 
@@ -316,6 +317,9 @@ class FlightController:
             ``SENDER_RESTART_US`` is taken as a restarted sender.
         source
             Who sent it (e.g. MAVLink system and component ids).
+        signal
+            Whether the command is also the offboard signal (MAVLink motor commands are;
+            over DDS the OffboardControlMode stream is, :meth:`offboard_signal`).
 
         Returns
         -------
@@ -343,15 +347,22 @@ class FlightController:
             if source not in self._last_time_usec and len(self._last_time_usec) >= MAX_SOURCES:
                 self._last_time_usec.pop(next(iter(self._last_time_usec)))
             self._last_time_usec[source] = time_usec
-        if now_s - self.last_valid_s > 1.0 / OFFBOARD_MIN_RATE_HZ:
-            self._streak_start_s = now_s
-        self.last_valid_s = now_s
+        if signal:
+            self.offboard_signal(now_s)
         self.last_valid_u = np.array(values)
         self._last_u_model = [values[i] for i in self.model_order]
         applied = self.armed and self.mode is Mode.OFFBOARD and not self.terminated
         if applied:
             self.applied_motor_commands += 1
         return applied
+
+    def offboard_signal(self, now_s: float) -> None:
+        """The companion's offboard signal arrived (a MAVLink motor command, or PX4's DDS
+        OffboardControlMode): OFFBOARD needs it at > 2 Hz for 1 s, and its loss for
+        COM_OF_LOSS_T starts the failsafe."""
+        if now_s - self.last_valid_s > 1.0 / OFFBOARD_MIN_RATE_HZ:
+            self._streak_start_s = now_s
+        self.last_valid_s = now_s
 
     def offboard_available(self, now_s: float) -> bool:
         """Motor commands arriving at > 2 Hz for at least 1 s (PX4's offboard condition)."""
