@@ -102,11 +102,11 @@ def vehicle_local_position(s: tm.Snapshot, release: str) -> object:
 
 def sensor_combined(s: tm.Snapshot, period_us: int = 10_000) -> px4.SensorCombined:
     """SensorCombined: gyro (rad/s) and accelerometer (specific force, m/s^2), body FRD."""
-    acc = tm.specific_force_frd(s)
-    gyro = np.asarray(s.rates_frd, dtype=float)
-    if s.imu_noise is not None:
-        acc = acc + s.imu_noise[:3]
-        gyro = gyro + s.imu_noise[3:6]
+    e = s.estimate
+    if e is not None and e is not tm.NOT_YET:  # the IMU model's readings (sensors.estimate)
+        acc, gyro = e.imu_accel_frd, e.imu_gyro_frd
+    else:
+        acc, gyro = s.specific_force_frd, s.rates_frd
     return px4.SensorCombined(
         timestamp=s.time_usec,
         gyro_rad=[float(v) for v in gyro],
