@@ -126,7 +126,7 @@ class Sensing:
         self,
         now_s: float,
         streams_due: bool,
-        truth_snapshot: Callable[[], tm.Snapshot],
+        truth_snapshot: Callable[[bool], tm.Snapshot],
         omega_px4: Callable[[], np.ndarray],
         links: Sequence[Any],
     ) -> tm.Snapshot | None:
@@ -138,7 +138,8 @@ class Sensing:
         if not (streams_due or truth_due or any(wants)):
             self._send_cable(suite.cable_readings(now_s), links)
             return None
-        truth = truth_snapshot()
+        # q'' (the accelerometer, the cable tension) only when a message or the IMU needs it.
+        truth = truth_snapshot(streams_due or truth_due or wants[0])
         if any(wants):
             suite.take(truth, wants, omega_px4())
         self._send_cable(suite.cable_readings(now_s), links)
