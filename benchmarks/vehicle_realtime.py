@@ -13,7 +13,8 @@ vehicle is pinned to one CPU and a probe shares it (a loop that only sleeps to e
 tick, ``machine.tick_probe``; it wakes ahead of the busier vehicle, so only a stalled vCPU
 makes it late). The vehicle's late ticks shared with the probe are printed apart.
 
-Usage: ``.venv/bin/python benchmarks/vehicle_realtime.py [DURATION_S] [--rt] [--unpinned]``
+Usage: ``.venv/bin/python benchmarks/vehicle_realtime.py [DURATION_S] [--rt] [--unpinned]
+[--realism=LEVEL]``
 (default 20 s; ``--rt`` runs the vehicle with ``--rt-priority 10``, SCHED_FIFO as PX4 uses
 on Linux; ``--unpinned`` leaves the vehicle to the scheduler, with no probe).
 """
@@ -41,6 +42,8 @@ def main() -> int:
     args = [a for a in sys.argv[1:] if not a.startswith("--")]
     duration = float(args[0]) if args else 20.0
     extra = ["--rt-priority", "10"] if "--rt" in sys.argv else []
+    extra += [a.replace("=", " ").split()[i] for a in sys.argv if a.startswith("--realism=")
+              for i in (0, 1)]  # fmt: skip
     pinned = "--unpinned" not in sys.argv
     cpus = sorted(os.sched_getaffinity(0))
     pinned = pinned and len(cpus) > 1
