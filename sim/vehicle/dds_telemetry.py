@@ -103,10 +103,10 @@ def vehicle_local_position(s: tm.Snapshot, release: str) -> object:
 def sensor_combined(s: tm.Snapshot, period_us: int = 10_000) -> px4.SensorCombined:
     """SensorCombined: gyro (rad/s) and accelerometer (specific force, m/s^2), body FRD."""
     e = s.estimate
-    if e is not None and e is not tm.NOT_YET:  # the IMU model's readings (sensors.estimate)
-        acc, gyro = e.imu_accel_frd, e.imu_gyro_frd
-    else:
-        acc, gyro = s.specific_force_frd, s.rates_frd
+    if e is None or e is tm.NOT_YET:  # exact (ideal realism), or no IMU sample yet
+        acc, gyro = tm.specific_force_frd(s), np.asarray(s.rates_frd, dtype=float)
+    else:  # the IMU model's sample (noise, bias), as HIGHRES_IMU sends it
+        acc, gyro = np.asarray(e.imu_accel_frd), np.asarray(e.imu_gyro_frd)
     return px4.SensorCombined(
         timestamp=s.time_usec,
         gyro_rad=[float(v) for v in gyro],
