@@ -5,7 +5,6 @@ land beside the payload, disarm by itself. Over loopback with a pymavlink client
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 import time
 
 import numpy as np
@@ -25,7 +24,11 @@ from tests.vehicle_support import (
     stream_motors,
 )
 
-LANDED = VehicleConfig(spawn=Spawn(kind="landed", payload_offset_m=(0.1, 0.0)), truth=True)
+#: Exact kinematics are checked below (the quad on its gear to 1 cm, from LOCAL_POSITION_NED):
+#: the ideal vehicle, with the truth (PAYLOAD_STATE).
+LANDED = VehicleConfig(
+    spawn=Spawn(kind="landed", payload_offset_m=(0.1, 0.0)), realism="ideal", truth=True
+)
 CABLE_M = 0.5
 #: docs/ground.md: a climb of at most 0.5 m/s lifts the payload with a swing below
 #: asin(offset / Lr) + 0.5 deg.
@@ -41,8 +44,7 @@ def _swing_rad(pay) -> float:
 
 
 def test_spawns_landed_and_disarmed_with_the_payload_on_the_ground():
-    # The exact gear height below: an exact estimate.
-    with running_vehicle(replace(LANDED, realism="ideal")) as (_, conn):
+    with running_vehicle(LANDED) as (_, conn):
         hb = recv(conn, "HEARTBEAT", 2.0)
         assert not hb.base_mode & qp.MAV_MODE_FLAG_SAFETY_ARMED
         ess = recv(conn, "EXTENDED_SYS_STATE", 2.0)
