@@ -11,6 +11,9 @@ import argparse
 
 from quadpayload.bridge.control.flight_designs import DEFAULT_FLIGHT_DESIGN, FLIGHT_DESIGNS
 
+#: SIM_MOT_TAU of each realism preset (docs/vehicle.md), s.
+MOTOR_LAG_S = {"ideal": 0.0, "nominal": 0.030, "harsh": 0.050}
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
@@ -36,6 +39,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--rate", type=float, default=250.0, metavar="HZ", help="control rate, Hz (default 250)"
     )
     parser.add_argument("--params", metavar="FILE", help=".params file for the vehicle")
+    parser.add_argument(
+        "--state-source",
+        choices=("estimate", "truth"),
+        default="truth",
+        help="what the bridge flies on (fly --state-source; default truth)",
+    )
+    parser.add_argument(
+        "--realism",
+        choices=("ideal", "nominal", "harsh"),
+        default="ideal",
+        help="the vehicle's sensor, actuator and wind models (sim --realism; default ideal)",
+    )
+
 
 
 def run(args: argparse.Namespace) -> int:
@@ -59,10 +75,11 @@ def run(args: argparse.Namespace) -> int:
         port = s.getsockname()[1]
         gcs_port = _free_port()  # while ``port`` is held, so the two differ
     cli = [sys.executable, "-m", "quadpayload.bridge.cli"]
-    # --truth: the bridge flies on PAYLOAD_STATE until its estimator lands (issue 15).
-    # --realism ideal: the mixed design has no margin for the nominal 30 ms rotor lag yet
-    # (issue 16); with it the star's peak error was 0.21 m instead of under 5 cm.
-    sim_cmd = [*cli, "sim", "--truth", "--realism", "ideal", "--link", f"udpout:127.0.0.1:{port}"]
+    # --truth: PAYLOAD_STATE for --state-source truth (the default until the estimate is).
+    # --realism ideal by default: the mixed design has no margin for the nominal 30 ms rotor
+    # lag yet (issue 16); with it the star's peak error was 0.21 m instead of under 5 cm.
+    sim_cmd = [*cli, "sim", "--truth", "--realism", args.realism,
+               "--link", f"udpout:127.0.0.1:{port}"]  # fmt: skip
     if args.lockstep:
         # Lockstep advances only on motor commands, so nothing could fly a takeoff: start in
         # the air (armed, in Hold), as after one.
@@ -72,10 +89,16 @@ def run(args: argparse.Namespace) -> int:
         sim_cmd += ["--link", f"udpout:127.0.0.1:{gcs_port}"]
     if args.params:
         sim_cmd += ["--params", args.params]
+    # The vehicle's own log holds the truth (PAYLOAD_STATE) the flights are scored against.
+    truth_log = out / "vehicle.tlog"
+    sim_cmd += ["--log", str(truth_log)]
     say(f"starting the simulated vehicle: {' '.join(sim_cmd[2:])}")
     sim_log = open(out / "vehicle.log", "w")  # noqa: SIM115 - closed below
     sim = subprocess.Popen(sim_cmd, stdout=sim_log, stderr=subprocess.STDOUT)
     flights = []
+    # The presets' rotor time constant (SIM_MOT_TAU), which the estimator is told (a real
+    # airframe's would come from its ESC and motor data).
+    motor_lag_s = MOTOR_LAG_S[args.realism]
     try:
         if not args.lockstep:
             _take_off(gcs_port, say)
@@ -84,7 +107,9 @@ def run(args: argparse.Namespace) -> int:
             cmd = [*cli, "fly", "--connect", f"udpin:127.0.0.1:{port}", "--design", args.design,
                    "--mission", mission, "--rate", f"{args.rate:g}", "--log", str(log_dir),
                    "--gains-cache", str(out / "gains-cache"), "--end", end,
-                   "--no-resynthesis"]  # fmt: skip
+                   "--no-resynthesis", "--state-source", args.state_source]  # fmt: skip
+            if args.state_source == "estimate":
+                cmd += ["--cable-sensor", "mavlink", "--motor-lag", f"{motor_lag_s:g}"]
             if args.lockstep:
                 # Lockstep has no wall-clock deadline: a loaded machine may pause the vehicle
                 # process for longer than the real-time limit without anything being wrong.
@@ -96,7 +121,8 @@ def run(args: argparse.Namespace) -> int:
             if res.returncode != 0:
                 raise QuadPayloadError(f"the {mission} flight failed (exit {res.returncode}); "
                                        f"its logs are in {log_dir}")  # fmt: skip
-            summary = log_tools.summarize(log_dir)
+            summary = log_tools.summarize(log_dir, truth_log if truth_log.exists() else None)
+            summary.update(realism=args.realism, motor_lag_s=motor_lag_s)
             figures = log_tools.plot(log_dir)
             flights.append((mission, end, summary, figures))
         if not args.lockstep:
@@ -112,11 +138,19 @@ def run(args: argparse.Namespace) -> int:
     report = out / "report.md"
     report.write_text(_report(flights, args, out))
     (out / "metrics.json").write_text(json.dumps(
-        {m: {k: (None if isinstance(v, float) and v != v else v) for k, v in s.items()}
-         for m, _, s, _ in flights}, indent=2) + "\n")  # fmt: skip
+        {m: _json_clean(s) for m, _, s, _ in flights}, indent=2) + "\n")  # fmt: skip
     say(f"report: {report}")
     print(report)
     return 0
+
+
+def _json_clean(value):
+    """NaN -> None (JSON has no NaN), through nested blocks (``estimation``)."""
+    if isinstance(value, dict):
+        return {k: _json_clean(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_json_clean(v) for v in value]
+    return None if isinstance(value, float) and value != value else value
 
 
 def _free_port() -> int:
@@ -201,7 +235,13 @@ def _report(flights: list, args: argparse.Namespace, out: object) -> str:
     ]
     for mission, end, summary, figures in flights:
         lines += [f"## {mission} (ends in {end.upper()})", "", "| metric | value |", "|---|---|"]
+        flat = {}
         for key, value in summary.items():
+            if isinstance(value, dict):  # the estimation block, beside the tracking figures
+                flat.update({f"{key}.{k}": v for k, v in value.items()})
+            else:
+                flat[key] = value
+        for key, value in flat.items():
             if isinstance(value, float):
                 text = "n/a" if math.isnan(value) else f"{value:.4g}"
             else:
