@@ -145,12 +145,10 @@ def test_a_roll_rate_step_reads_positive_on_the_gyro_and_matches_the_truth(rest_
     assert np.abs(gyro - truth).max() < 5 * backend.config.noise.gyro_rad_s
 
 
-def test_thrust_model_maps_outputs_to_rotor_speed_and_refuses_garbage():
+def test_motor_outputs_are_esc_signals_clipped_with_a_nan_motor_stopped():
     u = np.array([0.0, 0.25, 0.5, 1.0])
-    assert rotor_speed_fraction(u, 1.0) == pytest.approx(u)
-    # THR_MDL_FAC = 0: thrust linear in u, speed its square root.
-    assert rotor_speed_fraction(u, 0.0) == pytest.approx(np.sqrt(u))
-    assert rotor_speed_fraction(np.array([math.nan, -0.5, 2.0, 0.5]), 1.0) == pytest.approx(
+    assert rotor_speed_fraction(u) == pytest.approx(u)
+    assert rotor_speed_fraction(np.array([math.nan, -0.5, 2.0, 0.5])) == pytest.approx(
         [0.0, 0.0, 1.0, 0.5]
     )
 

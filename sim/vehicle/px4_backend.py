@@ -15,11 +15,12 @@ reads it:
   actuator message for the step has arrived. Before PX4's first HIL_ACTUATOR_CONTROLS (its
   mixers are not running yet) the simulator steps freely, as Gazebo's plugin does.
 
-Motor outputs are mapped to rotor speeds through PX4's thrust model: with ``THR_MDL_FAC`` = 1
-(set it so on the PX4 side, docs/px4_sitl.md) an output u gives thrust ``CT u^2``, the
-plant's ``omega = u omega_max``; other factors are inverted
-(:func:`rotor_speed_fraction`). Model rotor i is driven by PX4 output ``model_order[i]``
-(from the ``CA_ROTOR{n}_PX/PY`` geometry,
+Motor outputs are ESC signals: PX4's allocator turns relative thrust t into the output s
+through its thrust model ``t = (1 - THR_MDL_FAC) s + THR_MDL_FAC s^2``, and the ESC turns the
+rotor at ``omega = s omega_max``, so the plant's quadratic rotor (thrust ``CT s^2``) matches
+PX4's model with ``THR_MDL_FAC = 1`` (set it so on the PX4 side, docs/px4_sitl.md; the curve
+itself is :mod:`quadpayload.sim.wire.px4_thrust`'s, used by the DDS path). Model rotor i is
+driven by PX4 output ``model_order[i]`` (from the ``CA_ROTOR{n}_PX/PY`` geometry,
 :attr:`quadpayload.firmware_params.Airframe.model_order`).
 """
 
@@ -135,15 +136,11 @@ class Px4BackendConfig:
             raise Px4BackendError(f"port must be 0..65535, got {self.port}")
 
 
-def rotor_speed_fraction(u: np.ndarray, thrust_model_factor: float) -> np.ndarray:
-    """omega / omega_max of normalized PX4 outputs ``u`` under PX4's thrust model.
-
-    PX4 maps a thrust fraction t to the output u with ``t = (1 - f) u + f u^2``
-    (``THR_MDL_FAC`` = f); the plant's rotor gives ``t = (omega / omega_max)^2``.
-    """
-    u = np.clip(np.where(np.isfinite(u), u, 0.0), 0.0, 1.0)
-    thrust = (1.0 - thrust_model_factor) * u + thrust_model_factor * u * u
-    return np.sqrt(np.maximum(thrust, 0.0))
+def rotor_speed_fraction(outputs: np.ndarray) -> np.ndarray:
+    """omega / omega_max of PX4's motor outputs (ESC signals): clipped to [0, 1], a NaN
+    motor stopped."""
+    u = np.asarray(outputs, dtype=float)
+    return np.clip(np.where(np.isfinite(u), u, 0.0), 0.0, 1.0)
 
 
 class Px4Backend:
@@ -154,7 +151,6 @@ class Px4Backend:
         path = config.params_path or DEFAULT_PARAMS_PATH
         params = read_params(path).params
         self.airframe = Airframe.from_params(params)
-        self.thrust_model_factor = float(params.get("THR_MDL_FAC", 1.0))
         self.plant = Plant.from_airframe(self.airframe)
         self.physics = Physics(self.plant, config.spawn, config.physics_dt_s)
         self.origin = tm.Origin(
@@ -294,7 +290,7 @@ class Px4Backend:
         if not self.armed:
             self.rotor_cmd_rad_s = np.zeros(len(controls))
             return True
-        frac = rotor_speed_fraction(controls, self.thrust_model_factor)
+        frac = rotor_speed_fraction(controls)
         self.rotor_cmd_rad_s = frac[self._model_order] * self.airframe.omega_max_rad_s
         return True
 
