@@ -135,12 +135,22 @@ def _take_off(port: int, say) -> None:
     import math
     import time
 
+    from quadpayload.bridge.flight.connection import MAV_STATE_BOOT, READY_TIMEOUT_S, recv_until
     from quadpayload.firmware_params import QuadPayloadError
 
     conn = _gcs(port)
     try:
-        if conn.wait_heartbeat(timeout=30) is None:
+        hb = conn.wait_heartbeat(timeout=30)
+        if hb is None:
             raise QuadPayloadError("no heartbeat from the simulated vehicle within 30 s")
+        if hb.system_status == MAV_STATE_BOOT:
+            say("the vehicle is starting (compiling its physics on a first run) ...")
+            ready = recv_until(conn, lambda m: m.get_type() == "HEARTBEAT"
+                               and m.system_status != MAV_STATE_BOOT, READY_TIMEOUT_S)  # fmt: skip
+            if ready is None:
+                raise QuadPayloadError(
+                    f"the simulated vehicle is still starting after {READY_TIMEOUT_S:g} s"
+                )
         mav = conn.mav
         say("vehicle on the ground, disarmed: arming and taking off (MAV_CMD_NAV_TAKEOFF)")
         mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)

@@ -141,13 +141,17 @@ def run(args: argparse.Namespace) -> int:
     if args.cpu:
         pin_to_cpus(args.cpu)
     try:
-        vehicle = VehicleRuntime(config)
+        # The links open and the heartbeat (MAV_STATE_BOOT) starts at once; the physics is
+        # built beside them (compiling its kernels on a fresh install, 15-30 s).
+        vehicle = VehicleRuntime(config, physics_in_background=True)
     except ValueError as exc:
         raise QuadPayloadError(str(exc)) from None
     logging.getLogger("sim").info("vehicle up: links %s", ", ".join(config.links))
     stats: dict = {}
     try:
         stats = vehicle.run()
+    except ValueError as exc:  # from building the physics, e.g. an airframe it cannot hover
+        raise QuadPayloadError(str(exc)) from None
     except KeyboardInterrupt:
         vehicle.close()
         stats = vehicle.stats()

@@ -162,6 +162,39 @@ def wait_heartbeat(conn: Any, timeout_s: float = 10.0, system_id: int | None = N
     return hb
 
 
+#: MAV_STATE_BOOT: a vehicle whose heartbeat says so is not ready to arm or fly yet.
+MAV_STATE_BOOT = 1
+#: How long a booting vehicle may take (the simulated one compiles its physics on a fresh
+#: install: 15-30 s on a quiet 2-core machine, minutes on a loaded one), s.
+READY_TIMEOUT_S = 300.0
+
+
+def wait_ready(conn: Any, heartbeat: Any, timeout_s: float = READY_TIMEOUT_S) -> Any:
+    """Return the first heartbeat of the connection's target that is not MAV_STATE_BOOT
+    (``heartbeat`` itself if it is not).
+
+    Raises
+    ------
+    LinkError
+        If the vehicle still boots after ``timeout_s``, or stops sending heartbeats.
+    """
+    if heartbeat.system_status != MAV_STATE_BOOT:
+        return heartbeat
+
+    def is_ready(m: Any) -> bool:
+        return (
+            m.get_type() == "HEARTBEAT"
+            and m.get_srcSystem() == conn.target_system
+            and m.get_srcComponent() == conn.target_component
+            and m.system_status != MAV_STATE_BOOT
+        )
+
+    hb = recv_until(conn, is_ready, timeout_s)
+    if hb is None:
+        raise LinkError(f"the vehicle is still starting (MAV_STATE_BOOT) after {timeout_s:g} s")
+    return hb
+
+
 def decode_param_value(msg: Any) -> float | int:
     """The value of a PARAM_VALUE, decoding integer types byte-wise as PX4 sends them.
 

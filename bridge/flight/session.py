@@ -61,6 +61,10 @@ def connect(
         setup_signing(conn, signing_key)
     say(f"waiting for a vehicle heartbeat on {url} ...")
     hb = link.wait_heartbeat(conn, heartbeat_timeout_s)
+    if hb.system_status == link.MAV_STATE_BOOT:
+        say("the vehicle is starting (MAV_STATE_BOOT; the simulated one compiles its physics "
+            "on a first run): waiting until it is ready ...")  # fmt: skip
+        hb = link.wait_ready(conn, hb)
     say(f"vehicle {conn.target_system}/{conn.target_component}: mode "
         f"{link.mode_name(hb).upper()}; fetching parameters ...")  # fmt: skip
     params = link.fetch_params(conn)

@@ -6,6 +6,7 @@ import numpy as np
 
 from quadpayload.firmware_params import QuadPayloadError
 from quadpayload.sim.plant.hybrid import HybridIntegrator
+from quadpayload.sim.plant.integrate import Integrator
 from quadpayload.sim.plant.model import Plant, accelerations, hover
 from quadpayload.sim.plant.state import (
     BODY_EULER_ANGLES,
@@ -101,3 +102,24 @@ class Physics:
             return accelerations(self.plant, self.x, self.omega, it.ext_force_n)
         except QuadPayloadError:
             return np.zeros(8)
+
+
+def warm_up_kernels(plant: Plant, x0: np.ndarray, dt_s: float, period_ticks: int) -> None:
+    """Load the compiled kernels now (compiling them on a fresh install), not on the first
+    real-time tick.
+
+    Each kernel is loaded per argument types, so the scratch physics goes through the
+    very calls the vehicle's loop makes (a hover and a ground spawn, one tick and a period of
+    ``period_ticks``, q'' from the step cache and from the model) rather than similar ones.
+    """
+    u0 = hover(plant).u0
+    Integrator(plant, x0.copy(), dt_s=dt_s).step(u0, 1)
+    for spawn in (Spawn(kind="hover"), Spawn(kind="landed", payload_offset_m=(0.1, 0.0))):
+        physics = Physics(plant, spawn, dt_s)
+        physics.step(u0, 1)
+        physics.step(u0 * 1.2, period_ticks)
+        physics.accelerations()
+        physics.contact()
+    physics.step(u0 * 1.2, 300)  # the ground spawn on through lift-off (slack flight)
+    accelerations(plant, x0, u0)
+    accelerations(plant, x0, u0, np.zeros(3))

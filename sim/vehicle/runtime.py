@@ -1,9 +1,12 @@
 """The simulated vehicle's loop: links -> flight controller -> physics -> telemetry.
 
-:class:`VehicleRuntime` ties together the links (:mod:`quadpayload.sim.vehicle.mavlink_link`), the parameter
-server, the flight-controller logic (:mod:`quadpayload.sim.vehicle.flight_controller`), the physics behind one seam
-(:class:`Physics`, around :class:`quadpayload.sim.plant.hybrid.HybridIntegrator`) and the telemetry streams, and
-runs them on a real-time or a lockstep clock (:mod:`quadpayload.sim.vehicle.clock`).
+:class:`VehicleRuntime` ties together the links (:mod:`quadpayload.sim.vehicle.mavlink_link`),
+the parameter server, the flight-controller logic
+(:mod:`quadpayload.sim.vehicle.flight_controller`), the physics behind one seam (:class:`Physics`,
+around :class:`quadpayload.sim.plant.hybrid.HybridIntegrator`) and the telemetry streams, and
+runs them on a real-time or a lockstep clock (:mod:`quadpayload.sim.vehicle.clock`). On a
+fresh install the ``sim`` command builds the physics in a thread meanwhile (its kernels
+compile), the vehicle answering as a booting PX4 (:mod:`quadpayload.sim.vehicle.services.boot`).
 
 Real time: the physics runs at 1 kHz paced by the wall clock; input is served while waiting
 for the next tick; the onboard Hold/Land controller runs every ``HOLD_DIVIDER`` ticks.
@@ -36,8 +39,7 @@ from quadpayload.firmware_params import (
     QuadPayloadError,
     read_params,
 )
-from quadpayload.sim.plant.integrate import Integrator
-from quadpayload.sim.plant.model import Plant, accelerations, hover
+from quadpayload.sim.plant.model import Plant, hover
 from quadpayload.sim.vehicle import telemetry as tm
 from quadpayload.sim.vehicle.clock import LockstepClock, RealTimeClock
 from quadpayload.sim.vehicle.flight_controller import (
@@ -55,7 +57,8 @@ from quadpayload.sim.vehicle.mavlink_link import (
     parse_link_url,
 )
 from quadpayload.sim.vehicle.param_server import ParamServer
-from quadpayload.sim.vehicle.physics import Physics
+from quadpayload.sim.vehicle.physics import Physics, warm_up_kernels
+from quadpayload.sim.vehicle.services.boot import serve_until_ready
 from quadpayload.sim.vehicle.services.commands import CommandService
 from quadpayload.sim.vehicle.services.ftp import FtpService
 from quadpayload.sim.vehicle.services.params import ParamService
@@ -149,30 +152,23 @@ class VehicleRuntime:
         From construction, for a broken ``.params`` file, a bad link URL, a port in use.
     """
 
-    def __init__(self, config: VehicleConfig = VehicleConfig()) -> None:
+    def __init__(
+        self, config: VehicleConfig = VehicleConfig(), *, physics_in_background: bool = False
+    ) -> None:
+        """Read the parameters, open the links; build the physics (compiling its kernels on
+        a fresh install), here or, with ``physics_in_background``, in a thread while
+        :meth:`run` already answers as a booting PX4 (:mod:`.services.boot`)."""
         self.config = config
         path = config.params_path or DEFAULT_PARAMS_PATH
         pfile: ParamFile = read_params(path)
         self.sys_id = int(pfile.params["MAV_SYS_ID"])
         self.comp_id = int(pfile.params["MAV_COMP_ID"])
         self.airframe = Airframe.from_params(pfile.params)
-        plant = Plant.from_airframe(self.airframe)
-        self.gain: HoldGain = design_hold_gain(plant)
-        self.physics = Physics(plant, config.spawn, config.dt_s)
-        x0 = self.physics.x.copy()
         self.params = ParamServer(
             pfile,
             path if config.write_back else None,
             validate=self._validate_params,
             on_change=self._params_changed,
-        )
-        self.fc = FlightController(
-            self.gain,
-            self.airframe.omega_max_rad_s,
-            self.airframe.model_order,
-            pfile.params,
-            x0,
-            config.spawn,
         )
         self.origin = _origin(pfile.params)
         self._rng = np.random.default_rng(config.seed)
@@ -195,13 +191,9 @@ class VehicleRuntime:
             link: tm.StreamSchedule(tm.RATE_TABLES[link.spec.mode], every_tick)
             for link in self.links.links
         }
-        self._warm_up(plant, x0)
         self.can = None
         if config.can_interface:
             self.can = _open_can(config)
-        self._rotor_cmd = self.fc.rotor_command(
-            self.physics.x, config.dt_s * HOLD_DIVIDER, self.physics.contact()
-        )
         self._tick = 0
         self._status: tuple[tuple, tm.VehicleStatus | None] = ((), None)
         self._px4_index: tuple[Airframe | None, np.ndarray] = (None, np.arange(4))
@@ -217,26 +209,48 @@ class VehicleRuntime:
         self._handlers: dict[str, Callable[[Any, Channel], None]] = {}
         for service in SERVICES:
             self._handlers.update(service(self).handlers())
+        # The physics: until it is built, gain, physics and fc are None (see run's boot).
+        self.gain: HoldGain | None = None
+        self.physics: Physics | None = None
+        self.fc: FlightController | None = None
+        self._boot_events: list[Event] = []
+        self.ready = threading.Event()  # set once the physics is built, kernels loaded
+        self.physics_ready_s: float | None = None  # s from construction to ready
+        self._physics_error: BaseException | None = None
+        self._t_created = time.monotonic()
+        if physics_in_background:
+            threading.Thread(target=self._build_physics_in_thread, name="vehicle-physics",
+                             daemon=True).start()  # fmt: skip
+        else:
+            self._build_physics()
 
-    def _warm_up(self, plant: Plant, x0: np.ndarray) -> None:
-        """Load the compiled kernels now, not on the first real-time tick.
+    def _build_physics(self) -> None:
+        """The plant, the hold gain, the integrator and the flight controller; then the
+        kernels' warm-up. Published (and :attr:`ready` set) only when all is done."""
+        config = self.config
+        plant = Plant.from_airframe(self.airframe)
+        gain = design_hold_gain(plant)
+        physics = Physics(plant, config.spawn, config.dt_s)
+        x0 = physics.x.copy()
+        fc = FlightController(
+            gain,
+            self.airframe.omega_max_rad_s,
+            self.airframe.model_order,
+            self.params.params,
+            x0,
+            config.spawn,
+        )
+        warm_up_kernels(plant, x0, config.dt_s, HOLD_DIVIDER)
+        self._rotor_cmd = fc.rotor_command(physics.x, config.dt_s * HOLD_DIVIDER, physics.contact())
+        self.gain, self.physics, self.fc = gain, physics, fc
+        self.physics_ready_s = time.monotonic() - self._t_created
+        self.ready.set()
 
-        Each kernel is loaded per argument types, so the scratch physics goes through the
-        very calls the loop makes (a hover and a ground spawn, one tick and a period,
-        q'' from the step cache and from the model) rather than similar ones.
-        """
-        dt = self.config.dt_s
-        u0 = hover(plant).u0
-        Integrator(plant, x0.copy(), dt_s=dt).step(u0, 1)
-        for spawn in (Spawn(kind="hover"), Spawn(kind="landed", payload_offset_m=(0.1, 0.0))):
-            physics = Physics(plant, spawn, dt)
-            physics.step(u0, 1)
-            physics.step(u0 * 1.2, HOLD_DIVIDER)
-            physics.accelerations()
-            physics.contact()
-        physics.step(u0 * 1.2, 300)  # the ground spawn on through lift-off (slack flight)
-        accelerations(plant, x0, u0)
-        accelerations(plant, x0, u0, np.zeros(3))
+    def _build_physics_in_thread(self) -> None:
+        try:
+            self._build_physics()
+        except BaseException as exc:  # handed to run(), which raises it in its own thread
+            self._physics_error = exc
 
     # ------------------------------------------------------------------ parameters
     def _validate_params(self, candidate: ParamSet) -> None:
@@ -275,7 +289,11 @@ class VehicleRuntime:
             self._stop = stop
         cpu0, wall0 = time.process_time(), time.monotonic()
         try:
-            if self.config.lockstep:
+            if not self.ready.is_set():
+                serve_until_ready(self)  # a booting PX4 meanwhile (services/boot.py)
+            if self._stop.is_set():
+                pass
+            elif self.config.lockstep:
                 self._run_lockstep()
             else:
                 self._run_realtime()
@@ -458,12 +476,19 @@ class VehicleRuntime:
         self._cpu_mark = (cpu, wall)
 
     def say(self, severity: int, text: str) -> None:
-        self.fc.events.append(Event(severity, text))
+        events = self._boot_events if self.fc is None else self.fc.events
+        events.append(Event(severity, text))
 
     def flush_events(self) -> None:
-        if not self.fc.events:
+        if self._boot_events:
+            events, self._boot_events = self._boot_events, []
+        elif self.fc is None or not self.fc.events:
             return
-        for ev in self.fc.drain_events():
+        else:
+            events = []
+        if self.fc is not None:
+            events += self.fc.drain_events()
+        for ev in events:
             for msg in statustext_messages(ev.severity, ev.text, self._next_text_id()):
                 self._broadcast(msg)
 
@@ -531,13 +556,15 @@ class VehicleRuntime:
 
     # ------------------------------------------------------------------ report
     def stats(self) -> dict[str, Any]:
+        fc = self.fc
         out: dict[str, Any] = {
             "vehicle_time_s": self.now_s,
-            "mode": self.fc.mode.name,
-            "armed": self.fc.armed,
-            "refused_motor_commands": self.fc.refused_motor_commands,
-            "stale_motor_commands": self.fc.stale_motor_commands,
-            "applied_motor_commands": self.fc.applied_motor_commands,
+            "mode": fc.mode.name if fc is not None else "BOOT",
+            "armed": fc is not None and fc.armed,
+            "refused_motor_commands": fc.refused_motor_commands if fc is not None else 0,
+            "stale_motor_commands": fc.stale_motor_commands if fc is not None else 0,
+            "applied_motor_commands": fc.applied_motor_commands if fc is not None else 0,
+            "physics_ready_s": self.physics_ready_s,
             **self.counters,
             "links": {link.spec.url: vars(link.stats).copy() for link in self.links.links},
         }
