@@ -23,10 +23,11 @@ import numpy as np
 from benchmarks._support import ROOT, cli, fly, free_udp_port, vehicle
 from quadpayload.bridge.tools.proxy import FaultProxy, FaultSpec
 from quadpayload.firmware_params import DEFAULT_PARAMS_PATH
+from quadpayload.sim.plant.state import PAYLOAD_POSITION, PHI, THETA, ZP
 from quadpayload.sim.vehicle.flight_controller import Mode, Spawn
 from quadpayload.sim.vehicle.runtime import VehicleConfig, VehicleRuntime
 
-# ------------------------------------------------------------ failsafe (tests/test_reliability_failsafe.py)
+# -------------------- failsafe (tests/test_reliability_failsafe.py)
 LOSS_T_S = 1.0  # COM_OF_LOSS_T of the shipped airframe
 
 
@@ -84,7 +85,8 @@ class Rig:
 
     def __init__(self, params_path: Path | None = None) -> None:
         vport = free_udp_port()
-        cfg = replace(VehicleConfig(spawn=Spawn(kind="hover")), params_path=params_path,
+        # --truth: the companion flies on PAYLOAD_STATE until its estimator lands.
+        cfg = replace(VehicleConfig(spawn=Spawn(kind="hover"), truth=True), params_path=params_path,
                       links=(f"udpin:127.0.0.1:{vport}",))  # fmt: skip
         self.vehicle = VehicleRuntime(cfg)
         self.thread = threading.Thread(target=self.vehicle.run, name="vehicle", daemon=True)
@@ -159,13 +161,13 @@ class Rig:
         fc, x = self.vehicle.fc, self.vehicle.physics.x
         return (
             f"mode {fc.mode.name}, armed {fc.armed}, on ground {fc.on_ground}, terminated "
-            f"{fc.terminated}, payload z {x[4]:.2f} m, tilt phi/theta {x[10]:.2f}/"
-            f"{x[12]:.2f} rad, last command {self.vehicle.now_s - fc.last_valid_s:.2f} s ago, "
+            f"{fc.terminated}, payload z {x[ZP]:.2f} m, tilt phi/theta {x[PHI]:.2f}/"
+            f"{x[THETA]:.2f} rad, last command {self.vehicle.now_s - fc.last_valid_s:.2f} s ago, "
             f"companion exit {None if self.companion is None else self.companion.poll()}"
         )
 
     def payload_m(self) -> np.ndarray:
-        return self.vehicle.physics.x[[0, 2, 4]].copy()
+        return self.vehicle.physics.x[PAYLOAD_POSITION].copy()
 
     def trial(self, fault: str, rng: np.random.Generator, hold_check_s: float = 0.0) -> Trial:
         """Engage OFFBOARD, inject ``fault`` after a random 0.2-0.8 s, measure."""
@@ -224,7 +226,7 @@ def land_params(tmp_path: Path) -> Path:
     return p
 
 
-# ------------------------------------------------------------ logs (tests/test_reliability_logs.py)
+# -------------------- logs (tests/test_reliability_logs.py)
 @dataclass(frozen=True)
 class TlogCheck:
     records: int
@@ -241,7 +243,8 @@ class TlogCheck:
 def read_tlog(path: Path, t_kill: float, received: bytes | None = None) -> TlogCheck:
     """Read every record with pymavlink; count the unreadable ones. With ``received`` (the
     datagrams a listener got from the writer, concatenated), count the packets it got that the
-    log lacks: the log must hold every one of them, in the order they were sent."""
+    log lacks: the log must hold every one of them, in the order they were sent (other records
+    may come between them)."""
     from pymavlink import mavutil
 
     log = mavutil.mavlink_connection(str(path), dialect="quadpayload", robust_parsing=True)
@@ -264,9 +267,16 @@ def read_tlog(path: Path, t_kill: float, received: bytes | None = None) -> TlogC
         return TlogCheck(n, bad, last, t_kill - last)
     got = _packets(received)
     held = _packets(bytes(logged))
-    kept = 0
-    while kept < min(len(got), len(held)) and got[kept] == held[kept]:
+    # The vehicle's log also holds records it never sends (its truth, PAYLOAD_STATE without
+    # --truth): every packet received must be in the log, in order, among those.
+    kept, j = 0, 0
+    for packet in got:
+        while j < len(held) and held[j] != packet:
+            j += 1
+        if j == len(held):
+            break
         kept += 1
+        j += 1
     return TlogCheck(n, bad, last, t_kill - last, received=len(got), missing=len(got) - kept)
 
 
@@ -349,7 +359,7 @@ def kill_bridge_writer_trial(tmp_path: Path, rng: random.Random, i: int) -> Tlog
     return read_tlog(tlog, t_kill)
 
 
-# ------------------------------------------------------------ link (tests/test_reliability_link.py)
+# -------------------- link (tests/test_reliability_link.py)
 STEP = np.array([-1.0, 1.0, 1.0])
 
 

@@ -20,6 +20,7 @@ command sequence give identical telemetry.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 import time
@@ -58,6 +59,10 @@ from quadpayload.sim.vehicle.mavlink_link import (
 )
 from quadpayload.sim.vehicle.param_server import ParamServer
 from quadpayload.sim.vehicle.physics import Physics, warm_up_kernels
+from quadpayload.sim.vehicle.sensors.actuators import quantize_command, rotors_with_error
+from quadpayload.sim.vehicle.sensors.cable_encoder import CABLE_SENSOR_COMPONENT
+from quadpayload.sim.vehicle.sensors.realism import Realism, apply_realism
+from quadpayload.sim.vehicle.sensors.suite import SensorSuite
 from quadpayload.sim.vehicle.services.boot import serve_until_ready
 from quadpayload.sim.vehicle.services.commands import CommandService
 from quadpayload.sim.vehicle.services.ftp import FtpService
@@ -72,6 +77,8 @@ log = logging.getLogger(__name__)
 
 #: Marks a CAN motor command in the input queue (its controls take the channel's place).
 _CAN = object()
+#: Marks a DDS sample among the pending input (its sample in the channel slot).
+_DDS = object()
 
 #: The onboard (companion) link and the GCS link PX4 SITL opens.
 DEFAULT_LINKS: tuple[str, ...] = ("udpout:127.0.0.1:14540", "udpout:127.0.0.1:14550?mode=normal")
@@ -114,9 +121,18 @@ class VehicleConfig:
     spawn
         Start condition.
     imu_noise_std
-        (accel m/s^2, gyro rad/s) standard deviations of HIGHRES_IMU noise, or None.
+        (accel m/s^2, gyro rad/s) standard deviations of HIGHRES_IMU noise (sets
+        SIM_ACC_NOISE, SIM_GYR_NOISE), or None.
     seed
-        Seed of the noise generator.
+        Seed of every sensor model's noise (one stream each: lockstep runs repeat).
+    realism
+        ``"ideal"``, ``"nominal"`` or ``"harsh"``: replaces every ``SIM_*`` parameter with the
+        preset's (:mod:`quadpayload.sim.vehicle.sensors.realism`); None keeps the file's.
+    truth
+        Also send the exact state (PAYLOAD_STATE) on the links; the ``.tlog`` has it always.
+    true_params_path
+        Fly the airframe of this ``.params`` file while serving ``params_path`` (what the
+        autopilot and a companion believe), or None (the same file).
     dt_s
         Physics step, s.
     duration_s
@@ -136,11 +152,19 @@ class VehicleConfig:
     spawn: Spawn = field(default_factory=Spawn)
     imu_noise_std: tuple[float, float] | None = None
     seed: int = 0
+    realism: str | None = None
+    truth: bool = False
+    true_params_path: Path | None = None
     dt_s: float = 1e-3
     duration_s: float | None = None
     can_interface: str | None = None
     can_channel: str | None = None
     can_node_id: int = 20
+    px4_params_path: Path | None = None
+    dds: bool = False
+    dds_domain: int = 0
+    dds_release: str = "1.15"
+    dds_namespace: str = ""
 
 
 class VehicleRuntime:
@@ -161,17 +185,44 @@ class VehicleRuntime:
         self.config = config
         path = config.params_path or DEFAULT_PARAMS_PATH
         pfile: ParamFile = read_params(path)
-        self.sys_id = int(pfile.params["MAV_SYS_ID"])
-        self.comp_id = int(pfile.params["MAV_COMP_ID"])
-        self.airframe = Airframe.from_params(pfile.params)
+        served = None
+        if config.px4_params_path is not None:
+            # A stock PX4's parameter set is served; what the simulator uses of it
+            # (CA_ROTOR*, COM_*, THR_MDL_FAC) applies, the physics (QP_*) stays the file's.
+            from quadpayload.firmware_params.px4_dump import read_param_dump
+
+            served = read_param_dump(config.px4_params_path)
+            used = {e.name: e.value for e in served if e.name in pfile.params}
+            try:
+                pfile.params = pfile.params.replace(**used)
+            except QuadPayloadError as exc:
+                raise type(exc)(f"{config.px4_params_path}: {exc}") from None
+        try:
+            params = apply_realism(pfile.params, config.realism)
+        except ValueError as exc:
+            raise QuadPayloadError(str(exc)) from None
+        if config.imu_noise_std is not None:
+            sa, sg = config.imu_noise_std
+            params = params.replace(SIM_ACC_NOISE=sa, SIM_GYR_NOISE=sg)
+        pfile = dataclasses.replace(pfile, params=params)
+        self.sys_id = int(params["MAV_SYS_ID"])
+        self.comp_id = int(params["MAV_COMP_ID"])
+        # The autopilot's knowledge (served, the onboard controller's model) and the airframe
+        # that flies (--true-params, and the rotors' coefficient error).
+        self.airframe = Airframe.from_params(params)
+        self.true_params: ParamSet | None = (
+            read_params(config.true_params_path).params if config.true_params_path else None
+        )
+        self.realism = _realism(params)
+        self.sensors = SensorSuite(self.realism, config.seed)
         self.params = ParamServer(
             pfile,
             path if config.write_back else None,
             validate=self._validate_params,
             on_change=self._params_changed,
+            served=served,
         )
         self.origin = _origin(pfile.params)
-        self._rng = np.random.default_rng(config.seed)
         self.tlog = TlogWriter(config.tlog_path) if config.tlog_path else None
         signing = None
         self.links = LinkSet()
@@ -187,13 +238,26 @@ class VehicleRuntime:
             self.links.close()
             raise
         every_tick = ("ATTITUDE", "PAYLOAD_STATE") if config.lockstep else ()
+        # Without --truth the exact state leaves only into the vehicle's own .tlog.
+        disabled = () if config.truth else ("PAYLOAD_STATE",)
         self.schedules: dict[Link, tm.StreamSchedule] = {
-            link: tm.StreamSchedule(tm.RATE_TABLES[link.spec.mode], every_tick)
+            link: tm.StreamSchedule(tm.RATE_TABLES[link.spec.mode], every_tick, disabled)
             for link in self.links.links
         }
+        self._truth_log: tuple[tm.StreamSchedule, mav.MAVLink] | None = None
+        if self.tlog is not None and not config.truth:
+            rate = {"PAYLOAD_STATE": tm.ONBOARD_RATES_HZ["PAYLOAD_STATE"]}
+            self._truth_log = (
+                tm.StreamSchedule(rate, ("PAYLOAD_STATE",) if config.lockstep else ()),
+                mav.MAVLink(None, self.sys_id, self.comp_id),
+            )
         self.can = None
         if config.can_interface:
             self.can = _open_can(config)
+        self.dds = None  # opened with the physics: its endpoint drives the flight controller
+        #: Lockstep: wall-clock s from a step's telemetry leaving to its motor command.
+        self.reply_latency_s: deque[float] = deque(maxlen=100_000)
+        self._emitted_at: float | None = None
         self._tick = 0
         self._status: tuple[tuple, tm.VehicleStatus | None] = ((), None)
         self._px4_index: tuple[Airframe | None, np.ndarray] = (None, np.arange(4))
@@ -225,24 +289,31 @@ class VehicleRuntime:
             self._build_physics()
 
     def _build_physics(self) -> None:
-        """The plant, the hold gain, the integrator and the flight controller; then the
-        kernels' warm-up. Published (and :attr:`ready` set) only when all is done."""
-        config = self.config
-        plant = Plant.from_airframe(self.airframe)
-        gain = design_hold_gain(plant)
-        physics = Physics(plant, config.spawn, config.dt_s)
+        """The plant, the hold gain, the integrator and the flight controller; the kernels'
+        warm-up; the DDS endpoint (it drives the flight controller). Published (and
+        :attr:`ready` set) only when all is done."""
+        config, params = self.config, self.params.params
+        gain = design_hold_gain(Plant.from_airframe(self.airframe))
+        plant = self._physics_plant(params)
+        physics = Physics(plant, config.spawn, config.dt_s, self.realism.motor_tau_s)
         x0 = physics.x.copy()
         fc = FlightController(
             gain,
             self.airframe.omega_max_rad_s,
             self.airframe.model_order,
-            self.params.params,
+            params,
             x0,
             config.spawn,
         )
         warm_up_kernels(plant, x0, config.dt_s, HOLD_DIVIDER)
         self._rotor_cmd = fc.rotor_command(physics.x, config.dt_s * HOLD_DIVIDER, physics.contact())
         self.gain, self.physics, self.fc = gain, physics, fc
+        if config.dds:
+            try:
+                self.dds = _open_dds(self, config)
+            except QuadPayloadError:
+                self.close()
+                raise
         self.physics_ready_s = time.monotonic() - self._t_created
         self.ready.set()
 
@@ -253,21 +324,40 @@ class VehicleRuntime:
             self._physics_error = exc
 
     # ------------------------------------------------------------------ parameters
+    def _physics_plant(self, params: ParamSet) -> Plant:
+        """The plant that flies: the true airframe (or the served one) with the rotors'
+        coefficient error of ``params``' SIM_CT_ERR / SIM_KM_ERR."""
+        r = _realism(params)
+        base = self.true_params if self.true_params is not None else params
+        return Plant.from_airframe(
+            Airframe.from_params(rotors_with_error(base, r.ct_error, r.km_error))
+        )
+
     def _validate_params(self, candidate: ParamSet) -> None:
         af = Airframe.from_params(candidate)
         plant = Plant.from_airframe(af)
         hover(plant)
         design_hold_gain(plant)
+        hover(self._physics_plant(candidate))
 
     def _params_changed(self, params: ParamSet, name: str) -> None:
         self.fc.params = params
         if name.startswith(("QP_", "CA_")):
             self.airframe = Airframe.from_params(params)
-            plant = Plant.from_airframe(self.airframe)
-            self.gain = design_hold_gain(plant)
-            self.physics.set_plant(plant)
+            self.gain = design_hold_gain(Plant.from_airframe(self.airframe))
+            if self.true_params is None:
+                self.physics.set_plant(self._physics_plant(params))
             self.fc.set_gain(self.gain, self.airframe.omega_max_rad_s, self.physics.x)
-            self.say(mav.MAV_SEVERITY_INFO, f"{name} changed: physics updated")
+            what = "physics updated" if self.true_params is None else "autopilot's model updated"
+            self.say(mav.MAV_SEVERITY_INFO, f"{name} changed: {what}")
+        elif name.startswith("SIM_"):
+            self.realism = _realism(params)
+            self.sensors.configure(self.realism)
+            self.physics.set_motor_lag(self.realism.motor_tau_s)
+            if self.sensors.wind is None:
+                self.physics.set_payload_force(np.zeros(3))
+            if name in ("SIM_CT_ERR", "SIM_KM_ERR"):
+                self.physics.set_plant(self._physics_plant(params))
         elif name.startswith("SIH_LOC"):
             self.origin = _origin(params)
         elif name in ("MAV_SYS_ID", "MAV_COMP_ID"):
@@ -305,6 +395,8 @@ class VehicleRuntime:
         return self.stats()
 
     def close(self) -> None:
+        if getattr(self, "dds", None) is not None:
+            self.dds.close()
         self.links.close()
         if self.tlog is not None:
             self.tlog.close()
@@ -338,6 +430,9 @@ class VehicleRuntime:
                 # at once if it is), then read it.
                 self._wait_for_input(0.2)
             got = self._service(until_motor=True)
+            if got and self._emitted_at is not None:
+                self.reply_latency_s.append(time.perf_counter() - self._emitted_at)
+                self._emitted_at = None
             if not got:
                 if time.monotonic() - last_keepalive > 1.0:
                     # Paused on the client: keep clients' link timeouts from firing.
@@ -348,6 +443,7 @@ class VehicleRuntime:
             self._advance(clock.steps_per_period)
             self._emit_telemetry()
             self.links.flush()
+            self._emitted_at = time.perf_counter()
 
     def _wait_for_input(self, timeout_s: float) -> None:
         """Sleep until a MAVLink link or the CAN bus has input, or ``timeout_s`` passes.
@@ -355,14 +451,15 @@ class VehicleRuntime:
         A CAN bus without a descriptor (python-can's virtual bus) cannot be waited on, so
         the wait is cut to 1 ms and the caller polls again.
         """
+        extra = (self.dds.fileno(),) if self.dds is not None else ()
         if self.can is None:
-            self.links.wait(timeout_s)
+            self.links.wait(timeout_s, extra_fds=extra)
             return
         fd = self.can.fileno()
         if fd is None:
-            self.links.wait(min(timeout_s, 1e-3))
+            self.links.wait(min(timeout_s, 1e-3), extra_fds=extra)
         else:
-            self.links.wait(timeout_s, extra_fds=(fd,))
+            self.links.wait(timeout_s, extra_fds=(fd, *extra))
 
     # ------------------------------------------------------------------ physics
     def _advance(self, n_ticks: int) -> None:
@@ -391,7 +488,14 @@ class VehicleRuntime:
                 self._rotor_cmd = fc.rotor_command(x, dt * (m if m > 1 else HOLD_DIVIDER), contact)
             elif not fc.armed or fc.terminated:
                 self._rotor_cmd = np.zeros(4)
-            self.physics.step(self._rotor_cmd, m)
+            if self.sensors.wind is not None:
+                it = self.physics.integrator
+                self.physics.set_payload_force(
+                    self.sensors.wind.payload_force_n(
+                        m * dt, it.payload_position_m, it.payload_velocity_m_s
+                    )
+                )
+            self.physics.step(self._actuated(self._rotor_cmd), m)
             self._tick += m
             done += m
             landed = self.physics.landed
@@ -402,23 +506,39 @@ class VehicleRuntime:
         self.counters["steps"] += 1
         if self.can is not None and self.now_s + 1e-9 >= self._next_esc_status_s:
             self._next_esc_status_s = self.now_s + ESC_STATUS_PERIOD_S
-            self.can.publish_status(self._omega_px4())
+            self.can.publish_status(self._measured_omega_px4())
         self.flush_events()
+
+    def _actuated(self, omega_cmd: np.ndarray) -> np.ndarray:
+        """What the ESCs make of a rotor-speed command: the normalized command u (the
+        autopilot's omega / QP_OMEGA_MAX) quantized to SIM_MOT_STEPS, driving the true rotors
+        (their own QP_OMEGA_MAX under --true-params)."""
+        steps = self.realism.motor_steps
+        om_cmd = self.airframe.omega_max_rad_s
+        om_true = self.physics.plant.omega_max_rad_s
+        if steps == 0 and om_cmd == om_true:
+            return omega_cmd
+        return quantize_command(omega_cmd, om_cmd, steps, om_true / om_cmd)
 
     def _omega_px4(self) -> np.ndarray:
         # PX4 motor i is model rotor argsort(model_order)[i].
-        af = self.airframe
+        af = self.physics.plant.airframe
         if self._px4_index[0] is not af:
             self._px4_index = (af, np.argsort(af.model_order))
         return self.physics.omega[self._px4_index[1]]
 
+    def _measured_omega_px4(self) -> np.ndarray:
+        """The ESCs' measured speeds (esc.Status): exact when the ESC model is, else the
+        newest ESC reading."""
+        reading = self.sensors.esc_reading()
+        if self.sensors.esc_exact or reading is None:
+            return self._omega_px4()
+        return reading.omega_rad_s
+
     # ------------------------------------------------------------------ telemetry
-    def snapshot(self, with_accel: bool = True) -> tm.Snapshot:
-        af = self.airframe
-        noise = None
-        if self.config.imu_noise_std is not None:
-            sa, sg = self.config.imu_noise_std
-            noise = np.concatenate([self._rng.normal(0, sa, 3), self._rng.normal(0, sg, 3)])
+    def truth_snapshot(self, with_accel: bool = True) -> tm.Snapshot:
+        """The exact physics instant (what the sensor models sample; PAYLOAD_STATE)."""
+        pa = self.physics.plant.airframe
         fc = self.fc
         key = (
             fc.armed,
@@ -435,38 +555,73 @@ class VehicleRuntime:
             time_s=self.now_s,
             x=self.physics.x.copy(),
             qdd=self.physics.accelerations() if with_accel else np.zeros(8),
-            u_px4=self._omega_px4() / af.omega_max_rad_s,
+            u_px4=self._omega_px4() / pa.omega_max_rad_s,
             # Slack: the quad is the actual distance from the payload along the best-effort
             # cable direction, so the quad's telemetry positions stay exact.
             cable_length_m=self.physics.cable_distance_m,
-            payload_mass_kg=af.payload_mass_kg,
-            gravity_m_s2=af.gravity_m_s2,
+            payload_mass_kg=pa.payload_mass_kg,
+            gravity_m_s2=pa.gravity_m_s2,
             origin=self.origin,
             ext_force_n=self.physics.integrator.ext_force_n.copy(),
             unix_time_us=0 if self.config.lockstep else self._unix_start_us + self.now_s_us,
             status=status,
-            imu_noise=noise,
         )
+
+    def snapshot(self, with_accel: bool = True) -> tm.Snapshot:
+        """What the vehicle reports now: the truth snapshot with the estimate and the ESC
+        reading the messages carry (see :class:`quadpayload.sim.vehicle.telemetry.Snapshot`)."""
+        return self._reported(self.truth_snapshot(with_accel))
+
+    def _reported(self, truth: tm.Snapshot) -> tm.Snapshot:
+        return truth.attach(self.sensors.estimate_at(self.now_s), self.sensors.esc_reading())
 
     @property
     def now_s_us(self) -> int:
         return int(round(self.now_s * 1e6))
 
     def _emit_telemetry(self) -> None:
+        """Sample the sensor models that are due, send the encoder readings that became
+        visible, log the truth, and send the streams that are due (PAYLOAD_STATE last)."""
         now = self.now_s
+        if self.dds is not None:
+            self.dds.publish_due(now, self.snapshot, self.airframe.omega_max_rad_s)
         due = {link: sched.due(now) for link, sched in self.schedules.items()}
-        if not any(due.values()):
+        streams = any(due.values())
+        sensors = self.sensors
+        wants = sensors.wants(now, streams)
+        truth_due = self._truth_log is not None and bool(self._truth_log[0].due(now))
+        if not (streams or truth_due or any(wants)):
+            self._send_cable(sensors.cable_readings(now))
             return
         if self._tick % 1000 == 0:
             self._update_load()
-        snap = self.snapshot()
-        built: dict[str, mav.MAVLink_message] = {}
+        truth = self.truth_snapshot()
+        if any(wants):
+            sensors.take(truth, wants, self._omega_px4())
+        self._send_cable(sensors.cable_readings(now))
+        if truth_due:
+            sched, enc = self._truth_log
+            self.tlog.write_packet(tm.payload_state(truth).pack(enc))
+            enc.seq = (enc.seq + 1) % 256
+        if not streams:
+            return
+        snap = self._reported(truth)
+        built: dict[str, mav.MAVLink_message | None] = {}
         for link, names in due.items():
             for name in names:
-                msg = built.get(name)
-                if msg is None:
+                msg = built.get(name, _UNBUILT)
+                if msg is _UNBUILT:
                     msg = built[name] = tm.BUILDERS[name](snap)
-                link.broadcast(msg)
+                if msg is not None:  # None: nothing to report yet (an estimate still late)
+                    link.broadcast(msg)
+
+    def _send_cable(self, readings: list) -> None:
+        """CABLE_SENSOR from the encoder's own component, on the onboard links."""
+        for r in readings:
+            msg = tm.cable_sensor(r)
+            for link in self.links.links:
+                if link.spec.mode == "onboard":
+                    link.broadcast(msg, CABLE_SENSOR_COMPONENT)
 
     def _update_load(self) -> None:
         cpu, wall = time.process_time(), time.monotonic()
@@ -507,11 +662,15 @@ class VehicleRuntime:
             self._pending.extend(self.links.poll())
             if self.can is not None:
                 self._pending.extend((_CAN, u) for u in self.can.poll())
+            if self.dds is not None:
+                self._pending.extend((_DDS, s) for s in self.dds.poll())
         got = False
         while self._pending:
             msg, ch = self._pending.popleft()
             if msg is _CAN:
                 is_motor = self._motor_command(list(map(float, ch)), 0, None)
+            elif msg is _DDS:
+                is_motor = self._dds_sample(ch)
             else:
                 is_motor = self._handle(msg, ch)
             self.flush_events()
@@ -550,6 +709,15 @@ class VehicleRuntime:
             )
         return True
 
+    def _dds_sample(self, sample: Any) -> bool:
+        """A sample from the DDS endpoint; True if it was a motor command (ActuatorMotors)."""
+        is_motor, applied = self.dds.handle(sample, self.now_s, self.params.params)
+        if applied and not self.config.lockstep:
+            self._rotor_cmd = self.fc.rotor_command(
+                self.physics.x, self.config.dt_s, self.physics.contact()
+            )
+        return is_motor
+
     def for_me(self, target_system: int, target_component: int) -> bool:
         """Whether a message addressed to (system, component) is for this vehicle (0: any)."""
         return target_system in (0, self.sys_id) and target_component in (0, self.comp_id)
@@ -570,12 +738,50 @@ class VehicleRuntime:
         }
         if self.rt_clock is not None:
             out["ticks"] = self.rt_clock.stats.as_dict()
+        if self.dds is not None:
+            out["dds"] = dict(self.dds.counters)
+        if self.reply_latency_s:
+            lat = np.array(self.reply_latency_s)
+            out["reply_latency_s"] = {
+                "n": int(lat.size), "median": float(np.median(lat)),
+                "p99": float(np.percentile(lat, 99)), "max": float(lat.max()),
+            }  # fmt: skip
         return out
+
+
+_UNBUILT = object()
+
+
+def _realism(params: ParamSet) -> Realism:
+    """The ``SIM_*`` models of a parameter set (a bad combination is a user error)."""
+    try:
+        return Realism.from_params(params)
+    except ValueError as exc:
+        raise QuadPayloadError(str(exc)) from None
 
 
 def _origin(params: ParamSet) -> tm.Origin:
     return tm.Origin(
         int(params["SIH_LOC_LAT0"]), int(params["SIH_LOC_LON0"]), float(params["SIH_LOC_H0"])
+    )
+
+
+def _open_dds(runtime: VehicleRuntime, config: VehicleConfig) -> Any:
+    """The uXRCE-DDS endpoint (:mod:`quadpayload.sim.vehicle.dds_endpoint`); its
+    VehicleCommands go through the same command service as COMMAND_LONG."""
+    from quadpayload.sim.vehicle.dds_endpoint import DdsVehicle
+
+    commands = CommandService(runtime)
+    return DdsVehicle(
+        runtime.fc,
+        lambda command, params: commands.run(command, params, [], None),
+        lambda: runtime.airframe,
+        runtime.sys_id,
+        runtime.comp_id,
+        domain_id=config.dds_domain,
+        release=config.dds_release,
+        namespace=config.dds_namespace,
+        every_call=("vehicle_odometry",) if config.lockstep else (),
     )
 
 
