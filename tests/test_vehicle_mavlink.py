@@ -38,13 +38,18 @@ class TestIdentity:
         assert (hb.custom_mode >> 16) & 0xFF == 4 and (hb.custom_mode >> 24) & 0xFF == 3
         assert hb.system_status == qp.MAV_STATE_ACTIVE
 
-    def test_heartbeats_arrive_at_1_hz(self, vehicle):
+    def test_heartbeats_come_every_second_of_vehicle_time(self, vehicle):
+        # Judged on the vehicle's clock: the ATTITUDE sent next after each heartbeat carries
+        # its time (both leave in the same telemetry pass; a catch-up batch after a stall
+        # moves a pass by at most 10 ticks), however late this machine runs the loop.
         _, conn = vehicle
-        first = recv(conn, "HEARTBEAT", 3.0)
-        t0 = time.monotonic()
-        second = recv(conn, "HEARTBEAT", 3.0)
-        assert first is not None and second is not None
-        assert 0.7 < time.monotonic() - t0 < 1.3
+        stamps = []
+        for _ in range(2):
+            assert recv(conn, "HEARTBEAT", 5.0) is not None
+            att = recv(conn, "ATTITUDE", 5.0)
+            assert att is not None
+            stamps.append(att.time_boot_ms)
+        assert abs(stamps[1] - stamps[0] - 1000) <= 10, stamps
 
     def test_autopilot_version_on_request_has_bytewise_params_and_a_stable_uid(self, vehicle):
         _, conn = vehicle
