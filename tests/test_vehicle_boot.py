@@ -82,3 +82,36 @@ def test_a_cold_vehicle_becomes_ready_and_arms(tmp_path):
         assert ack is not None and ack.result == qp.MAV_RESULT_ACCEPTED
         hb = recv(conn, "HEARTBEAT", 5.0, lambda m: m.base_mode & qp.MAV_MODE_FLAG_SAFETY_ARMED)
         assert hb is not None and hb.system_status == qp.MAV_STATE_ACTIVE
+
+
+def test_the_bridge_waits_for_a_heartbeat_that_is_not_boot():
+    import socket
+
+    from quadpayload.bridge.flight import connection as link
+
+    conn = link.open_link("udpin:127.0.0.1:0")
+    port = conn.port.getsockname()[1]
+    enc = qp.MAVLink(None, 1, 1)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+
+        def heartbeat(status: int) -> None:
+            hb = qp.MAVLink_heartbeat_message(
+                qp.MAV_TYPE_QUADROTOR, qp.MAV_AUTOPILOT_PX4, 0, 0, status, 3
+            )
+            sock.sendto(bytes(hb.pack(enc)), ("127.0.0.1", port))
+
+        heartbeat(qp.MAV_STATE_BOOT)
+        first = link.wait_heartbeat(conn, timeout_s=5.0)
+        assert first.system_status == qp.MAV_STATE_BOOT
+        heartbeat(qp.MAV_STATE_BOOT)
+        heartbeat(qp.MAV_STATE_STANDBY)
+        ready = link.wait_ready(conn, first, timeout_s=5.0)
+        assert ready.system_status == qp.MAV_STATE_STANDBY
+        assert link.wait_ready(conn, ready, timeout_s=0.0) is ready  # ready already
+        heartbeat(qp.MAV_STATE_BOOT)
+        with pytest.raises(link.LinkError, match="still starting"):
+            link.wait_ready(conn, first, timeout_s=0.3)
+    finally:
+        sock.close()
+        conn.close()
