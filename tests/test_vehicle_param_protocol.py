@@ -93,3 +93,28 @@ def test_an_unknown_name_is_refused_and_read_gets_no_answer(vehicle):
     conn.mav.param_request_read_send(1, 1, b"QP_MASS_PAY", -1)
     reply = recv(conn, "PARAM_VALUE", 5.0)
     assert reply is not None and reply.param_id == "QP_MASS_PAY"
+
+
+def test_an_int32_whose_bytes_form_a_signalling_nan_goes_both_ways_exactly(vehicle):
+    """SIH_LOC_LAT0 = -6000000 (0.6 deg south): its bytes 0xFFA47340 are a signalling NaN as
+    a float32; a Python float would set the quiet bit (-6000000 -> -1805696)."""
+    v, conn = vehicle
+    lat = -6_000_000
+    raw = struct.pack("<i", lat)
+    assert struct.unpack("<I", raw)[0] & 0x7FC00000 == 0x7F800000  # sNaN pattern
+    # PARAM_SET with the exact bytes (pymavlink packs a float, so the packet is built here)
+    enc = qp.MAVLink(None, 255, 190)
+    msg = qp.MAVLink_param_set_message(1, 1, b"SIH_LOC_LAT0", 0.0, qp.MAV_PARAM_TYPE_INT32)
+    payload = bytearray(msg.unpacker.pack(0.0, 1, 1, msg._param_id_raw, msg.param_type))
+    payload[0:4] = raw
+    conn.write(msg._pack(enc, msg.crc_extra, bytes(payload)))
+    reply = _value(conn, "SIH_LOC_LAT0")
+    assert reply is not None
+    assert v.params.params["SIH_LOC_LAT0"] == lat
+    # the PARAM_VALUE carries the same bytes (read from the packet: pymavlink's float cannot)
+    from quadpayload.bridge.flight.connection import decode_param_value
+
+    assert decode_param_value(reply) == lat
+    conn.mav.param_request_read_send(1, 1, b"SIH_LOC_LAT0", -1)
+    again = _value(conn, "SIH_LOC_LAT0")
+    assert again is not None and decode_param_value(again) == lat

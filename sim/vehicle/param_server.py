@@ -41,6 +41,20 @@ def encode_bytewise(value: float | int, ptype: ParamType) -> float:
     return float(value)
 
 
+def wire_bytes_of(value: float | int, ptype: ParamType | int) -> bytes:
+    """The 4 bytes of PARAM_VALUE.param_value for a parameter, exactly (byte-wise integers)."""
+    if int(ptype) == int(ParamType.INT32):
+        return struct.pack("<i", int(value))
+    return struct.pack("<f", float(value))
+
+
+def decode_wire_bytes(raw: bytes, ptype: int) -> float | int:
+    """A value from the exact 4 bytes of a PARAM_SET / PARAM_VALUE value field."""
+    if ptype == int(ParamType.INT32):
+        return struct.unpack("<i", raw)[0]
+    return struct.unpack("<f", raw)[0]
+
+
 def decode_bytewise(wire_value: float, ptype: ParamType) -> float | int:
     """Inverse of :func:`encode_bytewise` (a NaN bit pattern is a valid integer)."""
     if ptype is ParamType.INT32:
@@ -68,6 +82,9 @@ class ParamReply:
     ptype: int
     count: int
     index: int
+    wire_bytes: bytes = b""
+    """The value field's exact 4 bytes (an int32's own bytes: some form a signalling NaN,
+    which ``wire_value``, a Python float, cannot carry)."""
 
 
 class ParamRefused(QuadPayloadError):
@@ -130,12 +147,12 @@ class ParamServer:
         raw = self._raw.get(name)
         if raw is not None:
             return ParamReply(name, encode_bytewise(raw.value, raw.ptype), int(raw.ptype),
-                              self.count, self._index[name])  # fmt: skip
+                              self.count, self._index[name],
+                              wire_bytes_of(raw.value, raw.ptype))  # fmt: skip
         ptype = SCHEMA[name].type
         value = self.params[name]
-        return ParamReply(
-            name, encode_bytewise(value, ptype), int(ptype), self.count, self._index[name]
-        )
+        return ParamReply(name, encode_bytewise(value, ptype), int(ptype), self.count,
+                          self._index[name], wire_bytes_of(value, ptype))  # fmt: skip
 
     def all_replies(self) -> list[ParamReply]:
         """PARAM_REQUEST_LIST: every parameter, in index order."""
@@ -147,7 +164,9 @@ class ParamServer:
             return self.reply_for(self.names[index]) if index < self.count else None
         return self.reply_for(name) if name in self._index else None
 
-    def set(self, name: str, wire_value: float, wire_type: int) -> ParamReply:
+    def set(
+        self, name: str, wire_value: float, wire_type: int, wire_bytes: bytes | None = None
+    ) -> ParamReply:
         """PARAM_SET. Returns the PARAM_VALUE to answer with (the new value).
 
         Raises
@@ -164,7 +183,12 @@ class ParamServer:
         if wire_type not in (int(ParamType.INT32), int(ParamType.REAL32)):
             raise ParamRefused(f"{name}: param_type {wire_type} is not INT32 (6) or REAL32 (9)")
         # Decode by the type the client says it sent; PX4 does the same.
-        value = decode_bytewise(wire_value, ParamType(wire_type))
+        # From the packet's own bytes where there are any: an int32 whose bytes form a
+        # signalling NaN does not survive the float ``wire_value``.
+        if wire_bytes is not None and len(wire_bytes) == 4:
+            value = decode_wire_bytes(wire_bytes, wire_type)
+        else:
+            value = decode_bytewise(wire_value, ParamType(wire_type))
         if isinstance(value, float) and not math.isfinite(value):
             raise ParamRefused(f"{name}: value {value} is not finite")
         if spec.type is ParamType.INT32 and isinstance(value, float):

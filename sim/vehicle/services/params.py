@@ -13,9 +13,36 @@ if TYPE_CHECKING:
     from quadpayload.sim.vehicle.runtime import VehicleRuntime
 
 
+class _ExactParamValue(mav.MAVLink_param_value_message):
+    """PARAM_VALUE whose value field is packed from given bytes, not from a float (an int32
+    whose bytes form a signalling NaN would come out with its quiet bit set)."""
+
+    def __init__(self, r: Any) -> None:
+        super().__init__(r.name.encode(), r.wire_value, r.ptype, r.count, r.index)
+        self._wire_bytes = r.wire_bytes
+
+    def pack(self, mav_: Any, force_mavlink1: bool = False) -> bytes:
+        payload = bytearray(self.unpacker.pack(0.0, self.param_count, self.param_index,
+                                               self._param_id_raw, self.param_type))  # fmt: skip
+        payload[0:4] = self._wire_bytes
+        return self._pack(mav_, self.crc_extra, bytes(payload), force_mavlink1=force_mavlink1)
+
+
 def param_value_message(r: Any) -> mav.MAVLink_message:
     """PARAM_VALUE of a :class:`quadpayload.sim.vehicle.param_server` reply."""
+    if len(getattr(r, "wire_bytes", b"")) == 4:
+        return _ExactParamValue(r)
     return mav.MAVLink_param_value_message(r.name.encode(), r.wire_value, r.ptype, r.count, r.index)
+
+
+def _value_field(msg: Any) -> bytes | None:
+    """The 4 bytes of a received PARAM_SET's value field, from the packet itself."""
+    buf = msg.get_msgbuf()
+    if not buf or buf[0] not in (0xFD, 0xFE):
+        return None
+    header = 10 if buf[0] == 0xFD else 6
+    raw = bytes(buf[header : header + 4])
+    return raw + b"\x00" * (4 - len(raw))  # MAVLink 2 trims trailing zero bytes
 
 
 class ParamService:
@@ -56,7 +83,8 @@ class ParamService:
             return
         name = param_id_text(msg.param_id)
         try:
-            reply = v.params.set(name, float(msg.param_value), int(msg.param_type))
+            reply = v.params.set(name, float(msg.param_value), int(msg.param_type),
+                                 _value_field(msg))  # fmt: skip
         except ParamRefused as exc:
             if name in v.params.names:
                 ch.send(param_value_message(v.params.reply_for(name)))
