@@ -96,7 +96,7 @@ def test_an_unknown_name_is_refused_and_read_gets_no_answer(vehicle):
 
 
 def test_an_int32_whose_bytes_form_a_signalling_nan_goes_both_ways_exactly(vehicle):
-    """SIH_LOC_LAT0 = -6000000 (0.6 deg south): its bytes 0xFFA47340 are a signalling NaN as
+    """SIH_LOC_LAT0 = -6000000 (0.6 deg south): its bytes 0xFFA47280 are a signalling NaN as
     a float32; a Python float would set the quiet bit (-6000000 -> -1805696)."""
     v, conn = vehicle
     lat = -6_000_000
