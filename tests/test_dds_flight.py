@@ -58,7 +58,8 @@ def test_lockstep_step_over_dds_ends_within_2_cm(tmp_path, gains_cache, output):
     topic = "actuator_motors" if output == "actuator-motors" else "torque_setpoints"
     assert counters["dds"][topic] >= len(d["t_s"])
     assert counters["dds"]["vehicle_commands"] >= 2  # OFFBOARD and the hand-back to HOLD
-    assert counters["motor_messages"] == 0
+    # every motor command the vehicle took came over DDS (none as MAVLink)
+    assert 0 < counters["motor_messages"] <= counters["dds"][topic]
 
 
 def test_a_stock_px4_parameter_set_needs_the_airframe_file(tmp_path, gains_cache):

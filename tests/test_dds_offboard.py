@@ -17,7 +17,7 @@ import pytest
 
 from quadpayload.sim.vehicle.flight_controller import Spawn
 from quadpayload.sim.vehicle.runtime import VehicleConfig, VehicleRuntime
-from quadpayload.sim.wire.dds import open_participant
+from quadpayload.sim.wire.dds_participant import open_participant
 from tests.bridge_harness import free_udp_port
 from tests.px4_msg_types import build, msg_type, next_domain
 

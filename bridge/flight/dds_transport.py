@@ -32,6 +32,7 @@ from typing import Any
 from quadpayload.bridge.flight.connection import MODES, CommandRefusedError, LinkError
 from quadpayload.bridge.flight.outputs import check_command
 from quadpayload.sim.wire import dds as px4
+from quadpayload.sim.wire import dds_participant as ddsp
 from quadpayload.sim.wire.px4_mixing import setpoints_from_thrusts
 from quadpayload.sim.wire.px4_thrust import check_thrust_model_factor, thrust_from_signal
 
@@ -87,19 +88,19 @@ class DdsTransport:
         self.target = (target_system, target_component)
         t0 = time.monotonic()
         self.clock_us = clock_us or (lambda: int((time.monotonic() - t0) * 1e6))
-        self.participant = px4.open_participant(domain_id)
+        self.participant = ddsp.open_participant(domain_id)
         self._readers = {}
         self._writers = {}
         for name in SUBSCRIPTIONS:
             topic = Topic(self.participant, px4.topic_name(name, release, namespace),
                           px4.topic_type(name, release))  # fmt: skip
             self._readers[name] = DataReader(self.participant, topic,
-                                             qos=px4.companion_reader_qos())  # fmt: skip
+                                             qos=ddsp.companion_reader_qos())  # fmt: skip
         for name in PUBLICATIONS:
             topic = Topic(self.participant, px4.topic_name(name, release, namespace),
                           px4.topic_type(name, release))  # fmt: skip
             self._writers[name] = DataWriter(self.participant, topic,
-                                             qos=px4.companion_writer_qos())  # fmt: skip
+                                             qos=ddsp.companion_writer_qos())  # fmt: skip
         self.latest: dict[str, Any] = {}
         self.counts: dict[str, int] = {name: 0 for name in SUBSCRIPTIONS}
         self.acks: list[px4.VehicleCommandAck] = []

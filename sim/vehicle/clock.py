@@ -12,6 +12,9 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
 
 #: Late ticks remembered with their due times (10 s of every tick late at 1 kHz).
 LATE_LOG_MAX = 10_000
@@ -123,3 +126,12 @@ class LockstepClock:
         self.dt_s = dt_s
         self.period_s = period_s
         self.steps_per_period = int(round(ratio))
+
+
+def latency_summary(samples_s: Any) -> dict[str, float] | None:
+    """n, median, p99 and max of latency samples, s (for the run statistics); None if none."""
+    lat = np.asarray(samples_s, dtype=float)
+    if lat.size == 0:
+        return None
+    return {"n": int(lat.size), "median": float(np.median(lat)),
+            "p99": float(np.percentile(lat, 99)), "max": float(lat.max())}  # fmt: skip

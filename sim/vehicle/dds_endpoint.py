@@ -32,10 +32,12 @@ from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 
+from quadpayload.firmware_params import QuadPayloadError
 from quadpayload.sim.vehicle import dds_telemetry as dt
 from quadpayload.sim.vehicle.dds_offboard import ActuatorCommandError, OffboardSignal, motor_signals
 from quadpayload.sim.vehicle.flight_controller import Mode
 from quadpayload.sim.wire import dds as px4
+from quadpayload.sim.wire import dds_participant as ddsp
 from quadpayload.sim.wire.dialect import mavlink as mav
 from quadpayload.sim.wire.px4_mixing import effectiveness, normalized_mix, thrusts_from_setpoints
 from quadpayload.sim.wire.px4_thrust import signal_from_thrust
@@ -94,7 +96,10 @@ class DdsVehicle:
     Parameters
     ----------
     fc
-        The flight controller (:class:`sim.vehicle.FlightController`).
+        The flight controller (:class:`quadpayload.sim.vehicle.flight_controller.FlightController`).
+    motor_command
+        ``motor_command(signals, time_usec, source, signal=False) -> bool``: the runtime's
+        motor path (the stale-sample check, the rotors at once in real time).
     run_command
         ``run_command(command, params) -> MAV_RESULT``: the runtime's command handling, the
         same as for COMMAND_LONG.
@@ -121,6 +126,7 @@ class DdsVehicle:
     def __init__(
         self,
         fc: Any,
+        motor_command: Callable[..., bool],
         run_command: Callable[[int, Sequence[float]], int],
         airframe: Callable[[], Any],
         sys_id: int,
@@ -131,6 +137,7 @@ class DdsVehicle:
         every_call: tuple[str, ...] = (),
     ) -> None:
         self.fc = fc
+        self.motor_command = motor_command
         self.every_call = frozenset(every_call)
         self.run_command = run_command
         self.airframe = airframe
@@ -147,19 +154,19 @@ class DdsVehicle:
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
         self._wake_w.setblocking(False)
-        self.participant = px4.open_participant(domain_id)
+        self.participant = ddsp.open_participant(domain_id)
         listener = Listener(on_data_available=self._poke)
         self._readers: dict[str, DataReader] = {}
         self._writers: dict[str, DataWriter] = {}
         for name in IN_TOPICS:
             topic = Topic(self.participant, px4.topic_name(name, release, namespace),
                           px4.topic_type(name, release))  # fmt: skip
-            self._readers[name] = DataReader(self.participant, topic, qos=px4.px4_reader_qos(),
+            self._readers[name] = DataReader(self.participant, topic, qos=ddsp.px4_reader_qos(),
                                              listener=listener)  # fmt: skip
         for name in OUT_TOPICS:
             topic = Topic(self.participant, px4.topic_name(name, release, namespace),
                           px4.topic_type(name, release))  # fmt: skip
-            self._writers[name] = DataWriter(self.participant, topic, qos=px4.px4_writer_qos())
+            self._writers[name] = DataWriter(self.participant, topic, qos=ddsp.px4_writer_qos())
         self._next_s = {name: 0.0 for name in dt.RATES_HZ}
         self._status_key: tuple | None = None
         self._status_sent_s = -math.inf
@@ -198,21 +205,21 @@ class DdsVehicle:
         self.counters["dds_in"] += len(out)
         return out
 
-    def handle(self, sample: DdsSample, now_s: float, params: Any) -> tuple[bool, bool]:
-        """Take one sample; return (is a motor command, drives the rotors now)."""
+    def handle(self, sample: DdsSample, now_s: float, params: Any) -> bool:
+        """Take one sample; return whether it was a motor command (a lockstep step)."""
         if sample.topic == "offboard_control_mode":
             self._on_offboard_control_mode(sample.data, now_s)
-            return False, False
-        if sample.topic == "actuator_motors":
-            return True, self._on_actuator_motors(sample.data, now_s, params)
-        if sample.topic == "vehicle_thrust_setpoint":
+        elif sample.topic == "actuator_motors":
+            self._on_actuator_motors(sample.data, now_s, params)
+            return True
+        elif sample.topic == "vehicle_thrust_setpoint":
             self._thrust = [float(v) for v in sample.data.xyz]
-            return False, False
-        if sample.topic == "vehicle_torque_setpoint":
-            return True, self._on_torque_setpoint(sample.data, now_s, params)
-        if sample.topic == "vehicle_command":
+        elif sample.topic == "vehicle_torque_setpoint":
+            self._on_torque_setpoint(sample.data, now_s, params)
+            return True
+        elif sample.topic == "vehicle_command":
             self._on_vehicle_command(sample.data)
-        return False, False
+        return False
 
     def _on_offboard_control_mode(self, msg: px4.OffboardControlMode, now_s: float) -> None:
         if self.signal.take(msg, now_s):
@@ -234,7 +241,7 @@ class DdsVehicle:
             self.counters["actuator_motors_refused"] += 1
             self.fc.refused_motor_commands += 1
             return False
-        return self.fc.motor_command(signals, now_s, int(msg.timestamp), "dds", signal=False)
+        return self.motor_command(signals, int(msg.timestamp), "dds", signal=False)
 
     def _on_torque_setpoint(
         self, msg: px4.VehicleTorqueSetpoint, now_s: float, params: Any
@@ -257,7 +264,7 @@ class DdsVehicle:
             self._mix = (airframe, normalized_mix(effectiveness(airframe))[0])
         thrusts = thrusts_from_setpoints(torque, self._thrust, self._mix[1])
         signals = signal_from_thrust(thrusts, float(params["THR_MDL_FAC"]))
-        return self.fc.motor_command(signals, now_s, int(msg.timestamp), "dds", signal=False)
+        return self.motor_command(signals, int(msg.timestamp), "dds", signal=False)
 
     def _on_vehicle_command(self, cmd: px4.VehicleCommand) -> None:
         if cmd.target_system not in (0, self.sys_id) or cmd.target_component not in (
@@ -346,3 +353,29 @@ def _event(severity: int, text: str) -> Any:
     from quadpayload.sim.vehicle.flight_controller import Event
 
     return Event(severity, text)
+
+
+def open_dds_endpoint(
+    runtime: Any, commands: Any, motor_command: Callable[..., bool]
+) -> DdsVehicle:
+    """The endpoint of a :class:`~quadpayload.sim.vehicle.runtime.VehicleRuntime` (its
+    config's DDS domain, release, namespace); VehicleCommands go through ``commands``, the
+    same command service as COMMAND_LONG, motor commands through the runtime's
+    ``motor_command``. On failure the runtime's links are closed."""
+    config = runtime.config
+    try:
+        return DdsVehicle(
+            runtime.fc,
+            motor_command,
+            lambda command, params: commands.run(command, params, [], None),
+            lambda: runtime.airframe,
+            runtime.sys_id,
+            runtime.comp_id,
+            domain_id=config.dds_domain,
+            release=config.dds_release,
+            namespace=config.dds_namespace,
+            every_call=("vehicle_odometry",) if config.lockstep else (),
+        )
+    except QuadPayloadError:
+        runtime.close()
+        raise

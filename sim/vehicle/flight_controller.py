@@ -315,11 +315,8 @@ class FlightController:
             of order: it is dropped and counted in ``stale_motor_commands``, so the network
             can never make the rotors go back in time. A jump back of more than
             ``SENDER_RESTART_US`` is taken as a restarted sender.
-        source
-            Who sent it (e.g. MAVLink system and component ids).
-        signal
-            Whether the command is also the offboard signal (MAVLink motor commands are;
-            over DDS the OffboardControlMode stream is, :meth:`offboard_signal`).
+        source, signal
+            Who sent it (e.g. MAVLink ids); whether it is the offboard signal too (not over DDS).
 
         Returns
         -------
@@ -357,9 +354,7 @@ class FlightController:
         return applied
 
     def offboard_signal(self, now_s: float) -> None:
-        """The companion's offboard signal arrived (a MAVLink motor command, or PX4's DDS
-        OffboardControlMode): OFFBOARD needs it at > 2 Hz for 1 s, and its loss for
-        COM_OF_LOSS_T starts the failsafe."""
+        """The offboard signal (a MAVLink motor command, or DDS OffboardControlMode)."""
         if now_s - self.last_valid_s > 1.0 / OFFBOARD_MIN_RATE_HZ:
             self._streak_start_s = now_s
         self.last_valid_s = now_s

@@ -191,3 +191,24 @@ class ParamServer:
         if self.on_change is not None:
             self.on_change(candidate, name)
         return self.reply_for(name)
+
+
+def apply_px4_dump(pfile: ParamFile, path: str | Path) -> list[Any]:
+    """A stock PX4's parameter dump to serve (``sim --px4-params``): read it, apply what the
+    simulator uses of it (the schema's parameters: CA_ROTOR*, COM_*, THR_MDL_FAC) to
+    ``pfile``, keep the physics (QP_*) of ``pfile``; return the dump for :class:`ParamServer`.
+
+    Raises
+    ------
+    ParamFileError
+        For a broken dump, or a used parameter out of the schema's range (naming the file).
+    """
+    from quadpayload.firmware_params.px4_dump import read_param_dump
+
+    served = read_param_dump(path)
+    used = {e.name: e.value for e in served if e.name in pfile.params}
+    try:
+        pfile.params = pfile.params.replace(**used)
+    except ParamFileError as exc:
+        raise ParamFileError(f"{exc.message}", path=path, name=exc.name) from None
+    return served

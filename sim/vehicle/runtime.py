@@ -39,7 +39,7 @@ from quadpayload.firmware_params import (
 from quadpayload.sim.plant.integrate import Integrator
 from quadpayload.sim.plant.model import Plant, accelerations, hover
 from quadpayload.sim.vehicle import telemetry as tm
-from quadpayload.sim.vehicle.clock import LockstepClock, RealTimeClock
+from quadpayload.sim.vehicle.clock import LockstepClock, RealTimeClock, latency_summary
 from quadpayload.sim.vehicle.flight_controller import (
     Event,
     FlightController,
@@ -54,7 +54,7 @@ from quadpayload.sim.vehicle.mavlink_link import (
     open_link,
     parse_link_url,
 )
-from quadpayload.sim.vehicle.param_server import ParamServer
+from quadpayload.sim.vehicle.param_server import ParamServer, apply_px4_dump
 from quadpayload.sim.vehicle.physics import Physics
 from quadpayload.sim.vehicle.services.commands import CommandService
 from quadpayload.sim.vehicle.services.ftp import FtpService
@@ -69,8 +69,7 @@ log = logging.getLogger(__name__)
 
 #: Marks a CAN motor command in the input queue (its controls take the channel's place).
 _CAN = object()
-#: Marks a DDS sample among the pending input (its sample in the channel slot).
-_DDS = object()
+_DDS = object()  # ... and a DDS sample
 
 #: The onboard (companion) link and the GCS link PX4 SITL opens.
 DEFAULT_LINKS: tuple[str, ...] = ("udpout:127.0.0.1:14540", "udpout:127.0.0.1:14550?mode=normal")
@@ -123,6 +122,8 @@ class VehicleConfig:
     can_interface, can_channel, can_node_id
         Take motor commands from a CAN bus too (python-can interface and channel, DroneCAN
         node id of the ESC side), see :class:`quadpayload.sim.vehicle.can_esc.EscBus`.
+    px4_params_path, dds, dds_domain, dds_release, dds_namespace
+        A PX4 parameter dump to serve; PX4's uXRCE-DDS interface too (docs/dds.md).
     """
 
     params_path: Path | None = None
@@ -160,18 +161,9 @@ class VehicleRuntime:
         self.config = config
         path = config.params_path or DEFAULT_PARAMS_PATH
         pfile: ParamFile = read_params(path)
-        served = None
-        if config.px4_params_path is not None:
-            # A stock PX4's parameter set is served; what the simulator uses of it
-            # (CA_ROTOR*, COM_*, THR_MDL_FAC) applies, the physics (QP_*) stays the file's.
-            from quadpayload.firmware_params.px4_dump import read_param_dump
-
-            served = read_param_dump(config.px4_params_path)
-            used = {e.name: e.value for e in served if e.name in pfile.params}
-            try:
-                pfile.params = pfile.params.replace(**used)
-            except QuadPayloadError as exc:
-                raise type(exc)(f"{config.px4_params_path}: {exc}") from None
+        served = None if config.px4_params_path is None else apply_px4_dump(
+            pfile, config.px4_params_path
+        )  # a stock PX4's set served; what the simulator uses of it applies
         self.sys_id = int(pfile.params["MAV_SYS_ID"])
         self.comp_id = int(pfile.params["MAV_COMP_ID"])
         self.airframe = Airframe.from_params(pfile.params)
@@ -219,14 +211,11 @@ class VehicleRuntime:
         self.can = None
         if config.can_interface:
             self.can = _open_can(config)
-        try:
-            self.dds = _open_dds(self, config) if config.dds else None
-        except QuadPayloadError:
-            self.close()
-            raise
-        #: Lockstep: wall-clock s from a step's telemetry leaving to its motor command.
+        self.dds = None
+        if config.dds:  # cyclonedds is imported only by a vehicle that speaks DDS
+            from quadpayload.sim.vehicle.dds_endpoint import open_dds_endpoint
+            self.dds = open_dds_endpoint(self, CommandService(self), self._motor_command)
         self.reply_latency_s: deque[float] = deque(maxlen=100_000)
-        self._emitted_at: float | None = None
         self._rotor_cmd = self.fc.rotor_command(
             self.physics.x, config.dt_s * HOLD_DIVIDER, self.physics.contact()
         )
@@ -342,6 +331,7 @@ class VehicleRuntime:
         self._emit_telemetry()
         self.links.flush()
         last_keepalive = time.monotonic()
+        emitted_at = None  # the first step waits for the client to start: not a reply time
         while not self._stop.is_set():
             if self.config.duration_s is not None and self.now_s >= self.config.duration_s - 1e-12:
                 break
@@ -350,9 +340,6 @@ class VehicleRuntime:
                 # at once if it is), then read it.
                 self._wait_for_input(0.2)
             got = self._service(until_motor=True)
-            if got and self._emitted_at is not None:
-                self.reply_latency_s.append(time.perf_counter() - self._emitted_at)
-                self._emitted_at = None
             if not got:
                 if time.monotonic() - last_keepalive > 1.0:
                     # Paused on the client: keep clients' link timeouts from firing.
@@ -360,10 +347,12 @@ class VehicleRuntime:
                     self._broadcast(tm.heartbeat(self.snapshot(with_accel=False)))
                     self.links.flush()
                 continue
+            if emitted_at is not None:
+                self.reply_latency_s.append(time.perf_counter() - emitted_at)
             self._advance(clock.steps_per_period)
             self._emit_telemetry()
             self.links.flush()
-            self._emitted_at = time.perf_counter()
+            emitted_at = time.perf_counter()
 
     def _wait_for_input(self, timeout_s: float) -> None:
         """Sleep until a MAVLink link or the CAN bus has input, or ``timeout_s`` passes.
@@ -527,7 +516,7 @@ class VehicleRuntime:
             if msg is _CAN:
                 is_motor = self._motor_command(list(map(float, ch)), 0, None)
             elif msg is _DDS:
-                is_motor = self._dds_sample(ch)
+                is_motor = self.dds.handle(ch, self.now_s, self.params.params)
             else:
                 is_motor = self._handle(msg, ch)
             self.flush_events()
@@ -552,12 +541,12 @@ class VehicleRuntime:
             handler(msg, ch)
         return False
 
-    def _motor_command(self, controls: Any, time_usec: int, source: tuple | None) -> bool:
-        """A motor command from MAVLink (``source`` = (system, component)) or the CAN bus
-        (``source`` None); True unless it was a duplicated or reordered packet."""
+    def _motor_command(self, controls: Any, time_usec: int, source: Any, signal: bool = True):
+        """A motor command from MAVLink (``source`` (system, component)), CAN (None) or DDS
+        (``"dds"``: not the offboard signal); True unless duplicated or reordered."""
         self.counters["motor_messages"] += 1
         stale_before = self.fc.stale_motor_commands
-        applied = self.fc.motor_command(controls, self.now_s, time_usec, source)
+        applied = self.fc.motor_command(controls, self.now_s, time_usec, source, signal)
         if self.fc.stale_motor_commands != stale_before:
             return False  # a duplicated or reordered packet is not a new command step
         if applied and not self.config.lockstep:
@@ -565,15 +554,6 @@ class VehicleRuntime:
                 self.physics.x, self.config.dt_s, self.physics.contact()
             )
         return True
-
-    def _dds_sample(self, sample: Any) -> bool:
-        """A sample from the DDS endpoint; True if it was a motor command (ActuatorMotors)."""
-        is_motor, applied = self.dds.handle(sample, self.now_s, self.params.params)
-        if applied and not self.config.lockstep:
-            self._rotor_cmd = self.fc.rotor_command(
-                self.physics.x, self.config.dt_s, self.physics.contact()
-            )
-        return is_motor
 
     def for_me(self, target_system: int, target_component: int) -> bool:
         """Whether a message addressed to (system, component) is for this vehicle (0: any)."""
@@ -589,43 +569,19 @@ class VehicleRuntime:
             "stale_motor_commands": self.fc.stale_motor_commands,
             "applied_motor_commands": self.fc.applied_motor_commands,
             **self.counters,
+            "reply_latency_s": latency_summary(self.reply_latency_s),
             "links": {link.spec.url: vars(link.stats).copy() for link in self.links.links},
         }
         if self.rt_clock is not None:
             out["ticks"] = self.rt_clock.stats.as_dict()
         if self.dds is not None:
             out["dds"] = dict(self.dds.counters)
-        if self.reply_latency_s:
-            lat = np.array(self.reply_latency_s)
-            out["reply_latency_s"] = {
-                "n": int(lat.size), "median": float(np.median(lat)),
-                "p99": float(np.percentile(lat, 99)), "max": float(lat.max()),
-            }  # fmt: skip
         return out
 
 
 def _origin(params: ParamSet) -> tm.Origin:
     return tm.Origin(
         int(params["SIH_LOC_LAT0"]), int(params["SIH_LOC_LON0"]), float(params["SIH_LOC_H0"])
-    )
-
-
-def _open_dds(runtime: VehicleRuntime, config: VehicleConfig) -> Any:
-    """The uXRCE-DDS endpoint (:mod:`quadpayload.sim.vehicle.dds_endpoint`); its
-    VehicleCommands go through the same command service as COMMAND_LONG."""
-    from quadpayload.sim.vehicle.dds_endpoint import DdsVehicle
-
-    commands = CommandService(runtime)
-    return DdsVehicle(
-        runtime.fc,
-        lambda command, params: commands.run(command, params, [], None),
-        lambda: runtime.airframe,
-        runtime.sys_id,
-        runtime.comp_id,
-        domain_id=config.dds_domain,
-        release=config.dds_release,
-        namespace=config.dds_namespace,
-        every_call=("vehicle_odometry",) if config.lockstep else (),
     )
 
 
