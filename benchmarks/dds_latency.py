@@ -29,8 +29,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks._support import cli, free_udp_port, stop_process  # noqa: E402
 from quadpayload.bridge.flight.internals_log import read_internals  # noqa: E402
-from tests.bridge_harness import cli, free_udp_port, stop_process  # noqa: E402
 
 
 def run_once(transport: str, work: Path, domain: int, cpu: str | None) -> dict:
