@@ -38,8 +38,12 @@ def main() -> None:
     thread.join(timeout=10)
     print(f"PX4 backend lockstep (step {backend.config.step_s * 1e3:g} ms, physics "
           f"{1 / backend.config.physics_dt_s:g} Hz, climb to 2.5 m and hover)")  # fmt: skip
-    print(f"  vehicle time {vehicle_s:.1f} s in {wall:.2f} s wall: {vehicle_s / wall:.2f}x real time")
-    print(f"  wall per step {wall / steps * 1e6:.0f} us; CPU (both ends) {cpu / steps * 1e6:.0f} us")
+    print(
+        f"  vehicle time {vehicle_s:.1f} s in {wall:.2f} s wall: {vehicle_s / wall:.2f}x real time"
+    )
+    print(
+        f"  wall per step {wall / steps * 1e6:.0f} us; CPU (both ends) {cpu / steps * 1e6:.0f} us"
+    )
     print(f"  load average at start {load0:.2f} on {os.cpu_count()} CPUs")
 
 

@@ -78,7 +78,7 @@ def ordering(n_s: float = 20.0) -> dict:
     from quadpayload.sim.vehicle.runtime import VehicleConfig, VehicleRuntime
 
     vport = free_udp_port()
-    v = VehicleRuntime(replace(VehicleConfig(), links=(f"udpin:127.0.0.1:{vport}",)))
+    v = VehicleRuntime(replace(VehicleConfig(truth=True), links=(f"udpin:127.0.0.1:{vport}",)))
     taken: list[int] = []
     handle = v._handle
 

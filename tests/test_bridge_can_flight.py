@@ -40,9 +40,6 @@ def can_channel() -> str:
     return f"127.0.0.1:{base}-{base + 1}"
 
 
-
-
-
 def test_each_can_command_advances_the_lockstep_vehicle_by_one_period(can_channel, tmp_path):
     advances, _ = lockstep_steps_on_can_commands(can_channel, tmp_path)
     np.testing.assert_allclose(advances, PERIOD_S, atol=1e-9)
@@ -54,7 +51,9 @@ def test_can_lockstep_step_matches_the_in_process_simulation(
     cache, result = request.getfixturevalue("gains_cache")
     port = free_udp_port()
     log_dir = tmp_path / "log"
-    with vehicle([port], "--lockstep", "--can-interface", "qp_udp", "--can-channel", can_channel,
+    # Compared with the in-process simulation (exact states, ideal rotors): the ideal vehicle.
+    with vehicle([port], "--lockstep", "--realism", "ideal", "--can-interface", "qp_udp",
+                 "--can-channel", can_channel,
                  log_path=tmp_path / "sim.log"):  # fmt: skip
         # --max-age: staleness is wall-clock time, which a loaded 2-core box stretches
         # without changing a lockstep trajectory.

@@ -7,6 +7,7 @@ import math
 
 from quadpayload.bridge.commands.cpu import add_cpu_argument, pin_to_cpus
 from quadpayload.bridge.commands.dds_args import add_dds_arguments
+from quadpayload.bridge.control.gains_file import DESIGNS
 
 #: Motor outputs on PX4's DDS interface (``--transport dds``).
 DDS_OUTPUTS = ("actuator-motors", "thrust-torque")
@@ -22,7 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--design",
-        choices=("mixed", "hinf", "h2", "lqr"),
+        choices=DESIGNS,
         default="mixed",
         help="synthesis design (default mixed)",
     )

@@ -36,8 +36,6 @@ log = logging.getLogger(__name__)
 
 #: MAV_COMP_ID_ONBOARD_COMPUTER: the companion computer's component id.
 COMPANION_COMPONENT_ID = 191
-#: MAV_COMP_ID_AUTOPILOT1
-AUTOPILOT_COMPONENT_ID = 1
 
 # PX4 main / sub modes (custom_mode = main << 16 | sub << 24).
 PX4_MAIN_AUTO = 4
@@ -106,8 +104,9 @@ def open_link(
 def project_dialect() -> str:
     """Make the project dialect (common + PAYLOAD_STATE) known to pymavlink; return its name.
 
-    The generated module ships in :mod:`quadpayload.sim.wire.dialect`, whose ``register_with_mavutil`` makes
-    it importable where ``mavutil`` looks for dialects (nothing is regenerated).
+    The generated module ships in :mod:`quadpayload.sim.wire.dialect`, whose
+    ``register_with_mavutil`` makes it importable where ``mavutil`` looks for dialects (nothing is
+    regenerated).
     """
     from quadpayload.sim.wire.dialect import DIALECT_NAME, register_with_mavutil
 
