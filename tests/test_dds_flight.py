@@ -35,12 +35,16 @@ def gains_cache(tmp_path_factory, airframe):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("output", ["actuator-motors", "thrust-torque"])
-def test_lockstep_step_over_dds_ends_within_2_cm(tmp_path, gains_cache, output):
+@pytest.mark.parametrize(("realism", "tolerance_m"), [("ideal", 0.02), ("nominal", 0.03)])
+def test_lockstep_step_over_dds_ends_on_target(tmp_path, gains_cache, output, realism,
+                                               tolerance_m):  # fmt: skip
+    """The step over DDS: within 2 cm with ideal realism, 3 cm at the default (nominal)."""
     domain = str(next_domain())
     port = free_udp_port()
     log_dir = tmp_path / "log"
     stats = tmp_path / "sim.json"
-    with vehicle([port], "--lockstep", "--dds", "--dds-domain", domain, "--stats-json",
+    with vehicle([port], "--lockstep", "--realism", realism, "--dds", "--dds-domain", domain,
+                 "--stats-json",
                  str(stats), log_path=tmp_path / "sim.log") as v:  # fmt: skip
         res = fly(port, log_dir, gains_cache, "--transport", "dds", "--output",
                   output, "--mission", "step", "--dds-domain", domain,
@@ -51,7 +55,7 @@ def test_lockstep_step_over_dds_ends_within_2_cm(tmp_path, gains_cache, output):
     assert "mission complete" in res.stderr and "vehicle switched to HOLD" in res.stderr
     d = read_internals(log_dir / "internals.csv")
     pos = d["x"][:, [0, 2, 4]]
-    assert np.linalg.norm(pos[-1] - (pos[0] + STEP)) < 0.02
+    assert np.linalg.norm(pos[-1] - (pos[0] + STEP)) < tolerance_m
     np.testing.assert_allclose(np.diff(d["t_s"]), 0.004, atol=1e-9)
     # The motors went over DDS, not as MAVLink commands.
     counters = json.loads(stats.read_text())
@@ -78,7 +82,7 @@ def test_a_stock_px4_parameter_set_needs_the_airframe_file(tmp_path, gains_cache
 def test_the_bridge_flies_a_stock_px4_parameter_set_with_its_airframe_file(tmp_path, gains_cache):
     port = free_udp_port()
     log_dir = tmp_path / "log"
-    with vehicle([port], "--lockstep", "--px4-params", str(STOCK),
+    with vehicle([port], "--lockstep", "--realism", "ideal", "--px4-params", str(STOCK),
                  log_path=tmp_path / "sim.log"):  # fmt: skip
         res = fly(port, log_dir, gains_cache, "--airframe", str(PAPER), "--no-resynthesis",
                   "--max-age", "2", *_PATIENT)  # fmt: skip
