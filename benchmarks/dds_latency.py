@@ -42,8 +42,9 @@ def run_once(transport: str, work: Path, domain: int, cpu: str | None) -> dict:
     dds_fly = (["--transport", "dds", "--output", "actuator-motors", "--dds-domain", str(domain)]
                if transport == "dds" else [])  # fmt: skip
     sim = subprocess.Popen(
-        cli("sim", "--spawn", "hover", "--lockstep", "--link", f"udpout:127.0.0.1:{port}",
-            "--stats-json", str(stats), *dds_sim, *pin),
+        # --truth: the bridge reads PAYLOAD_STATE until its estimator lands (issue 15).
+        cli("sim", "--spawn", "hover", "--lockstep", "--truth", "--link",
+            f"udpout:127.0.0.1:{port}", "--stats-json", str(stats), *dds_sim, *pin),
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT,
     )  # fmt: skip
     try:
