@@ -1,5 +1,5 @@
-"""In-process closed loop: the plant (:class:`quadpayload.sim.plant.integrate.Integrator`) and the
-tracking law.
+"""In-process closed loop: the plant (:class:`quadpayload.sim.plant.integrate.Integrator`, or
+:class:`quadpayload.sim.plant.hybrid.HybridIntegrator`) and the tracking law.
 
 The physics runs with fixed RK4 steps at ``physics_rate_hz``; the law runs at
 ``control_rate_hz`` and its command is held (zero-order hold) for the physics steps between
@@ -24,9 +24,18 @@ from quadpayload.bridge.control.law import TrackingLaw
 from quadpayload.bridge.control.reference import Reference, ReferenceSample, tabulate
 from quadpayload.firmware_params import ModelError, QuadPayloadError
 from quadpayload.firmware_params.validate import check_positive
+from quadpayload.sim.plant.hybrid import HybridIntegrator
 from quadpayload.sim.plant.integrate import Integrator
 from quadpayload.sim.plant.model import Plant
-from quadpayload.sim.plant.state import N_INPUTS, N_STATES, N_TRACKING, PAYLOAD_POSITION
+from quadpayload.sim.plant.state import (
+    N_INPUTS,
+    N_STATES,
+    N_TRACKING,
+    PAYLOAD_POSITION,
+    PAYLOAD_VELOCITY,
+    PHI,
+    THETA,
+)
 
 log = logging.getLogger(__name__)
 
@@ -58,10 +67,23 @@ class SimConfig:
         Constant world-frame force on the payload, N (paper frame).
     loop_delay_s
         Delay from the state sample to the rotors, s (rounded to physics steps): each
-        command reaches the plant this much after the state it was computed from.
+        command reaches the plant this much after the state it was computed from; before the
+        first command arrives the rotors hold their initial speeds.
     rotor_telemetry
         Hand the law the plant's rotor speeds before each update (ESC telemetry), when the
         law takes them (``set_rotor_speeds``).
+    hybrid_cable
+        Fly the hybrid plant (:class:`quadpayload.sim.plant.hybrid.HybridIntegrator`, no
+        ground): the cable may go slack and taut again. While it stays taut the trajectory
+        is bitwise that of the taut-only model (False, the paper's hypothesis).
+    wind_mean_m_s
+        Mean wind, the air's velocity, world NWU, m/s (the vehicle's ``SIM_WIND_N/E``).
+    wind_w20_m_s
+        MIL-F-8785C turbulence: wind speed at 20 ft, m/s (``SIM_WIND_W20``; 0: no gusts).
+    payload_drag_m2
+        Payload drag area C_d A, m^2 (``SIM_DRAG_PAY``): the wind acts through the drag on
+        the payload, as on the vehicle (:mod:`quadpayload.sim.plant.turbulence`), updated
+        once per control period from the payload's velocity; 0: no wind force.
     """
 
     duration_s: float = 20.0
@@ -73,11 +95,16 @@ class SimConfig:
     wind_force_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
     loop_delay_s: float = 0.0
     rotor_telemetry: bool = False
+    hybrid_cable: bool = False
+    wind_mean_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    wind_w20_m_s: float = 0.0
+    payload_drag_m2: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("duration_s", "physics_rate_hz", "control_rate_hz"):
             check_positive(name, getattr(self, name), SimConfigError)
-        for name in ("motor_lag_s", "noise_std_rad_s", "loop_delay_s"):
+        for name in ("motor_lag_s", "noise_std_rad_s", "loop_delay_s", "wind_w20_m_s",
+                     "payload_drag_m2"):  # fmt: skip
             check_positive(name, getattr(self, name), SimConfigError, allow_zero=True)
         ratio = self.physics_rate_hz / self.control_rate_hz
         if ratio < 1 or abs(ratio - round(ratio)) > 1e-9:
@@ -88,11 +115,24 @@ class SimConfig:
         wind = np.asarray(self.wind_force_n, dtype=float)
         if wind.shape != (3,) or not np.all(np.isfinite(wind)):
             raise SimConfigError(f"wind_force_n must be three finite numbers (N), got {wind}")
+        mean = np.asarray(self.wind_mean_m_s, dtype=float)
+        if mean.shape != (3,) or not np.all(np.isfinite(mean)):
+            raise SimConfigError(f"wind_mean_m_s must be three finite numbers (m/s), got {mean}")
+
+    @property
+    def windy(self) -> bool:
+        """Whether the payload feels a wind force that changes with its motion."""
+        return self.payload_drag_m2 > 0.0
 
     @property
     def substeps(self) -> int:
         """Physics steps per control period."""
         return int(round(self.physics_rate_hz / self.control_rate_hz))
+
+    @property
+    def delay_steps(self) -> int:
+        """The loop delay in whole physics steps."""
+        return int(round(self.loop_delay_s * self.physics_rate_hz))
 
     @property
     def n_updates(self) -> int:
@@ -117,13 +157,19 @@ class Trajectory:
     omega_cmd
         The law's commands after its saturation (n, 4, rad/s).
     omega_applied
-        Command plus input noise, clipped as the plant clips it (n, 4, rad/s).
+        Command plus input noise, clipped as the plant clips it (n, 4, rad/s): what each
+        update sends; with a loop delay it reaches the rotors that much later.
     du
         K ebar of each update (n, 4, rad/s).
     ebar
         Extended error of each update (n, 19).
     saturated
         Rotors the law clipped (n, 4, bool).
+    events
+        Cable and contact events of the hybrid plant
+        (:class:`quadpayload.sim.plant.hybrid.Event`), in order; empty for the taut-only plant.
+    stopped
+        Why the ``stop`` callback ended the run early ("" when it ran to the end).
     """
 
     t_s: np.ndarray
@@ -135,6 +181,8 @@ class Trajectory:
     du: np.ndarray
     ebar: np.ndarray
     saturated: np.ndarray
+    events: tuple = ()
+    stopped: str = ""
 
     @property
     def position_m(self) -> np.ndarray:
@@ -153,6 +201,7 @@ def simulate(
     config: SimConfig,
     x0: np.ndarray | None = None,
     progress: Callable[[float], None] | None = None,
+    stop: Callable[[float, np.ndarray, np.ndarray], str | None] | None = None,
 ) -> Trajectory:
     """Run the closed loop and return the trajectory at the control rate.
 
@@ -171,6 +220,10 @@ def simulate(
         else to x_d(0).
     progress
         Called with the completed fraction (0..1) about ten times during the run.
+    stop
+        Called at every update with (t_s, x, x_d) after the law's update; a returned string
+        ends the run there (e.g. a safety envelope, as the bridge's flight ends at one): the
+        trajectory then stops at that sample and :attr:`Trajectory.stopped` says why.
 
     Raises
     ------
@@ -183,15 +236,24 @@ def simulate(
     x_d_tab, u_d_tab = tabulate(reference, t)
     if x0 is None:
         x0 = getattr(reference, "initial_state", x_d_tab[0])
-    integ = Integrator(
-        plant,
-        np.asarray(x0, dtype=float),
-        dt_s=1.0 / config.physics_rate_hz,
-        motor_lag_s=config.motor_lag_s,
-        omega=u_d_tab[0].copy(),
-    )
+    x0 = np.asarray(x0, dtype=float)
+    dt_p = 1.0 / config.physics_rate_hz
+    if config.hybrid_cable:
+        integ = HybridIntegrator(
+            plant,
+            x0,
+            dt_s=dt_p,
+            motor_lag_s=config.motor_lag_s,
+            omega=u_d_tab[0].copy(),
+            ground=None,
+        )
+    else:
+        integ = Integrator(
+            plant, x0, dt_s=dt_p, motor_lag_s=config.motor_lag_s, omega=u_d_tab[0].copy()
+        )
     integ.ext_force_n = np.asarray(config.wind_force_n, dtype=float).copy()
     rng = np.random.default_rng(config.seed)
+    air = _PayloadWind(config) if config.windy else None
     omega_max = plant.omega_max_rad_s
 
     x = np.empty((n, N_STATES))
@@ -205,11 +267,12 @@ def simulate(
     # command of update k - q - 1 for the first r steps and that of update k - q for the
     # rest (before the first update: the hover speeds). Only with a delay, so the paper's
     # runs take exactly the path they always took.
-    delay_steps = int(round(config.loop_delay_s * config.physics_rate_hz))
+    delay_steps = config.delay_steps
     q, r = divmod(delay_steps, config.substeps)
     sent = deque([u_d_tab[0].copy()] * (q + 1), maxlen=q + 2)
     telemetry = config.rotor_telemetry and hasattr(law, "set_rotor_speeds")
     report_every = max(1, n // 10)
+    stopped = ""
     for k in range(n):
         x[k] = integ.x
         ref = ReferenceSample(x_d_tab[k], u_d_tab[k])
@@ -222,9 +285,19 @@ def simulate(
         u = cmd[k]
         if config.noise_std_rad_s > 0:
             u = u + rng.normal(0.0, config.noise_std_rad_s, N_INPUTS)
-        applied[k] = np.clip(u, 0.0, omega_max)
+        # np.minimum(np.maximum(...)) is np.clip's arithmetic at a third of its call overhead
+        # (this runs at every update of every campaign run).
+        u = np.minimum(np.maximum(u, 0.0), omega_max)
+        applied[k] = u
         if k == n - 1:
             break
+        if stop is not None:
+            reason = stop(float(t[k]), x[k], x_d_tab[k])
+            if reason:
+                stopped, n = str(reason), k + 1
+                break
+        if air is not None:
+            integ.ext_force_n = air.force_n(1.0 / config.control_rate_hz, x[k])
         try:
             if delay_steps:
                 sent.append(applied[k])
@@ -239,4 +312,133 @@ def simulate(
             progress((k + 1) / n)
     if progress is not None:
         progress(1.0)
-    return Trajectory(t, x, x_d_tab, u_d_tab, cmd, applied, du, ebar, sat)
+    events = tuple(integ.events) if config.hybrid_cable else ()
+    if stopped:
+        t, x, x_d_tab, u_d_tab = t[:n], x[:n], x_d_tab[:n], u_d_tab[:n]
+        cmd, applied, du, ebar, sat = cmd[:n], applied[:n], du[:n], ebar[:n], sat[:n]
+    return Trajectory(t, x, x_d_tab, u_d_tab, cmd, applied, du, ebar, sat, events, stopped)
+
+
+class _PayloadWind:
+    """Mean wind plus Dryden gusts and the payload's drag, held for a control period.
+
+    The same models and composition as the vehicle's wind: the gusts of
+    :class:`quadpayload.sim.plant.turbulence.DrydenTurbulence` (their own generator, seeded
+    from the run's seed, so the input noise draws do not change), turned into world NWU
+    around the mean wind, and the quadratic drag of the air's velocity relative to the
+    payload, plus the constant ``wind_force_n``.
+    """
+
+    def __init__(self, config: SimConfig) -> None:
+        from quadpayload.sim.plant import turbulence
+
+        self._t = turbulence
+        self.mean = np.asarray(config.wind_mean_m_s, dtype=float)
+        self.drag_m2 = float(config.payload_drag_m2)
+        self.extra = np.asarray(config.wind_force_n, dtype=float)
+        rng = np.random.default_rng([int(config.seed), 1])
+        speed = float(np.hypot(self.mean[0], self.mean[1]))
+        self.gusts = turbulence.DrydenTurbulence(config.wind_w20_m_s, speed, rng)
+
+    def force_n(self, dt_s: float, x: np.ndarray) -> np.ndarray:
+        """Advance the gusts ``dt_s`` and return the force on the payload at state x, N."""
+        air = self.mean
+        if self.gusts.w20_m_s > 0.0:
+            self.gusts.set_altitude(float(x[PAYLOAD_POSITION[2]]))
+            air = self.mean + self._t.gust_to_world(self.gusts.step(dt_s), self.mean)
+        rel = air - x[list(PAYLOAD_VELOCITY)]
+        return self.extra + self._t.drag_force_n(self.drag_m2, rel)
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """A safety envelope as a ``stop`` condition: the first sample where the quad tilts beyond
+    ``max_tilt_rad`` ("tilt") or the payload is farther than ``max_error_m`` from the
+    reference ("error") ends the run, as the bridge's flight hands back there."""
+
+    max_tilt_rad: float
+    max_error_m: float
+
+    def __call__(self, t_s: float, x: np.ndarray, x_d: np.ndarray) -> str | None:
+        # cos(tilt) = cos(phi) cos(theta) for Z-Y-X angles: the angle of body z from vertical.
+        if math.cos(x[PHI]) * math.cos(x[THETA]) < math.cos(self.max_tilt_rad):
+            return "tilt"
+        e2 = sum((x[i] - x_d[i]) ** 2 for i in PAYLOAD_POSITION)
+        if e2 > self.max_error_m**2:
+            return "error"
+        return None
+
+
+#: Below this fraction of the hanging payload's weight the compiled loop hands a run to the
+#: Python path, whose hybrid plant decides whether the cable goes slack (a margin, so the
+#: two paths never disagree about an event at rounding level or through the motor lag).
+SLACK_MARGIN = 0.1
+
+
+def simulate_compiled(
+    plant: Plant,
+    law: TrackingLaw,
+    reference: Reference,
+    config: SimConfig,
+    x0: np.ndarray | None = None,
+    envelope: Envelope | None = None,
+) -> Trajectory:
+    """:func:`simulate` (with ``stop=envelope``) as one compiled loop: the same trajectory,
+    bitwise, at about a third of the cost (:mod:`.closed_loop_kernel`).
+
+    Runs whose cable tension comes within :data:`SLACK_MARGIN` of zero (with
+    ``hybrid_cable``), or whose plant or law breaks down, are flown again by :func:`simulate`,
+    so slack phases, events and errors are exactly its; so is a law other than a plain
+    :class:`TrackingLaw` (e.g. one with an observer or a prefilter of its own) and a windy
+    run (its force follows the payload's motion). The law object is only read (its gain
+    and limits); it is left reset, not advanced.
+    """
+    from quadpayload.bridge.analysis import closed_loop_kernel as ck
+
+    if type(law) is not TrackingLaw or config.windy:
+        return simulate(plant, law, reference, config, x0=x0, stop=envelope)
+
+    n = config.n_updates
+    t = np.arange(n) * (1.0 / config.control_rate_hz)
+    x_d_tab, u_d_tab = tabulate(reference, t)
+    if x0 is None:
+        x0 = getattr(reference, "initial_state", x_d_tab[0])
+    x = np.array(x0, dtype=float)
+    if x.shape != (N_STATES,) or not np.all(np.isfinite(x)):
+        raise ModelError(f"initial state must be 16 finite values, got shape {x.shape}")
+    omega = np.array(u_d_tab[0], dtype=float)
+    use_noise = config.noise_std_rad_s > 0
+    noise = (
+        np.random.default_rng(config.seed).normal(0.0, config.noise_std_rad_s, (n, N_INPUTS))
+        if use_noise
+        else np.zeros((1, N_INPUTS))
+    )
+    ext = np.asarray(config.wind_force_n, dtype=float).copy()
+    p = plant.params
+    weight_n = plant.airframe.payload_mass_kg * plant.airframe.gravity_m_s2
+    tension_min = SLACK_MARGIN * weight_n if config.hybrid_cable else -math.inf
+    tilt = envelope.max_tilt_rad if envelope is not None else math.pi
+    err = envelope.max_error_m if envelope is not None else math.inf
+    out_x = np.empty((n, N_STATES))
+    out_cmd = np.empty((n, N_INPUTS))
+    out_applied = np.empty((n, N_INPUTS))
+    out_du = np.empty((n, N_INPUTS))
+    out_ebar = np.empty((n, N_TRACKING))
+    out_sat = np.empty((n, N_INPUTS), dtype=np.bool_)
+    law.reset()
+    lc = law.config
+    status, rows = ck.run(
+        law.K, x, omega, x_d_tab, u_d_tab, t, noise, use_noise, plant.mixer, ext, p,
+        1.0 / config.physics_rate_hz, config.substeps, config.delay_steps,
+        float(config.motor_lag_s), plant.omega_max_rad_s, lc.omega_min_rad_s,
+        lc.omega_max_rad_s, lc.max_dt_s, math.cos(tilt), err * err, tension_min,
+        out_x, out_cmd, out_applied, out_du, out_ebar, out_sat,
+    )  # fmt: skip
+    if status not in (ck.DONE, ck.STOP_TILT, ck.STOP_ERROR):
+        return simulate(plant, law, reference, config, x0=x0, stop=envelope)
+    stopped = {ck.DONE: "", ck.STOP_TILT: "tilt", ck.STOP_ERROR: "error"}[status]
+    k = rows
+    return Trajectory(
+        t[:k], out_x[:k], x_d_tab[:k], u_d_tab[:k], out_cmd[:k], out_applied[:k],
+        out_du[:k], out_ebar[:k], out_sat[:k], (), stopped,
+    )  # fmt: skip
