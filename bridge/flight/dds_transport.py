@@ -32,7 +32,6 @@ from typing import Any
 from quadpayload.bridge.flight.connection import MODES, CommandRefusedError, LinkError
 from quadpayload.bridge.flight.outputs import check_command
 from quadpayload.sim.wire import dds as px4
-from quadpayload.sim.wire import dds_participant as ddsp
 from quadpayload.sim.wire.px4_mixing import setpoints_from_thrusts
 from quadpayload.sim.wire.px4_thrust import check_thrust_model_factor, thrust_from_signal
 
@@ -88,19 +87,19 @@ class DdsTransport:
         self.target = (target_system, target_component)
         t0 = time.monotonic()
         self.clock_us = clock_us or (lambda: int((time.monotonic() - t0) * 1e6))
-        self.participant = ddsp.open_participant(domain_id)
+        self.participant = px4.open_participant(domain_id)
         self._readers = {}
         self._writers = {}
         for name in SUBSCRIPTIONS:
             topic = Topic(self.participant, px4.topic_name(name, release, namespace),
                           px4.topic_type(name, release))  # fmt: skip
             self._readers[name] = DataReader(self.participant, topic,
-                                             qos=ddsp.companion_reader_qos())  # fmt: skip
+                                             qos=px4.companion_reader_qos())  # fmt: skip
         for name in PUBLICATIONS:
             topic = Topic(self.participant, px4.topic_name(name, release, namespace),
                           px4.topic_type(name, release))  # fmt: skip
             self._writers[name] = DataWriter(self.participant, topic,
-                                             qos=ddsp.companion_writer_qos())  # fmt: skip
+                                             qos=px4.companion_writer_qos())  # fmt: skip
         self.latest: dict[str, Any] = {}
         self.counts: dict[str, int] = {name: 0 for name in SUBSCRIPTIONS}
         self.acks: list[px4.VehicleCommandAck] = []
@@ -293,8 +292,12 @@ class ActuatorMotorsOutput:
         tr = self.transport
         tr.write("offboard_control_mode",
                  px4.OffboardControlMode(timestamp=now, direct_actuator=True))  # fmt: skip
-        tr.write("actuator_motors", px4.ActuatorMotors(
-            timestamp=now, timestamp_sample=int(self.sample_time_us()), control=control))
+        tr.write(
+            "actuator_motors",
+            px4.ActuatorMotors(
+                timestamp=now, timestamp_sample=int(self.sample_time_us()), control=control
+            ),
+        )
         self.sent += 1
         tr.poll()
 
@@ -336,10 +339,17 @@ class ThrustTorqueOutput(ActuatorMotorsOutput):
         tr = self.transport
         tr.write("offboard_control_mode",
                  px4.OffboardControlMode(timestamp=now, thrust_and_torque=True))  # fmt: skip
-        tr.write("vehicle_thrust_setpoint", px4.VehicleThrustSetpoint(
-            timestamp=now, timestamp_sample=sample, xyz=[float(v) for v in thrust]))
-        tr.write("vehicle_torque_setpoint", px4.VehicleTorqueSetpoint(
-            timestamp=now, timestamp_sample=sample, xyz=[float(v) for v in torque]))
+        tr.write(
+            "vehicle_thrust_setpoint",
+            px4.VehicleThrustSetpoint(
+                timestamp=now, timestamp_sample=sample, xyz=[float(v) for v in thrust]
+            ),
+        )
+        tr.write(
+            "vehicle_torque_setpoint",
+            px4.VehicleTorqueSetpoint(
+                timestamp=now, timestamp_sample=sample, xyz=[float(v) for v in torque]
+            ),
+        )
         self.sent += 1
         tr.poll()
-

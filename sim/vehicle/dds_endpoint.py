@@ -37,7 +37,6 @@ from quadpayload.sim.vehicle import dds_telemetry as dt
 from quadpayload.sim.vehicle.dds_offboard import ActuatorCommandError, OffboardSignal, motor_signals
 from quadpayload.sim.vehicle.flight_controller import Mode
 from quadpayload.sim.wire import dds as px4
-from quadpayload.sim.wire import dds_participant as ddsp
 from quadpayload.sim.wire.dialect import mavlink as mav
 from quadpayload.sim.wire.px4_mixing import effectiveness, normalized_mix, thrusts_from_setpoints
 from quadpayload.sim.wire.px4_thrust import signal_from_thrust
@@ -154,19 +153,19 @@ class DdsVehicle:
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
         self._wake_w.setblocking(False)
-        self.participant = ddsp.open_participant(domain_id)
+        self.participant = px4.open_participant(domain_id)
         listener = Listener(on_data_available=self._poke)
         self._readers: dict[str, DataReader] = {}
         self._writers: dict[str, DataWriter] = {}
         for name in IN_TOPICS:
             topic = Topic(self.participant, px4.topic_name(name, release, namespace),
                           px4.topic_type(name, release))  # fmt: skip
-            self._readers[name] = DataReader(self.participant, topic, qos=ddsp.px4_reader_qos(),
+            self._readers[name] = DataReader(self.participant, topic, qos=px4.px4_reader_qos(),
                                              listener=listener)  # fmt: skip
         for name in OUT_TOPICS:
             topic = Topic(self.participant, px4.topic_name(name, release, namespace),
                           px4.topic_type(name, release))  # fmt: skip
-            self._writers[name] = DataWriter(self.participant, topic, qos=ddsp.px4_writer_qos())
+            self._writers[name] = DataWriter(self.participant, topic, qos=px4.px4_writer_qos())
         self._next_s = {name: 0.0 for name in dt.RATES_HZ}
         self._status_key: tuple | None = None
         self._status_sent_s = -math.inf
@@ -226,8 +225,11 @@ class DdsVehicle:
             self.fc.offboard_signal(now_s)
         elif self.signal.asks_unsupported(msg) and not self.signal.unsupported_said:
             self.signal.unsupported_said = True
-            self.fc.events.append(_event(mav.MAV_SEVERITY_WARNING,
-                                         "Offboard: only direct_actuator control is simulated"))
+            self.fc.events.append(
+                _event(
+                    mav.MAV_SEVERITY_WARNING, "Offboard: only direct_actuator control is simulated"
+                )
+            )
 
     def _on_actuator_motors(self, msg: px4.ActuatorMotors, now_s: float, params: Any) -> bool:
         self.counters["actuator_motors"] += 1
