@@ -16,6 +16,7 @@ from quadpayload.firmware_params.paramfile import (
     render_params,
     write_params,
 )
+from quadpayload.firmware_params.rate_loop import RateLoopParams
 from quadpayload.firmware_params.schema import PHYSICS_PARAMS, SCHEMA, ParamSpec, ParamType
 
 __all__ = [
@@ -30,6 +31,7 @@ __all__ = [
     "ParamSpec",
     "ParamType",
     "QuadPayloadError",
+    "RateLoopParams",
     "Rotor",
     "SingularConfigurationError",
     "atomic_write_text",

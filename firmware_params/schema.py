@@ -305,6 +305,49 @@ _SPECS: list[ParamSpec] = [
     ),
 ]
 
+def _rate_loop_specs() -> list[ParamSpec]:
+    """PX4's multicopter rate loop and allocation (mc_rate_control, control_allocator,
+    sensors): PX4's names, units and defaults (sim/vehicle/rate_control.py, docs/vehicle.md)."""
+    specs = []
+    axes = (("ROLL", "R", 0.15, 0.2, 0.003, 220.0), ("PITCH", "P", 0.15, 0.2, 0.003, 220.0),
+            ("YAW", "Y", 0.2, 0.1, 0.0, 200.0))  # fmt: skip
+    for axis, short, p, i, d, rmax in axes:
+        low = axis.lower()
+        specs += [
+            ParamSpec(f"MC_{axis}RATE_P", ParamType.REAL32, p, 0.0, 1.0, "",
+                      f"{axis.title()} rate P gain: normalized torque per rad/s of error"),
+            ParamSpec(f"MC_{axis}RATE_I", ParamType.REAL32, i, 0.0, 10.0, "",
+                      f"{axis.title()} rate I gain: normalized torque per rad of error"),
+            ParamSpec(f"MC_{axis}RATE_D", ParamType.REAL32, d, 0.0, 0.1, "",
+                      f"{axis.title()} rate D gain: normalized torque per rad/s^2"),
+            ParamSpec(f"MC_{axis}RATE_FF", ParamType.REAL32, 0.0, 0.0, 10.0, "",
+                      f"{axis.title()} rate feed-forward: normalized torque per rad/s"),
+            ParamSpec(f"MC_{axis}RATE_K", ParamType.REAL32, 1.0, 0.01, 5.0, "",
+                      f"{axis.title()} rate controller gain (scales P, I and D)"),
+            ParamSpec(f"MC_{short}R_INT_LIM", ParamType.REAL32, 0.3, 0.0, 1.0, "",
+                      f"{axis.title()} rate integrator limit (normalized torque)"),
+            ParamSpec(f"MC_{axis}RATE_MAX", ParamType.REAL32, rmax, 0.0, 1800.0, "deg/s",
+                      f"Max {low} rate (PX4's attitude-loop limit; the bridge keeps its "
+                      "setpoints inside it)"),
+        ]
+    specs += [
+        ParamSpec("MC_YAW_TQ_CUTOFF", ParamType.REAL32, 2.0, 0.0, 10.0, "Hz",
+                  "Low-pass cut-off of the yaw torque setpoint (0: off)"),
+        ParamSpec("IMU_DGYRO_CUTOFF", ParamType.REAL32, 30.0, 0.0, 1000.0, "Hz",
+                  "Low-pass cut-off of the angular acceleration for the rate D term (0: off)"),
+        ParamSpec("IMU_GYRO_RATEMAX", ParamType.INT32, 400, 100, 2000, "Hz",
+                  "Gyro rate, and rate-controller runs per second",
+                  allowed=(100, 250, 400, 800, 1000, 2000)),
+        ParamSpec("MC_AIRMODE", ParamType.INT32, 0, 0, 0, "",
+                  "Airmode: 0 = off (thrust only ever lowered to keep torque)", allowed=(0,)),
+        ParamSpec("THR_MDL_FAC", ParamType.REAL32, 0.0, 0.0, 1.0, "",
+                  "Thrust model factor f: relative thrust = f u^2 + (1 - f) u of output u"),
+    ]
+    return specs
+
+
+_SPECS += _rate_loop_specs()
+
 SCHEMA: dict[str, ParamSpec] = {spec.name: spec for spec in _SPECS}
 if len(SCHEMA) != len(_SPECS):  # pragma: no cover - guards edits of the table above
     raise RuntimeError("duplicate parameter in schema")

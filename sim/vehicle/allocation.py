@@ -1,0 +1,195 @@
+"""PX4's multirotor control allocation: effectiveness, normalized pseudo-inverse, airmode off.
+
+What PX4 does (``ActuatorEffectivenessRotors``, ``ControlAllocationPseudoInverse``,
+``ControlAllocationSequentialDesaturation`` with ``MC_AIRMODE = 0``, the motors' thrust curve
+``THR_MDL_FAC``), written again from its description, not copied:
+
+- **Effectiveness** of rotor i (FRD body frame, upward axis a = (0, 0, -1)): thrust
+  ``CT_i a`` and moment ``CT_i (r_i x a) - CT_i KM_i a`` per unit of its actuator value.
+- **Mix**: the pseudo-inverse of the 6 x n effectiveness, its columns scaled so that a
+  normalized torque of 1 drives the rotors by about one unit (roll and pitch share one scale,
+  ``sqrt(max(|col_roll|^2, |col_pitch|^2) / (n / 2))``; yaw its largest entry; thrust the mean
+  norm of the rotors' thrust rows). The controllers' torque and thrust setpoints are in these
+  normalized units; ``scale`` maps them back: physical = normalized / scale.
+- **Airmode off**: mix roll, pitch and thrust; desaturate by *reducing* thrust only, then by
+  roll, then by pitch; add yaw and desaturate it against a 15 % raised upper limit, then
+  reduce thrust once more; clip to [0, 1]. The torque left unallocated tells the rate
+  controller which axes saturated (its integrator stops winding that way).
+- **Thrust curve**: an actuator value t (relative thrust) becomes the motor output u with
+  ``t = f u^2 + (1 - f) u`` (``f = THR_MDL_FAC``); f = 0 is PX4's linear default, f = 1 a pure
+  quadratic, which is what a rotor with ``omega = u * QP_OMEGA_MAX`` and ``thrust = CT u^2``
+  has.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from quadpayload.firmware_params import Airframe
+
+#: Control axes of the 6-vector of setpoints (PX4's order).
+ROLL, PITCH, YAW, THRUST_X, THRUST_Y, THRUST_Z = range(6)
+#: Actuators with a weaker effectiveness than this are not used to desaturate (PX4).
+DESATURATION_MIN_EFFECTIVENESS = 0.2
+#: Yaw may use this fraction of the output range above the upper limit while desaturating.
+YAW_HEADROOM = 0.15
+#: Mix entries smaller than this are set to zero (PX4).
+MIX_ZERO = 1e-3
+_EPS = 1.1920929e-07  # FLT_EPSILON
+
+
+def effectiveness(airframe: Airframe) -> np.ndarray:
+    """6 x n effectiveness (torque FRD N m, thrust FRD N per actuator unit), PX4 motor order."""
+    axis = np.array([0.0, 0.0, -1.0])
+    cols = []
+    for rotor in airframe.rotors:
+        r = np.asarray(rotor.position_frd_m, dtype=float)
+        ct, km = float(rotor.thrust_coef_n), float(rotor.moment_ratio_m)
+        thrust = ct * axis
+        moment = ct * np.cross(r, axis) - ct * km * axis
+        cols.append(np.concatenate([moment, thrust]))
+    return np.array(cols).T
+
+
+def normalized_mix(E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """PX4's normalized pseudo-inverse of ``E`` and the scale per axis.
+
+    Returns
+    -------
+    mix
+        n x 6: actuator values per normalized setpoint.
+    scale
+        6: normalized setpoint per physical unit (N m or N), i.e. physical = normalized /
+        scale.
+    """
+    mix = np.linalg.pinv(E)
+    n = E.shape[1]
+    scale = np.ones(6)
+    roll_pitch = math.sqrt(
+        max(float(mix[:, ROLL] @ mix[:, ROLL]), float(mix[:, PITCH] @ mix[:, PITCH])) / (n / 2.0)
+    )
+    scale[ROLL] = scale[PITCH] = roll_pitch
+    scale[YAW] = float(np.max(mix[:, YAW]))
+    norms = np.linalg.norm(mix[:, THRUST_X:], axis=1)
+    nonzero = norms > _EPS
+    if np.any(nonzero):
+        scale[THRUST_X:] = float(np.sum(norms) / np.count_nonzero(nonzero))
+    for axis in range(6):
+        if scale[axis] > _EPS:
+            mix[:, axis] /= scale[axis]
+        else:
+            scale[axis] = 1.0
+    mix[np.abs(mix) < MIX_ZERO] = 0.0
+    return mix, scale
+
+
+def thrust_curve(t: np.ndarray, factor: float) -> np.ndarray:
+    """Motor output u for relative thrust t (``t = f u^2 + (1 - f) u``, PX4's THR_MDL_FAC)."""
+    t = np.asarray(t, dtype=float)
+    if not (_EPS < factor <= 1.0):
+        return t.copy()
+    a, b = factor, 1.0 - factor
+    tmp1, tmp2 = b / (2.0 * a), b * b / (4.0 * a * a)
+    out = t.copy()
+    pos = t > _EPS
+    out[pos] = -tmp1 + np.sqrt(tmp2 + t[pos] / a)
+    return out
+
+
+@dataclass(frozen=True)
+class Allocation:
+    """One allocation's result.
+
+    Attributes
+    ----------
+    actuators
+        Relative thrust per rotor in [0, 1], PX4 motor order (before the thrust curve).
+    outputs
+        Motor outputs u in [0, 1] after the thrust curve (``omega = u * QP_OMEGA_MAX``).
+    unallocated
+        Normalized setpoint minus what the clipped actuators achieve (6).
+    """
+
+    actuators: np.ndarray
+    outputs: np.ndarray
+    unallocated: np.ndarray
+
+    @property
+    def saturated_positive(self) -> np.ndarray:
+        """Per torque axis: more positive torque was asked than allocated."""
+        return self.unallocated[:3] > _EPS
+
+    @property
+    def saturated_negative(self) -> np.ndarray:
+        return self.unallocated[:3] < -_EPS
+
+
+class Allocator:
+    """PX4's sequential-desaturation allocator with airmode off for one airframe.
+
+    Parameters
+    ----------
+    airframe
+        Rotor geometry and coefficients (``CA_ROTOR{n}_*``).
+    thrust_model_factor
+        ``THR_MDL_FAC`` in [0, 1].
+    """
+
+    def __init__(self, airframe: Airframe, thrust_model_factor: float = 0.0) -> None:
+        if not (math.isfinite(thrust_model_factor) and 0.0 <= thrust_model_factor <= 1.0):
+            raise ValueError(f"THR_MDL_FAC must lie in [0, 1], got {thrust_model_factor!r}")
+        self.E = effectiveness(airframe)
+        self.mix, self.scale = normalized_mix(self.E)
+        self.thrust_model_factor = float(thrust_model_factor)
+        self.n = self.E.shape[1]
+        self.lo = np.zeros(self.n)
+        self.hi = np.ones(self.n)
+
+    def allocate(self, control: Sequence[float]) -> Allocation:
+        """Actuators for the normalized setpoint ``[torque FRD (3); thrust FRD (3)]``."""
+        c = np.asarray(control, dtype=float)
+        mix = self.mix
+        act = (
+            mix[:, ROLL] * c[ROLL]
+            + mix[:, PITCH] * c[PITCH]
+            + mix[:, THRUST_X] * c[THRUST_X]
+            + mix[:, THRUST_Y] * c[THRUST_Y]
+            + mix[:, THRUST_Z] * c[THRUST_Z]
+        )
+        thrust_z = mix[:, THRUST_Z]
+        act = self._desaturate(act, thrust_z, self.hi, increase_only=True)
+        act = self._desaturate(act, mix[:, ROLL], self.hi)
+        act = self._desaturate(act, mix[:, PITCH], self.hi)
+        # Yaw last, with some headroom above the limit, then thrust down once more.
+        act = act + mix[:, YAW] * c[YAW]
+        act = self._desaturate(act, mix[:, YAW], self.hi + (self.hi - self.lo) * YAW_HEADROOM)
+        act = self._desaturate(act, thrust_z, self.hi, increase_only=True)
+        act = np.clip(act, self.lo, self.hi)
+        allocated = (self.E @ act) * self.scale
+        return Allocation(act, thrust_curve(act, self.thrust_model_factor), c - allocated)
+
+    def _desaturate(
+        self, act: np.ndarray, vec: np.ndarray, hi: np.ndarray, increase_only: bool = False
+    ) -> np.ndarray:
+        gain = self._gain(vec, act, hi)
+        if increase_only and gain < 0.0:
+            return act
+        act = act + gain * vec
+        return act + 0.5 * self._gain(vec, act, hi) * vec
+
+    def _gain(self, vec: np.ndarray, act: np.ndarray, hi: np.ndarray) -> float:
+        k_min = k_max = 0.0
+        for i in range(self.n):
+            if abs(vec[i]) < DESATURATION_MIN_EFFECTIVENESS:
+                continue
+            if act[i] < self.lo[i]:
+                k = (self.lo[i] - act[i]) / vec[i]
+                k_min, k_max = min(k_min, k), max(k_max, k)
+            if act[i] > hi[i]:
+                k = (hi[i] - act[i]) / vec[i]
+                k_min, k_max = min(k_min, k), max(k_max, k)
+        return k_min + k_max
