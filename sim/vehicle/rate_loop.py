@@ -24,6 +24,7 @@ class RateLoop:
     """PX4's rate controller + control allocator for one airframe (module docstring)."""
 
     def __init__(self, airframe: Airframe, params: RateLoopParams) -> None:
+        self.airframe = airframe
         self.params = params
         self.controller = RateController(params)
         self.allocator = Allocator(airframe, params.thrust_model_factor)
