@@ -33,9 +33,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--output",
-        choices=("mavlink", "can"),
+        choices=("mavlink", "can", "rates"),
         default="mavlink",
-        help="motor commands over MAVLink or DroneCAN (default mavlink)",
+        help="motor commands over MAVLink or DroneCAN, or body-rate + thrust setpoints "
+        "(SET_ATTITUDE_TARGET) through the vehicle's PX4 rate loop (default mavlink)",
+    )
+    parser.add_argument(
+        "--motor-tau",
+        type=float,
+        metavar="S",
+        help="--output rates: rotor time constant the rates design assumes, s (default 0.02)",
     )
     parser.add_argument(
         "--can-interface",
@@ -149,6 +156,13 @@ def run(args: argparse.Namespace) -> int:
     log_dir = Path(args.log) if args.log else None
     if log_dir is not None:
         log_dir.mkdir(parents=True, exist_ok=True)
+    if args.output == "rates":
+        from quadpayload.bridge.flight.ardupilot import check_rates_autopilot
+        from quadpayload.bridge.flight.rates_flight import fly_rates
+
+        session = connect(args.connect, config.rate_hz, args.heartbeat_timeout, log_dir, key,
+                          say, check_heartbeat=check_rates_autopilot)  # fmt: skip
+        return fly_rates(args, session, config, mission, log_dir, say)
     session = connect(args.connect, config.rate_hz, args.heartbeat_timeout, log_dir,
                              key, say)  # fmt: skip
     cache = GainsCache(args.gains_cache)

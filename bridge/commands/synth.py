@@ -24,10 +24,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--min-gamma", action="store_true", help="hinf: minimize gamma")
     parser.add_argument("--solver", default="CLARABEL", help="CLARABEL (default) or SCS")
     parser.add_argument("-o", "--output", metavar="FILE", help="write the gains JSON here")
+    parser.add_argument(
+        "--plant",
+        choices=("motors", "rates"),
+        default="motors",
+        help="design for rotor-speed commands (default) or for body-rate + thrust setpoints "
+        "through PX4's rate loop (SET_ATTITUDE_TARGET; default config designs/rates.toml)",
+    )
+    parser.add_argument(
+        "--motor-tau",
+        type=float,
+        metavar="S",
+        help="--plant rates: rotor time constant to design for, s (default 0.02)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     import numpy as np
+
+    if args.plant == "rates":
+        from quadpayload.bridge.commands.synth_rates import run_rates
+
+        return run_rates(args)
 
     from quadpayload.bridge.control.design import load_design_config
     from quadpayload.bridge.control.synthesis import synthesize

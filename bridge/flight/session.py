@@ -39,8 +39,12 @@ def connect(
     log_dir: str | Path | None = None,
     signing_key: bytes | None = None,
     say: Callable[[str], None] | None = None,
+    check_heartbeat: Callable[[Any], None] | None = None,
 ) -> Session:
     """Open the link, wait for the heartbeat, fetch parameters, set stream rates, TIMESYNC.
+
+    ``check_heartbeat(hb)`` may refuse the vehicle (raise) before anything else is asked of
+    it, e.g. an autopilot the chosen output does not support.
 
     Raises
     ------
@@ -61,6 +65,12 @@ def connect(
         setup_signing(conn, signing_key)
     say(f"waiting for a vehicle heartbeat on {url} ...")
     hb = link.wait_heartbeat(conn, heartbeat_timeout_s)
+    if check_heartbeat is not None:
+        try:
+            check_heartbeat(hb)
+        except BaseException:
+            conn.close()
+            raise
     say(f"vehicle {conn.target_system}/{conn.target_component}: mode "
         f"{link.mode_name(hb).upper()}; fetching parameters ...")  # fmt: skip
     params = link.fetch_params(conn)
