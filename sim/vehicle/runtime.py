@@ -38,6 +38,7 @@ from quadpayload.firmware_params import (
 )
 from quadpayload.sim.plant.integrate import Integrator
 from quadpayload.sim.plant.model import Plant, accelerations, hover
+from quadpayload.sim.plant.state import COORDINATES, EULER_ANGLES
 from quadpayload.sim.vehicle import telemetry as tm
 from quadpayload.sim.vehicle.clock import LockstepClock, RealTimeClock
 from quadpayload.sim.vehicle.flight_controller import (
@@ -82,6 +83,10 @@ CATCH_UP_MAX_TICKS = 10
 ESC_STATUS_PERIOD_S = 0.02
 #: Messages that carry motor commands (lockstep advances one period per message).
 MOTOR_MESSAGES = ("SET_ACTUATOR_CONTROL_TARGET", "HIL_ACTUATOR_CONTROLS")
+#: Messages that carry body-rate setpoints for PX4's rate loop (lockstep: one period each).
+RATE_MESSAGES = ("SET_ATTITUDE_TARGET",)
+#: Where phi'', theta'', psi'' sit in the generalized accelerations q''.
+_EULER_IN_Q = [COORDINATES.index(i) for i in EULER_ANGLES]
 #: The vehicle's MAVLink services (one module each in :mod:`quadpayload.sim.vehicle.services`).
 SERVICES = (ParamService, CommandService, TimesyncService, FtpService)
 #: Every message a service handles.
@@ -212,7 +217,9 @@ class VehicleRuntime:
         self._cpu_mark = (time.process_time(), time.monotonic())
         self._load_permille = 0
         self.rt_clock: RealTimeClock | None = None
-        self.counters: dict[str, float] = {"motor_messages": 0, "steps": 0, "unhandled": 0}
+        self.counters: dict[str, float] = {
+            "motor_messages": 0, "rate_messages": 0, "steps": 0, "unhandled": 0,
+        }  # fmt: skip
         self._stop = threading.Event()
         self._handlers: dict[str, Callable[[Any, Channel], None]] = {}
         for service in SERVICES:
@@ -367,7 +374,14 @@ class VehicleRuntime:
                 m = min(HOLD_DIVIDER, n_ticks - done)
             x = self.physics.x
             fc.update(self.now_s, x)
-            if m > 1 or self._tick % HOLD_DIVIDER == 0 or fc.mode is Mode.OFFBOARD:
+            if fc.rates_active:
+                # PX4's rate loop runs on its gyro schedule: the chunk ends at its next sample.
+                loop = fc.rate_loop
+                m = min(m, loop.ticks_to_next(self.now_s, dt))
+                if loop.due(self.now_s):
+                    qdd = self.physics.accelerations()
+                    self._rotor_cmd = fc.rate_loop_step(self.now_s, x, qdd[_EULER_IN_Q])
+            elif m > 1 or self._tick % HOLD_DIVIDER == 0 or fc.mode is Mode.OFFBOARD:
                 # OFFBOARD drives the rotors from the command alone: no contact state needed.
                 contact = None if fc.mode is Mode.OFFBOARD else self.physics.contact()
                 self._rotor_cmd = fc.rotor_command(x, dt * (m if m > 1 else HOLD_DIVIDER), contact)
@@ -506,10 +520,24 @@ class VehicleRuntime:
                 return False
             source = (msg.get_srcSystem(), msg.get_srcComponent()) if ch is not None else None
             return self._motor_command(msg.controls, getattr(msg, "time_usec", 0), source)
+        if mtype in RATE_MESSAGES:
+            if not self.for_me(msg.target_system, msg.target_component):
+                return False
+            source = (msg.get_srcSystem(), msg.get_srcComponent()) if ch is not None else None
+            return self._rate_setpoint(msg, source)
         handler = self._handlers.get(mtype)
         if handler is not None:
             handler(msg, ch)
         return False
+
+    def _rate_setpoint(self, msg: Any, source: tuple | None) -> bool:
+        """A SET_ATTITUDE_TARGET; True (a command step) unless duplicated or reordered."""
+        self.counters["rate_messages"] += 1
+        stale_before = self.fc.stale_rate_setpoints
+        rates = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate)
+        self.fc.rate_setpoint(msg.type_mask, rates, msg.thrust, self.now_s,
+                              int(msg.time_boot_ms) * 1000, source)  # fmt: skip
+        return self.fc.stale_rate_setpoints == stale_before
 
     def _motor_command(self, controls: Any, time_usec: int, source: tuple | None) -> bool:
         """A motor command from MAVLink (``source`` = (system, component)) or the CAN bus
@@ -538,6 +566,9 @@ class VehicleRuntime:
             "refused_motor_commands": self.fc.refused_motor_commands,
             "stale_motor_commands": self.fc.stale_motor_commands,
             "applied_motor_commands": self.fc.applied_motor_commands,
+            "refused_rate_setpoints": self.fc.refused_rate_setpoints,
+            "stale_rate_setpoints": self.fc.stale_rate_setpoints,
+            "applied_rate_setpoints": self.fc.applied_rate_setpoints,
             **self.counters,
             "links": {link.spec.url: vars(link.stats).copy() for link in self.links.links},
         }
