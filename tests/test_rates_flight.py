@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import json
+import math
 import struct
 import subprocess
 import threading
 
 import numpy as np
+import pytest
 from pymavlink import mavutil
 
 from quadpayload.bridge.control.rates_synthesis import RatesDesign
@@ -17,7 +20,8 @@ from quadpayload.bridge.flight.ardupilot import (
     decode_param_value_c_cast,
     thrust_is_thrust,
 )
-from tests.bridge_harness import ROOT, cli, free_udp_port
+from quadpayload.bridge.flight.internals_log import read_internals
+from tests.bridge_harness import ROOT, cli, fly, free_udp_port, vehicle
 
 STEP = np.array([-1.0, 1.0, 1.0])
 
@@ -75,3 +79,45 @@ def test_ardupilot_float_cast_parameters_and_thrust_semantics():
     assert decode_param_value_c_cast(msg) == 8
     assert link.decode_param_value(msg) == struct.unpack("<i", struct.pack("<f", 8.0))[0]
     assert thrust_is_thrust(8) and not thrust_is_thrust(0)
+
+
+@pytest.mark.slow
+def test_two_process_rates_step_ends_on_target(tmp_path, plant, airframe):
+    """``sim --lockstep`` and ``fly --output rates --mission step``: the paper's step flown
+    with body-rate setpoints through the vehicle's PX4 rate loop."""
+    from quadpayload.bridge.analysis.closed_loop import SimConfig, simulate
+    from quadpayload.bridge.analysis.metrics import settling_time
+    from quadpayload.bridge.control.law import LawConfig, TrackingLaw
+    from quadpayload.bridge.control.reference import StepReference
+    from quadpayload.bridge.control.synthesis import synthesize
+
+    port = free_udp_port()
+    log_dir = tmp_path / "log"
+    with vehicle([port], "--lockstep", log_path=tmp_path / "sim.log"):
+        res = fly(port, log_dir, tmp_path / "cache", "--output", "rates", "--design", "mixed",
+                  "--mission", "step", "--max-age", "2")  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert "mission complete" in res.stderr and "vehicle switched to HOLD" in res.stderr
+    outcome = json.loads((log_dir / "outcome.json").read_text())
+    assert outcome["output"] == "rates" and outcome["handed_back"]
+    d = read_internals(log_dir / "internals.csv")
+    pos = d["x"][:, [0, 2, 4]]
+    target = pos[0] + STEP
+    final = float(np.linalg.norm(pos[-1] - target))
+    assert final < 0.03, f"ended {100 * final:.1f} cm from the target"
+    # Settling (5 % of the step) within 30 % of the motor-level mixed design's.
+    t = d["t_s"] - d["t_s"][0]
+    step_at = 0.5
+    err = np.linalg.norm(pos - target, axis=1)
+    after = t >= step_at
+    ts_rates = settling_time(t[after], err[after], 0.05 * float(np.linalg.norm(STEP)))
+    gain = synthesize("mixed", airframe)
+    law = TrackingLaw(gain.K, LawConfig(omega_max_rad_s=airframe.omega_max_rad_s))
+    start = tuple(float(v) for v in pos[0])
+    ref = StepReference(plant, target_m=tuple(target), start_m=start, t_step_s=step_at,
+                        duration_s=float(t[-1]))  # fmt: skip
+    sim = simulate(plant, law, ref, SimConfig(duration_s=float(t[-1])))
+    st = np.asarray(sim.t_s)
+    e_m = np.linalg.norm(np.asarray(sim.position_m) - target, axis=1)
+    ts_motor = settling_time(st[st >= step_at], e_m[st >= step_at], 0.05 * math.sqrt(3))
+    assert ts_rates <= 1.3 * ts_motor, f"settled in {ts_rates:.2f} s vs {ts_motor:.2f} s"

@@ -365,11 +365,21 @@ class FlightController:
             self.applied_motor_commands += 1
         return applied
 
-    def _offboard_signal(self, now_s: float, time_usec: int, source: object) -> bool:
-        """Count a valid offboard command; False (and nothing counted) for a stale one."""
+    def _offboard_signal(
+        self, now_s: float, time_usec: int, source: object, allow_equal: bool = False
+    ) -> bool:
+        """Count a valid offboard command; False (and nothing counted) for a stale one.
+
+        ``allow_equal``: a timestamp equal to the last is not stale (SET_ATTITUDE_TARGET has
+        millisecond timestamps, and a sender faster than real time, e.g. in lockstep, sends
+        several within one millisecond).
+        """
         if time_usec:
             last = self._last_time_usec.get(source)
-            if last is not None and time_usec <= last and last - time_usec < SENDER_RESTART_US:
+            older = time_usec < last if allow_equal and last is not None else (
+                last is not None and time_usec <= last
+            )
+            if older and last - time_usec < SENDER_RESTART_US:
                 return False
             if source not in self._last_time_usec and len(self._last_time_usec) >= MAX_SOURCES:
                 self._last_time_usec.pop(next(iter(self._last_time_usec)))
@@ -404,7 +414,7 @@ class FlightController:
                 self._say(mav.MAV_SEVERITY_WARNING, str(exc) if isinstance(
                     exc, RateSetpointError) else "Rate setpoint refused: malformed")  # fmt: skip
             return False
-        if not self._offboard_signal(now_s, time_usec, (source, "rates")):
+        if not self._offboard_signal(now_s, time_usec, (source, "rates"), allow_equal=True):
             self.stale_rate_setpoints += 1
             return False
         if self.offboard_kind != "rates" and self._rate_loop is not None:
