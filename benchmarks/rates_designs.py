@@ -93,16 +93,20 @@ def main() -> None:
         motor = synthesize(design, airframe)
         tm = time.perf_counter() - t0
         st, fin = motor_step(plant, motor.K, airframe.omega_max_rad_s)
-        print(f"| {design} | motors | {motor.achieved['h2']:.3g} | {motor.achieved['hinf']:.3g} "
-              f"| {max(motor.poles.real):.3f} | - | {st:.2f} | {100 * fin:.2f} | {tm:.2f} |")
+        print(
+            f"| {design} | motors | {motor.achieved['h2']:.3g} | {motor.achieved['hinf']:.3g} "
+            f"| {max(motor.poles.real):.3f} | - | {st:.2f} | {100 * fin:.2f} | {tm:.2f} |"
+        )
         t0 = time.perf_counter()
         rd = synthesize_rates(design, airframe, rates)
         tr = time.perf_counter() - t0
         st, fin = rates_step(plant, airframe, rates, rd.result.K)
         c = rd.certificate
         worst = min(m["min_return_difference"] for m in c["margins"].values())
-        print(f"| {design} | rates | {c['achieved']['h2']:.3g} | {c['achieved']['hinf']:.3g} "
-              f"| {c['abscissa']:.3f} | {worst:.2f} | {st:.2f} | {100 * fin:.2f} | {tr:.2f} |")
+        print(
+            f"| {design} | rates | {c['achieved']['h2']:.3g} | {c['achieved']['hinf']:.3g} "
+            f"| {c['abscissa']:.3f} | {worst:.2f} | {st:.2f} | {100 * fin:.2f} | {tr:.2f} |"
+        )
 
 
 if __name__ == "__main__":

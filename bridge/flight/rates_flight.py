@@ -1,11 +1,11 @@
 """The flight with body-rate and thrust setpoints (``quadpayload fly --output rates``).
 
-:class:`RatesFlight` is :class:`~bridge.flight.runner.Flight` with the rates law
-(:class:`~bridge.control.rates_law.RatesLaw`) in place of the rotor-speed law: the same
+:class:`RatesFlight` is :class:`~quadpayload.bridge.flight.flight.Flight` with the rates law
+(:class:`~quadpayload.bridge.control.rates_law.RatesLaw`) in place of the rotor-speed law: the same
 pre-stream (hover = zero body rates at the hover thrust), OFFBOARD request, bumpless
 engagement, envelope, hand-back and logs; its commands ``[p, q, r (FRD, rad/s), T]`` go to
-:class:`~bridge.flight.outputs_rates.MavlinkRatesOutput` as SET_ATTITUDE_TARGET and PX4's
-rate loop flies the rotors. The internals log's rotor columns then hold the command
+:class:`~quadpayload.bridge.flight.outputs_rates.MavlinkRatesOutput` as SET_ATTITUDE_TARGET
+and PX4's rate loop flies the rotors. The internals log's rotor columns then hold the command
 ``[p, q, r, T]``.
 
 Live re-synthesis is not offered on this path: a physics parameter change is logged and the
@@ -14,16 +14,14 @@ gains are kept (the rates design is a different synthesis problem; see docs/synt
 
 from __future__ import annotations
 
-import logging
 from typing import Any
 
 import numpy as np
 
 from quadpayload.bridge.control.rates_law import RatesLaw, rates_feedforward
 from quadpayload.bridge.flight.flight import Flight, _Stop
+from quadpayload.bridge.flight.telemetry import TelemetryError
 from quadpayload.firmware_params import RateLoopParams
-
-log = logging.getLogger(__name__)
 
 
 class RatesFlight(Flight):
@@ -32,10 +30,11 @@ class RatesFlight(Flight):
     Parameters
     ----------
     rates_design
-        :class:`~bridge.control.rate_plant.RatesDesign` for this airframe and rate loop.
-    **kwargs
-        As :class:`~bridge.flight.runner.Flight`; ``gains`` is taken from ``rates_design``
-        and ``resynthesize`` is off.
+        :class:`~quadpayload.bridge.control.rates_synthesis.RatesDesign` for this airframe
+        and rate loop.
+    *args, **kwargs
+        As :class:`~quadpayload.bridge.flight.flight.Flight` (``gains`` =
+        ``rates_design.result``); ``resynthesize`` is always off.
     """
 
     def __init__(self, *args: Any, rates_design: Any, **kwargs: Any) -> None:
@@ -81,8 +80,6 @@ class RatesFlight(Flight):
                  f"with the {self.gains.design} rates design")  # fmt: skip
 
     def _control_step(self, arrived: float) -> None:
-        from quadpayload.bridge.flight.telemetry import TelemetryError
-
         now = self.clock()
         try:
             x = self.telemetry.state(now)

@@ -376,11 +376,10 @@ class FlightController:
         """
         if time_usec:
             last = self._last_time_usec.get(source)
-            older = time_usec < last if allow_equal and last is not None else (
-                last is not None and time_usec <= last
-            )
-            if older and last - time_usec < SENDER_RESTART_US:
-                return False
+            if last is not None:
+                older = time_usec < last if allow_equal else time_usec <= last
+                if older and last - time_usec < SENDER_RESTART_US:
+                    return False
             if source not in self._last_time_usec and len(self._last_time_usec) >= MAX_SOURCES:
                 self._last_time_usec.pop(next(iter(self._last_time_usec)))
             self._last_time_usec[source] = time_usec
@@ -446,7 +445,8 @@ class FlightController:
             airframe = Airframe.from_params(self.params)
             params = RateLoopParams.from_params(self.params)
             if self._rate_loop is None or (airframe, params) != (
-                self._rate_loop.airframe, self._rate_loop.params
+                self._rate_loop.airframe,
+                self._rate_loop.params,
             ):
                 self._rate_loop = RateLoop(airframe, params)
             self._rate_loop_key = key

@@ -60,7 +60,6 @@ I_FACTOR_RATE_RAD_S = math.radians(400.0)
 DT_MIN_S, DT_MAX_S = 0.000125, 0.02
 
 
-
 class RateSetpointError(ValueError):
     """A SET_ATTITUDE_TARGET the vehicle refuses; the message says why."""
 

@@ -62,8 +62,10 @@ class RateLoop:
         """One gyro sample: rotor-speed commands (rad/s, model rotor order)."""
         dt = self.period_s if self._last_run_s is None else now_s - self._last_run_s
         self._last_run_s = now_s
-        self._next_s = now_s + self.period_s if not math.isfinite(self._next_s) else (
-            self._next_s + self.period_s
+        self._next_s = (
+            now_s + self.period_s
+            if not math.isfinite(self._next_s)
+            else (self._next_s + self.period_s)
         )
         if self._next_s <= now_s:  # fell behind (a stall): resume on the period from now
             self._next_s = now_s + self.period_s
