@@ -27,6 +27,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from quadpayload.firmware_params import Airframe
@@ -151,45 +152,70 @@ class Allocator:
 
     def allocate(self, control: Sequence[float]) -> Allocation:
         """Actuators for the normalized setpoint ``[torque FRD (3); thrust FRD (3)]``."""
-        c = np.asarray(control, dtype=float)
-        mix = self.mix
-        act = (
-            mix[:, ROLL] * c[ROLL]
-            + mix[:, PITCH] * c[PITCH]
-            + mix[:, THRUST_X] * c[THRUST_X]
-            + mix[:, THRUST_Y] * c[THRUST_Y]
-            + mix[:, THRUST_Z] * c[THRUST_Z]
-        )
-        thrust_z = mix[:, THRUST_Z]
-        act = self._desaturate(act, thrust_z, self.hi, increase_only=True)
-        act = self._desaturate(act, mix[:, ROLL], self.hi)
-        act = self._desaturate(act, mix[:, PITCH], self.hi)
-        # Yaw last, with some headroom above the limit, then thrust down once more.
-        act = act + mix[:, YAW] * c[YAW]
-        act = self._desaturate(act, mix[:, YAW], self.hi + (self.hi - self.lo) * YAW_HEADROOM)
-        act = self._desaturate(act, thrust_z, self.hi, increase_only=True)
-        act = np.clip(act, self.lo, self.hi)
-        allocated = (self.E @ act) * self.scale
+        c = np.ascontiguousarray(control, dtype=float)
+        act, allocated = _allocate_airmode_off(self.mix, self.E, self.scale, c, self.lo, self.hi)
         return Allocation(act, thrust_curve(act, self.thrust_model_factor), c - allocated)
 
-    def _desaturate(
-        self, act: np.ndarray, vec: np.ndarray, hi: np.ndarray, increase_only: bool = False
-    ) -> np.ndarray:
-        gain = self._gain(vec, act, hi)
-        if increase_only and gain < 0.0:
-            return act
-        act = act + gain * vec
-        return act + 0.5 * self._gain(vec, act, hi) * vec
 
-    def _gain(self, vec: np.ndarray, act: np.ndarray, hi: np.ndarray) -> float:
-        k_min = k_max = 0.0
-        for i in range(self.n):
-            if abs(vec[i]) < DESATURATION_MIN_EFFECTIVENESS:
-                continue
-            if act[i] < self.lo[i]:
-                k = (self.lo[i] - act[i]) / vec[i]
-                k_min, k_max = min(k_min, k), max(k_max, k)
-            if act[i] > hi[i]:
-                k = (hi[i] - act[i]) / vec[i]
-                k_min, k_max = min(k_min, k), max(k_max, k)
-        return k_min + k_max
+# The allocation runs at the gyro rate (400 Hz) inside the vehicle's loop: compiled, it takes
+# microseconds instead of the ~0.5 ms of the same steps on small numpy arrays.
+@numba.njit(cache=True, nogil=True)
+def _desaturation_gain(vec, act, lo, hi):
+    """k_min + k_max of PX4's computeDesaturationGain (weak actuators skipped)."""
+    k_min = 0.0
+    k_max = 0.0
+    for i in range(act.shape[0]):
+        if abs(vec[i]) < DESATURATION_MIN_EFFECTIVENESS:
+            continue
+        if act[i] < lo[i]:
+            k = (lo[i] - act[i]) / vec[i]
+            k_min = min(k_min, k)
+            k_max = max(k_max, k)
+        if act[i] > hi[i]:
+            k = (hi[i] - act[i]) / vec[i]
+            k_min = min(k_min, k)
+            k_max = max(k_max, k)
+    return k_min + k_max
+
+
+@numba.njit(cache=True, nogil=True)
+def _desaturate(act, vec, lo, hi, increase_only):
+    """Move ``act`` along ``vec`` to reduce the saturation, then half a step more (PX4)."""
+    gain = _desaturation_gain(vec, act, lo, hi)
+    if increase_only and gain < 0.0:
+        return
+    for i in range(act.shape[0]):
+        act[i] += gain * vec[i]
+    gain = 0.5 * _desaturation_gain(vec, act, lo, hi)
+    for i in range(act.shape[0]):
+        act[i] += gain * vec[i]
+
+
+@numba.njit(cache=True, nogil=True)
+def _allocate_airmode_off(mix, E, scale, c, lo, hi):
+    """Airmode off (module docstring): actuators clipped to [lo, hi] and what they achieve
+    (normalized)."""
+    n = mix.shape[0]
+    act = np.empty(n)
+    for i in range(n):
+        act[i] = (
+            mix[i, ROLL] * c[ROLL]
+            + mix[i, PITCH] * c[PITCH]
+            + mix[i, THRUST_X] * c[THRUST_X]
+            + mix[i, THRUST_Y] * c[THRUST_Y]
+            + mix[i, THRUST_Z] * c[THRUST_Z]
+        )
+    thrust_z = np.ascontiguousarray(mix[:, THRUST_Z])
+    _desaturate(act, thrust_z, lo, hi, True)  # only ever lower the thrust
+    _desaturate(act, np.ascontiguousarray(mix[:, ROLL]), lo, hi, False)
+    _desaturate(act, np.ascontiguousarray(mix[:, PITCH]), lo, hi, False)
+    # Yaw last, with some headroom above the limit, then the thrust down once more.
+    yaw = np.ascontiguousarray(mix[:, YAW])
+    for i in range(n):
+        act[i] += yaw[i] * c[YAW]
+    _desaturate(act, yaw, lo, hi + (hi - lo) * YAW_HEADROOM, False)
+    _desaturate(act, thrust_z, lo, hi, True)
+    for i in range(n):
+        act[i] = min(max(act[i], lo[i]), hi[i])
+    allocated = (E @ act) * scale
+    return act, allocated

@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from quadpayload.firmware_params import RateLoopParams
@@ -76,27 +77,33 @@ class RateController:
 
     def __init__(self, params: RateLoopParams) -> None:
         self.params = params
-        self._p, self._i, self._d = params.gain_p, params.gain_i, params.gain_d
-        self._ff = np.array(params.ff)
-        self._lim = np.array(params.int_lim)
+        self._gains = np.array(
+            [params.gain_p, params.gain_i, params.gain_d, params.ff, params.int_lim]
+        )
         self.integral = np.zeros(3)
         self.accel_filtered = np.zeros(3)
-        self.yaw_torque = 0.0
-        self._sat_pos = np.zeros(3, dtype=bool)
-        self._sat_neg = np.zeros(3, dtype=bool)
+        #: [yaw torque filter state]
+        self._yaw = np.zeros(1)
+        self._sat_pos = np.zeros(3, dtype=np.bool_)
+        self._sat_neg = np.zeros(3, dtype=np.bool_)
+
+    @property
+    def yaw_torque(self) -> float:
+        """The low-passed yaw torque (normalized)."""
+        return float(self._yaw[0])
 
     def reset(self) -> None:
         """Integrator and filters to zero (disarmed, or a new offboard session)."""
         self.integral = np.zeros(3)
         self.accel_filtered = np.zeros(3)
-        self.yaw_torque = 0.0
+        self._yaw = np.zeros(1)
         self._sat_pos[:] = False
         self._sat_neg[:] = False
 
     def set_saturation(self, positive: np.ndarray, negative: np.ndarray) -> None:
         """The allocator's saturation per axis (from the last allocation)."""
-        self._sat_pos = np.asarray(positive, dtype=bool).copy()
-        self._sat_neg = np.asarray(negative, dtype=bool).copy()
+        self._sat_pos = np.asarray(positive, dtype=np.bool_).copy()
+        self._sat_neg = np.asarray(negative, dtype=np.bool_).copy()
 
     def update(
         self,
@@ -108,28 +115,49 @@ class RateController:
     ) -> np.ndarray:
         """Normalized torque (FRD, 3) for measured rates, setpoints (NaN: hold the measured
         rate) and the raw angular acceleration, all FRD."""
-        rate = np.asarray(rate, dtype=float)
-        sp = np.where(np.isfinite(rate_sp), rate_sp, rate)
         dt = min(max(float(dt_s), DT_MIN_S), DT_MAX_S)
         a_d = alpha_filter_coefficient(dt, self.params.dgyro_cutoff_hz)
-        self.accel_filtered = self.accel_filtered + a_d * (accel - self.accel_filtered)
-        error = sp - rate
-        torque = self._p * error + self.integral - self._d * self.accel_filtered + self._ff * sp
-        if not landed:
-            self._integrate(error, dt)
         a_y = alpha_filter_coefficient(dt, self.params.yaw_torque_cutoff_hz)
-        self.yaw_torque += a_y * (float(torque[2]) - self.yaw_torque)
-        torque[2] = self.yaw_torque
-        return torque
+        return _rate_pid(
+            self._gains,
+            self.integral,
+            self.accel_filtered,
+            self._yaw,
+            self._sat_pos,
+            self._sat_neg,
+            np.ascontiguousarray(rate, dtype=float),
+            np.ascontiguousarray(rate_sp, dtype=float),
+            np.ascontiguousarray(accel, dtype=float),
+            dt,
+            a_d,
+            a_y,
+            bool(landed),
+        )
 
-    def _integrate(self, error: np.ndarray, dt: float) -> None:
-        e = error.copy()
-        e = np.where(self._sat_pos, np.minimum(e, 0.0), e)
-        e = np.where(self._sat_neg, np.maximum(e, 0.0), e)
-        factor = np.maximum(0.0, 1.0 - (e / I_FACTOR_RATE_RAD_S) ** 2)
-        new = self.integral + factor * self._i * e * dt
-        ok = np.isfinite(new)
-        self.integral = np.where(ok, np.clip(new, -self._lim, self._lim), self.integral)
+
+# At the gyro rate inside the vehicle's loop: compiled, microseconds per sample.
+@numba.njit(cache=True, nogil=True)
+def _rate_pid(gains, integral, accel_f, yaw, sat_pos, sat_neg, rate, sp_in, accel, dt, a_d, a_y,
+              landed):  # fmt: skip
+    """One update of PX4's rate PID (in place on integral, accel_f, yaw); returns torque."""
+    torque = np.empty(3)
+    for i in range(3):
+        sp = sp_in[i] if math.isfinite(sp_in[i]) else rate[i]
+        accel_f[i] += a_d * (accel[i] - accel_f[i])
+        e = sp - rate[i]
+        torque[i] = gains[0, i] * e + integral[i] - gains[2, i] * accel_f[i] + gains[3, i] * sp
+        if not landed:
+            if sat_pos[i]:
+                e = min(e, 0.0)
+            if sat_neg[i]:
+                e = max(e, 0.0)
+            factor = max(0.0, 1.0 - (e / I_FACTOR_RATE_RAD_S) ** 2)
+            new = integral[i] + factor * gains[1, i] * e * dt
+            if math.isfinite(new):
+                integral[i] = min(max(new, -gains[4, i]), gains[4, i])
+    yaw[0] += a_y * (torque[2] - yaw[0])
+    torque[2] = yaw[0]
+    return torque
 
 
 @dataclass(frozen=True)

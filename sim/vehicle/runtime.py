@@ -57,6 +57,7 @@ from quadpayload.sim.vehicle.mavlink_link import (
 )
 from quadpayload.sim.vehicle.param_server import ParamServer
 from quadpayload.sim.vehicle.physics import Physics
+from quadpayload.sim.vehicle.rate_control import ATTITUDE_IGNORE
 from quadpayload.sim.vehicle.services.commands import CommandService
 from quadpayload.sim.vehicle.services.ftp import FtpService
 from quadpayload.sim.vehicle.services.params import ParamService
@@ -244,6 +245,13 @@ class VehicleRuntime:
         physics.step(u0 * 1.2, 300)  # the ground spawn on through lift-off (slack flight)
         accelerations(plant, x0, u0)
         accelerations(plant, x0, u0, np.zeros(3))
+        # PX4's rate loop (OFFBOARD rates mode): a scratch loop through one sample.
+        af = self.airframe
+        scratch = FlightController(
+            self.gain, af.omega_max_rad_s, af.model_order, self.params.params, x0.copy()
+        )
+        scratch.rate_setpoint(ATTITUDE_IGNORE, (0.0, 0.0, 0.0), 0.5, 0.0)
+        scratch.rate_loop_step(0.0, x0, np.zeros(3))
 
     # ------------------------------------------------------------------ parameters
     def _validate_params(self, candidate: ParamSet) -> None:
