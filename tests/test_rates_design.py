@@ -33,9 +33,19 @@ RATES = RateLoopParams.from_params(read_params(DEFAULT_PARAMS_PATH).params)
 TAU = 0.02
 
 
+_DESIGNS: dict = {}
+
+
 @pytest.fixture(scope="module")
 def designs(airframe):
-    return {d: synthesize_rates(d, airframe, RATES, TAU) for d in ("mixed", "h2", "hinf", "lqr")}
+    """Rates designs, synthesized when first asked for (module cache)."""
+
+    class _Lazy(dict):
+        def __missing__(self, design):
+            _DESIGNS.setdefault(design, synthesize_rates(design, airframe, RATES, TAU))
+            return _DESIGNS[design]
+
+    return _Lazy()
 
 
 def _step(A: np.ndarray, b: np.ndarray, c: np.ndarray, t_s: float, dt: float = 1e-3):
@@ -81,7 +91,11 @@ def test_design_model_keeps_the_19_states_and_the_rate_loops_speed(airframe):
         assert y[round(tau[axis] / 1e-4) - 1] == pytest.approx(1 - np.exp(-1), abs=2e-3)
 
 
-@pytest.mark.parametrize("design", ["mixed", "h2", "hinf", "lqr"])
+@pytest.mark.parametrize(
+    "design",
+    ["mixed", "lqr", pytest.param("h2", marks=pytest.mark.slow),
+     pytest.param("hinf", marks=pytest.mark.slow)],
+)  # fmt: skip
 def test_rates_designs_are_certified_with_px4s_rate_loop_inside(design, designs, airframe):
     rd = designs[design]
     assert rd.result.K.shape == (4, 19)

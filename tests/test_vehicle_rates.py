@@ -277,3 +277,27 @@ def test_rate_step_in_offboard_follows_px4s_rate_loop(axis, airframe):
                             times)  # fmt: skip
     err = np.max(np.abs(y - lin)) / STEP_RAD_S
     assert err < 0.05, f"simulated and linear rate loop differ by {100 * err:.1f} % of the step"
+
+
+def test_refused_setpoints_are_said_over_mavlink_and_never_fly():
+    from tests.vehicle_support import running_vehicle
+
+    with running_vehicle() as (vehicle, conn):
+        # An attitude setpoint (no ATTITUDE_IGNORE): refused with one STATUSTEXT.
+        conn.mav.set_attitude_target_send(1, 1, 1, 0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.5)
+        text = recv(conn, "STATUSTEXT", 5.0, lambda m: "Attitude setpoint refused" in m.text)
+        assert text is not None
+        # For another system: ignored, not even counted.
+        conn.mav.set_attitude_target_send(2, 7, 1, ATTITUDE_IGNORE, [1.0, 0.0, 0.0, 0.0],
+                                          0.0, 0.0, 0.0, 0.5)  # fmt: skip
+        conn.mav.set_attitude_target_send(3, 1, 1, ATTITUDE_IGNORE, [1.0, 0.0, 0.0, 0.0],
+                                          0.0, 0.0, 0.0, 0.5)  # fmt: skip
+        assert recv(conn, "HEARTBEAT", 5.0) is not None
+        deadline = 50
+        while vehicle.counters["rate_messages"] < 2 and deadline:
+            assert recv(conn, "ATTITUDE", 1.0) is not None
+            deadline -= 1
+        stats = vehicle.stats()
+    assert stats["refused_rate_setpoints"] == 1
+    assert stats["rate_messages"] == 2  # the one for system 7 never reached the controller
+    assert stats["applied_rate_setpoints"] == 0 and stats["mode"] == "HOLD"

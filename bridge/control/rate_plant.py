@@ -330,7 +330,7 @@ def loop_margins(
     the negative real axis on that side), the phase margin (deg; inf without a crossover)
     and ``min |1 + L_i|`` over the frequencies (the inverse of the peak sensitivity).
     """
-    w = np.logspace(-3, 4, 3000) if omegas_rad_s is None else np.asarray(omegas_rad_s, float)
+    w = np.logspace(-3, 4, 1400) if omegas_rad_s is None else np.asarray(omegas_rad_s, float)
     out = []
     m = Bbar.shape[1]
     for i in range(m):
