@@ -28,7 +28,7 @@ from quadpayload.bridge.control.synthesis import synthesize
 from quadpayload.firmware_params import DEFAULT_PARAMS_PATH, Airframe, RateLoopParams, read_params
 from quadpayload.sim.plant.hybrid import HybridIntegrator
 from quadpayload.sim.plant.model import Plant, accelerations, hover
-from quadpayload.sim.plant.state import COORDINATES, EULER_ANGLES, PAYLOAD_POSITION
+from quadpayload.sim.plant.state import PAYLOAD_POSITION, Q_EULER_ANGLES
 from quadpayload.sim.vehicle.rate_control import RatesSetpoint, body_rates_and_accel_frd
 from quadpayload.sim.vehicle.rate_loop import RateLoop
 
@@ -36,7 +36,6 @@ START = (0.0, 0.0, 2.0)
 TARGET = (-1.0, 1.0, 3.0)
 STEP_AT_S, DURATION_S = 0.5, 10.5
 BAND_M = 0.05 * math.sqrt(3)
-EULER_IN_Q = [COORDINATES.index(i) for i in EULER_ANGLES]
 
 
 def motor_step(plant: Plant, K: np.ndarray, omega_max: float) -> tuple[float, float]:
@@ -71,7 +70,7 @@ def rates_step(plant: Plant, airframe: Airframe, rates: RateLoopParams, K: np.nd
             err.append(float(np.linalg.norm(x[list(PAYLOAD_POSITION)] - np.array(TARGET))))
         if loop.due(t):
             qdd = accelerations(plant, x, it.omega)
-            w, a = body_rates_and_accel_frd(x, qdd[EULER_IN_Q])
+            w, a = body_rates_and_accel_frd(x, qdd[Q_EULER_ANGLES])
             cmd = loop.step(t, w, a, sp)
         n = min(loop.ticks_to_next(t, 1e-3), 4 - k % 4)
         it.step(cmd, n)

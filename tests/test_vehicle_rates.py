@@ -105,12 +105,13 @@ def test_set_attitude_target_read_as_px4_reads_it():
 @pytest.fixture()
 def fc(plant, airframe):
     from quadpayload.sim.plant.model import hover
-    from quadpayload.sim.vehicle.flight_controller import FlightController, Spawn
+    from quadpayload.sim.vehicle.flight_controller import Spawn
     from quadpayload.sim.vehicle.hold import design_hold_gain
+    from quadpayload.sim.vehicle.offboard_rates import RatesFlightController
 
     x = hover(plant, (0, 0, 2)).x0
     params = read_params(DEFAULT_PARAMS_PATH).params
-    return FlightController(design_hold_gain(plant), airframe.omega_max_rad_s,
+    return RatesFlightController(design_hold_gain(plant), airframe.omega_max_rad_s,
                             airframe.model_order, params, x, Spawn(kind="hover")), x  # fmt: skip
 
 

@@ -162,7 +162,11 @@ def run(args: argparse.Namespace) -> int:
 
         session = connect(args.connect, config.rate_hz, args.heartbeat_timeout, log_dir, key,
                           say, check_heartbeat=check_rates_autopilot)  # fmt: skip
-        return fly_rates(args, session, config, mission, log_dir, say)
+        def pin() -> None:
+            if args.cpu:
+                say(f"control loop pinned to CPU {','.join(map(str, pin_to_cpus(args.cpu)))}")
+
+        return fly_rates(args, session, config, mission, log_dir, say, pin)
     session = connect(args.connect, config.rate_hz, args.heartbeat_timeout, log_dir,
                              key, say)  # fmt: skip
     cache = GainsCache(args.gains_cache)

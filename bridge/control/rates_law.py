@@ -14,16 +14,20 @@ import math
 
 import numpy as np
 
-from quadpayload.bridge.control.law import (
-    N_EXTENDED,
-    N_INTEGRAL,
-    N_STATES,
-    LawError,
-    check_gain,
-    state_error,
-)
+from quadpayload.bridge.control.law import LawError, check_gain, state_error
 from quadpayload.bridge.control.rate_plant import THRUST_UNIT
 from quadpayload.firmware_params import Airframe, RateLoopParams
+from quadpayload.sim.plant.state import (
+    DPHI,
+    DPSI,
+    DTHETA,
+    N_INTEGRALS,
+    N_STATES,
+    N_TRACKING,
+    PAYLOAD_POSITION,
+    PHI,
+    THETA,
+)
 
 #: Design units per command unit: rates as they are, thrust in THRUST_UNIT.
 _UNIT = np.array([1.0, 1.0, 1.0, THRUST_UNIT])
@@ -35,8 +39,8 @@ def rates_feedforward(
     """Command ``[p, q, r (FRD, rad/s), T]`` that holds the reference: its body rates and the
     collective thrust whose allocation gives its rotor speeds (mean relative thrust through
     PX4's thrust curve ``t = f u^2 + (1 - f) u``)."""
-    phi, theta = x_d[10], x_d[12]
-    dphi, dtheta, dpsi = x_d[11], x_d[13], x_d[15]
+    phi, theta = x_d[PHI], x_d[THETA]
+    dphi, dtheta, dpsi = x_d[DPHI], x_d[DTHETA], x_d[DPSI]
     sf, cf, st, ct = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
     p = dphi - st * dpsi
     q = cf * dtheta + sf * ct * dpsi
@@ -80,11 +84,11 @@ class RatesLaw:
         self.reset()
 
     def reset(self) -> None:
-        self._integral = np.zeros(N_INTEGRAL)
+        self._integral = np.zeros(N_INTEGRALS)
         self._offset = np.zeros(4)
         self._offset_t_s = 0.0
         self._t_last: float | None = None
-        self.last_ebar = np.zeros(N_EXTENDED)
+        self.last_ebar = np.zeros(N_TRACKING)
         self.last_du = np.zeros(4)
         self.saturated = np.zeros(4, dtype=bool)
         self.engaged = False
@@ -130,7 +134,7 @@ class RatesLaw:
             raise LawError(f"time went backwards: {t_s} s after {self._t_last} s")
         dt = min(t_s - self._t_last, self.max_dt_s)
         e = state_error(x_d, x)
-        e_pos = e[[0, 2, 4]]
+        e_pos = e[PAYLOAD_POSITION]
         offset = self._offset_at(t_s)
         ebar = np.concatenate([e, self._integral])
         base = v_d + _UNIT * (self._K @ ebar + offset)

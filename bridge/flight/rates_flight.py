@@ -22,6 +22,7 @@ from quadpayload.bridge.control.rates_law import RatesLaw, rates_feedforward
 from quadpayload.bridge.flight.flight import Flight, _Stop
 from quadpayload.bridge.flight.telemetry import TelemetryError
 from quadpayload.firmware_params import RateLoopParams
+from quadpayload.sim.plant.state import PAYLOAD_POSITION
 
 
 class RatesFlight(Flight):
@@ -50,7 +51,7 @@ class RatesFlight(Flight):
         from quadpayload.sim.plant.model import hover
 
         h = hover(self.plant, (0.0, 0.0, 1.0))
-        ref, duration = self.mission.build(self.plant, h.x0[[0, 2, 4]])
+        ref, duration = self.mission.build(self.plant, h.x0[PAYLOAD_POSITION])
         law = RatesLaw(self.rates_design.result.K, self.rates_design.rates.rate_max_rad_s)
         v0 = self._feedforward(h.x0, h.u0)
         law.engage(0.0, h.x0, h.x0, v0, v0)
@@ -65,7 +66,7 @@ class RatesFlight(Flight):
         from quadpayload.sim.plant.model import hover
 
         x = self.telemetry.state(self.clock())
-        start = x[[0, 2, 4]]
+        start = x[PAYLOAD_POSITION]
         self._ref, self._duration_s = self.mission.build(self.plant, start)
         self._start_m = start
         self._t0 = self.vehicle_t_s
@@ -103,7 +104,7 @@ class RatesFlight(Flight):
     def _check_arrival(self, t_m: float, x: np.ndarray, x_d: np.ndarray) -> None:
         if t_m < self._duration_s:
             return
-        error = float(np.linalg.norm(x[[0, 2, 4]] - x_d[[0, 2, 4]]))
+        error = float(np.linalg.norm(x[PAYLOAD_POSITION] - x_d[PAYLOAD_POSITION]))
         if error > self.config.arrival_tolerance_m:
             raise _Stop("off target", f"mission ended after {t_m:.2f} s with the payload "
                         f"{error:.2f} m from the reference (arrival tolerance "
@@ -124,8 +125,20 @@ def vehicle_rate_params(session: Any, say: Any) -> RateLoopParams:
     return RateLoopParams.from_params(values)
 
 
-def fly_rates(args: Any, session: Any, config: Any, mission: Any, log_dir: Any, say: Any) -> int:
-    """``fly --output rates`` after the connection: design, output, flight, outcome."""
+def fly_rates(
+    args: Any,
+    session: Any,
+    config: Any,
+    mission: Any,
+    log_dir: Any,
+    say: Any,
+    pin_cpus: Any = None,
+) -> int:
+    """``fly --output rates`` after the connection: design, output, flight, outcome.
+
+    ``pin_cpus()`` (the command's CPU pinning) is called after the synthesis, which must not
+    run pinned.
+    """
     import json
     import math
 
@@ -149,10 +162,8 @@ def fly_rates(args: Any, session: Any, config: Any, mission: Any, log_dir: Any, 
         f"1/s, smallest input return difference {worst:.2f}")  # fmt: skip
     if log_dir is not None:
         design.save(log_dir / "gains_rates.json")
-    if args.cpu:
-        from quadpayload.bridge.commands.cpu import pin_to_cpus
-
-        say(f"control loop pinned to CPU {','.join(map(str, pin_to_cpus(args.cpu)))}")
+    if pin_cpus is not None:
+        pin_cpus()
     if args.rt_priority:
         if not 1 <= args.rt_priority <= 99:
             raise FlightError("--rt-priority must be within 1 .. 99")

@@ -16,11 +16,6 @@ PX4 behaviour kept (DESIGN.md; PX4 wins where they differ):
   FLIGHT_TERMINATION) until a mode is commanded again.
 - Motor commands are normalized [0, 1] per PX4 motor; one non-finite or out-of-range value
   refuses the whole command (counted, never applied).
-- SET_ATTITUDE_TARGET body-rate setpoints (:mod:`quadpayload.sim.vehicle.rate_control`) are
-  offboard signals like motor commands; in OFFBOARD the kind that came last flies: motor
-  commands directly, rate setpoints through PX4's rate controller and allocator
-  (:class:`~quadpayload.sim.vehicle.rate_loop.RateLoop`, run by the runtime on the gyro
-  schedule through :meth:`FlightController.rate_loop_step`).
 
 Ground operations (the physics is the hybrid slack/taut cable + ground model,
 :mod:`quadpayload.sim.plant.hybrid`): the vehicle spawns landed and disarmed (``Spawn("landed")``, PX4 SITL's
@@ -42,18 +37,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadpayload.firmware_params import Airframe, RateLoopParams
+from quadpayload.firmware_params import Airframe
 from quadpayload.sim.plant.model import Plant
 from quadpayload.sim.plant.state import PAYLOAD_POSITION, PSI, ZP
 from quadpayload.sim.vehicle.ground_control import QuadOnlyController
 from quadpayload.sim.vehicle.hold import LAND_SPEED_M_S, HoldController, HoldGain
-from quadpayload.sim.vehicle.rate_control import (
-    RateSetpointError,
-    RatesSetpoint,
-    body_rates_and_accel_frd,
-    rates_setpoint,
-)
-from quadpayload.sim.vehicle.rate_loop import RateLoop
 from quadpayload.sim.wire.dialect import mavlink as mav
 
 log = logging.getLogger(__name__)
@@ -250,14 +238,6 @@ class FlightController:
         self.stale_motor_commands = 0
         self._last_time_usec: dict[object, int] = {}
         self._last_refusal_text_s = -math.inf
-        #: Which offboard command kind came last: "motors" or "rates".
-        self.offboard_kind = "motors"
-        self.rates_setpoint: RatesSetpoint | None = None
-        self.refused_rate_setpoints = 0
-        self.applied_rate_setpoints = 0
-        self.stale_rate_setpoints = 0
-        self._rate_loop: RateLoop | None = None
-        self._rate_loop_key: tuple = ()
         self.hold = self._new_hold(x)
 
     # ------------------------------------------------------------------ status
@@ -355,115 +335,23 @@ class FlightController:
                     mav.MAV_SEVERITY_WARNING, "Motor command refused: non-finite or outside [0,1]"
                 )
             return False
-        if not self._offboard_signal(now_s, time_usec, source):
-            self.stale_motor_commands += 1
-            return False
-        self.offboard_kind = "motors"
-        self.last_valid_u = np.array(values)
-        self._last_u_model = [values[i] for i in self.model_order]
-        applied = self.armed and self.mode is Mode.OFFBOARD and not self.terminated
-        if applied:
-            self.applied_motor_commands += 1
-        return applied
-
-    def _offboard_signal(
-        self, now_s: float, time_usec: int, source: object, allow_equal: bool = False
-    ) -> bool:
-        """Count a valid offboard command; False (and nothing counted) for a stale one.
-
-        ``allow_equal``: a timestamp equal to the last is not stale (SET_ATTITUDE_TARGET has
-        millisecond timestamps, and a sender faster than real time, e.g. in lockstep, sends
-        several within one millisecond).
-        """
         if time_usec:
             last = self._last_time_usec.get(source)
-            if last is not None:
-                older = time_usec < last if allow_equal else time_usec <= last
-                if older and last - time_usec < SENDER_RESTART_US:
-                    return False
+            if last is not None and time_usec <= last and last - time_usec < SENDER_RESTART_US:
+                self.stale_motor_commands += 1
+                return False
             if source not in self._last_time_usec and len(self._last_time_usec) >= MAX_SOURCES:
                 self._last_time_usec.pop(next(iter(self._last_time_usec)))
             self._last_time_usec[source] = time_usec
         if now_s - self.last_valid_s > 1.0 / OFFBOARD_MIN_RATE_HZ:
             self._streak_start_s = now_s
         self.last_valid_s = now_s
-        return True
-
-    def rate_setpoint(
-        self,
-        type_mask: int,
-        body_rates_frd: tuple[float, float, float],
-        thrust: float,
-        now_s: float,
-        time_usec: int = 0,
-        source: object = None,
-    ) -> bool:
-        """A SET_ATTITUDE_TARGET (PX4's reading, :func:`rate_control.rates_setpoint`).
-
-        An accepted one is an offboard signal and, in OFFBOARD, makes the rate loop fly;
-        a refused one is counted and never applied; a stale one (``time_usec`` not newer
-        than the sender's last, as for motor commands) is dropped. Returns True if it
-        drives the rotors now.
-        """
-        try:
-            sp = rates_setpoint(type_mask, body_rates_frd, thrust)
-        except (RateSetpointError, TypeError, ValueError) as exc:
-            self.refused_rate_setpoints += 1
-            if now_s - self._last_refusal_text_s >= 1.0:
-                self._last_refusal_text_s = now_s
-                self._say(mav.MAV_SEVERITY_WARNING, str(exc) if isinstance(
-                    exc, RateSetpointError) else "Rate setpoint refused: malformed")  # fmt: skip
-            return False
-        if not self._offboard_signal(now_s, time_usec, (source, "rates"), allow_equal=True):
-            self.stale_rate_setpoints += 1
-            return False
-        if self.offboard_kind != "rates" and self._rate_loop is not None:
-            self._rate_loop.reset()  # a fresh rate loop when it takes over from motor commands
-        self.offboard_kind = "rates"
-        self.rates_setpoint = sp
+        self.last_valid_u = np.array(values)
+        self._last_u_model = [values[i] for i in self.model_order]
         applied = self.armed and self.mode is Mode.OFFBOARD and not self.terminated
         if applied:
-            self.applied_rate_setpoints += 1
+            self.applied_motor_commands += 1
         return applied
-
-    @property
-    def rates_active(self) -> bool:
-        """OFFBOARD flown by the rate loop (armed, not terminated, rate setpoints last)."""
-        return (
-            self.mode is Mode.OFFBOARD
-            and self.offboard_kind == "rates"
-            and self.armed
-            and not self.terminated
-            and self.rates_setpoint is not None
-        )
-
-    @property
-    def rate_loop(self) -> RateLoop:
-        """PX4's rate controller and allocator for the current parameters (rebuilt, with a
-        fresh state, when a rate-loop or airframe parameter changes)."""
-        key = (id(self.params), self.omega_max)
-        if self._rate_loop is None or key != self._rate_loop_key:
-            airframe = Airframe.from_params(self.params)
-            params = RateLoopParams.from_params(self.params)
-            if self._rate_loop is None or (airframe, params) != (
-                self._rate_loop.airframe,
-                self._rate_loop.params,
-            ):
-                self._rate_loop = RateLoop(airframe, params)
-            self._rate_loop_key = key
-        return self._rate_loop
-
-    def rate_loop_step(self, now_s: float, x: np.ndarray, euler_accel: np.ndarray) -> np.ndarray:
-        """One gyro sample of the rate loop: rotor speeds (rad/s, model order) until the next.
-
-        ``x`` is the paper state, ``euler_accel`` (phi'', theta'', psi'') from the physics;
-        the gyro is ideal.
-        """
-        loop = self.rate_loop
-        if self.rates_setpoint is None:
-            return loop.omega_model_rad_s
-        rates, accel = body_rates_and_accel_frd(x, euler_accel)
-        return loop.step(now_s, rates, accel, self.rates_setpoint, landed=self.on_ground)
 
     def offboard_available(self, now_s: float) -> bool:
         """Motor commands arriving at > 2 Hz for at least 1 s (PX4's offboard condition)."""
@@ -518,8 +406,6 @@ class FlightController:
                     mav.MAV_SEVERITY_CRITICAL, "Switching to Offboard is currently not available"
                 )
                 return mav.MAV_RESULT_TEMPORARILY_REJECTED
-        if mode is Mode.OFFBOARD and self.mode is not Mode.OFFBOARD and self._rate_loop:
-            self._rate_loop.reset()  # PX4 starts the rate integrators afresh here too
         self.failsafe = False
         self._enter(mode, x)
         return mav.MAV_RESULT_ACCEPTED
@@ -646,8 +532,6 @@ class FlightController:
         if not self.armed or self.terminated:
             return np.zeros(4)
         if self.mode is Mode.OFFBOARD:
-            if self.offboard_kind == "rates" and self.rates_setpoint is not None:
-                return self.rate_loop.omega_model_rad_s.copy()
             if self.last_valid_u is None:
                 return np.zeros(4)
             om = self.omega_max

@@ -38,12 +38,10 @@ from quadpayload.firmware_params import (
 )
 from quadpayload.sim.plant.integrate import Integrator
 from quadpayload.sim.plant.model import Plant, accelerations, hover
-from quadpayload.sim.plant.state import COORDINATES, EULER_ANGLES
 from quadpayload.sim.vehicle import telemetry as tm
 from quadpayload.sim.vehicle.clock import LockstepClock, RealTimeClock
 from quadpayload.sim.vehicle.flight_controller import (
     Event,
-    FlightController,
     Mode,
     Spawn,
 )
@@ -55,6 +53,7 @@ from quadpayload.sim.vehicle.mavlink_link import (
     open_link,
     parse_link_url,
 )
+from quadpayload.sim.vehicle.offboard_rates import RatesFlightController
 from quadpayload.sim.vehicle.param_server import ParamServer
 from quadpayload.sim.vehicle.physics import Physics
 from quadpayload.sim.vehicle.rate_control import ATTITUDE_IGNORE
@@ -86,8 +85,6 @@ ESC_STATUS_PERIOD_S = 0.02
 MOTOR_MESSAGES = ("SET_ACTUATOR_CONTROL_TARGET", "HIL_ACTUATOR_CONTROLS")
 #: Messages that carry body-rate setpoints for PX4's rate loop (lockstep: one period each).
 RATE_MESSAGES = ("SET_ATTITUDE_TARGET",)
-#: Where phi'', theta'', psi'' sit in the generalized accelerations q''.
-_EULER_IN_Q = [COORDINATES.index(i) for i in EULER_ANGLES]
 #: The vehicle's MAVLink services (one module each in :mod:`quadpayload.sim.vehicle.services`).
 SERVICES = (ParamService, CommandService, TimesyncService, FtpService)
 #: Every message a service handles.
@@ -172,7 +169,7 @@ class VehicleRuntime:
             validate=self._validate_params,
             on_change=self._params_changed,
         )
-        self.fc = FlightController(
+        self.fc = RatesFlightController(
             self.gain,
             self.airframe.omega_max_rad_s,
             self.airframe.model_order,
@@ -218,9 +215,9 @@ class VehicleRuntime:
         self._cpu_mark = (time.process_time(), time.monotonic())
         self._load_permille = 0
         self.rt_clock: RealTimeClock | None = None
-        self.counters: dict[str, float] = {
-            "motor_messages": 0, "rate_messages": 0, "steps": 0, "unhandled": 0,
-        }  # fmt: skip
+        self.counters: dict[str, float] = dict.fromkeys(
+            ("motor_messages", "rate_messages", "steps", "unhandled"), 0
+        )
         self._stop = threading.Event()
         self._handlers: dict[str, Callable[[Any, Channel], None]] = {}
         for service in SERVICES:
@@ -247,7 +244,7 @@ class VehicleRuntime:
         accelerations(plant, x0, u0, np.zeros(3))
         # PX4's rate loop (OFFBOARD rates mode): a scratch loop through one sample.
         af = self.airframe
-        scratch = FlightController(
+        scratch = RatesFlightController(
             self.gain, af.omega_max_rad_s, af.model_order, self.params.params, x0.copy()
         )
         scratch.rate_setpoint(ATTITUDE_IGNORE, (0.0, 0.0, 0.0), 0.5, 0.0)
@@ -382,13 +379,9 @@ class VehicleRuntime:
                 m = min(HOLD_DIVIDER, n_ticks - done)
             x = self.physics.x
             fc.update(self.now_s, x)
-            if fc.rates_active:
-                # PX4's rate loop runs on its gyro schedule: the chunk ends at its next sample.
-                loop = fc.rate_loop
-                m = min(m, loop.ticks_to_next(self.now_s, dt))
-                if loop.due(self.now_s):
-                    qdd = self.physics.accelerations()
-                    self._rotor_cmd = fc.rate_loop_step(self.now_s, x, qdd[_EULER_IN_Q])
+            if fc.rates_active:  # PX4's rate loop: chunks end at its gyro samples
+                m, cmd = fc.rates_chunk(self.now_s, dt, m, x, self.physics.accelerations)
+                self._rotor_cmd = self._rotor_cmd if cmd is None else cmd
             elif m > 1 or self._tick % HOLD_DIVIDER == 0 or fc.mode is Mode.OFFBOARD:
                 # OFFBOARD drives the rotors from the command alone: no contact state needed.
                 contact = None if fc.mode is Mode.OFFBOARD else self.physics.contact()
@@ -531,21 +524,13 @@ class VehicleRuntime:
         if mtype in RATE_MESSAGES:
             if not self.for_me(msg.target_system, msg.target_component):
                 return False
+            self.counters["rate_messages"] += 1
             source = (msg.get_srcSystem(), msg.get_srcComponent()) if ch is not None else None
-            return self._rate_setpoint(msg, source)
+            return self.fc.rate_setpoint_message(msg, self.now_s, source)
         handler = self._handlers.get(mtype)
         if handler is not None:
             handler(msg, ch)
         return False
-
-    def _rate_setpoint(self, msg: Any, source: tuple | None) -> bool:
-        """A SET_ATTITUDE_TARGET; True (a command step) unless duplicated or reordered."""
-        self.counters["rate_messages"] += 1
-        stale_before = self.fc.stale_rate_setpoints
-        rates = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate)
-        self.fc.rate_setpoint(msg.type_mask, rates, msg.thrust, self.now_s,
-                              int(msg.time_boot_ms) * 1000, source)  # fmt: skip
-        return self.fc.stale_rate_setpoints == stale_before
 
     def _motor_command(self, controls: Any, time_usec: int, source: tuple | None) -> bool:
         """A motor command from MAVLink (``source`` = (system, component)) or the CAN bus
