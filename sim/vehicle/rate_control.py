@@ -22,7 +22,9 @@ the bridge keeps its setpoints inside them.
 SET_ATTITUDE_TARGET as PX4's ``mavlink_receiver`` reads it: with ``ATTITUDE_IGNORE`` (128)
 set and neither roll- nor pitch-rate ignored, the message is a body-rate setpoint (FRD,
 rad/s); a yaw rate flagged ignored holds the current yaw rate; ``thrust`` (0..1) becomes the
-collective thrust ``thrust_body = (0, 0, -thrust)``. Every accepted message is an offboard
+collective thrust ``thrust_body = (0, 0, -thrust)`` (the message's own ``thrust_body``
+field and its ``THRUST_BODY_SET`` bit (32) are read by PX4 for attitude setpoints only, and
+ignored here as there). Every accepted message is an offboard
 signal (it keeps OFFBOARD available and resets the loss timer); it drives the rotors only in
 OFFBOARD. Refused here (counted, never applied, one STATUSTEXT a second): attitude
 setpoints (this vehicle has no attitude controller), ``THROTTLE_IGNORE`` (PX4 would hold
