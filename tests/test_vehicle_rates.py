@@ -90,6 +90,8 @@ def test_set_attitude_target_read_as_px4_reads_it():
     assert sp.rates_frd_rad_s == (0.1, -0.2, 0.3) and sp.thrust == 0.4
     sp = rates_setpoint(ATTITUDE_IGNORE | YAW_RATE_IGNORE, (0.1, 0.2, math.nan), 0.4)
     assert math.isnan(sp.rates_frd_rad_s[2])  # hold the current yaw rate
+    # THRUST_BODY_SET (32) is PX4's for attitude setpoints: with rates the thrust field counts.
+    assert rates_setpoint(ATTITUDE_IGNORE | 32, (0.0, 0.0, 0.0), 0.3).thrust == 0.3
     for mask, rates, thrust, why in (
         (0, (0, 0, 0), 0.5, "Attitude setpoint"),
         (ATTITUDE_IGNORE | THROTTLE_IGNORE, (0, 0, 0), 0.5, "thrust ignored"),
