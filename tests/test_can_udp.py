@@ -43,9 +43,6 @@ ROOT = Path(__file__).resolve().parents[1]
 HEADER = struct.Struct("!BBIB")
 
 
-
-
-
 @pytest.fixture
 def channel() -> str:
     """A two-participant channel on free ports."""

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 
+from quadpayload.bridge.control.gains_file import DESIGNS
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
@@ -19,7 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--design",
-        choices=("mixed", "hinf", "h2", "lqr"),
+        choices=DESIGNS,
         default="mixed",
         help="synthesis design (default mixed)",
     )
@@ -55,7 +57,10 @@ def run(args: argparse.Namespace) -> int:
         port = s.getsockname()[1]
         gcs_port = _free_port()  # while ``port`` is held, so the two differ
     cli = [sys.executable, "-m", "quadpayload.bridge.cli"]
-    sim_cmd = [*cli, "sim", "--link", f"udpout:127.0.0.1:{port}"]
+    # --truth: the bridge flies on PAYLOAD_STATE until its estimator lands (issue 15).
+    # --realism ideal: the mixed design has no margin for the nominal 30 ms rotor lag yet
+    # (issue 16); with it the star's peak error was 0.21 m instead of under 5 cm.
+    sim_cmd = [*cli, "sim", "--truth", "--realism", "ideal", "--link", f"udpout:127.0.0.1:{port}"]
     if args.lockstep:
         # Lockstep advances only on motor commands, so nothing could fly a takeoff: start in
         # the air (armed, in Hold), as after one.
