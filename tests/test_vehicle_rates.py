@@ -30,6 +30,8 @@ from tests.vehicle_support import HOVER, client, free_udp_port, recv
 
 PERIOD_S = 0.004
 STEP_RAD_S = 0.5
+#: The rotor lag the physics gets in the rate-step tests (the nominal realism's), s.
+ROTOR_LAG_S = 0.03
 #: PX4's typical 10-90 % rise times of a rate step with its default gains on a small quad:
 #: tens of ms on roll and pitch, a few hundred on yaw (MC_YAWRATE_P 0.2 and the 2 Hz yaw
 #: torque filter), s.
@@ -175,8 +177,12 @@ def _fly_rate_step(axis: int, hover_thrust: float, n_after: int):
     """
     port = free_udp_port()
     conn = client(f"udpin:127.0.0.1:{port}")
+    # Ideal telemetry (ATTITUDE exact and on time: the loop itself is measured), the truth
+    # stream for the lockstep ticks, and the nominal preset's rotor lag in the physics.
     vehicle = VehicleRuntime(VehicleConfig(links=(f"udpout:127.0.0.1:{port}",), lockstep=True,
-                                           lockstep_period_s=PERIOD_S, spawn=HOVER))  # fmt: skip
+                                           lockstep_period_s=PERIOD_S, spawn=HOVER,
+                                           realism="ideal", truth=True))  # fmt: skip
+    vehicle.physics.set_motor_lag(ROTOR_LAG_S)
     thread = threading.Thread(target=vehicle.run, daemon=True)
     thread.start()
     offboard_at, step_at = 300, 330  # 1.2 s of setpoints before OFFBOARD (PX4: > 1 s)
