@@ -23,9 +23,13 @@ def run_rates(args: argparse.Namespace) -> int:
         read_params,
     )
 
-    tau = DEFAULT_MOTOR_TAU_S if args.motor_tau is None else args.motor_tau
+    if getattr(args, "robust", False) or getattr(args, "delay", None) is not None:
+        raise QuadPayloadError("--robust and --delay are for --plant motors; the rates design "
+                               "takes the rotor lag (--rotor-lag or --motor-tau) only")  # fmt: skip
+    tau = args.motor_tau if args.motor_tau is not None else getattr(args, "rotor_lag", None)
+    tau = DEFAULT_MOTOR_TAU_S if tau is None else tau
     if not (math.isfinite(tau) and 0.0 <= tau <= 1.0):
-        raise QuadPayloadError(f"--motor-tau must be within 0 .. 1 s, got {tau:g}")
+        raise QuadPayloadError(f"--motor-tau (rotor lag) must be within 0 .. 1 s, got {tau:g}")
     path = args.params or DEFAULT_PARAMS_PATH
     params = read_params(path).params
     airframe = Airframe.from_params(params)

@@ -39,7 +39,8 @@ from typing import Any
 
 import numpy as np
 
-from quadpayload.firmware_params import QuadPayloadError
+from quadpayload.bridge.control.errors import DesignConfigError
+from quadpayload.bridge.control.uncertainty import Augmentation, Requirements, RobustBox
 from quadpayload.firmware_params.validate import check_positive
 from quadpayload.sim.plant.state import (
     ANGLE_RATES,
@@ -73,10 +74,6 @@ STATE_GROUPS: dict[str, np.ndarray] = {
 
 #: Path of the shipped default design file.
 DEFAULT_DESIGN_PATH = Path(__file__).with_name("designs") / "default.toml"
-
-
-class DesignConfigError(QuadPayloadError, ValueError):
-    """A design configuration (or its TOML file) is malformed or out of range."""
 
 
 @dataclass(frozen=True)
@@ -265,6 +262,14 @@ class DesignConfig:
     margin
         Strictness margin of the LMIs in scaled units (``M < 0`` is imposed as
         ``M <= -margin I``).
+    model
+        Rotor lag, loop delay and control rate of the design model (``[model]``; default:
+        the paper's ideal rotors, no delay).
+    robust
+        Box of payload mass, cable length and rotor lag for a polytopic design
+        (``[robust]``; None: nominal).
+    certify
+        Margins the result must certify (``[certify]``), else it is refused.
     """
 
     h2: Weights = field(
@@ -302,6 +307,9 @@ class DesignConfig:
     hinf_gamma: float | None = None
     mixed_gamma: float = 0.11
     margin: float = 1e-7
+    model: Augmentation = field(default_factory=Augmentation)
+    robust: RobustBox | None = None
+    certify: Requirements = field(default_factory=Requirements)
 
     def __post_init__(self) -> None:
         if self.hinf_gamma is not None:
@@ -331,6 +339,18 @@ class DesignConfig:
             out["hinf_gamma"] = self.hinf_gamma
         out["mixed_gamma"] = self.mixed_gamma
         out["margin"] = self.margin
+        # The sections of issue 16 only when used, so the paper's configurations read as
+        # before (and older readers of a gains file still accept them).
+        if self.model != Augmentation():
+            out["model"] = {
+                "rotor_lag_s": self.model.rotor_lag_s,
+                "delay_s": self.model.delay_s,
+                "control_rate_hz": self.model.control_rate_hz,
+            }
+        if self.robust is not None:
+            out["robust"] = self.robust.to_dict()
+        if self.certify != Requirements():
+            out["certify"] = {f.name: getattr(self.certify, f.name) for f in fields(self.certify)}
         return out
 
 
@@ -369,6 +389,9 @@ def config_from_dict(data: dict[str, Any]) -> DesignConfig:
         "constraints": Constraints,
         "scaling": Scaling,
         "decay_rate_1_s": DecayRates,
+        "model": Augmentation,
+        "robust": RobustBox,
+        "certify": Requirements,
     }
     scalars = {"hinf_gamma", "mixed_gamma", "margin"}
     unknown = sorted(set(data) - set(sections) - scalars)

@@ -153,10 +153,16 @@ def fly_rates(
         session.conn.close()
         raise FlightError(f"--motor-tau must be within 0 .. 1 s, got {tau:g}")
     rates = vehicle_rate_params(session, say)
-    say(f"rates design: {args.design} through PX4's rate loop (IMU_GYRO_RATEMAX "
+    design_name = args.design
+    if design_name not in ("mixed", "hinf", "h2", "lqr"):
+        # robust-mixed (fly's default) is a motor-level design: its rates counterpart is mixed.
+        say(f"--output rates: the {design_name} design is motor-level; flying the mixed rates "
+            "design")  # fmt: skip
+        design_name = "mixed"
+    say(f"rates design: {design_name} through PX4's rate loop (IMU_GYRO_RATEMAX "
         f"{rates.loop_rate_hz:g} Hz, THR_MDL_FAC {rates.thrust_model_factor:g}, rotor lag "
         f"{1e3 * tau:g} ms) ...")  # fmt: skip
-    design = synthesize_rates(args.design, session.airframe, rates, tau)
+    design = synthesize_rates(design_name, session.airframe, rates, tau)
     worst = min(m["min_return_difference"] for m in design.certificate["margins"].values())
     say(f"rates gains certified: slowest closed-loop pole {design.certificate['abscissa']:.3g} "
         f"1/s, smallest input return difference {worst:.2f}")  # fmt: skip
