@@ -28,6 +28,7 @@ from quadpayload.bridge.flight.outputs import MotorCommandError
 from quadpayload.bridge.flight.outputs_rates import check_rates_command
 from quadpayload.firmware_params import DEFAULT_PARAMS_PATH, RateLoopParams, read_params
 from quadpayload.sim.plant.model import Plant, hover
+from quadpayload.sim.plant.state import DPHI, DPSI, DTHETA, DZP, PAYLOAD_POSITION, XP, YP
 
 RATES = RateLoopParams.from_params(read_params(DEFAULT_PARAMS_PATH).params)
 TAU = 0.02
@@ -78,12 +79,14 @@ def test_design_model_keeps_the_19_states_and_the_rate_loops_speed(airframe):
     assert m.Abar.shape == (19, 19) and m.Bu.shape == (19, 4)
     tau = full.rate_time_constants_s()
     # FRD roll rate = phi', pitch = -theta', yaw = -psi' (the flip P).
-    assert m.Abar[11, 11] == pytest.approx(-1 / tau[0]) and m.Bu[11, 0] == pytest.approx(1 / tau[0])
-    assert m.Bu[13, 1] == pytest.approx(-1 / tau[1]) and m.Bu[15, 2] == pytest.approx(-1 / tau[2])
+    assert m.Abar[DPHI, DPHI] == pytest.approx(-1 / tau[0])
+    assert m.Bu[DPHI, 0] == pytest.approx(1 / tau[0])
+    assert m.Bu[DTHETA, 1] == pytest.approx(-1 / tau[1])
+    assert m.Bu[DPSI, 2] == pytest.approx(-1 / tau[2])
     # Thrust: a unit design input (THRUST_UNIT of collective) lifts the payload by
     # 4 CT THRUST_UNIT / total mass (the rotors are quadratic and THR_MDL_FAC = 1).
     ct = airframe.rotors[0].thrust_coef_n
-    assert m.Bu[5, 3] == pytest.approx(4 * ct * THRUST_UNIT / airframe.total_mass_kg, rel=1e-6)
+    assert m.Bu[DZP, 3] == pytest.approx(4 * ct * THRUST_UNIT / airframe.total_mass_kg, rel=1e-6)
     # Each axis's equivalent lag: its full step response reaches 1 - 1/e at tau.
     for axis in range(3):
         A, b, c = full.rate_response(axis)
@@ -157,12 +160,12 @@ def test_rates_law_engages_bumplessly_and_keeps_the_limits(designs, airframe):
     assert v_hover[:3] == pytest.approx([0, 0, 0]) and v_hover[3] == pytest.approx(rd.hover_thrust)
     law = RatesLaw(rd.result.K, RATES.rate_max_rad_s)
     x = h.x0.copy()
-    x[[0, 2]] += 0.05  # the payload is off its hover point at engagement
+    x[[XP, YP]] += 0.05  # the payload is off its hover point at engagement
     now = np.array([0.01, -0.02, 0.0, rd.hover_thrust + 0.01])
     law.engage(0.0, x, h.x0, v_hover, now)
     np.testing.assert_allclose(law.update(0.0, x, h.x0, v_hover), now, atol=1e-9)
     far = h.x0.copy()
-    far[[0, 2, 4]] += (30.0, -30.0, -30.0)
+    far[PAYLOAD_POSITION] += (30.0, -30.0, -30.0)
     v = law.update(0.004, far, h.x0, v_hover)
     assert np.all(np.abs(v[:3]) <= np.array(RATES.rate_max_rad_s) + 1e-12)
     assert 0.0 <= v[3] <= 1.0 and law.saturated.any()

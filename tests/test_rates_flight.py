@@ -21,6 +21,7 @@ from quadpayload.bridge.flight.ardupilot import (
     thrust_is_thrust,
 )
 from quadpayload.bridge.flight.internals_log import read_internals
+from quadpayload.sim.plant.state import PAYLOAD_POSITION
 from tests.bridge_harness import ROOT, cli, fly, free_udp_port, vehicle
 
 STEP = np.array([-1.0, 1.0, 1.0])
@@ -101,7 +102,7 @@ def test_two_process_rates_step_ends_on_target(tmp_path, plant, airframe):
     outcome = json.loads((log_dir / "outcome.json").read_text())
     assert outcome["output"] == "rates" and outcome["handed_back"]
     d = read_internals(log_dir / "internals.csv")
-    pos = d["x"][:, [0, 2, 4]]
+    pos = d["x"][:, PAYLOAD_POSITION]
     target = pos[0] + STEP
     final = float(np.linalg.norm(pos[-1] - target))
     assert final < 0.03, f"ended {100 * final:.1f} cm from the target"
@@ -121,3 +122,20 @@ def test_two_process_rates_step_ends_on_target(tmp_path, plant, airframe):
     e_m = np.linalg.norm(np.asarray(sim.position_m) - target, axis=1)
     ts_motor = settling_time(st[st >= step_at], e_m[st >= step_at], 0.05 * math.sqrt(3))
     assert ts_rates <= 1.3 * ts_motor, f"settled in {ts_rates:.2f} s vs {ts_motor:.2f} s"
+
+
+@pytest.mark.slow
+def test_two_process_rates_star_tracks_within_3_cm_rms(tmp_path):
+    """The star flown with body-rate setpoints (nominal realism): within 3 cm RMS."""
+    port = free_udp_port()
+    log_dir = tmp_path / "log"
+    with vehicle([port], "--lockstep", log_path=tmp_path / "sim.log"):
+        res = fly(port, log_dir, tmp_path / "cache", "--output", "rates", "--design", "mixed",
+                  "--mission", "star", "--max-age", "2", timeout_s=600)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert "mission complete" in res.stderr
+    d = read_internals(log_dir / "internals.csv")
+    err = np.linalg.norm(d["x"][:, PAYLOAD_POSITION] - d["x_d"][:, PAYLOAD_POSITION], axis=1)
+    t = d["t_s"] - d["t_s"][0]
+    rms = math.sqrt(float(np.trapezoid(err**2, t)) / float(t[-1]))
+    assert rms < 0.03, f"tracking error {100 * rms:.2f} cm RMS"
