@@ -72,6 +72,19 @@ def test_ardupilot_vehicle_is_refused_with_one_line(tmp_path):
     assert "fetching parameters" not in res.stderr  # refused before asking anything
 
 
+def test_fly_rates_refuses_what_it_does_not_fly_with_one_line(tmp_path):
+    port = free_udp_port()  # nothing listens: the refusals come before any connection
+    for extra, why in ((("--state-source", "estimate"), "--state-source truth"),
+                       (("--transport", "dds"), "--transport dds")):  # fmt: skip
+        res = subprocess.run(
+            cli("fly", "--connect", f"udpin:127.0.0.1:{port}", "--output", "rates", *extra,
+                "--heartbeat-timeout", "1", "--gains-cache", str(tmp_path)),
+            capture_output=True, text=True, timeout=120, cwd=ROOT,
+        )  # fmt: skip
+        assert res.returncode == 2, res.stderr
+        assert len(res.stderr.strip().splitlines()) == 1 and why in res.stderr
+
+
 def test_ardupilot_float_cast_parameters_and_thrust_semantics():
     mav = mavutil.mavlink.MAVLink(None)
     msg = mav.param_value_encode(b"GUID_OPTIONS", 8.0, 6, 1, 0)
