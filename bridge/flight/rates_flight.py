@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 
 from quadpayload.bridge.control.rates_law import RatesLaw, rates_feedforward
-from quadpayload.bridge.flight.flight import Flight, _Stop
+from quadpayload.bridge.flight.flight import Flight
+from quadpayload.bridge.flight.outcome import FlightStop
 from quadpayload.bridge.flight.telemetry import TelemetryError
 from quadpayload.firmware_params import RateLoopParams
 from quadpayload.sim.plant.state import PAYLOAD_POSITION
@@ -65,7 +66,7 @@ class RatesFlight(Flight):
     def _engage(self) -> None:
         from quadpayload.sim.plant.model import hover
 
-        x = self.telemetry.state(self.clock())
+        x = self._state()
         start = x[PAYLOAD_POSITION]
         self._ref, self._duration_s = self.mission.build(self.plant, start)
         self._start_m = start
@@ -76,16 +77,16 @@ class RatesFlight(Flight):
         self.phase = "engaged"
         self._event("engaged", start_m=start, mission=self.mission.kind,
                     duration_s=self._duration_s, design=self.gains.design, output="rates",
-                    airframe_hash=self.gains.airframe_hash)  # fmt: skip
+                    airframe_hash=self.gains.airframe_hash, vehicle_t0_s=self._t0,
+                    state_source="truth")  # fmt: skip
         self.say(f"engaged: flying the {self.mission.kind} mission ({self._duration_s:g} s) "
                  f"with the {self.gains.design} rates design")  # fmt: skip
 
     def _control_step(self, arrived: float) -> None:
-        now = self.clock()
         try:
-            x = self.telemetry.state(now)
+            x = self._state()
         except TelemetryError as exc:
-            raise _Stop("stale telemetry", str(exc)) from None
+            raise FlightStop("stale telemetry", str(exc)) from None
         t_m = self.mission_time_s
         sample = self._ref.sample(t_m)
         self._check_envelope(t_m, x, sample.x_d)
@@ -106,10 +107,10 @@ class RatesFlight(Flight):
             return
         error = float(np.linalg.norm(x[PAYLOAD_POSITION] - x_d[PAYLOAD_POSITION]))
         if error > self.config.arrival_tolerance_m:
-            raise _Stop("off target", f"mission ended after {t_m:.2f} s with the payload "
+            raise FlightStop("off target", f"mission ended after {t_m:.2f} s with the payload "
                         f"{error:.2f} m from the reference (arrival tolerance "
                         f"{self.config.arrival_tolerance_m:g} m)")  # fmt: skip
-        raise _Stop("mission complete", f"mission complete after {t_m:.2f} s, "
+        raise FlightStop("mission complete", f"mission complete after {t_m:.2f} s, "
                     f"{100 * error:.1f} cm from the reference")  # fmt: skip
 
 
