@@ -46,12 +46,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--output",
-        choices=("mavlink", "can", "actuator-motors", "thrust-torque"),
+        choices=("mavlink", "can", "actuator-motors", "thrust-torque", "rates"),
         default=None,
         help="motor commands: MAVLink SET_ACTUATOR_CONTROL_TARGET (PX4 <= v1.13 and this "
         "simulator), DroneCAN, or over DDS (--transport dds) PX4's ActuatorMotors or "
         "VehicleThrustSetpoint + VehicleTorqueSetpoint; default mavlink, actuator-motors with "
-        "--transport dds",
+        "--transport dds; or rates: body-rate + thrust setpoints (SET_ATTITUDE_TARGET over "
+        "MAVLink) through the vehicle's PX4 rate loop",
+    )
+    parser.add_argument(
+        "--motor-tau",
+        type=float,
+        metavar="S",
+        help="--output rates: rotor time constant the rates design assumes, s (default 0.02)",
     )
     parser.add_argument(
         "--transport",
@@ -211,6 +218,22 @@ def run(args: argparse.Namespace) -> int:
         local = read_params(args.airframe).params
     if log_dir is not None:
         log_dir.mkdir(parents=True, exist_ok=True)
+    if args.output == "rates":
+        if args.state_source == "estimate":
+            raise FlightError("--output rates flies on --state-source truth for now: the "
+                              "estimator's rotor model is fed motor commands")  # fmt: skip
+        from quadpayload.bridge.flight.ardupilot import check_rates_autopilot
+        from quadpayload.bridge.flight.rates_flight import fly_rates
+
+        session = connect(args.connect, config.rate_hz, args.heartbeat_timeout, log_dir, key,
+                          say, check_heartbeat=check_rates_autopilot,
+                          local_params=local)  # fmt: skip
+
+        def pin() -> None:
+            if args.cpu:
+                say(f"control loop pinned to CPU {','.join(map(str, pin_to_cpus(args.cpu)))}")
+
+        return fly_rates(args, session, config, mission, log_dir, say, pin)
     session = connect(args.connect, config.rate_hz, args.heartbeat_timeout, log_dir,
                       key, say, local_params=local, state_source=args.state_source)  # fmt: skip
     cache = GainsCache(args.gains_cache)

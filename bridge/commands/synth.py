@@ -39,10 +39,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--control-rate", type=float, metavar="HZ", help="law rate in the model (its hold)"
     )
     parser.add_argument("-o", "--output", metavar="FILE", help="write the gains JSON here")
+    parser.add_argument(
+        "--plant",
+        choices=("motors", "rates"),
+        default="motors",
+        help="design for rotor-speed commands (default) or for body-rate + thrust setpoints "
+        "through PX4's rate loop (SET_ATTITUDE_TARGET; default config designs/rates.toml)",
+    )
+    parser.add_argument(
+        "--motor-tau",
+        type=float,
+        metavar="S",
+        help="--plant rates: rotor time constant to design for, s (default 0.02)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     import numpy as np
+
+    if args.plant == "rates":
+        from quadpayload.bridge.commands.synth_rates import run_rates
+
+        return run_rates(args)
 
     from quadpayload.bridge.control.design import load_design_config
     from quadpayload.bridge.control.synthesis import synthesize

@@ -40,10 +40,14 @@ def connect(
     log_dir: str | Path | None = None,
     signing_key: bytes | None = None,
     say: Callable[[str], None] | None = None,
+    check_heartbeat: Callable[[Any], None] | None = None,
     local_params: Any = None,
     state_source: str = "truth",
 ) -> Session:
     """Open the link, wait for the heartbeat, fetch parameters, set stream rates, TIMESYNC.
+
+    ``check_heartbeat(hb)`` may refuse the vehicle (raise) before anything else is asked of
+    it, e.g. an autopilot the chosen output does not support.
 
     ``state_source`` ``estimate`` asks for the streams the estimator fuses (ATTITUDE at the
     control rate, LOCAL_POSITION_NED, HIGHRES_IMU and ESC_STATUS) instead of PAYLOAD_STATE.
@@ -67,6 +71,12 @@ def connect(
         setup_signing(conn, signing_key)
     say(f"waiting for a vehicle heartbeat on {url} ...")
     hb = link.wait_heartbeat(conn, heartbeat_timeout_s)
+    if check_heartbeat is not None:
+        try:
+            check_heartbeat(hb)
+        except BaseException:
+            conn.close()
+            raise
     if hb.system_status == link.MAV_STATE_BOOT:
         say("the vehicle is starting (MAV_STATE_BOOT; the simulated one compiles its physics "
             "on a first run): waiting until it is ready ...")  # fmt: skip

@@ -46,7 +46,6 @@ from quadpayload.sim.vehicle import telemetry as tm
 from quadpayload.sim.vehicle.clock import LockstepClock, RealTimeClock, latency_summary
 from quadpayload.sim.vehicle.flight_controller import (
     Event,
-    FlightController,
     Mode,
     Spawn,
 )
@@ -58,8 +57,10 @@ from quadpayload.sim.vehicle.mavlink_link import (
     open_link,
     parse_link_url,
 )
+from quadpayload.sim.vehicle.offboard_rates import RatesFlightController
 from quadpayload.sim.vehicle.param_server import ParamServer, apply_px4_dump
 from quadpayload.sim.vehicle.physics import Physics, warm_up_kernels
+from quadpayload.sim.vehicle.rate_control import ATTITUDE_IGNORE
 from quadpayload.sim.vehicle.sensing import Sensing, served_params
 from quadpayload.sim.vehicle.services.boot import serve_until_ready
 from quadpayload.sim.vehicle.services.commands import CommandService
@@ -89,6 +90,8 @@ CATCH_UP_MAX_TICKS = 10
 ESC_STATUS_PERIOD_S = 0.02
 #: Messages that carry motor commands (lockstep advances one period per message).
 MOTOR_MESSAGES = ("SET_ACTUATOR_CONTROL_TARGET", "HIL_ACTUATOR_CONTROLS")
+#: Messages that carry body-rate setpoints for PX4's rate loop (lockstep: one period each).
+RATE_MESSAGES = ("SET_ATTITUDE_TARGET",)
 #: The vehicle's MAVLink services (one module each in :mod:`quadpayload.sim.vehicle.services`).
 SERVICES = (ParamService, CommandService, TimesyncService, FtpService)
 #: Every message a service handles.
@@ -236,7 +239,9 @@ class VehicleRuntime:
         self._cpu_mark = (time.process_time(), time.monotonic())
         self._load_permille = 0
         self.rt_clock: RealTimeClock | None = None
-        self.counters: dict[str, float] = {"motor_messages": 0, "steps": 0, "unhandled": 0}
+        self.counters: dict[str, float] = dict.fromkeys(
+            ("motor_messages", "rate_messages", "steps", "unhandled"), 0
+        )
         self._stop = threading.Event()
         self._handlers: dict[str, Callable[[Any, Channel], None]] = {}
         for service in SERVICES:
@@ -244,7 +249,7 @@ class VehicleRuntime:
         # The physics: until it is built, gain, physics and fc are None (see run's boot).
         self.gain: HoldGain | None = None
         self.physics: Physics | None = None
-        self.fc: FlightController | None = None
+        self.fc: RatesFlightController | None = None
         self._boot_events: list[Event] = []
         self.ready = threading.Event()  # set once the physics is built, kernels loaded
         self.physics_ready_s: float | None = None  # s from construction to ready
@@ -265,7 +270,7 @@ class VehicleRuntime:
         plant = self.sensing.physics_plant(params)
         physics = Physics(plant, config.spawn, config.dt_s, self.sensing.realism.motor_tau_s)
         x0 = physics.x.copy()
-        fc = FlightController(
+        fc = RatesFlightController(
             gain,
             self.airframe.omega_max_rad_s,
             self.airframe.model_order,
@@ -274,6 +279,11 @@ class VehicleRuntime:
             config.spawn,
         )
         warm_up_kernels(plant, x0, config.dt_s, HOLD_DIVIDER)
+        # PX4's rate loop (OFFBOARD rates mode): a scratch loop through one sample.
+        af = self.airframe
+        scratch = RatesFlightController(gain, af.omega_max_rad_s, af.model_order, params, x0.copy())
+        scratch.rate_setpoint(ATTITUDE_IGNORE, (0.0, 0.0, 0.0), 0.5, 0.0)
+        scratch.rate_loop_step(0.0, x0, np.zeros(3))
         self._rotor_cmd = fc.rotor_command(physics.x, config.dt_s * HOLD_DIVIDER, physics.contact())
         self.gain, self.physics, self.fc = gain, physics, fc
         if config.dds:  # cyclonedds is imported only by a vehicle that speaks DDS
@@ -434,7 +444,10 @@ class VehicleRuntime:
                 m = min(HOLD_DIVIDER, n_ticks - done)
             x = self.physics.x
             fc.update(self.now_s, x)
-            if m > 1 or self._tick % HOLD_DIVIDER == 0 or fc.mode is Mode.OFFBOARD:
+            if fc.rates_active:  # PX4's rate loop: chunks end at its gyro samples
+                m, cmd = fc.rates_chunk(self.now_s, dt, m, x, self.physics.accelerations)
+                self._rotor_cmd = self._rotor_cmd if cmd is None else cmd
+            elif m > 1 or self._tick % HOLD_DIVIDER == 0 or fc.mode is Mode.OFFBOARD:
                 # OFFBOARD drives the rotors from the command alone: no contact state needed.
                 contact = None if fc.mode is Mode.OFFBOARD else self.physics.contact()
                 self._rotor_cmd = fc.rotor_command(x, dt * (m if m > 1 else HOLD_DIVIDER), contact)
@@ -597,6 +610,12 @@ class VehicleRuntime:
                 return False
             source = (msg.get_srcSystem(), msg.get_srcComponent()) if ch is not None else None
             return self._motor_command(msg.controls, getattr(msg, "time_usec", 0), source)
+        if mtype in RATE_MESSAGES:
+            if not self.for_me(msg.target_system, msg.target_component):
+                return False
+            self.counters["rate_messages"] += 1
+            source = (msg.get_srcSystem(), msg.get_srcComponent()) if ch is not None else None
+            return self.fc.rate_setpoint_message(msg, self.now_s, source)
         handler = self._handlers.get(mtype)
         if handler is not None:
             handler(msg, ch)
@@ -631,6 +650,9 @@ class VehicleRuntime:
             "stale_motor_commands": fc.stale_motor_commands if fc is not None else 0,
             "applied_motor_commands": fc.applied_motor_commands if fc is not None else 0,
             "physics_ready_s": self.physics_ready_s,
+            "refused_rate_setpoints": fc.refused_rate_setpoints if fc is not None else 0,
+            "stale_rate_setpoints": fc.stale_rate_setpoints if fc is not None else 0,
+            "applied_rate_setpoints": fc.applied_rate_setpoints if fc is not None else 0,
             **self.counters,
             "reply_latency_s": latency_summary(self.reply_latency_s),
             "links": {link.spec.url: vars(link.stats).copy() for link in self.links.links},

@@ -1,0 +1,154 @@
+"""``fly --output rates`` and ``synth --plant rates``: the CLI, ArduPilot's edges, the flight."""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+import subprocess
+import threading
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from quadpayload.bridge.control.rates_synthesis import RatesDesign
+from quadpayload.bridge.flight import connection as link
+from quadpayload.bridge.flight.ardupilot import (
+    COPTER_MODE_GUIDED_NOGPS,
+    REFUSAL,
+    decode_param_value_c_cast,
+    thrust_is_thrust,
+)
+from quadpayload.bridge.flight.internals_log import read_internals
+from quadpayload.sim.plant.state import PAYLOAD_POSITION
+from tests.bridge_harness import ROOT, cli, fly, free_udp_port, vehicle
+
+STEP = np.array([-1.0, 1.0, 1.0])
+
+
+def test_synth_plant_rates_writes_a_certified_gains_file(tmp_path, airframe):
+    out = tmp_path / "rates.json"
+    res = subprocess.run(cli("synth", "--plant", "rates", "--design", "lqr", "-o", str(out)),
+                         capture_output=True, text=True, timeout=300, cwd=ROOT)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert "certified: closed loop stable" in res.stdout
+    rd = RatesDesign.load(out, airframe)  # re-certifies
+    assert rd.design == "lqr" and rd.certificate["abscissa"] < 0
+    bad = subprocess.run(cli("synth", "--plant", "rates", "--design", "lqr", "--motor-tau", "-1"),
+                         capture_output=True, text=True, timeout=120, cwd=ROOT)  # fmt: skip
+    assert bad.returncode == 2
+    assert bad.stderr.strip().count("\n") == 0 and "--motor-tau" in bad.stderr
+
+
+def _fake_ardupilot(port: int, stop: threading.Event) -> None:
+    """An ArduCopter heartbeat (autopilot 3, GUIDED_NOGPS) sent to ``port`` until stopped."""
+    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1,
+                                      source_component=1)  # fmt: skip
+    try:
+        while not stop.is_set():
+            conn.mav.heartbeat_send(2, 3, 1, COPTER_MODE_GUIDED_NOGPS, 4)  # QUADROTOR, APM
+            stop.wait(0.1)
+    finally:
+        conn.close()
+
+
+def test_ardupilot_vehicle_is_refused_with_one_line(tmp_path):
+    port = free_udp_port()
+    stop = threading.Event()
+    t = threading.Thread(target=_fake_ardupilot, args=(port, stop), daemon=True)
+    t.start()
+    try:
+        res = subprocess.run(
+            cli("fly", "--connect", f"udpin:127.0.0.1:{port}", "--output", "rates",
+                "--heartbeat-timeout", "10", "--gains-cache", str(tmp_path)),
+            capture_output=True, text=True, timeout=120, cwd=ROOT,
+        )  # fmt: skip
+    finally:
+        stop.set()
+        t.join(5)
+    assert res.returncode == 2, res.stderr
+    assert res.stderr.strip().splitlines()[-1].endswith(REFUSAL)
+    assert "fetching parameters" not in res.stderr  # refused before asking anything
+
+
+def test_fly_rates_refuses_what_it_does_not_fly_with_one_line(tmp_path):
+    port = free_udp_port()  # nothing listens: the refusals come before any connection
+    for extra, why in ((("--state-source", "estimate"), "--state-source truth"),
+                       (("--transport", "dds"), "--transport dds")):  # fmt: skip
+        res = subprocess.run(
+            cli("fly", "--connect", f"udpin:127.0.0.1:{port}", "--output", "rates", *extra,
+                "--heartbeat-timeout", "1", "--gains-cache", str(tmp_path)),
+            capture_output=True, text=True, timeout=120, cwd=ROOT,
+        )  # fmt: skip
+        assert res.returncode == 2, res.stderr
+        assert len(res.stderr.strip().splitlines()) == 1 and why in res.stderr
+
+
+def test_ardupilot_float_cast_parameters_and_thrust_semantics():
+    mav = mavutil.mavlink.MAVLink(None)
+    msg = mav.param_value_encode(b"GUID_OPTIONS", 8.0, 6, 1, 0)
+    msg.pack(mav)
+    # ArduPilot's INT32 8 is the float 8.0; read byte-wise (PX4's way) it would be 1.1e-44.
+    assert decode_param_value_c_cast(msg) == 8
+    assert link.decode_param_value(msg) == struct.unpack("<i", struct.pack("<f", 8.0))[0]
+    assert thrust_is_thrust(8) and not thrust_is_thrust(0)
+
+
+@pytest.mark.slow
+def test_two_process_rates_step_ends_on_target(tmp_path, plant, airframe):
+    """``sim --lockstep`` and ``fly --output rates --mission step``: the paper's step flown
+    with body-rate setpoints through the vehicle's PX4 rate loop."""
+    from quadpayload.bridge.analysis.closed_loop import SimConfig, simulate
+    from quadpayload.bridge.analysis.metrics import settling_time
+    from quadpayload.bridge.control.law import LawConfig, TrackingLaw
+    from quadpayload.bridge.control.reference import StepReference
+    from quadpayload.bridge.control.synthesis import synthesize
+
+    port = free_udp_port()
+    log_dir = tmp_path / "log"
+    with vehicle([port], "--lockstep", log_path=tmp_path / "sim.log"):
+        res = fly(port, log_dir, tmp_path / "cache", "--output", "rates", "--design", "mixed",
+                  "--mission", "step", "--max-age", "2")  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert "mission complete" in res.stderr and "vehicle switched to HOLD" in res.stderr
+    outcome = json.loads((log_dir / "outcome.json").read_text())
+    assert outcome["output"] == "rates" and outcome["handed_back"]
+    d = read_internals(log_dir / "internals.csv")
+    pos = d["x"][:, PAYLOAD_POSITION]
+    target = pos[0] + STEP
+    final = float(np.linalg.norm(pos[-1] - target))
+    assert final < 0.03, f"ended {100 * final:.1f} cm from the target"
+    # Settling (5 % of the step) within 30 % of the motor-level mixed design's.
+    t = d["t_s"] - d["t_s"][0]
+    step_at = 0.5
+    err = np.linalg.norm(pos - target, axis=1)
+    after = t >= step_at
+    ts_rates = settling_time(t[after], err[after], 0.05 * float(np.linalg.norm(STEP)))
+    gain = synthesize("mixed", airframe)
+    law = TrackingLaw(gain.K, LawConfig(omega_max_rad_s=airframe.omega_max_rad_s))
+    start = tuple(float(v) for v in pos[0])
+    ref = StepReference(plant, target_m=tuple(target), start_m=start, t_step_s=step_at,
+                        duration_s=float(t[-1]))  # fmt: skip
+    sim = simulate(plant, law, ref, SimConfig(duration_s=float(t[-1])))
+    st = np.asarray(sim.t_s)
+    e_m = np.linalg.norm(np.asarray(sim.position_m) - target, axis=1)
+    ts_motor = settling_time(st[st >= step_at], e_m[st >= step_at], 0.05 * math.sqrt(3))
+    assert ts_rates <= 1.3 * ts_motor, f"settled in {ts_rates:.2f} s vs {ts_motor:.2f} s"
+
+
+@pytest.mark.slow
+def test_two_process_rates_star_tracks_within_3_cm_rms(tmp_path):
+    """The star flown with body-rate setpoints (nominal realism): within 3 cm RMS."""
+    port = free_udp_port()
+    log_dir = tmp_path / "log"
+    with vehicle([port], "--lockstep", log_path=tmp_path / "sim.log"):
+        res = fly(port, log_dir, tmp_path / "cache", "--output", "rates", "--design", "mixed",
+                  "--mission", "star", "--max-age", "2", timeout_s=600)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert "mission complete" in res.stderr
+    d = read_internals(log_dir / "internals.csv")
+    err = np.linalg.norm(d["x"][:, PAYLOAD_POSITION] - d["x_d"][:, PAYLOAD_POSITION], axis=1)
+    t = d["t_s"] - d["t_s"][0]
+    rms = math.sqrt(float(np.trapezoid(err**2, t)) / float(t[-1]))
+    assert rms < 0.03, f"tracking error {100 * rms:.2f} cm RMS"
