@@ -443,3 +443,20 @@ def test_parquet_beside_the_csv_holds_the_same_table(tmp_path, airframe, gains):
                 assert math.isnan(got[k])
             else:
                 assert got[k] == v, k
+
+
+def test_the_robust_design_flies_through_its_augmented_law_where_mixed_fails(airframe, gains):
+    """50 ms of rotor lag and 12 ms of delay: the nominal mixed gain leaves the envelope, the
+    robust mixed design (its shipped certified gains, flown with its rotor observer as fly
+    flies it) settles."""
+    from quadpayload.bridge.control.augmented_law import AugmentedLaw
+    from quadpayload.bridge.control.flight_designs import synthesize_named
+    from quadpayload.bridge.control.law import LawConfig
+
+    mission = MissionSpec(kind="step", step_at_s=0.0, duration_s=20.0)
+    hard = {"motor_tau_s": 0.05, "loop_delay_s": 0.012}
+    robust = run.Setup(airframe, synthesize_named("robust-mixed", airframe), mission, SimConfig())
+    assert isinstance(run.make_law(robust, LawConfig(airframe.omega_max_rad_s)), AugmentedLaw)
+    row = run.fly(robust, 0, 1, hard)
+    assert row["success"], row
+    assert not run.fly(run.Setup(airframe, gains, mission, SimConfig()), 0, 1, hard)["success"]
