@@ -28,6 +28,7 @@ from quadpayload.bridge.analysis.campaign.schedulers import check_scheduler, des
 from quadpayload.bridge.analysis.campaign.space import PENDING, Box, CampaignError
 from quadpayload.bridge.analysis.closed_loop import SimConfig
 from quadpayload.bridge.control.augmented_gains import load_gains
+from quadpayload.bridge.control.flight_designs import name_of
 from quadpayload.bridge.flight.mission import MissionSpec
 from quadpayload.firmware_params import Airframe, atomic_write_text
 
@@ -155,7 +156,7 @@ def create(out_dir: Path, definition: Definition, airframe: Airframe, gains: Any
     entries = plan(definition.box, definition.runs, definition.seed, definition.sampler)
     out_dir.mkdir(parents=True, exist_ok=True)
     data = definition.to_dict()
-    data["design"].update({"design": gains.design, "airframe_hash": gains.airframe_hash})
+    data["design"].update({"design": name_of(gains), "airframe_hash": gains.airframe_hash})
     data["airframe"] = store.airframe_to_dict(airframe)
     data["airframe_hash"] = airframe.params_hash()
     data["created"] = _now()
