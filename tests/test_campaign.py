@@ -156,7 +156,7 @@ def test_default_box_scales_with_the_nominal_airframe(airframe):
         ("payload_mass_kg=-1:0.1", "physical bounds"),
         ("motor_tau_s=a:b", "numbers"),
         ("motor_tau_s", "NAME=LO:HI"),
-        ("sensor_latency_s=0:0.02", "not in this tree yet"),
+        ("sensor_latency_s=0:0.02", "campaigns do not run yet"),
     ],
 )
 def test_bad_vary_is_refused_with_the_reason(airframe, text, message):

@@ -228,7 +228,7 @@ def render_report(
     pending = d.get("pending_parameters", {})
     if pending:
         lines += [
-            "Not varied (their models are not in this tree yet): "
+            "Not varied (the closed loop does not run their models yet): "
             + "; ".join(f"`{k}` needs {v}" for k, v in pending.items())
             + ".",
             "",

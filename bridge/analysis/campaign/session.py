@@ -56,7 +56,7 @@ class Definition:
     criteria
         Success criteria.
     state_source
-        What the law reads: ``truth`` (the estimator is not in this tree yet).
+        What the law reads: ``truth`` (the closed loop does not run the estimator yet).
     prefilter
         The law behind the set-point prefilter (``fly``'s default) or not (the paper's jump).
     """
@@ -82,8 +82,8 @@ class Definition:
             raise CampaignError(f"unknown sampler {self.sampler!r}; use {', '.join(SAMPLERS)}")
         if self.state_source not in STATE_SOURCES:
             raise CampaignError(
-                f"--state-source {self.state_source}: the estimator (issue 15) is not in this "
-                "tree yet; use --state-source truth"
+                f"--state-source {self.state_source}: campaigns do not run the estimator "
+                "(issue 15) in the closed loop yet; use --state-source truth"
             )
         # Rates are checked the way the closed loop checks them.
         self.sim_config()

@@ -90,10 +90,10 @@ PARAMETERS: tuple[Parameter, ...] = (
               "payload drag area C_d A (SIM_DRAG_PAY; harsh preset 0.005), m^2"),
 )  # fmt: skip
 
-#: Parameters that need models not in this tree yet -> what they need.
+#: Parameters whose models the closed loop does not run yet -> what they need.
 PENDING: dict[str, str] = {
-    "sensor_noise_scale": "the estimator (issue 15) in the closed loop",
-    "sensor_latency_s": "the estimator (issue 15) in the closed loop",
+    "sensor_noise_scale": "the sensor models and the estimator (issues 14, 15) in the closed loop",
+    "sensor_latency_s": "the sensor models and the estimator (issues 14, 15) in the closed loop",
 }
 
 BY_NAME: dict[str, Parameter] = {p.name: p for p in PARAMETERS}
@@ -140,7 +140,7 @@ class Box:
 
 def unknown_parameter_message(name: str) -> str:
     if name in PENDING:
-        return f"parameter {name} needs {PENDING[name]}, which is not in this tree yet"
+        return f"parameter {name} needs {PENDING[name]}, which campaigns do not run yet"
     close = difflib.get_close_matches(name, list(BY_NAME), n=1)
     hint = f" (did you mean {close[0]}?)" if close else ""
     return f"unknown parameter {name!r}{hint}; known: {', '.join(BY_NAME)}"
