@@ -28,6 +28,7 @@ from quadpayload.bridge.analysis.campaign.schedulers import check_scheduler, des
 from quadpayload.bridge.analysis.campaign.space import PENDING, Box, CampaignError
 from quadpayload.bridge.analysis.closed_loop import SimConfig
 from quadpayload.bridge.control.augmented_gains import load_gains
+from quadpayload.bridge.control.flight_designs import name_of
 from quadpayload.bridge.flight.mission import MissionSpec
 from quadpayload.firmware_params import Airframe, atomic_write_text
 
@@ -55,7 +56,7 @@ class Definition:
     criteria
         Success criteria.
     state_source
-        What the law reads: ``truth`` (the estimator is not in this tree yet).
+        What the law reads: ``truth`` (the closed loop does not run the estimator yet).
     prefilter
         The law behind the set-point prefilter (``fly``'s default) or not (the paper's jump).
     """
@@ -81,8 +82,8 @@ class Definition:
             raise CampaignError(f"unknown sampler {self.sampler!r}; use {', '.join(SAMPLERS)}")
         if self.state_source not in STATE_SOURCES:
             raise CampaignError(
-                f"--state-source {self.state_source}: the estimator (issue 15) is not in this "
-                "tree yet; use --state-source truth"
+                f"--state-source {self.state_source}: campaigns do not run the estimator "
+                "(issue 15) in the closed loop yet; use --state-source truth"
             )
         # Rates are checked the way the closed loop checks them.
         self.sim_config()
@@ -155,7 +156,7 @@ def create(out_dir: Path, definition: Definition, airframe: Airframe, gains: Any
     entries = plan(definition.box, definition.runs, definition.seed, definition.sampler)
     out_dir.mkdir(parents=True, exist_ok=True)
     data = definition.to_dict()
-    data["design"].update({"design": gains.design, "airframe_hash": gains.airframe_hash})
+    data["design"].update({"design": name_of(gains), "airframe_hash": gains.airframe_hash})
     data["airframe"] = store.airframe_to_dict(airframe)
     data["airframe_hash"] = airframe.params_hash()
     data["created"] = _now()
