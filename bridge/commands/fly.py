@@ -7,7 +7,7 @@ import math
 
 from quadpayload.bridge.commands.cpu import add_cpu_argument, pin_to_cpus
 from quadpayload.bridge.commands.dds_args import add_dds_arguments
-from quadpayload.bridge.control.gains_file import DESIGNS
+from quadpayload.bridge.control.flight_designs import DEFAULT_FLIGHT_DESIGN, FLIGHT_DESIGNS
 
 #: Motor outputs on PX4's DDS interface (``--transport dds``).
 DDS_OUTPUTS = ("actuator-motors", "thrust-torque")
@@ -23,9 +23,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--design",
-        choices=DESIGNS,
-        default="mixed",
-        help="synthesis design (default mixed)",
+        choices=FLIGHT_DESIGNS,
+        default=DEFAULT_FLIGHT_DESIGN,
+        help="flight design (default robust-mixed: the mixed design on the rotor-lag and "
+        "delay model, robust over payload mass, cable length and rotor lag; mixed, hinf, h2 "
+        "and lqr are the paper's nominal designs)",
+    )
+    parser.add_argument(
+        "--no-prefilter",
+        action="store_true",
+        help="fly the mission's set-point jumps as jumps (the paper's step as printed) instead "
+        "of through the set-point prefilter",
     )
     parser.add_argument(
         "--mission",
@@ -187,7 +195,8 @@ def run(args: argparse.Namespace) -> int:
     config = FlightConfig(design=args.design, rate_hz=args.rate, max_age_s=args.max_age,
                                  end_action=args.end, max_tilt_rad=math.radians(args.max_tilt),
                                  max_error_m=args.max_error,
-                                 arrival_tolerance_m=args.arrival_tolerance)  # fmt: skip
+                                 arrival_tolerance_m=args.arrival_tolerance,
+                                 prefilter=not args.no_prefilter)  # fmt: skip
     mission = MissionSpec.from_arg(args.mission)
     key = load_signing_key_file(args.signing_key) if args.signing_key else None
     log_dir = Path(args.log) if args.log else None
