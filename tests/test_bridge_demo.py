@@ -23,6 +23,8 @@ def test_demo_flies_both_missions_and_writes_the_report(tmp_path):
     assert metrics["step"]["final_error_m"] < 0.02
     assert metrics["star"]["peak_error_m"] < 0.05
     assert metrics["step"]["end_reason"] == metrics["star"]["end_reason"] == "mission complete"
+    for m in metrics.values():  # how each flight flew (issue 15)
+        assert (m["state_source"], m["realism"], m["motor_lag_s"]) == ("truth", "ideal", 0.0)
     for mission in ("step", "star"):
         assert (out / mission / "flight.tlog").stat().st_size > 0
         assert (out / mission / "payload_position.png").exists()
