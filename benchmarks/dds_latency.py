@@ -75,10 +75,12 @@ def main() -> None:
         for transport in ("mavlink", "dds"):
             r = run_once(transport, Path(tmp), args.domain, args.cpu)
             rep = r["reply"]
-            print(f"{transport:8s} telemetry sample -> motor command at the vehicle: median "
-                  f"{rep['median'] * 1e3:.3f} ms, p99 {rep['p99'] * 1e3:.3f} ms, max "
-                  f"{rep['max'] * 1e3:.2f} ms ({rep['n']} steps); bridge compute median "
-                  f"{r['bridge_median'] * 1e3:.3f} ms, p99 {r['bridge_p99'] * 1e3:.3f} ms")
+            print(
+                f"{transport:8s} telemetry sample -> motor command at the vehicle: median "
+                f"{rep['median'] * 1e3:.3f} ms, p99 {rep['p99'] * 1e3:.3f} ms, max "
+                f"{rep['max'] * 1e3:.2f} ms ({rep['n']} steps); bridge compute median "
+                f"{r['bridge_median'] * 1e3:.3f} ms, p99 {r['bridge_p99'] * 1e3:.3f} ms"
+            )
 
 
 if __name__ == "__main__":
