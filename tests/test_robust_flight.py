@@ -37,7 +37,9 @@ def test_lockstep_step_with_the_robust_design_matches_the_in_process_simulation(
     gains, _ = GainsCache(cache).get("robust-mixed", airframe)
     port = free_udp_port()
     log_dir = tmp_path / "log"
-    with vehicle([port], "--lockstep", log_path=tmp_path / "sim.log"):
+    # ideal realism: exact, immediate telemetry and rotors, so the in-process simulation of
+    # the same law is the oracle
+    with vehicle([port], "--lockstep", "--realism", "ideal", log_path=tmp_path / "sim.log"):
         res = fly(port, log_dir, cache, "--no-resynthesis", "--max-age", "2")
     assert res.returncode == 0, res.stderr
     assert "robust-mixed" in res.stderr and "mission complete" in res.stderr
@@ -54,3 +56,17 @@ def test_lockstep_step_with_the_robust_design_matches_the_in_process_simulation(
     # the prefilter: no overshoot to speak of along the step
     progress = (pos - start) @ STEP / (STEP @ STEP)
     assert progress.max() < 1.05
+
+
+@pytest.mark.slow
+def test_robust_design_flies_the_step_at_nominal_realism(tmp_path, airframe):
+    # the vehicle's nominal realism: rotor lag, a noisy, late estimate, ESC telemetry
+    cache = tmp_path / "gains"
+    port = free_udp_port()
+    log_dir = tmp_path / "log"
+    with vehicle([port], "--lockstep", "--realism", "nominal", log_path=tmp_path / "sim.log"):
+        res = fly(port, log_dir, cache, "--no-resynthesis", "--max-age", "2")
+    assert res.returncode == 0, res.stderr
+    d = read_internals(log_dir / "internals.csv")
+    pos = d["x"][:, list(PAYLOAD_POSITION)]
+    assert np.linalg.norm(pos[-1] - (pos[0] + STEP)) < 0.03
