@@ -70,3 +70,39 @@ def test_robust_design_flies_the_step_at_nominal_realism(tmp_path, airframe):
     d = read_internals(log_dir / "internals.csv")
     pos = d["x"][:, list(PAYLOAD_POSITION)]
     assert np.linalg.norm(pos[-1] - (pos[0] + STEP)) < 0.03
+
+
+def _true_params(tmp_path, mass_scale: float, cable_scale: float):
+    """The shipped .params file with another payload mass and cable length (the airframe that
+    flies, while the bridge and the parameter server keep the shipped one)."""
+    from quadpayload.firmware_params import DEFAULT_PARAMS_PATH
+
+    out = []
+    for line in DEFAULT_PARAMS_PATH.read_text().splitlines():
+        cols = line.split("\t")
+        if len(cols) >= 4 and cols[2] in ("QP_MASS_PAY", "QP_CABLE_LEN"):
+            scale = mass_scale if cols[2] == "QP_MASS_PAY" else cable_scale
+            cols[3] = repr(float(cols[3]) * scale)
+            line = "\t".join(cols)
+        out.append(line)
+    path = tmp_path / f"true-{mass_scale}-{cable_scale}.params"
+    path.write_text("\n".join(out) + "\n")
+    return path
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "mass_scale, cable_scale", [(0.5, 0.7), (0.5, 1.3), (1.5, 0.7), (1.5, 1.3)]
+)
+def test_robust_design_flies_the_step_at_the_box_corners(tmp_path, mass_scale, cable_scale):
+    # nominal realism, the payload and cable of a corner of the box in the physics only
+    true = _true_params(tmp_path, mass_scale, cable_scale)
+    port = free_udp_port()
+    log_dir = tmp_path / "log"
+    with vehicle([port], "--lockstep", "--realism", "nominal", "--true-params", str(true),
+                 log_path=tmp_path / "sim.log"):  # fmt: skip
+        res = fly(port, log_dir, tmp_path / "gains", "--no-resynthesis", "--max-age", "2")
+    assert res.returncode == 0, res.stderr
+    d = read_internals(log_dir / "internals.csv")
+    pos = d["x"][:, list(PAYLOAD_POSITION)]
+    assert np.linalg.norm(pos[-1] - (pos[0] + STEP)) < 0.03
