@@ -105,4 +105,8 @@ def test_robust_design_flies_the_step_at_the_box_corners(tmp_path, mass_scale, c
     assert res.returncode == 0, res.stderr
     d = read_internals(log_dir / "internals.csv")
     pos = d["x"][:, list(PAYLOAD_POSITION)]
-    assert np.linalg.norm(pos[-1] - (pos[0] + STEP)) < 0.03
+    final = np.linalg.norm(pos[-1] - (pos[0] + STEP))
+    peak = float(((pos - pos[0]) @ STEP / (STEP @ STEP)).max())
+    print(f"corner {mass_scale}x payload {cable_scale}x cable: final {final * 100:.2f} cm, "
+          f"peak progress {peak:.3f}")  # fmt: skip
+    assert final < 0.03
