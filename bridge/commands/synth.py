@@ -167,10 +167,10 @@ def _run_augmented(args: argparse.Namespace, airframe, config) -> int:
         f"{g['disk_all_at_once']['gain_db']:.2f} dB / "
         f"{g['disk_all_at_once']['phase_deg']:.1f} deg\n"
     )
-    for key in ("vertices", "grid"):
+    for key, what in (("vertices", "vertices"), ("grid", "grid points")):
         if key in g:
             out.write(
-                f"stable on the {g[key]['points']} {key} points (slowest real part "
+                f"stable at the {g[key]['points']} {what} (slowest real part "
                 f"{g[key]['max_real_part']:.3g})\n"
             )
     s = res.solver
