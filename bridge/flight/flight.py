@@ -18,6 +18,10 @@ Phases:
    vehicle does not confirm, its own offboard-loss failsafe (COM_OF_LOSS_T) takes over: the
    rotors are never left on the last command.
 
+On the estimate (:mod:`~quadpayload.bridge.flight.state_estimate`) the tick is ATTITUDE's,
+the law's time the instant its command applies, OFFBOARD waits for convergence, and a crossed
+health bound ends the flight with reason "estimator".
+
 A PARAM_VALUE that changes a physics parameter starts a re-synthesis in a background thread;
 its gains are swapped in bumplessly (:meth:`quadpayload.bridge.control.law.TrackingLaw.set_gains`)
 and the swap is logged. Gains are cached on disk, keyed by design and airframe hash.
@@ -141,6 +145,9 @@ class Flight:
     executor
         Where re-synthesis runs: by default a thread; :func:`resynthesis_worker` gives a
         separate process, which does not compete with the loop for the GIL.
+    estimated
+        :class:`~quadpayload.bridge.flight.state_estimate.EstimatedState` to fly on the
+        estimate (None: on the truth, PAYLOAD_STATE).
     """
 
     def __init__(
@@ -158,6 +165,7 @@ class Flight:
         resynthesize: bool = True,
         executor: concurrent.futures.Executor | None = None,
         commander: Any = None,
+        estimated: Any = None,
     ) -> None:
         from quadpayload.bridge.control.flight_designs import make_flight_law
         from quadpayload.bridge.control.law import LawConfig
@@ -217,6 +225,8 @@ class Flight:
         self._pending: concurrent.futures.Future | None = None
         self._pending_started = 0.0
         self._stop: _Stop | None = None
+        self.estimated = estimated
+        self._tick_message = "PAYLOAD_STATE" if estimated is None else "ATTITUDE"
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -274,9 +284,15 @@ class Flight:
         if kind == "PARAM_VALUE":
             self._on_param(msg)
             return
+        if self.estimated is not None:
+            self.estimated.on_message(msg)
+            if kind == self._tick_message:  # a repeated sample still closes a tick
+                self.telemetry.update(msg, now)
+                self.vehicle_t_s = self.estimated.advance(now, msg)
+                return self._on_tick(now)
         if not self.telemetry.update(msg, now):
             return
-        if kind == "PAYLOAD_STATE":
+        if kind == self._tick_message:
             self.vehicle_t_s = msg.time_usec * 1e-6
             self._on_tick(now)
 
@@ -297,9 +313,20 @@ class Flight:
         self.output.send(u_px4)
         self._last_cmd_px4 = u_px4
         self._last_send_s = self.clock()
+        if self.estimated is not None and self.phase in ("offboard", "engage", "engaged"):
+            self.estimated.command_sent(self.vehicle_t_s, u_px4)  # applied (not in Hold)
+
+    def _state(self) -> np.ndarray:
+        """The state the law gets: the truth, or the estimate where the command applies."""
+        if self.estimated is None:
+            return self.telemetry.state(self.clock())
+        reason = self.estimated.health()
+        if reason is not None:
+            raise _Stop("estimator", f"estimator: {reason}")
+        return self.estimated.state(self.vehicle_t_s)
 
     def _engage(self) -> None:
-        x = self.telemetry.state(self.clock())
+        x = self._state()
         start = x[PAYLOAD_POSITION]
         self._ref, self._duration_s = self.mission.build(self.plant, start)
         self._start_m = start
@@ -314,14 +341,14 @@ class Flight:
         self.phase = "engaged"
         self._event("engaged", start_m=start, mission=self.mission.kind,
                     duration_s=self._duration_s, design=self.gains.design,
-                    airframe_hash=self.gains.airframe_hash)  # fmt: skip
+                    airframe_hash=self.gains.airframe_hash, vehicle_t0_s=self._t0,
+                    state_source="truth" if self.estimated is None else "estimate")  # fmt: skip
         self.say(f"engaged: flying the {self.mission.kind} mission ({self._duration_s:g} s) "
                  f"with the {self.gains.design} design")  # fmt: skip
 
     def _control_step(self, arrived: float) -> None:
-        now = self.clock()
         try:
-            x = self.telemetry.state(now)
+            x = self._state()
         except TelemetryError as exc:
             raise _Stop("stale telemetry", str(exc)) from None
         t_m = self.mission_time_s
@@ -338,6 +365,8 @@ class Flight:
             self.internals.write(t_m, x, sample.x_d, self.law.last_ebar, omega, latency,
                                  self.gain_version, self.law.last_du,
                                  self.law.saturated)  # fmt: skip
+        if self.estimated is not None:
+            self.estimated.write_log(t_m)
         if t_m >= self._duration_s:
             error = float(np.linalg.norm(x[PAYLOAD_POSITION] - sample.x_d[PAYLOAD_POSITION]))
             if error > self.config.arrival_tolerance_m:
@@ -459,7 +488,7 @@ class Flight:
         self._poll_resynthesis()
         if (
             self.phase == "prestream"
-            and "PAYLOAD_STATE" not in self.telemetry.samples
+            and self._tick_message not in self.telemetry.samples
             and now - self._last_send_s > 0.1
         ):
             # No tick yet: a lockstep vehicle may be waiting for a command before its first
@@ -512,13 +541,17 @@ class Flight:
         self._drain()
         try:
             self.phase = "prestream"
-            self._pump(lambda: bool(self.telemetry.samples.get("PAYLOAD_STATE")),
+            self._pump(lambda: bool(self.telemetry.samples.get(self._tick_message)),
                        cfg.start_timeout_s, "waiting for telemetry")  # fmt: skip
             self._pump(
                 lambda: self._pre_start_t is not None and self.vehicle_t_s is not None
                 and self.vehicle_t_s - self._pre_start_t >= cfg.pre_stream_s,
                 cfg.start_timeout_s, "streaming hover commands before OFFBOARD",
             )  # fmt: skip
+            if self.estimated is not None:  # hover on until converged: flight refused before
+                est, deadline = self.estimated, self.clock() + cfg.start_timeout_s
+                self._pump(lambda: est.converged_by(deadline, self.clock()), math.inf, "")
+                self._event("estimator_converged", **est.counters())
             self._event("prestream_done", hover_u=self.hover_px4)
             self.phase = "offboard"
             self._request_offboard()
@@ -562,8 +595,9 @@ class Flight:
         else:
             tail = "the vehicle was never in OFFBOARD"
             handed_back = True
+        extra = {} if self.estimated is None else {"estimator": self.estimated.close()}
         self._event("end", reason=reason, message=message, handed_back=handed_back,
-                    end_action=action, steps=self.steps)  # fmt: skip
+                    end_action=action, steps=self.steps, **extra)  # fmt: skip
         self.say(f"{message}; {tail}")
         if self._own_executor:
             self._executor.shutdown(wait=False, cancel_futures=True)
