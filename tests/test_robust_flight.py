@@ -110,3 +110,57 @@ def test_robust_design_flies_the_step_at_the_box_corners(tmp_path, mass_scale, c
     print(f"corner {mass_scale}x payload {cable_scale}x cable: final {final * 100:.2f} cm, "
           f"peak progress {peak:.3f}")  # fmt: skip
     assert final < 0.03
+
+
+_CABLE_UNKNOWN = pytest.mark.xfail(
+    strict=True,
+    reason="the estimator places the payload with the nominal cable length: 30 % off is "
+    "15 cm (measured true final errors 13.9-16.6 cm at the four corners)",
+)
+
+
+_JUST_OVER = pytest.mark.xfail(
+    strict=True,
+    reason="payload mass alone off: true final errors measured 3.42 cm (0.5x) and 3.38 cm "
+    "(1.5x) on the estimate, just over the 3 cm goal (not yet explained)",
+)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "mass_scale, cable_scale",
+    [
+        pytest.param(0.5, 1.0, marks=_JUST_OVER),
+        pytest.param(1.5, 1.0, marks=_JUST_OVER),
+        pytest.param(0.5, 0.7, marks=_CABLE_UNKNOWN),
+        pytest.param(0.5, 1.3, marks=_CABLE_UNKNOWN),
+        pytest.param(1.5, 0.7, marks=_CABLE_UNKNOWN),
+        pytest.param(1.5, 1.3, marks=_CABLE_UNKNOWN),
+    ],
+)
+def test_robust_design_on_the_estimate_at_the_box_corners(tmp_path, mass_scale, cable_scale):
+    # The goal: nominal realism, the bridge on its estimator, a corner of the box in
+    # the physics only; the oracle is the truth in the vehicle's own .tlog.
+    import json
+    import subprocess
+
+    from tests.bridge_harness import cli
+
+    true = _true_params(tmp_path, mass_scale, cable_scale)
+    port = free_udp_port()
+    truth = tmp_path / "vehicle.tlog"
+    log_dir = tmp_path / "log"
+    with vehicle([port], "--lockstep", "--realism", "nominal", "--true-params", str(true),
+                 "--log", str(truth), log_path=tmp_path / "sim.log"):  # fmt: skip
+        res = fly(port, log_dir, tmp_path / "gains", "--no-resynthesis", "--max-age", "2",
+                  "--state-source", "estimate", "--cable-sensor", "mavlink",
+                  "--motor-lag", "0.03")  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    out = subprocess.run(cli("log", "summary", str(log_dir), "--truth", str(truth), "--json"),
+                         capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    s = json.loads(out.stdout)
+    assert s["state_source"] == "estimate"
+    print(f"corner {mass_scale}x payload {cable_scale}x cable, on the estimate: true final "
+          f"error {s['final_error_m'] * 100:.2f} cm")  # fmt: skip
+    assert s["final_error_m"] <= 0.03
