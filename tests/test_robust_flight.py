@@ -37,7 +37,9 @@ def test_lockstep_step_with_the_robust_design_matches_the_in_process_simulation(
     gains, _ = GainsCache(cache).get("robust-mixed", airframe)
     port = free_udp_port()
     log_dir = tmp_path / "log"
-    with vehicle([port], "--lockstep", log_path=tmp_path / "sim.log"):
+    # ideal realism: exact, immediate telemetry and rotors, so the in-process simulation of
+    # the same law is the oracle
+    with vehicle([port], "--lockstep", "--realism", "ideal", log_path=tmp_path / "sim.log"):
         res = fly(port, log_dir, cache, "--no-resynthesis", "--max-age", "2")
     assert res.returncode == 0, res.stderr
     assert "robust-mixed" in res.stderr and "mission complete" in res.stderr
@@ -54,3 +56,111 @@ def test_lockstep_step_with_the_robust_design_matches_the_in_process_simulation(
     # the prefilter: no overshoot to speak of along the step
     progress = (pos - start) @ STEP / (STEP @ STEP)
     assert progress.max() < 1.05
+
+
+@pytest.mark.slow
+def test_robust_design_flies_the_step_at_nominal_realism(tmp_path, airframe):
+    # the vehicle's nominal realism: rotor lag, a noisy, late estimate, ESC telemetry
+    cache = tmp_path / "gains"
+    port = free_udp_port()
+    log_dir = tmp_path / "log"
+    with vehicle([port], "--lockstep", "--realism", "nominal", log_path=tmp_path / "sim.log"):
+        res = fly(port, log_dir, cache, "--no-resynthesis", "--max-age", "2")
+    assert res.returncode == 0, res.stderr
+    d = read_internals(log_dir / "internals.csv")
+    pos = d["x"][:, list(PAYLOAD_POSITION)]
+    assert np.linalg.norm(pos[-1] - (pos[0] + STEP)) < 0.03
+
+
+def _true_params(tmp_path, mass_scale: float, cable_scale: float):
+    """The shipped .params file with another payload mass and cable length (the airframe that
+    flies, while the bridge and the parameter server keep the shipped one)."""
+    from quadpayload.firmware_params import DEFAULT_PARAMS_PATH
+
+    out = []
+    for line in DEFAULT_PARAMS_PATH.read_text().splitlines():
+        cols = line.split("\t")
+        if len(cols) >= 4 and cols[2] in ("QP_MASS_PAY", "QP_CABLE_LEN"):
+            scale = mass_scale if cols[2] == "QP_MASS_PAY" else cable_scale
+            cols[3] = repr(float(cols[3]) * scale)
+            line = "\t".join(cols)
+        out.append(line)
+    path = tmp_path / f"true-{mass_scale}-{cable_scale}.params"
+    path.write_text("\n".join(out) + "\n")
+    return path
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "mass_scale, cable_scale", [(0.5, 0.7), (0.5, 1.3), (1.5, 0.7), (1.5, 1.3)]
+)
+def test_robust_design_flies_the_step_at_the_box_corners(tmp_path, mass_scale, cable_scale):
+    # nominal realism, the payload and cable of a corner of the box in the physics only
+    true = _true_params(tmp_path, mass_scale, cable_scale)
+    port = free_udp_port()
+    log_dir = tmp_path / "log"
+    with vehicle([port], "--lockstep", "--realism", "nominal", "--true-params", str(true),
+                 log_path=tmp_path / "sim.log"):  # fmt: skip
+        res = fly(port, log_dir, tmp_path / "gains", "--no-resynthesis", "--max-age", "2")
+    assert res.returncode == 0, res.stderr
+    d = read_internals(log_dir / "internals.csv")
+    pos = d["x"][:, list(PAYLOAD_POSITION)]
+    final = np.linalg.norm(pos[-1] - (pos[0] + STEP))
+    peak = float(((pos - pos[0]) @ STEP / (STEP @ STEP)).max())
+    print(f"corner {mass_scale}x payload {cable_scale}x cable: final {final * 100:.2f} cm, "
+          f"peak progress {peak:.3f}")  # fmt: skip
+    assert final < 0.03
+
+
+_CABLE_UNKNOWN = pytest.mark.xfail(
+    strict=True,
+    reason="the estimator places the payload with the nominal cable length: 30 % off is "
+    "15 cm (measured true final errors 13.9-16.6 cm at the four corners)",
+)
+
+
+_JUST_OVER = pytest.mark.xfail(
+    strict=True,
+    reason="payload mass alone off: true final errors measured 3.42 cm (0.5x) and 3.38 cm "
+    "(1.5x) on the estimate, just over the 3 cm goal (not yet explained)",
+)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "mass_scale, cable_scale",
+    [
+        pytest.param(0.5, 1.0, marks=_JUST_OVER),
+        pytest.param(1.5, 1.0, marks=_JUST_OVER),
+        pytest.param(0.5, 0.7, marks=_CABLE_UNKNOWN),
+        pytest.param(0.5, 1.3, marks=_CABLE_UNKNOWN),
+        pytest.param(1.5, 0.7, marks=_CABLE_UNKNOWN),
+        pytest.param(1.5, 1.3, marks=_CABLE_UNKNOWN),
+    ],
+)
+def test_robust_design_on_the_estimate_at_the_box_corners(tmp_path, mass_scale, cable_scale):
+    # The issue's goal: nominal realism, the bridge on its estimator, a corner of the box in
+    # the physics only; the oracle is the truth in the vehicle's own .tlog.
+    import json
+    import subprocess
+
+    from tests.bridge_harness import cli
+
+    true = _true_params(tmp_path, mass_scale, cable_scale)
+    port = free_udp_port()
+    truth = tmp_path / "vehicle.tlog"
+    log_dir = tmp_path / "log"
+    with vehicle([port], "--lockstep", "--realism", "nominal", "--true-params", str(true),
+                 "--log", str(truth), log_path=tmp_path / "sim.log"):  # fmt: skip
+        res = fly(port, log_dir, tmp_path / "gains", "--no-resynthesis", "--max-age", "2",
+                  "--state-source", "estimate", "--cable-sensor", "mavlink",
+                  "--motor-lag", "0.03")  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    out = subprocess.run(cli("log", "summary", str(log_dir), "--truth", str(truth), "--json"),
+                         capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    s = json.loads(out.stdout)
+    assert s["state_source"] == "estimate"
+    print(f"corner {mass_scale}x payload {cable_scale}x cable, on the estimate: true final "
+          f"error {s['final_error_m'] * 100:.2f} cm")  # fmt: skip
+    assert s["final_error_m"] <= 0.03
