@@ -69,8 +69,10 @@ def main() -> None:
           f"p99 {np.percentile(costs, 99):.1f} us wall  (goal: median <= 100 us)")  # fmt: skip
     # The thread's CPU time leaves out the time other processes had the CPU (this machine is
     # shared): what the update itself costs.
-    print(f"  CPU time of the update: median {statistics.median(cpu):.1f} us, "
-          f"p99 {np.percentile(cpu, 99):.1f} us; load average {os.getloadavg()[0]:.1f}")
+    print(
+        f"  CPU time of the update: median {statistics.median(cpu):.1f} us, "
+        f"p99 {np.percentile(cpu, 99):.1f} us; load average {os.getloadavg()[0]:.1f}"
+    )
 
     plant = flight.plant
     h = hover(plant)

@@ -386,7 +386,8 @@ def fly_through_proxy(tmp_path: Path, cache: Path, spec: FaultSpec) -> FlightRes
     bridge_port = free_udp_port()
     log_dir = tmp_path / f"loss{spec.loss:g}_jitter{spec.jitter_s * 1e3:g}"
     with FaultProxy(("127.0.0.1", 0), ("127.0.0.1", bridge_port), spec, duration_s=300) as p:
-        with vehicle([p.listen_address[1]], log_path=tmp_path / "sim.log"):
+        # the paper's mixed gain: no margin for the nominal preset's 30 ms rotor lag
+        with vehicle([p.listen_address[1]], "--realism", "ideal", log_path=tmp_path / "sim.log"):
             res = fly(bridge_port, log_dir, cache, "--design", "mixed", "--no-resynthesis",
                       timeout_s=240)  # fmt: skip
     end_err, settle_err, reason = float("nan"), float("nan"), "no log"

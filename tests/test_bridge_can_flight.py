@@ -94,8 +94,8 @@ def test_real_time_step_over_can_reaches_the_target(can_channel, tmp_path, gains
     cache, result = gains_cache
     port = free_udp_port()
     log_dir = tmp_path / "log"
-    with vehicle([port], "--can-interface", "qp_udp", "--can-channel", can_channel,
-                 log_path=tmp_path / "sim.log"):  # fmt: skip
+    with vehicle([port], "--realism", "ideal", "--can-interface", "qp_udp",
+                 "--can-channel", can_channel, log_path=tmp_path / "sim.log"):  # fmt: skip
         res = fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis", "--output", "can",
                   "--can-interface", "qp_udp", "--can-channel", can_channel)  # fmt: skip
     assert res.returncode == 0, res.stderr

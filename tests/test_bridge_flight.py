@@ -140,7 +140,7 @@ def test_real_time_step_at_250_hz_completes_with_latency_logged(tmp_path, gains_
     cache, _ = gains_cache
     port = free_udp_port()
     log_dir = tmp_path / "log"
-    with vehicle([port], log_path=tmp_path / "sim.log"):
+    with vehicle([port], "--realism", "ideal", log_path=tmp_path / "sim.log"):
         res = fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis", "--rate", "250",
                   "--rt-priority", "20")  # fmt: skip
     assert res.returncode == 0, res.stderr
@@ -168,7 +168,8 @@ def test_payload_mass_change_mid_flight_swaps_gains_bumplessly(tmp_path, gains_c
     try:
         mission = tmp_path / "long_step.json"
         mission.write_text(json.dumps({"kind": "step", "duration_s": 20.0}))
-        with vehicle([port, gcs_port], "--lockstep", log_path=tmp_path / "sim.log"):
+        with vehicle([port, gcs_port], "--realism", "ideal", "--lockstep",
+                     log_path=tmp_path / "sim.log"):  # fmt: skip
             # lockstep: the loop and the re-synthesis share the CPU, not the vehicle's clock;
             # a generous --max-age keeps a loaded test machine from ending the flight early
             bridge = start_fly(port, log_dir, cache, "--design", "mixed", "--mission",
@@ -318,7 +319,7 @@ def test_signed_link_flies_and_an_unsigned_bridge_is_refused(tmp_path, gains_cac
     mission.write_text(json.dumps({"kind": "step", "offset_m": [0, 0, 0.5], "duration_s": 2}))
     common = ("--design", "mixed", "--no-resynthesis", "--mission", str(mission))
     port = free_udp_port()
-    with vehicle([port], "--lockstep", "--signing-key", str(key),
+    with vehicle([port], "--realism", "ideal", "--lockstep", "--signing-key", str(key),
                  log_path=tmp_path / "sim.log"):  # fmt: skip
         signed = fly(port, tmp_path / "signed", cache, *common, "--signing-key", str(key))
         unsigned = fly(port, tmp_path / "unsigned", cache, *common, timeout_s=120)

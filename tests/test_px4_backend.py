@@ -221,3 +221,40 @@ def test_the_cli_serves_a_peer_and_exits_cleanly_when_its_time_is_up():
     finally:
         proc.kill()
     assert times[0] == 0 and times[-1] >= 450_000
+
+
+def test_the_rotors_lag_their_commands_by_the_vehicles_time_constant():
+    """A step of PX4's motor outputs: the rotors reach 1 - 1/e of it after SIM_MOT_TAU, as
+    on the vehicle (the presets' actuator models fly behind PX4 too)."""
+    backend, peer, thread, result = _start(realism="nominal", actuator_timeout_s=30.0)
+    tau = backend.sensing.realism.motor_tau_s
+    assert tau == pytest.approx(0.03)
+    peer.setpoint.armed = True
+    try:
+        for _ in range(10):  # lockstep on, rotors at rest
+            peer.answer(peer.receive_until_sensor(), [0.0] * 16)
+        steps = round(tau / backend.config.step_s)
+        for _ in range(steps):
+            peer.answer(peer.receive_until_sensor(), [0.6] * 4 + [0.0] * 12)
+        peer.receive_until_sensor()  # the backend now waits for this step's answer
+        omega = backend.physics.omega.copy()
+    finally:
+        peer.close()
+        thread.join(timeout=10)
+    target = 0.6 * backend.airframe.omega_max_rad_s
+    elapsed = steps * backend.config.step_s
+    np.testing.assert_allclose(omega, target * (1 - math.exp(-elapsed / tau)), rtol=0.02)
+
+
+def test_the_harsh_presets_wind_pushes_the_payload_and_calm_air_does_not():
+    forces = {}
+    for realism in ("harsh", "ideal"):
+        backend, peer, thread, _ = _start(realism=realism, actuator_timeout_s=30.0)
+        try:
+            peer.fly(0.4)
+            forces[realism] = backend.physics.integrator.ext_force_n.copy()
+        finally:
+            peer.close()
+            thread.join(timeout=10)
+    assert np.linalg.norm(forces["harsh"]) > 1e-4  # drag of a 3-4 m/s wind with gusts
+    assert np.all(forces["ideal"] == 0.0)

@@ -188,8 +188,11 @@ def estimation_metrics(est: dict[str, np.ndarray], truth: Truth,
         "cable_rate_peak_rad_s": _peak(e[:, list(CABLE_RATES)]),
         "attitude_rms_rad": _rms(e[:, list(EULER_ANGLES)]),
         "attitude_peak_rad": _peak(e[:, list(EULER_ANGLES)]),
-        "attitude_truth": (truth.attitude_source if truth.attitude_source != "ATTITUDE" else
-                           "ATTITUDE (the vehicle's estimate, not the truth)"),  # fmt: skip
+        "attitude_truth": (
+            truth.attitude_source
+            if truth.attitude_source != "ATTITUDE"
+            else "ATTITUDE (the vehicle's estimate, not the truth)"
+        ),  # fmt: skip
     }
     # NEES over the scored components the truth knows (all of them, or all but attitude).
     exact_attitude = truth.attitude_source == "HIL_STATE_QUATERNION"

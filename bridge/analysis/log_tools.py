@@ -93,8 +93,10 @@ def summarize(log_dir: str | Path, truth_tlog: str | Path | None = None) -> dict
         truth = score.read_truth(truth_tlog)
         t0 = next((e.get("vehicle_t0_s") for e in events if e.get("event") == "engaged"), None)
         if t0 is None:
-            raise score.TruthError(f"{events_path}: no engagement with its vehicle time "
-                                   "(vehicle_t0_s): cannot line the flight up with the truth")
+            raise score.TruthError(
+                f"{events_path}: no engagement with its vehicle time "
+                "(vehicle_t0_s): cannot line the flight up with the truth"
+            )
         data = score.true_internals(data, truth, float(t0))
     out: dict[str, Any] = {
         "mission": kind,

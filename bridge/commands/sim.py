@@ -219,6 +219,8 @@ def _run_px4_backend(args: argparse.Namespace) -> int:
         spawn=Spawn(kind=args.spawn, payload_position_nwu_m=(0.0, 0.0, args.spawn_altitude)),
         duration_s=args.duration,
         tlog_path=Path(args.log) if args.log else None,
+        realism=args.realism,
+        true_params_path=Path(args.true_params) if args.true_params else None,
     )
     if args.cpu:
         pin_to_cpus(args.cpu)

@@ -174,4 +174,3 @@ class EstimatorConfig:
             raise EstimatorConfigError(f"esc_weight must be within (0, 1], got {self.esc_weight!r}")
         if self.max_fusion_delay_s >= self.history_s:
             raise EstimatorConfigError("max_fusion_delay_s must be below history_s")
-

@@ -41,8 +41,9 @@ def initial_state(
     phi, theta, psi = (float(v) for v in euler)
     x = np.zeros(N_STATES)
     x[PHI], x[THETA], x[PSI] = phi, theta, psi
-    x[DPHI], x[DTHETA], x[DPSI] = np.linalg.solve(euler_rate_matrix(phi, theta),
-                                                  np.asarray(body_rates, dtype=float))
+    x[DPHI], x[DTHETA], x[DPSI] = np.linalg.solve(
+        euler_rate_matrix(phi, theta), np.asarray(body_rates, dtype=float)
+    )
     if cable is not None:
         ax, ay = float(cable[0]), float(cable[1])
         d_frd = np.array([math.sin(ay), -math.sin(ax) * math.cos(ay), math.cos(ax) * math.cos(ay)])

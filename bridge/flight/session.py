@@ -95,8 +95,12 @@ def connect(
                ("LOCAL_POSITION_NED", min(rate_hz, 50.0))]  # fmt: skip
     unused = UNUSED_STREAMS
     if state_source == "estimate":
-        streams = [("ATTITUDE", rate_hz), ("LOCAL_POSITION_NED", min(rate_hz, 50.0)),
-                   ("HIGHRES_IMU", min(rate_hz, 50.0)), ("ESC_STATUS", min(rate_hz, 100.0))]
+        streams = [
+            ("ATTITUDE", rate_hz),
+            ("LOCAL_POSITION_NED", min(rate_hz, 50.0)),
+            ("HIGHRES_IMU", min(rate_hz, 50.0)),
+            ("ESC_STATUS", min(rate_hz, 100.0)),
+        ]
         unused = tuple(n for n in UNUSED_STREAMS if n != "HIGHRES_IMU")  # fmt: skip
     for name, hz in streams:
         msg_id = getattr(dialect, f"MAVLINK_MSG_ID_{name}", None)

@@ -57,7 +57,7 @@ TICK_MESSAGE = "ATTITUDE"
 
 @dataclass
 class VehicleClock:
-    """"Now" on the vehicle's clock, from the TIMESYNC offset or the newest sample time.
+    """ "Now" on the vehicle's clock, from the TIMESYNC offset or the newest sample time.
 
     Parameters
     ----------
@@ -91,7 +91,7 @@ class VehicleClock:
             self.newest_stamp_s = t_s
 
     def now_s(self, companion_now_s: float, tick_stamp_s: float | None = None) -> float:
-        """"Now" on the vehicle clock when the tick message (stamped ``tick_stamp_s``) came.
+        """ "Now" on the vehicle clock when the tick message (stamped ``tick_stamp_s``) came.
 
         Without a holding offset: the newest stamp, but never less than the previous "now"
         advanced by the tick message's own stamp step (the vehicle's time per tick), so it
@@ -128,6 +128,7 @@ class VehicleClock:
                 last_tick = tick_stamp_s
             self._last = (now, last_tick)
         return now
+
 
 @dataclass
 class EstimatedState:
@@ -221,8 +222,9 @@ class EstimatedState:
             elif kind == "ESC_STATUS":
                 t = si.sample_time_s(msg)
                 self.clock.stamp(t)
-                if self.estimator.rotor_speeds_measured(t, si.esc_speeds_rad_s(msg,
-                                                                              self.model_order)):
+                if self.estimator.rotor_speeds_measured(
+                    t, si.esc_speeds_rad_s(msg, self.model_order)
+                ):
                     self.esc_samples += 1
         except (AttributeError, KeyError, TypeError, ValueError, IndexError):
             self.malformed += 1
@@ -363,4 +365,3 @@ def for_session(
     say(f"state: estimated (cable sensor: {cable_sensor}, inputs "
         f"{', '.join(state.inputs)}, ESC_STATUS where sent)")  # fmt: skip
     return state
-

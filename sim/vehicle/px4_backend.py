@@ -36,7 +36,6 @@ from typing import Any
 import numpy as np
 
 from quadpayload.firmware_params import DEFAULT_PARAMS_PATH, Airframe, QuadPayloadError, read_params
-from quadpayload.sim.plant.model import Plant
 from quadpayload.sim.vehicle import telemetry as tm
 from quadpayload.sim.vehicle.flight_controller import Spawn
 from quadpayload.sim.vehicle.hil_sensors import (
@@ -49,6 +48,7 @@ from quadpayload.sim.vehicle.hil_sensors import (
     hil_state_quaternion,
 )
 from quadpayload.sim.vehicle.physics import Physics
+from quadpayload.sim.vehicle.sensing import Sensing, served_params
 from quadpayload.sim.wire.dialect import mavlink as mav
 from quadpayload.sim.wire.tlog import TlogWriter
 
@@ -105,6 +105,13 @@ class Px4BackendConfig:
         Also send PAYLOAD_STATE (PX4 ignores it; our own tools and logs read it).
     tlog_path
         Record every packet both ways.
+    realism
+        The vehicle's actuator and wind presets (``ideal``, ``nominal``, ``harsh``; None: the
+        ``.params`` file's ``SIM_*`` values): rotor lag, command quantization, coefficient
+        error and wind, as ``quadpayload sim`` flies them (:mod:`quadpayload.sim.vehicle.
+        sensing`). PX4's sensors are this module's own (:mod:`hil_sensors`).
+    true_params_path
+        Fly a true airframe that differs from the ``.params`` file (``--true-params``).
     """
 
     params_path: Path | None = None
@@ -124,6 +131,8 @@ class Px4BackendConfig:
     duration_s: float | None = None
     truth: bool = True
     tlog_path: Path | None = None
+    realism: str | None = None
+    true_params_path: Path | None = None
 
     def __post_init__(self) -> None:
         n = self.step_s / self.physics_dt_s
@@ -149,10 +158,15 @@ class Px4Backend:
     def __init__(self, config: Px4BackendConfig = Px4BackendConfig()) -> None:
         self.config = config
         path = config.params_path or DEFAULT_PARAMS_PATH
-        params = read_params(path).params
+        params = served_params(read_params(path).params, config.realism, None)
         self.airframe = Airframe.from_params(params)
-        self.plant = Plant.from_airframe(self.airframe)
-        self.physics = Physics(self.plant, config.spawn, config.physics_dt_s)
+        # The airframe that flies: the true one, with the presets' rotor lag, quantization,
+        # coefficient error and wind (the vehicle's own models).
+        self.sensing = Sensing(params, config, None, 1, 1)
+        self.plant = self.sensing.physics_plant(params)
+        self.physics = Physics(
+            self.plant, config.spawn, config.physics_dt_s, self.sensing.realism.motor_tau_s
+        )
         self.origin = tm.Origin(
             int(params["SIH_LOC_LAT0"]), int(params["SIH_LOC_LON0"]), float(params["SIH_LOC_H0"])
         )
@@ -291,7 +305,10 @@ class Px4Backend:
             self.rotor_cmd_rad_s = np.zeros(len(controls))
             return True
         frac = rotor_speed_fraction(controls)
-        self.rotor_cmd_rad_s = frac[self._model_order] * self.airframe.omega_max_rad_s
+        omega_max = self.airframe.omega_max_rad_s
+        self.rotor_cmd_rad_s = self.sensing.actuated(
+            frac[self._model_order] * omega_max, omega_max, self.plant.airframe.omega_max_rad_s
+        )
         return True
 
     def _wait_for_actuators(self) -> None:
@@ -324,6 +341,7 @@ class Px4Backend:
             self._poll()
             self.counters["free_steps"] += 1
         n = round(self.config.step_s / self.config.physics_dt_s)
+        self.sensing.payload_force(self.physics, self.config.step_s)
         self.physics.step(self.rotor_cmd_rad_s, n)
         self.steps += 1
 

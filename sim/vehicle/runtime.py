@@ -182,8 +182,10 @@ class VehicleRuntime:
         self.config = config
         path = config.params_path or DEFAULT_PARAMS_PATH
         pfile: ParamFile = read_params(path)
-        served = None if config.px4_params_path is None else apply_px4_dump(
-            pfile, config.px4_params_path
+        served = (
+            None
+            if config.px4_params_path is None
+            else apply_px4_dump(pfile, config.px4_params_path)
         )  # a stock PX4's set served; what the simulator uses of it applies
         params = served_params(pfile.params, config.realism, config.imu_noise_std)
         pfile = dataclasses.replace(pfile, params=params)
