@@ -317,7 +317,8 @@ def test_signed_link_flies_and_an_unsigned_bridge_is_refused(tmp_path, gains_cac
     key.chmod(0o600)
     mission = tmp_path / "short.json"
     mission.write_text(json.dumps({"kind": "step", "offset_m": [0, 0, 0.5], "duration_s": 2}))
-    common = ("--design", "mixed", "--no-resynthesis", "--mission", str(mission))
+    # The raw 2 s step (no set-point prefilter, which would still be on its way at the end).
+    common = ("--design", "mixed", "--no-resynthesis", "--no-prefilter", "--mission", str(mission))
     port = free_udp_port()
     with vehicle([port], "--realism", "ideal", "--lockstep", "--signing-key", str(key),
                  log_path=tmp_path / "sim.log"):  # fmt: skip
