@@ -62,8 +62,9 @@ class VehicleProcess:
     def __init__(self, ports: list[int], *extra: str, log_path: Path | None = None) -> None:
         links = [a for p in ports for a in ("--link", f"udpout:127.0.0.1:{p}")]
         self.log = open(log_path or os.devnull, "w")  # noqa: SIM115 - closed in stop()
-        # --truth: the bridge reads PAYLOAD_STATE until its estimator lands (issue 15).
-        self.proc = subprocess.Popen(cli("sim", "--spawn", "hover", "--truth", *links, *extra),
+        # No --truth: the bridge flies on its estimate by default; a test or benchmark that
+        # flies on the truth (fly --state-source truth) gives the vehicle --truth itself.
+        self.proc = subprocess.Popen(cli("sim", "--spawn", "hover", *links, *extra),
                                      stdout=self.log,
                                      stderr=subprocess.STDOUT, cwd=ROOT)  # fmt: skip
 

@@ -51,6 +51,7 @@ def lockstep_steps_on_can_commands(can_channel: str, tmp_path, steps: int = PROB
             vehicle(
                 [port],
                 "--lockstep",
+                "--truth",  # the probe paces itself on PAYLOAD_STATE
                 "--can-interface",
                 "qp_udp",
                 "--can-channel",

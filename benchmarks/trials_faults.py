@@ -386,10 +386,13 @@ def fly_through_proxy(tmp_path: Path, cache: Path, spec: FaultSpec) -> FlightRes
     bridge_port = free_udp_port()
     log_dir = tmp_path / f"loss{spec.loss:g}_jitter{spec.jitter_s * 1e3:g}"
     with FaultProxy(("127.0.0.1", 0), ("127.0.0.1", bridge_port), spec, duration_s=300) as p:
-        # the paper's mixed gain: no margin for the nominal preset's 30 ms rotor lag
-        with vehicle([p.listen_address[1]], "--realism", "ideal", log_path=tmp_path / "sim.log"):
+        # the paper's mixed gain: no margin for the nominal preset's 30 ms rotor lag; on the
+        # truth: the error read from the bridge's internals is then the payload's own (and the
+        # figures in docs/reliability.md were measured so)
+        with vehicle([p.listen_address[1]], "--realism", "ideal", "--truth",
+                     log_path=tmp_path / "sim.log"):  # fmt: skip
             res = fly(bridge_port, log_dir, cache, "--design", "mixed", "--no-resynthesis",
-                      timeout_s=240)  # fmt: skip
+                      "--state-source", "truth", timeout_s=240)  # fmt: skip
     end_err, settle_err, reason = float("nan"), float("nan"), "no log"
     try:
         d = read_internals(log_dir / "internals.csv")

@@ -13,7 +13,14 @@ import logging
 import os
 import sys
 
-from quadpayload.firmware_params import QuadPayloadError
+# One BLAS thread unless the user asks for more, set before numpy loads OpenBLAS: the control
+# loop's small matrix functions (a 4 x 4 or 16 x 16 expm per step when its steps vary, as on
+# the estimate in real time) took 5-25 ms each with OpenBLAS's threads spinning on a loaded
+# 2-core machine, 30 us on one thread; the vehicle's loop alike. The heavy work (synthesis,
+# campaigns) runs in solvers and process pools that do not depend on BLAS threads.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from quadpayload.firmware_params import QuadPayloadError  # noqa: E402 - after the BLAS setting
 
 #: name -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {

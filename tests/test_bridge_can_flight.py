@@ -53,15 +53,16 @@ def test_can_lockstep_step_matches_the_in_process_simulation(
     cache, result = request.getfixturevalue("gains_cache")
     port = free_udp_port()
     log_dir = tmp_path / "log"
-    # Compared with the in-process simulation (exact states, ideal rotors): the ideal vehicle.
-    with vehicle([port], "--lockstep", "--realism", "ideal", "--can-interface", "qp_udp",
-                 "--can-channel", can_channel,
+    # Compared with the in-process simulation (exact states, ideal rotors): the ideal vehicle,
+    # and the bridge on the truth (--truth, --state-source truth).
+    with vehicle([port], "--lockstep", "--realism", "ideal", "--truth", "--can-interface",
+                 "qp_udp", "--can-channel", can_channel,
                  log_path=tmp_path / "sim.log"):  # fmt: skip
         # --max-age: staleness is wall-clock time, which a loaded 2-core box stretches
         # without changing a lockstep trajectory.
         res = fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis", "--output", "can",
                   "--can-interface", "qp_udp", "--can-channel", can_channel,
-                  "--max-age", "1.0")  # fmt: skip
+                  "--max-age", "1.0", "--state-source", "truth")  # fmt: skip
     assert res.returncode == 0, res.stderr
     assert "mission complete" in res.stderr and "vehicle switched to HOLD" in res.stderr
     d = read_internals(log_dir / "internals.csv")
@@ -94,10 +95,12 @@ def test_real_time_step_over_can_reaches_the_target(can_channel, tmp_path, gains
     cache, result = gains_cache
     port = free_udp_port()
     log_dir = tmp_path / "log"
-    with vehicle([port], "--realism", "ideal", "--can-interface", "qp_udp",
+    # On the truth: compared with the in-process simulation at the vehicle's own stamps.
+    with vehicle([port], "--realism", "ideal", "--truth", "--can-interface", "qp_udp",
                  "--can-channel", can_channel, log_path=tmp_path / "sim.log"):  # fmt: skip
         res = fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis", "--output", "can",
-                  "--can-interface", "qp_udp", "--can-channel", can_channel)  # fmt: skip
+                  "--can-interface", "qp_udp", "--can-channel", can_channel,
+                  "--state-source", "truth")  # fmt: skip
     assert res.returncode == 0, res.stderr
     assert "mission complete" in res.stderr and "vehicle switched to HOLD" in res.stderr
     d = read_internals(log_dir / "internals.csv")

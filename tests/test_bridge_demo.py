@@ -20,11 +20,21 @@ def test_demo_flies_both_missions_and_writes_the_report(tmp_path):
     report = (out / "report.md").read_text()
     assert "## step (ends in HOLD)" in report and "## star (ends in LAND)" in report
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["step"]["final_error_m"] < 0.02
+    # The vehicle at its nominal realism, the bridge on its estimator, the figures the true
+    # payload's (the vehicle's own log). Measured (robust-mixed): step 3.1 cm final, star 2.0
+    # cm RMS, 4.0 cm peak; the mixed design's 3 cm goal is test_estimation_flight.py's.
+    assert metrics["step"]["final_error_m"] < 0.04
+    assert metrics["star"]["rms_error_m"] < 0.03
     assert metrics["star"]["peak_error_m"] < 0.05
     assert metrics["step"]["end_reason"] == metrics["star"]["end_reason"] == "mission complete"
-    for m in metrics.values():  # how each flight flew (issue 15)
-        assert (m["state_source"], m["realism"], m["motor_lag_s"]) == ("truth", "ideal", 0.0)
+    for m in metrics.values():  # how each flight flew, and the estimator's figures (issue 15)
+        assert (m["state_source"], m["realism"], m["motor_lag_s"]) == ("estimate", "nominal", 0.03)
+        est = m["estimation"]
+        assert {"payload_position_rms_m", "cable_angle_rms_rad", "cable_rate_rms_rad_s",
+                "attitude_rms_rad", "nees_in_band_fraction", "outliers_dropped"} <= set(est)
+        assert 0 < est["payload_position_rms_m"] <= 0.02
+        assert 0.0 <= est["nees_in_band_fraction"] <= 1.0
+    assert "| tracking | value | estimation | value |" in report
     for mission in ("step", "star"):
         assert (out / mission / "flight.tlog").stat().st_size > 0
         assert (out / mission / "payload_position.png").exists()

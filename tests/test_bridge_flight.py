@@ -65,19 +65,28 @@ def _in_process(plant, gains, x0, start, t_step_s, duration_s, omega_max):
     return simulate(plant, law, ref, cfg, x0=x0)
 
 
-def _fly_lockstep(tmp_path, cache, *extra: str, realism: str = "nominal"):
-    """Fly the mixed design's step against a lockstep vehicle; (result, log directory)."""
+#: Flags of a flight on the truth: the vehicle sends it, the bridge flies on it.
+TRUTH_SIM, TRUTH_FLY = ("--truth",), ("--state-source", "truth")
+
+
+def _fly_lockstep(tmp_path, cache, *extra: str, realism: str = "nominal", truth: bool = False):
+    """Fly the mixed design's step against a lockstep vehicle (on the estimate, or with
+    ``truth`` on the truth); (result, log directory)."""
     port = free_udp_port()
     log_dir = tmp_path / "log"
-    with vehicle([port], "--lockstep", "--realism", realism, log_path=tmp_path / "sim.log"):
-        res = fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis", *extra)
+    sim_extra, fly_extra = (TRUTH_SIM, TRUTH_FLY) if truth else ((), ())
+    with vehicle([port], "--lockstep", "--realism", realism, *sim_extra,
+                 log_path=tmp_path / "sim.log"):  # fmt: skip
+        res = fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis", *fly_extra,
+                  *extra)  # fmt: skip
     return res, log_dir
 
 
 def test_lockstep_step_matches_the_in_process_simulation(tmp_path, gains_cache, plant, airframe):
     cache, result = gains_cache
-    # The in-process simulation has exact states and ideal rotors: so must the vehicle.
-    res, log_dir = _fly_lockstep(tmp_path, cache, "--max-age", "2", realism="ideal")
+    # The in-process simulation has exact states and ideal rotors: so must the vehicle, and
+    # the bridge flies on the truth (PAYLOAD_STATE, which its tlog must hold).
+    res, log_dir = _fly_lockstep(tmp_path, cache, "--max-age", "2", realism="ideal", truth=True)
     assert res.returncode == 0, res.stderr
     assert "mission complete" in res.stderr and "vehicle switched to HOLD" in res.stderr
     d = read_internals(log_dir / "internals.csv")
@@ -104,8 +113,12 @@ def test_vehicle_killed_mid_flight(tmp_path, gains_cache):
     cache, _ = gains_cache
     port = free_udp_port()
     log_dir = tmp_path / "log"
-    with vehicle([port], log_path=tmp_path / "sim.log") as v:
-        bridge = start_fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis")
+    # On the truth: the subject is the lost link. Flown on the estimate in real time the flight
+    # diverged within 0.5 s of engagement in 3 of 5 runs at a load of 9-10 on this 2-core
+    # machine (none in lockstep), ending "safety limit" before the kill.
+    with vehicle([port], *TRUTH_SIM, log_path=tmp_path / "sim.log") as v:
+        bridge = start_fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis",
+                           *TRUTH_FLY)  # fmt: skip
         try:
             _wait_engaged(bridge, log_dir, timeout_s=180, poll_s=0.2)
             time.sleep(1.0)
@@ -140,9 +153,11 @@ def test_real_time_step_at_250_hz_completes_with_latency_logged(tmp_path, gains_
     cache, _ = gains_cache
     port = free_udp_port()
     log_dir = tmp_path / "log"
-    with vehicle([port], "--realism", "ideal", log_path=tmp_path / "sim.log"):
+    # On the truth: the steps' times are then the vehicle's own PAYLOAD_STATE stamps (on the
+    # estimate they are "now" from the TIMESYNC offset, which jitters with the wall clock).
+    with vehicle([port], "--realism", "ideal", *TRUTH_SIM, log_path=tmp_path / "sim.log"):
         res = fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis", "--rate", "250",
-                  "--rt-priority", "20")  # fmt: skip
+                  "--rt-priority", "20", *TRUTH_FLY)  # fmt: skip
     assert res.returncode == 0, res.stderr
     d = read_internals(log_dir / "internals.csv")
     assert d["t_s"][-1] >= 10.5
@@ -168,12 +183,14 @@ def test_payload_mass_change_mid_flight_swaps_gains_bumplessly(tmp_path, gains_c
     try:
         mission = tmp_path / "long_step.json"
         mission.write_text(json.dumps({"kind": "step", "duration_s": 20.0}))
-        with vehicle([port, gcs_port], "--realism", "ideal", "--lockstep",
+        # On the truth: the estimator's model keeps the airframe it started with, so on the
+        # estimate the swap's feed-forward check would measure the estimator's bias.
+        with vehicle([port, gcs_port], "--realism", "ideal", "--lockstep", *TRUTH_SIM,
                      log_path=tmp_path / "sim.log"):  # fmt: skip
             # lockstep: the loop and the re-synthesis share the CPU, not the vehicle's clock;
             # a generous --max-age keeps a loaded test machine from ending the flight early
             bridge = start_fly(port, log_dir, cache, "--design", "mixed", "--mission",
-                               str(mission), "--max-age", "2.0")  # fmt: skip
+                               str(mission), "--max-age", "2.0", *TRUTH_FLY)  # fmt: skip
             try:
                 wait_heartbeat(gcs, 30)
                 _wait_engaged(bridge, log_dir, timeout_s=90, poll_s=0.1)
@@ -283,8 +300,10 @@ def test_ctrl_c_hands_back_to_hold_and_says_so(tmp_path, gains_cache):
     log_dir = tmp_path / "log"
     gcs = open_link(f"udpin:127.0.0.1:{gcs_port}", source_system=250, source_component=190)
     try:
-        with vehicle([port, gcs_port], log_path=tmp_path / "sim.log"):
-            bridge = start_fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis")
+        # On the truth, as the lost-link test (real time on the estimate is load-sensitive)
+        with vehicle([port, gcs_port], *TRUTH_SIM, log_path=tmp_path / "sim.log"):
+            bridge = start_fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis",
+                               *TRUTH_FLY)  # fmt: skip
             try:
                 _wait_engaged(bridge, log_dir, timeout_s=180, poll_s=0.2)
                 time.sleep(1.0)
@@ -366,3 +385,22 @@ def test_the_safety_envelope_is_validated():
         FlightConfig(max_error_m=float("nan"))
     with pytest.raises(FlightError, match="arrival-tolerance"):
         FlightConfig(arrival_tolerance_m=0.0)
+
+
+def test_flying_on_the_truth_without_the_vehicles_truth_is_refused_in_one_line(
+    tmp_path, gains_cache
+):
+    # The vehicle without --truth sends no PAYLOAD_STATE: --state-source truth must say what
+    # is missing and stop before OFFBOARD (exit 2), not wait out the start timeout.
+    cache, _ = gains_cache
+    port = free_udp_port()
+    log_dir = tmp_path / "log"
+    with vehicle([port], "--lockstep", "--realism", "ideal", log_path=tmp_path / "sim.log"):
+        res = fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis",
+                  *TRUTH_FLY, timeout_s=120)  # fmt: skip
+    assert res.returncode == 2, res.stderr[-1000:]
+    last = res.stderr.strip().splitlines()[-1]
+    assert "no PAYLOAD_STATE" in last and "sim --truth" in last, last
+    assert "Traceback" not in res.stderr
+    (end,) = _events(log_dir, "end")
+    assert end["reason"] == "error" and end["steps"] == 0

@@ -43,12 +43,15 @@ def test_lockstep_step_over_dds_ends_on_target(tmp_path, gains_cache, output, re
     port = free_udp_port()
     log_dir = tmp_path / "log"
     stats = tmp_path / "sim.json"
-    with vehicle([port], "--lockstep", "--realism", realism, "--dds", "--dds-domain", domain,
-                 "--stats-json",
+    # On the truth (--truth, --state-source truth): the oracle is the payload's own position
+    # at the vehicle's own 4 ms stamps; the transport is what is under test.
+    with vehicle([port], "--lockstep", "--realism", realism, "--truth", "--dds",
+                 "--dds-domain", domain, "--stats-json",
                  str(stats), log_path=tmp_path / "sim.log") as v:  # fmt: skip
         res = fly(port, log_dir, gains_cache, "--transport", "dds", "--output",
                   output, "--mission", "step", "--dds-domain", domain,
-                  "--no-resynthesis", "--max-age", "2", *_PATIENT)  # fmt: skip
+                  "--no-resynthesis", "--max-age", "2", "--state-source", "truth",
+                  *_PATIENT)  # fmt: skip
         v.proc.send_signal(signal.SIGINT)  # the vehicle writes its statistics as it stops
         v.proc.wait(timeout=20)
     assert res.returncode == 0, res.stderr[-2000:]

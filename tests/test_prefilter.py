@@ -94,3 +94,29 @@ def test_bad_settings_are_refused():
         PrefilterConfig(input=0.0)
     with pytest.raises(PrefilterError, match="velocity"):
         PrefilterConfig(velocity=float("nan"))
+
+
+def test_a_step_whose_time_steps_vary_filters_as_with_exact_transitions():
+    # Flown on the estimate in real time the law's times come from the wall clock: every
+    # step differs. The composed transitions (no matrix exponential per call) must give the
+    # filtered step of exact ones: after the jump the offset from the raw reference follows
+    # d' = (A - B K) d, here propagated with scipy's expm of every step.
+    import scipy.linalg
+
+    step = StepReference(PLANT)
+    f = Prefilter(LIN.A, LIN.B)
+    acl = f.A - f.B @ f.K
+    rng = np.random.default_rng(3)
+    t, t_prev, d, checked = 0.0, 0.0, None, 0
+    while t < 6.0:
+        out = f(t, step.initial_state, step.sample(t))
+        offset = out.x_d - step.sample(t).x_d
+        if d is not None:
+            d = scipy.linalg.expm(acl * (t - t_prev)) @ d
+            assert offset == pytest.approx(d, abs=1e-9)
+            checked += 1
+        elif t > 0.6:  # past the jump at 0.5 s
+            d = offset
+        t_prev = t
+        t += float(rng.uniform(0.0005, 0.02))
+    assert checked > 300 and np.abs(d).max() > 1e-3  # the offset was still decaying

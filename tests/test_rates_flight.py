@@ -74,8 +74,7 @@ def test_ardupilot_vehicle_is_refused_with_one_line(tmp_path):
 
 def test_fly_rates_refuses_what_it_does_not_fly_with_one_line(tmp_path):
     port = free_udp_port()  # nothing listens: the refusals come before any connection
-    for extra, why in ((("--state-source", "estimate"), "--state-source truth"),
-                       (("--transport", "dds"), "--transport dds")):  # fmt: skip
+    for extra, why in ((("--transport", "dds"), "--transport dds"),):
         res = subprocess.run(
             cli("fly", "--connect", f"udpin:127.0.0.1:{port}", "--output", "rates", *extra,
                 "--heartbeat-timeout", "1", "--gains-cache", str(tmp_path)),
@@ -95,60 +94,85 @@ def test_ardupilot_float_cast_parameters_and_thrust_semantics():
     assert thrust_is_thrust(8) and not thrust_is_thrust(0)
 
 
+def _summary(log_dir, truth):
+    res = subprocess.run(cli("log", "summary", str(log_dir), "--truth", str(truth), "--json"),
+                         capture_output=True, text=True, timeout=120, cwd=ROOT)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    return json.loads(res.stdout)
+
+
+def _fly_rates(tmp_path, realism, mission, timeout_s=300):
+    """``fly --output rates`` on the estimate (the default) against a lockstep vehicle at
+    ``realism``, the vehicle's own .tlog holding the truth; (result, log dir, summary)."""
+    port = free_udp_port()
+    log_dir, truth = tmp_path / "log", tmp_path / "vehicle.tlog"
+    with vehicle([port], "--lockstep", "--realism", realism, "--log", str(truth),
+                 log_path=tmp_path / "sim.log"):  # fmt: skip
+        res = fly(port, log_dir, tmp_path / "cache", "--output", "rates", "--design", "mixed",
+                  "--mission", mission, "--max-age", "2", timeout_s=timeout_s)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert "mission complete" in res.stderr
+    return res, log_dir, _summary(log_dir, truth)
+
+
 @pytest.mark.slow
-def test_two_process_rates_step_ends_on_target(tmp_path, plant, airframe):
+@pytest.mark.parametrize(("realism", "tolerance_m"), [("nominal", 0.03), ("ideal", 0.02)])
+def test_two_process_rates_step_on_the_estimate_ends_on_target(tmp_path, plant, airframe,
+                                                               realism, tolerance_m):  # fmt: skip
     """``sim --lockstep`` and ``fly --output rates --mission step``: the paper's step flown
-    with body-rate setpoints through the vehicle's PX4 rate loop."""
+    with body-rate setpoints through the vehicle's PX4 rate loop, on the estimator (which
+    predicts with the ESCs' measured speeds); the oracle is the vehicle's truth."""
     from quadpayload.bridge.analysis.closed_loop import SimConfig, simulate
     from quadpayload.bridge.analysis.metrics import settling_time
     from quadpayload.bridge.control.law import LawConfig, TrackingLaw
     from quadpayload.bridge.control.reference import StepReference
     from quadpayload.bridge.control.synthesis import synthesize
 
-    port = free_udp_port()
-    log_dir = tmp_path / "log"
-    with vehicle([port], "--lockstep", log_path=tmp_path / "sim.log"):
-        res = fly(port, log_dir, tmp_path / "cache", "--output", "rates", "--design", "mixed",
-                  "--mission", "step", "--max-age", "2")  # fmt: skip
-    assert res.returncode == 0, res.stderr
-    assert "mission complete" in res.stderr and "vehicle switched to HOLD" in res.stderr
+    res, log_dir, s = _fly_rates(tmp_path, realism, "step")
+    assert "rotor speeds: ESC_STATUS alone" in res.stderr
+    assert "vehicle switched to HOLD" in res.stderr
     outcome = json.loads((log_dir / "outcome.json").read_text())
     assert outcome["output"] == "rates" and outcome["handed_back"]
+    assert s["state_source"] == "estimate"
+    assert s["final_error_m"] < tolerance_m, f"ended {100 * s['final_error_m']:.1f} cm off"
+    # Settling (5 % of the step, the true payload, from the engagement) within 30 % of the
+    # motor-level mixed design's (in-process, exact state).
     d = read_internals(log_dir / "internals.csv")
-    pos = d["x"][:, PAYLOAD_POSITION]
-    target = pos[0] + STEP
-    final = float(np.linalg.norm(pos[-1] - target))
-    assert final < 0.03, f"ended {100 * final:.1f} cm from the target"
-    # Settling (5 % of the step) within 30 % of the motor-level mixed design's.
-    t = d["t_s"] - d["t_s"][0]
+    t_end = float(d["t_s"][-1] - d["t_s"][0])
     step_at = 0.5
-    err = np.linalg.norm(pos - target, axis=1)
-    after = t >= step_at
-    ts_rates = settling_time(t[after], err[after], 0.05 * float(np.linalg.norm(STEP)))
     gain = synthesize("mixed", airframe)
     law = TrackingLaw(gain.K, LawConfig(omega_max_rad_s=airframe.omega_max_rad_s))
-    start = tuple(float(v) for v in pos[0])
-    ref = StepReference(plant, target_m=tuple(target), start_m=start, t_step_s=step_at,
-                        duration_s=float(t[-1]))  # fmt: skip
-    sim = simulate(plant, law, ref, SimConfig(duration_s=float(t[-1])))
+    ref = StepReference(plant, target_m=tuple(STEP), start_m=(0.0, 0.0, 0.0),
+                        t_step_s=step_at, duration_s=t_end)  # fmt: skip
+    sim = simulate(plant, law, ref, SimConfig(duration_s=t_end))
     st = np.asarray(sim.t_s)
-    e_m = np.linalg.norm(np.asarray(sim.position_m) - target, axis=1)
-    ts_motor = settling_time(st[st >= step_at], e_m[st >= step_at], 0.05 * math.sqrt(3))
+    e_m = np.linalg.norm(np.asarray(sim.position_m) - STEP, axis=1)
+    ts_motor = settling_time(st, e_m, 0.05 * math.sqrt(3))
+    ts_rates = s["settling_time_s"]
     assert ts_rates <= 1.3 * ts_motor, f"settled in {ts_rates:.2f} s vs {ts_motor:.2f} s"
 
 
 @pytest.mark.slow
-def test_two_process_rates_star_tracks_within_3_cm_rms(tmp_path):
-    """The star flown with body-rate setpoints (nominal realism): within 3 cm RMS."""
+@pytest.mark.parametrize(("realism", "tolerance_m"), [("nominal", 0.03), ("ideal", 0.02)])
+def test_two_process_rates_star_on_the_estimate_tracks_within_tolerance(tmp_path, realism,
+                                                                         tolerance_m):  # fmt: skip
+    """The star flown with body-rate setpoints on the estimator: RMS of the true payload's
+    error within 3 cm at nominal realism, 2 cm at ideal."""
+    _, _, s = _fly_rates(tmp_path, realism, "star", timeout_s=600)
+    assert s["rms_error_m"] < tolerance_m, f"tracking error {100 * s['rms_error_m']:.2f} cm RMS"
+
+
+@pytest.mark.slow
+def test_two_process_rates_step_on_the_truth_ends_on_target(tmp_path):
+    """The same step on the truth (``sim --truth``, ``fly --state-source truth``)."""
     port = free_udp_port()
     log_dir = tmp_path / "log"
-    with vehicle([port], "--lockstep", log_path=tmp_path / "sim.log"):
+    with vehicle([port], "--lockstep", "--truth", log_path=tmp_path / "sim.log"):
         res = fly(port, log_dir, tmp_path / "cache", "--output", "rates", "--design", "mixed",
-                  "--mission", "star", "--max-age", "2", timeout_s=600)  # fmt: skip
+                  "--mission", "step", "--max-age", "2", "--state-source", "truth")  # fmt: skip
     assert res.returncode == 0, res.stderr
     assert "mission complete" in res.stderr
     d = read_internals(log_dir / "internals.csv")
-    err = np.linalg.norm(d["x"][:, PAYLOAD_POSITION] - d["x_d"][:, PAYLOAD_POSITION], axis=1)
-    t = d["t_s"] - d["t_s"][0]
-    rms = math.sqrt(float(np.trapezoid(err**2, t)) / float(t[-1]))
-    assert rms < 0.03, f"tracking error {100 * rms:.2f} cm RMS"
+    pos = d["x"][:, PAYLOAD_POSITION]
+    final = float(np.linalg.norm(pos[-1] - (pos[0] + STEP)))
+    assert final < 0.03, f"ended {100 * final:.1f} cm from the target"

@@ -37,10 +37,12 @@ def test_lockstep_step_with_the_robust_design_matches_the_in_process_simulation(
     gains, _ = GainsCache(cache).get("robust-mixed", airframe)
     port = free_udp_port()
     log_dir = tmp_path / "log"
-    # ideal realism: exact, immediate telemetry and rotors, so the in-process simulation of
-    # the same law is the oracle
-    with vehicle([port], "--lockstep", "--realism", "ideal", log_path=tmp_path / "sim.log"):
-        res = fly(port, log_dir, cache, "--no-resynthesis", "--max-age", "2")
+    # ideal realism: exact, immediate telemetry and rotors, and the bridge on the truth, so
+    # the in-process simulation of the same law is the oracle
+    with vehicle([port], "--lockstep", "--realism", "ideal", "--truth",
+                 log_path=tmp_path / "sim.log"):  # fmt: skip
+        res = fly(port, log_dir, cache, "--no-resynthesis", "--max-age", "2",
+                  "--state-source", "truth")  # fmt: skip
     assert res.returncode == 0, res.stderr
     assert "robust-mixed" in res.stderr and "mission complete" in res.stderr
     d = read_internals(log_dir / "internals.csv")
@@ -60,12 +62,15 @@ def test_lockstep_step_with_the_robust_design_matches_the_in_process_simulation(
 
 @pytest.mark.slow
 def test_robust_design_flies_the_step_at_nominal_realism(tmp_path, airframe):
-    # the vehicle's nominal realism: rotor lag, a noisy, late estimate, ESC telemetry
+    # the vehicle's nominal realism (rotor lag, wind) with the bridge on the truth: the
+    # design's margins alone (on the estimate: the demo and test_estimation_flight.py)
     cache = tmp_path / "gains"
     port = free_udp_port()
     log_dir = tmp_path / "log"
-    with vehicle([port], "--lockstep", "--realism", "nominal", log_path=tmp_path / "sim.log"):
-        res = fly(port, log_dir, cache, "--no-resynthesis", "--max-age", "2")
+    with vehicle([port], "--lockstep", "--realism", "nominal", "--truth",
+                 log_path=tmp_path / "sim.log"):  # fmt: skip
+        res = fly(port, log_dir, cache, "--no-resynthesis", "--max-age", "2",
+                  "--state-source", "truth")  # fmt: skip
     assert res.returncode == 0, res.stderr
     d = read_internals(log_dir / "internals.csv")
     pos = d["x"][:, list(PAYLOAD_POSITION)]
@@ -95,13 +100,15 @@ def _true_params(tmp_path, mass_scale: float, cable_scale: float):
     "mass_scale, cable_scale", [(0.5, 0.7), (0.5, 1.3), (1.5, 0.7), (1.5, 1.3)]
 )
 def test_robust_design_flies_the_step_at_the_box_corners(tmp_path, mass_scale, cable_scale):
-    # nominal realism, the payload and cable of a corner of the box in the physics only
+    # nominal realism, the payload and cable of a corner of the box in the physics only, the
+    # bridge on the truth (on the estimate: the test below)
     true = _true_params(tmp_path, mass_scale, cable_scale)
     port = free_udp_port()
     log_dir = tmp_path / "log"
     with vehicle([port], "--lockstep", "--realism", "nominal", "--true-params", str(true),
-                 log_path=tmp_path / "sim.log"):  # fmt: skip
-        res = fly(port, log_dir, tmp_path / "gains", "--no-resynthesis", "--max-age", "2")
+                 "--truth", log_path=tmp_path / "sim.log"):  # fmt: skip
+        res = fly(port, log_dir, tmp_path / "gains", "--no-resynthesis", "--max-age", "2",
+                  "--state-source", "truth")  # fmt: skip
     assert res.returncode == 0, res.stderr
     d = read_internals(log_dir / "internals.csv")
     pos = d["x"][:, list(PAYLOAD_POSITION)]

@@ -1,8 +1,10 @@
 """``quadpayload demo``: the main job, end to end on the simulated vehicle.
 
-Starts ``quadpayload sim`` as its own process on loopback, then flies the paper's step and
-the star with the mixed design through ``quadpayload fly`` (another process), the star ending
-in LAND; writes each flight's logs and figures and a Markdown report to ``--out``.
+Starts ``quadpayload sim`` as its own process on loopback (``--realism nominal``: the noisy,
+late estimate, the cable encoder, 30 ms rotors), then flies the paper's step and the star with
+the robust mixed design through ``quadpayload fly`` (another process) on the bridge's
+estimator, the star ending in LAND; scores each flight against the truth in the vehicle's own
+``.tlog`` and writes each flight's logs and figures and a Markdown report to ``--out``.
 """
 
 from __future__ import annotations
@@ -42,14 +44,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--state-source",
         choices=("estimate", "truth"),
-        default="truth",
-        help="what the bridge flies on (fly --state-source; default truth)",
+        default="estimate",
+        help="what the bridge flies on (fly --state-source; default estimate; truth runs the "
+        "vehicle with --truth, for comparison)",
     )
     parser.add_argument(
         "--realism",
         choices=("ideal", "nominal", "harsh"),
-        default="ideal",
-        help="the vehicle's sensor, actuator and wind models (sim --realism; default ideal)",
+        default="nominal",
+        help="the vehicle's sensor, actuator and wind models (sim --realism; default nominal)",
     )
 
 
@@ -74,11 +77,11 @@ def run(args: argparse.Namespace) -> int:
         port = s.getsockname()[1]
         gcs_port = _free_port()  # while ``port`` is held, so the two differ
     cli = [sys.executable, "-m", "quadpayload.bridge.cli"]
-    # --truth: PAYLOAD_STATE for --state-source truth (the default until the estimate is).
-    # --realism ideal by default: the mixed design has no margin for the nominal 30 ms rotor
-    # lag yet (issue 16); with it the star's peak error was 0.21 m instead of under 5 cm.
-    sim_cmd = [*cli, "sim", "--truth", "--realism", args.realism,
-               "--link", f"udpout:127.0.0.1:{port}"]  # fmt: skip
+    # The vehicle sends the exact state (PAYLOAD_STATE, --truth) only for a flight on the
+    # truth; on the estimate its own log (--log, below) is the truth the flights are scored by.
+    sim_cmd = [*cli, "sim", "--realism", args.realism, "--link", f"udpout:127.0.0.1:{port}"]
+    if args.state_source == "truth":
+        sim_cmd.append("--truth")
     if args.lockstep:
         # Lockstep advances only on motor commands, so nothing could fly a takeoff: start in
         # the air (armed, in Hold), as after one.
@@ -231,35 +234,46 @@ def _wait_disarmed(port: int, say) -> None:
         conn.close()
 
 
-def _report(flights: list, args: argparse.Namespace, out: object) -> str:
+def _cell(value) -> str:
     import math
+
+    if isinstance(value, float):
+        return "n/a" if math.isnan(value) else f"{value:.4g}"
+    return str(value)
+
+
+def _report(flights: list, args: argparse.Namespace, out: object) -> str:
     from pathlib import Path
 
     lines = [
         "# quadpayload demo",
         "",
         f"Simulated vehicle ({'lockstep' if args.lockstep else 'real time'}) and the bridge in "
-        f"two processes over loopback UDP; {args.design} design, control at {args.rate:g} Hz.",
+        f"two processes over loopback UDP; {args.design} design, control at {args.rate:g} Hz; "
+        f"the vehicle at realism {args.realism}, the bridge on the "
+        f"{'estimate' if args.state_source == 'estimate' else 'truth'}. Tracking figures are "
+        "the true payload's (the vehicle's own log); estimation figures the estimator's error "
+        "against that truth.",
         "",
     ]
     for mission, end, summary, figures in flights:
-        lines += [f"## {mission} (ends in {end.upper()})", "", "| metric | value |", "|---|---|"]
-        flat = {}
-        for key, value in summary.items():
-            if isinstance(value, dict):  # the estimation block, beside the tracking figures
-                flat.update({f"{key}.{k}": v for k, v in value.items()})
-            else:
-                flat[key] = value
-        for key, value in flat.items():
-            if isinstance(value, float):
-                text = "n/a" if math.isnan(value) else f"{value:.4g}"
-            else:
-                text = str(value)
-            lines.append(f"| `{key}` | {text} |")
+        # The tracking figures (against the truth) and, beside them, the estimator's.
+        tracking = [(k, v) for k, v in summary.items() if not isinstance(v, dict)]
+        estimation = list(summary.get("estimation", {}).items())
+        lines += [f"## {mission} (ends in {end.upper()})", "",
+                  "| tracking | value | estimation | value |", "|---|---|---|---|"]  # fmt: skip
+        for i in range(max(len(tracking), len(estimation))):
+            cells = []
+            for rows in (tracking, estimation):
+                key, value = rows[i] if i < len(rows) else ("", "")
+                cells += [f"`{key}`" if key else "", _cell(value)]
+            lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
         for fig in figures:
             rel = Path(fig).relative_to(Path(out))
             lines.append(f"![{rel.stem}]({rel.as_posix()})")
         lines += ["", f"Logs: `{mission}/flight.tlog` (every packet both ways), "
-                  f"`{mission}/internals.csv`, `{mission}/events.jsonl`.", ""]  # fmt: skip
+                  f"`{mission}/internals.csv`, `{mission}/events.jsonl`"
+                  + (f", `{mission}/estimator.csv`." if "estimation" in summary else "."),
+                  ""]  # fmt: skip
     return "\n".join(lines)

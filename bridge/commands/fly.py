@@ -151,9 +151,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--state-source",
         choices=("estimate", "truth"),
-        default="truth",
+        default="estimate",
         help="what the law flies on: the estimator (from PX4's estimate, the IMU, ESCs and the "
-        "cable sensor) or the truth (PAYLOAD_STATE, the vehicle's --truth) (default truth)",
+        "cable sensor; the default) or, for comparison, the truth (PAYLOAD_STATE: needs the "
+        "vehicle's --truth)",
     )
     parser.add_argument(
         "--cable-sensor",
@@ -165,10 +166,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--motor-lag",
         type=float,
-        default=0.0,
+        default=None,
         metavar="S",
-        help="rotor time constant the estimator assumes for commanded speeds, s (default 0; "
-        "ESC_STATUS speeds are used where the vehicle sends them)",
+        help="rotor time constant the estimator assumes for commanded speeds, s (default: the "
+        "airframe's nominal 0.03 the robust design assumes; 0 for ideal rotors). ESC_STATUS "
+        "speeds are used where the vehicle sends them, and alone with --output rates",
     )
     parser.add_argument(
         "--heartbeat-timeout",
@@ -180,7 +182,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
     import sys
     import time
     from pathlib import Path
@@ -189,8 +190,9 @@ def run(args: argparse.Namespace) -> int:
     from quadpayload.bridge.flight.flight import Flight
     from quadpayload.bridge.flight.gains_cache import GainsCache, resynthesis_worker
     from quadpayload.bridge.flight.mission import MissionSpec
+    from quadpayload.bridge.flight.outcome import exit_code, write_outcome
     from quadpayload.bridge.flight.outputs import MavlinkMotorOutput, load_signing_key_file
-    from quadpayload.bridge.flight.priority import set_realtime_priority
+    from quadpayload.bridge.flight.priority import apply_rt_priority
     from quadpayload.bridge.flight.session import connect
 
     def say(line: str) -> None:
@@ -219,21 +221,20 @@ def run(args: argparse.Namespace) -> int:
     if log_dir is not None:
         log_dir.mkdir(parents=True, exist_ok=True)
     if args.output == "rates":
-        if args.state_source == "estimate":
-            raise FlightError("--output rates flies on --state-source truth for now: the "
-                              "estimator's rotor model is fed motor commands")  # fmt: skip
         from quadpayload.bridge.flight.ardupilot import check_rates_autopilot
         from quadpayload.bridge.flight.rates_flight import fly_rates
 
         session = connect(args.connect, config.rate_hz, args.heartbeat_timeout, log_dir, key,
                           say, check_heartbeat=check_rates_autopilot,
-                          local_params=local)  # fmt: skip
+                          local_params=local, state_source=args.state_source)  # fmt: skip
+        # The rate setpoints are not rotor speeds: the estimator predicts with the ESCs'.
+        estimated = _estimated(args, session, log_dir, say, esc_only=True)
 
         def pin() -> None:
             if args.cpu:
                 say(f"control loop pinned to CPU {','.join(map(str, pin_to_cpus(args.cpu)))}")
 
-        return fly_rates(args, session, config, mission, log_dir, say, pin)
+        return fly_rates(args, session, config, mission, log_dir, say, pin, estimated)
     session = connect(args.connect, config.rate_hz, args.heartbeat_timeout, log_dir,
                       key, say, local_params=local, state_source=args.state_source)  # fmt: skip
     cache = GainsCache(args.gains_cache)
@@ -255,11 +256,7 @@ def run(args: argparse.Namespace) -> int:
     # After the synthesis and the worker's start: neither runs pinned or at real-time priority.
     if args.cpu:
         say(f"control loop pinned to CPU {','.join(map(str, pin_to_cpus(args.cpu)))}")
-    if args.rt_priority:
-        if not 1 <= args.rt_priority <= 99:
-            raise FlightError("--rt-priority must be within 1 .. 99")
-        if set_realtime_priority(args.rt_priority):
-            say(f"control loop at SCHED_FIFO priority {args.rt_priority}")
+    apply_rt_priority(args.rt_priority, say)
     transport = commander = None
     if output_kind in DDS_OUTPUTS:
         from quadpayload.bridge.flight.dds_transport import (
@@ -289,11 +286,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         output = MavlinkMotorOutput(session.conn, session.conn.target_system,
                                     session.conn.target_component)  # fmt: skip
-    estimated = None
-    if args.state_source == "estimate":
-        from quadpayload.bridge.flight.state_estimate import for_session
-
-        estimated = for_session(session, args.cable_sensor, args.motor_lag, log_dir, say)
+    estimated = _estimated(args, session, log_dir, say)
     try:
         flight = Flight(session.conn, session.params, gains, mission, output, config,
                                log_dir, cache, say,
@@ -315,11 +308,15 @@ def run(args: argparse.Namespace) -> int:
         if session.tlog is not None:
             session.tlog.close()
         session.conn.close()
-    if log_dir is not None:
-        (log_dir / "outcome.json").write_text(json.dumps({
-            "reason": outcome.reason, "message": outcome.message,
-            "handed_back": outcome.handed_back, "steps": outcome.steps,
-            "gain_swaps": outcome.gain_swaps}, indent=2) + "\n")  # fmt: skip
-    if outcome.reason == "interrupted":
-        return 130
-    return 0 if outcome.ok else 1
+    write_outcome(log_dir, outcome)
+    return exit_code(outcome)
+
+
+def _estimated(args: argparse.Namespace, session, log_dir, say, esc_only: bool = False):
+    """The estimator for ``--state-source estimate`` (None on the truth)."""
+    if args.state_source != "estimate":
+        return None
+    from quadpayload.bridge.flight.state_estimate import for_session
+
+    return for_session(session, args.cable_sensor, args.motor_lag, log_dir, say,
+                       esc_only=esc_only)  # fmt: skip

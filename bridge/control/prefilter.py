@@ -97,6 +97,14 @@ def reference_gain(A: np.ndarray, B: np.ndarray, config: PrefilterConfig) -> np.
     return np.linalg.solve(R, B.T @ P)
 
 
+#: Resolution of a varying step's transition, s (:meth:`Prefilter._transition`).
+TRANSITION_TICK_S = 1e-4
+#: Powers exp(Acl 2^k h) kept: steps up to 2^14 h = 1.6 s are composed; longer ones exact.
+TRANSITION_DOUBLINGS = 14
+#: Distinct steps whose transition is computed exactly and kept.
+TRANSITION_EXACT_KEPT = 4
+
+
 class Prefilter:
     """The set-point prefilter of one airframe.
 
@@ -114,7 +122,11 @@ class Prefilter:
         self.B = np.asarray(B, dtype=float)
         self.K = reference_gain(self.A, self.B, self.config)
         self._Acl = self.A - self.B @ self.K
-        self._phi: tuple[float, np.ndarray] | None = None
+        self._phis: dict[float, np.ndarray] = {}
+        # exp(Acl 2^k h), k = 0 .. TRANSITION_DOUBLINGS - 1, made here (off the control clock)
+        self._doublings = [scipy.linalg.expm(self._Acl * TRANSITION_TICK_S)]
+        for _ in range(TRANSITION_DOUBLINGS - 1):
+            self._doublings.append(self._doublings[-1] @ self._doublings[-1])
         self.reset()
 
     @classmethod
@@ -147,11 +159,30 @@ class Prefilter:
         )
 
     def _transition(self, dt: float) -> np.ndarray:
+        """exp(Acl dt): exact (and kept) for the first few distinct steps, which is every step
+        of a fixed-rate loop; a loop whose steps vary (times from a wall clock) gets it as a
+        product of kept powers exp(Acl 2^k h) (h = ``TRANSITION_TICK_S``) and a series for the
+        remainder: a few matrix products per call instead of a matrix exponential, whose LAPACK
+        calls cost milliseconds on a loaded machine (threaded OpenBLAS on a 16 x 16)."""
         # keyed to the nanosecond: t_s - t_last of a fixed-rate loop differs in the last bits
         key = round(dt, 9)
-        if self._phi is None or self._phi[0] != key:
-            self._phi = (key, scipy.linalg.expm(self._Acl * key))
-        return self._phi[1]
+        phi = self._phis.get(key)
+        if phi is not None:
+            return phi
+        n = int(dt // TRANSITION_TICK_S)
+        if len(self._phis) < TRANSITION_EXACT_KEPT or n >= 1 << TRANSITION_DOUBLINGS:
+            phi = scipy.linalg.expm(self._Acl * key)
+            if len(self._phis) < TRANSITION_EXACT_KEPT:
+                self._phis[key] = phi
+            return phi
+        # The remainder r < h by its Taylor series to third order (|Acl r| < 0.01 here).
+        ar = self._Acl * (dt - n * TRANSITION_TICK_S)
+        ar2 = ar @ ar
+        phi = np.eye(len(ar)) + ar + ar2 / 2.0 + ar2 @ ar / 6.0
+        for k in range(n.bit_length()):
+            if n >> k & 1:
+                phi = self._doublings[k] @ phi
+        return phi
 
     def __call__(self, t_s: float, x: np.ndarray, ref: ReferenceSample) -> ReferenceSample:
         """The filtered reference sample at t_s (x: the measured state, used on the first

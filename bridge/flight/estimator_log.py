@@ -20,14 +20,13 @@ Euler angles. Rows are flushed at least every 0.1 s, like internals.csv.
 
 from __future__ import annotations
 
-import csv
 import logging
-import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from quadpayload.bridge.flight.csv_log import CsvLog, read_csv_log
 from quadpayload.firmware_params import QuadPayloadError
 from quadpayload.sim.plant.state import STATE_NAMES
 
@@ -56,18 +55,11 @@ class EstimatorLogError(QuadPayloadError, ValueError):
     """An estimator log cannot be read (names the file and what is wrong)."""
 
 
-class EstimatorLog:
+class EstimatorLog(CsvLog):
     """Writes ``estimator.csv``."""
 
     def __init__(self, path: str | Path, flush_interval_s: float = 0.1) -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "w", newline="")  # noqa: SIM115 - closed in close()
-        self._csv = csv.writer(self._file)
-        self._csv.writerow(COLUMNS)
-        self._flush_interval_s = flush_interval_s
-        self._last_flush = time.monotonic()
-        self.rows = 0
+        super().__init__(path, COLUMNS, flush_interval_s)
 
     def write(self, t_s: float, est: Any, estimator: Any) -> None:
         """One row: mission time, the :class:`Estimate` given to the law, the filter's state."""
@@ -89,16 +81,7 @@ class EstimatorLog:
         row += inn
         row += [c.fused, c.gated, c.nonfinite + c.out_of_range + c.invalid, c.late,
                 c.outliers_dropped, estimator.fusion_delay_s]  # fmt: skip
-        self._csv.writerow([f"{float(v):.9g}" for v in row])
-        self.rows += 1
-        now = time.monotonic()
-        if now - self._last_flush >= self._flush_interval_s:
-            self._file.flush()
-            self._last_flush = now
-
-    def close(self) -> None:
-        if not self._file.closed:
-            self._file.close()
+        self.write_row([f"{float(v):.9g}" for v in row])
 
 
 def read_estimator_log(path: str | Path) -> dict[str, np.ndarray]:
@@ -109,31 +92,8 @@ def read_estimator_log(path: str | Path) -> dict[str, np.ndarray]:
     EstimatorLogError
         Missing file, unexpected header, no rows, or a cell that is not a number.
     """
-    path = Path(path)
-    try:
-        lines = path.read_text().splitlines()
-    except OSError as exc:
-        raise EstimatorLogError(f"cannot read {path}: {exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise EstimatorLogError(f"{path}: not an estimator log (not UTF-8 text)") from None
-    if not lines or tuple(lines[0].split(",")) != COLUMNS:
-        raise EstimatorLogError(f"{path}: not an estimator log (unexpected header)")
-    rows = []
-    for lineno, line in enumerate(lines[1:], start=2):
-        cells = line.split(",")
-        if len(cells) != len(COLUMNS):
-            if lineno == len(lines):
-                log.warning("%s: last row incomplete; dropped", path)
-                break
-            raise EstimatorLogError(f"{path}:{lineno}: {len(cells)} columns, expected "
-                                    f"{len(COLUMNS)}")  # fmt: skip
-        try:
-            rows.append([float(c) for c in cells])
-        except ValueError:
-            raise EstimatorLogError(f"{path}:{lineno}: a value is not a number") from None
-    if not rows:
-        raise EstimatorLogError(f"{path}: no steps logged")
-    data = np.array(rows)
+    data = read_csv_log(path, COLUMNS, EstimatorLogError, "an estimator log",
+                        "no steps logged")  # fmt: skip
     out = {name: data[:, i] for i, name in enumerate(COLUMNS)}
     out["xhat"] = data[:, 3:19]
     out["std"] = data[:, 19:35]

@@ -30,7 +30,6 @@ and the swap is logged. Gains are cached on disk, keyed by design and airframe h
 from __future__ import annotations
 
 import concurrent.futures
-import dataclasses
 import logging
 import math
 import time
@@ -56,8 +55,9 @@ from quadpayload.bridge.flight.mission import MissionSpec
 from quadpayload.bridge.flight.outcome import FlightOutcome, FlightStop, HoverSample
 from quadpayload.bridge.flight.outputs import MotorCommandError, MotorOutput, px4_command_from_model
 from quadpayload.bridge.flight.priority import normal_priority
+from quadpayload.bridge.flight.resynthesis import LiveResynthesis
 from quadpayload.bridge.flight.telemetry import REQUIRED_INPUTS, TelemetryError, TelemetryState
-from quadpayload.firmware_params import PHYSICS_PARAMS, Airframe, QuadPayloadError
+from quadpayload.firmware_params import QuadPayloadError
 from quadpayload.sim.plant.state import PAYLOAD_POSITION, PHI, THETA
 
 log = logging.getLogger(__name__)
@@ -66,10 +66,13 @@ log = logging.getLogger(__name__)
 _Stop = FlightStop
 
 _MAV_MODE_FLAG_SAFETY_ARMED = 128
+#: On the truth: ATTITUDE without PAYLOAD_STATE for this long (wall clock) refuses the flight,
+#: s. The vehicle sends both on every tick when it runs with --truth.
+TRUTH_WAIT_S = 3.0
 
 
 # -------------------------------------------------------------------------------- flight
-class Flight:
+class Flight(LiveResynthesis):
     """One flight over an open, target-set connection.
 
     Parameters
@@ -182,6 +185,7 @@ class Flight:
         self._stop: _Stop | None = None
         self.estimated = estimated
         self._tick_message = "PAYLOAD_STATE" if estimated is None else "ATTITUDE"
+        self._attitude_since: float | None = None
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -268,8 +272,18 @@ class Flight:
         self.output.send(u_px4)
         self._last_cmd_px4 = u_px4
         self._last_send_s = self.clock()
-        if self.estimated is not None and self.phase in ("offboard", "engage", "engaged"):
+        if (
+            self.estimated is not None
+            and self.commands_rotor_speeds
+            and self.phase in ("offboard", "engage", "engaged")
+        ):
             self.estimated.command_sent(self.vehicle_t_s, u_px4)  # applied (not in Hold)
+
+    #: The commands are rotor speeds the estimator may predict with (the rates flight's are
+    #: not: its estimator predicts with the ESCs' measured speeds).
+    commands_rotor_speeds = True
+    #: What the engagement line calls the design ("design", "rates design").
+    design_label = "design"
 
     def _state(self) -> np.ndarray:
         """The state the law gets: the truth, or the estimate where the command applies."""
@@ -281,25 +295,42 @@ class Flight:
         return self.estimated.state(self.vehicle_t_s)
 
     def _engage(self) -> None:
+        """Bumpless take-over at the current state: the mission starts where the payload is."""
+        from quadpayload.sim.plant.model import hover
+
         x = self._state()
         start = x[PAYLOAD_POSITION]
         self._ref, self._duration_s = self.mission.build(self.plant, start)
         self._start_m = start
         self._t0 = self.vehicle_t_s
-        from quadpayload.sim.plant.model import hover
-
-        h = hover(self.plant, tuple(float(v) for v in start))
-        from quadpayload.bridge.flight.outputs import model_speeds_from_px4
-
-        omega_now = model_speeds_from_px4(self._last_cmd_px4, self.airframe)
-        self.law.engage(0.0, x, HoverSample(h.x0, h.u0), omega_now)
+        self._engage_law(x, hover(self.plant, tuple(float(v) for v in start)))
         self.phase = "engaged"
         self._event("engaged", start_m=start, mission=self.mission.kind,
                     duration_s=self._duration_s, design=self.gains.design,
                     airframe_hash=self.gains.airframe_hash, vehicle_t0_s=self._t0,
-                    state_source="truth" if self.estimated is None else "estimate")  # fmt: skip
+                    state_source="truth" if self.estimated is None else "estimate",
+                    **self._engaged_fields())  # fmt: skip
         self.say(f"engaged: flying the {self.mission.kind} mission ({self._duration_s:g} s) "
-                 f"with the {self.gains.design} design")  # fmt: skip
+                 f"with the {self.gains.design} {self.design_label}")  # fmt: skip
+
+    def _engage_law(self, x: np.ndarray, h: Any) -> None:
+        """Engage the law at state ``x``, holding hover ``h`` (model.hover at the start), from
+        the command being applied."""
+        from quadpayload.bridge.flight.outputs import model_speeds_from_px4
+
+        omega_now = model_speeds_from_px4(self._last_cmd_px4, self.airframe)
+        self.law.engage(0.0, x, HoverSample(h.x0, h.u0), omega_now)
+
+    def _engaged_fields(self) -> dict[str, Any]:
+        """Extra fields of the "engaged" event."""
+        return {}
+
+    def _law_step(self, t_m: float, x: np.ndarray, sample: Any) -> tuple:
+        """One law update: (command to send, command to log, ebar, du, saturated)."""
+        omega = self.law.update(t_m, x, sample)
+        law = self.law
+        return (px4_command_from_model(omega, self.airframe), omega, law.last_ebar,
+                law.last_du, law.saturated)  # fmt: skip
 
     def _control_step(self, arrived: float) -> None:
         try:
@@ -309,27 +340,30 @@ class Flight:
         t_m = self.mission_time_s
         sample = self._ref.sample(t_m)
         self._check_envelope(t_m, x, sample.x_d)
-        omega = self.law.update(t_m, x, sample)
-        u = px4_command_from_model(omega, self.airframe)
-        self._send(u)
-        sent = self.clock()
-        latency = sent - arrived
+        cmd, logged, ebar, du, saturated = self._law_step(t_m, x, sample)
+        self._send(cmd)
+        latency = self.clock() - arrived
         self.latency_s.append(latency)
         self.steps += 1
         if self.internals is not None:
-            self.internals.write(t_m, x, sample.x_d, self.law.last_ebar, omega, latency,
-                                 self.gain_version, self.law.last_du,
-                                 self.law.saturated)  # fmt: skip
+            self.internals.write(t_m, x, sample.x_d, ebar, logged, latency, self.gain_version,
+                                 du, saturated)  # fmt: skip
         if self.estimated is not None:
             self.estimated.write_log(t_m)
-        if t_m >= self._duration_s:
-            error = float(np.linalg.norm(x[PAYLOAD_POSITION] - sample.x_d[PAYLOAD_POSITION]))
-            if error > self.config.arrival_tolerance_m:
-                raise _Stop("off target", f"mission ended after {t_m:.2f} s with the payload "
-                            f"{error:.2f} m from the reference (arrival tolerance "
-                            f"{self.config.arrival_tolerance_m:g} m)")  # fmt: skip
-            raise _Stop("mission complete", f"mission complete after {t_m:.2f} s, "
-                        f"{100 * error:.1f} cm from the reference")  # fmt: skip
+        self._check_arrival(t_m, x, sample.x_d)
+
+    def _check_arrival(self, t_m: float, x: np.ndarray, x_d: np.ndarray) -> None:
+        """At the mission's end: "mission complete" within the arrival tolerance, else "off
+        target"."""
+        if t_m < self._duration_s:
+            return
+        error = float(np.linalg.norm(x[PAYLOAD_POSITION] - x_d[PAYLOAD_POSITION]))
+        if error > self.config.arrival_tolerance_m:
+            raise _Stop("off target", f"mission ended after {t_m:.2f} s with the payload "
+                        f"{error:.2f} m from the reference (arrival tolerance "
+                        f"{self.config.arrival_tolerance_m:g} m)")  # fmt: skip
+        raise _Stop("mission complete", f"mission complete after {t_m:.2f} s, "
+                    f"{100 * error:.1f} cm from the reference")  # fmt: skip
 
     def _check_envelope(self, t_m: float, x: np.ndarray, x_d: np.ndarray) -> None:
         """End the flight (hand-back) when the vehicle leaves the region the law is made for:
@@ -343,79 +377,6 @@ class Flight:
         if error > self.config.max_error_m:
             raise _Stop("safety limit", f"payload {error:.2f} m from the reference, beyond the "
                         f"{self.config.max_error_m:g} m limit at t = {t_m:.2f} s")  # fmt: skip
-
-    # -- live re-synthesis --------------------------------------------------------------
-    def _on_param(self, msg: Any) -> None:
-        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
-        name = name.rstrip("\x00")
-        if name not in PHYSICS_PARAMS:
-            return
-        value = link.decode_param_value(msg)
-        old = self.params.values.get(name)
-        if old is not None and old[0] == value:
-            return
-        values = dict(self.params.values)
-        values[name] = (value, int(msg.param_type))
-        try:
-            new_params = dataclasses.replace(self.params, values=values)
-            airframe = new_params.airframe()
-        except QuadPayloadError as exc:
-            self._event("param_rejected", name=name, value=value, error=str(exc))
-            return
-        self.params = new_params
-        self._event("param_changed", name=name, old=None if old is None else old[0],
-                    value=value, airframe_hash=airframe.params_hash())  # fmt: skip
-        if not self.resynthesize:
-            self.say(f"{name} changed to {value:g}; live re-synthesis is off: gains kept")
-            return
-        self.say(f"{name} changed to {value:g}: re-synthesizing the {self.gains.design} gains")
-        self._start_resynthesis(airframe)
-
-    def _start_resynthesis(self, airframe: Airframe) -> None:
-        # A newer change supersedes a running one: its result is checked against the airframe.
-        from quadpayload.bridge.control.flight_designs import name_of
-
-        self._pending = self._executor.submit(self.cache.get, name_of(self.gains), airframe)
-        self._pending_started = self.clock()
-        self._pending_airframe = airframe
-
-    def _poll_resynthesis(self) -> None:
-        if self._pending is None or not self._pending.done():
-            return
-        future, self._pending = self._pending, None
-        took = self.clock() - self._pending_started
-        try:
-            result, cached = future.result()
-        except Exception as exc:  # noqa: BLE001 - any failure keeps the old, valid gains
-            self._event("resynthesis_failed", error=str(exc), took_s=took)
-            self.say(f"re-synthesis failed, keeping the current gains: {exc}")
-            return
-        if result.airframe_hash != self.params.airframe().params_hash():
-            return  # superseded by a later parameter change (its own synthesis is running)
-        # The reference's feed-forward (hover speeds) and the rotor limit follow the new
-        # airframe too; the swap absorbs the change of u_d, so the command does not jump.
-        from quadpayload.sim.plant.model import Plant, hover
-
-        airframe = self._pending_airframe
-        plant = Plant.from_airframe(airframe)
-        t_m = self.mission_time_s if self._t0 is not None else None
-        shift = None
-        if self._ref is not None and t_m is not None:
-            new_ref, _ = self.mission.build(plant, self._start_m)
-            shift = new_ref.sample(t_m).u_d - self._ref.sample(t_m).u_d
-            self._ref = new_ref
-        self.law.set_gains(result.K, t_m, u_d_shift=shift)
-        self.law.config = dataclasses.replace(self.law.config,
-                                              omega_max_rad_s=airframe.omega_max_rad_s)  # fmt: skip
-        self.gains = result
-        self.airframe = airframe
-        self.plant = plant
-        self.hover_rad_s = hover(plant).u0
-        self.hover_px4 = px4_command_from_model(self.hover_rad_s, airframe)
-        self.gain_version += 1
-        self._event("gains_swapped", airframe_hash=result.airframe_hash, took_s=took,
-                    from_cache=cached, version=self.gain_version)  # fmt: skip
-        self.say(f"gains swapped (re-synthesis took {took:.2f} s)")
 
     # -- the loop -----------------------------------------------------------------------
     def _pump(self, until: Callable[[], bool], timeout_s: float, what: str) -> None:
@@ -458,6 +419,24 @@ class Flight:
             except TelemetryError as exc:
                 raise _Stop("stale telemetry", str(exc)) from None
 
+    def _first_tick(self) -> bool:
+        """Whether the first tick message has come; on the truth, refuses the flight (one
+        line) when ATTITUDE comes and PAYLOAD_STATE does not: the vehicle runs without
+        ``--truth``."""
+        if self.telemetry.samples.get(self._tick_message):
+            return True
+        if self.estimated is None and "ATTITUDE" in self.telemetry.samples:
+            now = self.clock()
+            if self._attitude_since is None:
+                self._attitude_since = now
+            elif now - self._attitude_since > TRUTH_WAIT_S:
+                raise FlightError(
+                    f"no PAYLOAD_STATE from the vehicle in {TRUTH_WAIT_S:g} s of ATTITUDE: "
+                    "--state-source truth needs the vehicle's exact state (quadpayload sim "
+                    "--truth); fly on the estimate (--state-source estimate, the default)"
+                )
+        return False
+
     def _request_offboard(self, attempts: int = 3) -> None:
         """DO_SET_MODE OFFBOARD; on a refusal keep streaming hover for another pre-stream
         period and ask again (a vehicle whose clock ran late may not count the streak yet)."""
@@ -496,8 +475,7 @@ class Flight:
         self._drain()
         try:
             self.phase = "prestream"
-            self._pump(lambda: bool(self.telemetry.samples.get(self._tick_message)),
-                       cfg.start_timeout_s, "waiting for telemetry")  # fmt: skip
+            self._pump(self._first_tick, cfg.start_timeout_s, "waiting for telemetry")
             self._pump(
                 lambda: self._pre_start_t is not None and self.vehicle_t_s is not None
                 and self.vehicle_t_s - self._pre_start_t >= cfg.pre_stream_s,

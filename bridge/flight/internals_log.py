@@ -17,7 +17,6 @@ inputs, the reason the flight ended): ``{"t_s": ..., "event": ..., ...}``.
 
 from __future__ import annotations
 
-import csv
 import json
 import logging
 import math
@@ -28,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from quadpayload.bridge.flight.csv_log import CsvLog, read_csv_log
 from quadpayload.firmware_params import QuadPayloadError
 from quadpayload.sim.plant.state import (
     N_INPUTS,
@@ -59,7 +59,7 @@ class InternalsLogError(QuadPayloadError, ValueError):
     """An internals log cannot be written or read (names the file and what is wrong)."""
 
 
-class InternalsLog:
+class InternalsLog(CsvLog):
     """Writes ``internals.csv`` (one row per control step) in a log directory.
 
     Parameters
@@ -78,15 +78,7 @@ class InternalsLog:
         flush_interval_s: float = 0.1,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "w", newline="")  # noqa: SIM115 - closed in close()
-        self._csv = csv.writer(self._file)
-        self._csv.writerow(COLUMNS)
-        self._flush_interval_s = flush_interval_s
-        self._clock = clock
-        self._last_flush = clock()
-        self.rows = 0
+        super().__init__(path, COLUMNS, flush_interval_s, clock)
 
     def write(
         self,
@@ -115,22 +107,7 @@ class InternalsLog:
         row.append(str(sat))
         row.append(repr(float(latency_s)))
         row.append(str(int(gains)))
-        self._csv.writerow(row)
-        self.rows += 1
-        now = self._clock()
-        if now - self._last_flush >= self._flush_interval_s:
-            self._file.flush()
-            self._last_flush = now
-
-    def close(self) -> None:
-        if not self._file.closed:
-            self._file.close()
-
-    def __enter__(self) -> InternalsLog:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+        self.write_row(row)
 
 
 class EventLog:
@@ -176,32 +153,8 @@ def read_internals(path: str | Path) -> dict[str, np.ndarray]:
     InternalsLogError
         If the file is missing, its header is not the expected one, or it has no rows.
     """
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise InternalsLogError(f"cannot read {path}: {exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise InternalsLogError(f"{path}: not an internals log (not UTF-8 text)") from None
-    lines = text.splitlines()
-    if not lines or tuple(lines[0].split(",")) != COLUMNS:
-        raise InternalsLogError(f"{path}: not an internals log (unexpected header)")
-    rows = []
-    for lineno, line in enumerate(lines[1:], start=2):
-        cells = line.split(",")
-        if len(cells) != len(COLUMNS):
-            if lineno == len(lines):
-                log.warning("%s: last row incomplete (the writer stopped mid-row); dropped", path)
-                break
-            raise InternalsLogError(f"{path}:{lineno}: {len(cells)} columns, expected "
-                                    f"{len(COLUMNS)}")  # fmt: skip
-        try:
-            rows.append([float(c) for c in cells])
-        except ValueError:
-            raise InternalsLogError(f"{path}:{lineno}: a value is not a number") from None
-    if not rows:
-        raise InternalsLogError(f"{path}: no control steps logged")
-    data = np.array(rows)
+    data = read_csv_log(path, COLUMNS, InternalsLogError, "an internals log",
+                        "no control steps logged")  # fmt: skip
     out = {name: data[:, i] for i, name in enumerate(COLUMNS)}
     out["x"] = data[:, 1:17]
     out["x_d"] = data[:, 17:33]

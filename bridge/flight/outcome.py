@@ -3,7 +3,10 @@ engages from."""
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -57,3 +60,20 @@ class FlightStop(Exception):
         super().__init__(message)
         self.reason = reason
         self.message = message
+
+
+def write_outcome(log_dir: str | Path | None, outcome: FlightOutcome, **extra: Any) -> None:
+    """``outcome.json`` in the flight's log directory (nothing without one)."""
+    if log_dir is None:
+        return
+    record = {"reason": outcome.reason, "message": outcome.message, **extra,
+              "handed_back": outcome.handed_back, "steps": outcome.steps,
+              "gain_swaps": outcome.gain_swaps}  # fmt: skip
+    (Path(log_dir) / "outcome.json").write_text(json.dumps(record, indent=2) + "\n")
+
+
+def exit_code(outcome: FlightOutcome) -> int:
+    """``fly``'s exit status: 0 as planned, 130 interrupted, 1 otherwise."""
+    if outcome.reason == "interrupted":
+        return 130
+    return 0 if outcome.ok else 1

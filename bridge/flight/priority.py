@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import os
+from collections.abc import Callable
 
 log = logging.getLogger(__name__)
 
@@ -22,6 +23,25 @@ def set_realtime_priority(priority: int) -> bool:
         log.warning("real-time priority not available (%s); running at normal priority", exc)
         return False
     return True
+
+
+def apply_rt_priority(priority: int, say: Callable[[str], None]) -> None:
+    """``fly --rt-priority N``: 0 leaves the loop at normal priority; 1..99 asks for SCHED_FIFO
+    (says so when granted).
+
+    Raises
+    ------
+    FlightError
+        ``priority`` outside 0 .. 99.
+    """
+    if not priority:
+        return
+    if not 1 <= priority <= 99:
+        from quadpayload.bridge.flight.config import FlightError
+
+        raise FlightError("--rt-priority must be within 1 .. 99")
+    if set_realtime_priority(priority):
+        say(f"control loop at SCHED_FIFO priority {priority}")
 
 
 def normal_priority() -> None:

@@ -20,8 +20,6 @@ import numpy as np
 
 from quadpayload.bridge.control.rates_law import RatesLaw, rates_feedforward
 from quadpayload.bridge.flight.flight import Flight
-from quadpayload.bridge.flight.outcome import FlightStop
-from quadpayload.bridge.flight.telemetry import TelemetryError
 from quadpayload.firmware_params import RateLoopParams
 from quadpayload.sim.plant.state import PAYLOAD_POSITION
 
@@ -63,55 +61,21 @@ class RatesFlight(Flight):
     def _feedforward(self, x_d: np.ndarray, u_d: np.ndarray) -> np.ndarray:
         return rates_feedforward(x_d, u_d, self.airframe, self.rates_design.rates)
 
-    def _engage(self) -> None:
-        from quadpayload.sim.plant.model import hover
+    commands_rotor_speeds = False
+    design_label = "rates design"
 
-        x = self._state()
-        start = x[PAYLOAD_POSITION]
-        self._ref, self._duration_s = self.mission.build(self.plant, start)
-        self._start_m = start
-        self._t0 = self.vehicle_t_s
-        h = hover(self.plant, tuple(float(v) for v in start))
+    def _engage_law(self, x: np.ndarray, h: Any) -> None:
         v_d = self._feedforward(h.x0, h.u0)
         self.rates_law.engage(0.0, x, h.x0, v_d, np.asarray(self._last_cmd_px4, dtype=float))
-        self.phase = "engaged"
-        self._event("engaged", start_m=start, mission=self.mission.kind,
-                    duration_s=self._duration_s, design=self.gains.design, output="rates",
-                    airframe_hash=self.gains.airframe_hash, vehicle_t0_s=self._t0,
-                    state_source="truth")  # fmt: skip
-        self.say(f"engaged: flying the {self.mission.kind} mission ({self._duration_s:g} s) "
-                 f"with the {self.gains.design} rates design")  # fmt: skip
 
-    def _control_step(self, arrived: float) -> None:
-        try:
-            x = self._state()
-        except TelemetryError as exc:
-            raise FlightStop("stale telemetry", str(exc)) from None
-        t_m = self.mission_time_s
-        sample = self._ref.sample(t_m)
-        self._check_envelope(t_m, x, sample.x_d)
+    def _engaged_fields(self) -> dict[str, Any]:
+        return {"output": "rates"}
+
+    def _law_step(self, t_m: float, x: np.ndarray, sample: Any) -> tuple:
         v_d = self._feedforward(sample.x_d, sample.u_d)
         cmd = self.rates_law.update(t_m, x, sample.x_d, v_d)
-        self._send(cmd)
-        latency = self.clock() - arrived
-        self.latency_s.append(latency)
-        self.steps += 1
-        if self.internals is not None:
-            self.internals.write(t_m, x, sample.x_d, self.rates_law.last_ebar, cmd, latency,
-                                 self.gain_version, self.rates_law.last_du,
-                                 self.rates_law.saturated)  # fmt: skip
-        self._check_arrival(t_m, x, sample.x_d)
-
-    def _check_arrival(self, t_m: float, x: np.ndarray, x_d: np.ndarray) -> None:
-        if t_m < self._duration_s:
-            return
-        error = float(np.linalg.norm(x[PAYLOAD_POSITION] - x_d[PAYLOAD_POSITION]))
-        if error > self.config.arrival_tolerance_m:
-            raise FlightStop("off target", f"mission ended after {t_m:.2f} s with the payload "
-                        f"{error:.2f} m from the reference (arrival tolerance "
-                        f"{self.config.arrival_tolerance_m:g} m)")  # fmt: skip
-        raise FlightStop("mission complete", f"mission complete after {t_m:.2f} s, "
-                    f"{100 * error:.1f} cm from the reference")  # fmt: skip
+        law = self.rates_law
+        return cmd, cmd, law.last_ebar, law.last_du, law.saturated
 
 
 def vehicle_rate_params(session: Any, say: Any) -> RateLoopParams:
@@ -134,20 +98,22 @@ def fly_rates(
     log_dir: Any,
     say: Any,
     pin_cpus: Any = None,
+    estimated: Any = None,
 ) -> int:
     """``fly --output rates`` after the connection: design, output, flight, outcome.
 
     ``pin_cpus()`` (the command's CPU pinning) is called after the synthesis, which must not
-    run pinned.
+    run pinned. ``estimated`` (:func:`.state_estimate.for_session` with ``esc_only``): fly on
+    the estimate; None: on the truth.
     """
-    import json
     import math
 
     from quadpayload.bridge.control.rates_synthesis import DEFAULT_MOTOR_TAU_S, synthesize_rates
     from quadpayload.bridge.flight.config import FlightError
     from quadpayload.bridge.flight.gains_cache import GainsCache
+    from quadpayload.bridge.flight.outcome import exit_code, write_outcome
     from quadpayload.bridge.flight.outputs_rates import MavlinkRatesOutput
-    from quadpayload.bridge.flight.priority import set_realtime_priority
+    from quadpayload.bridge.flight.priority import apply_rt_priority
 
     tau = DEFAULT_MOTOR_TAU_S if args.motor_tau is None else float(args.motor_tau)
     if not (math.isfinite(tau) and 0.0 <= tau <= 1.0):
@@ -171,28 +137,18 @@ def fly_rates(
         design.save(log_dir / "gains_rates.json")
     if pin_cpus is not None:
         pin_cpus()
-    if args.rt_priority:
-        if not 1 <= args.rt_priority <= 99:
-            raise FlightError("--rt-priority must be within 1 .. 99")
-        if set_realtime_priority(args.rt_priority):
-            say(f"control loop at SCHED_FIFO priority {args.rt_priority}")
+    apply_rt_priority(args.rt_priority, say)
     output = MavlinkRatesOutput(session.conn, session.conn.target_system,
                                 session.conn.target_component, rates.rate_max_rad_s)  # fmt: skip
     try:
         flight = RatesFlight(session.conn, session.params, design.result, mission, output,
                              config, log_dir, GainsCache(args.gains_cache), say,
-                             rates_design=design)  # fmt: skip
+                             rates_design=design, estimated=estimated)  # fmt: skip
         outcome = flight.run()
     finally:
         output.close()
         if session.tlog is not None:
             session.tlog.close()
         session.conn.close()
-    if log_dir is not None:
-        (log_dir / "outcome.json").write_text(json.dumps({
-            "reason": outcome.reason, "message": outcome.message, "output": "rates",
-            "handed_back": outcome.handed_back, "steps": outcome.steps,
-            "gain_swaps": outcome.gain_swaps}, indent=2) + "\n")  # fmt: skip
-    if outcome.reason == "interrupted":
-        return 130
-    return 0 if outcome.ok else 1
+    write_outcome(log_dir, outcome, output="rates")
+    return exit_code(outcome)

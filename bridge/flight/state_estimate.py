@@ -154,6 +154,15 @@ class EstimatedState:
         Only messages from this MAVLink system are taken.
     log_path
         Where ``estimator.csv`` goes (None: no log).
+    omega_max_rad_s
+        Rotor speed of a full command (commands are normalized), rad/s.
+    esc_only
+        The commands are not rotor speeds (``fly --output rates``: body rates and thrust for
+        PX4's rate loop): the filter predicts with the ESCs' measured speeds alone, the flight
+        waits for ESC_STATUS and ends (reason "estimator") when it goes stale.
+    esc_max_age_s
+        With ``esc_only``: ESC_STATUS older than this (behind the newest sample time) is
+        stale, s.
     """
 
     estimator: PayloadEstimator
@@ -165,6 +174,8 @@ class EstimatedState:
     system_id: int | None = None
     log_path: str | Path | None = None
     omega_max_rad_s: float = 1.0
+    esc_only: bool = False
+    esc_max_age_s: float = 0.25
     malformed: int = 0
     repeats: int = 0
     esc_samples: int = 0
@@ -175,6 +186,8 @@ class EstimatedState:
         self._converters = {name: si.CONVERTERS[name] for name in self.inputs}
         self.log = EstimatorLog(self.log_path) if self.log_path is not None else None
         self._last_t: dict[tuple, float] = {}
+        self.last_esc_s = -math.inf
+        self._last_apply_s = -math.inf
 
     @classmethod
     def build(
@@ -226,6 +239,7 @@ class EstimatedState:
                     t, si.esc_speeds_rad_s(msg, self.model_order)
                 ):
                     self.esc_samples += 1
+                    self.last_esc_s = t
         except (AttributeError, KeyError, TypeError, ValueError, IndexError):
             self.malformed += 1
 
@@ -261,7 +275,14 @@ class EstimatedState:
         now = self.clock.now_s(companion_now_s, tick)
         if math.isfinite(now):
             self.estimator.advance(now)
-        return now + (self.command_delay_s if self.clock.offset_holds else 0.0)
+        t_apply = now + (self.command_delay_s if self.clock.offset_holds else 0.0)
+        # After the previous one: commands apply in the order they are sent, and the law's
+        # time must run forwards (it would not when the offset stops holding and the link's
+        # delay drops out of the sum, or when "now" is a repeated stamp).
+        if t_apply <= self._last_apply_s:
+            t_apply = self._last_apply_s + 1e-6
+        self._last_apply_s = t_apply
+        return t_apply
 
     def state(self, t_apply_s: float) -> np.ndarray:
         """The estimate at ``t_apply_s`` (16, paper order); its covariance is propagated
@@ -270,7 +291,10 @@ class EstimatedState:
         return self.last.x
 
     def command_sent(self, t_apply_s: float, u_px4: np.ndarray) -> None:
-        """A normalized command (PX4 motor order) that applies from ``t_apply_s`` on."""
+        """A normalized command (PX4 motor order) that applies from ``t_apply_s`` on (not
+        taken with ``esc_only``)."""
+        if self.esc_only:
+            return
         u = np.asarray(u_px4, dtype=float)
         self.estimator.command(t_apply_s, u[list(self.model_order)] * self.omega_max_rad_s)
 
@@ -293,9 +317,18 @@ class EstimatedState:
             missing = [n for n in est.required if n not in est.sensors]
             return ("waiting for " + ", ".join(missing) + " readings") if missing else (
                 "waiting for consistent first readings")  # fmt: skip
+        if self.esc_only and self.esc_samples == 0:
+            return ("waiting for ESC_STATUS: with rate setpoints the rotor speeds come from the "
+                    "ESCs alone")  # fmt: skip
         return est.convergence()
 
     def health(self) -> str | None:
+        """Why the estimate may no longer be flown on (None: healthy)."""
+        if self.esc_only and self.esc_samples:
+            age = self.clock.newest_stamp_s - self.last_esc_s
+            if age > self.esc_max_age_s:
+                return (f"ESC_STATUS stale ({1e3 * age:.0f} ms behind the newest reading): the "
+                        "rotor speeds are unknown")  # fmt: skip
         return self.estimator.health()
 
     def write_log(self, t_m: float) -> None:
@@ -334,22 +367,41 @@ def warm_up(plant: Any, hover: Any) -> None:
             est.estimate(t + 0.008)
 
 
+def nominal_motor_lag_s() -> float:
+    """The airframe's nominal rotor time constant, s: the one the default flight design's
+    model assumes (``robust-mixed``: ``designs/robust.toml``, ``[model] rotor_lag_s``). The
+    estimator assumes it for commanded speeds unless told otherwise (``fly --motor-lag``):
+    assuming instant rotors on a lagging airframe (0 for 30 ms) made the real-time flight on
+    the estimate diverge within 0.3 s of engagement."""
+    from quadpayload.bridge.control.design import load_design_config
+    from quadpayload.bridge.control.flight_designs import (
+        AUGMENTED,
+        DEFAULT_FLIGHT_DESIGN,
+        DESIGN_DIR,
+    )
+
+    return load_design_config(DESIGN_DIR / AUGMENTED[DEFAULT_FLIGHT_DESIGN][1]).model.rotor_lag_s
+
+
 def for_session(
     session: Any,
     cable_sensor: str,
-    motor_lag_s: float = 0.0,
+    motor_lag_s: float | None = None,
     log_dir: str | Path | None = None,
     say: Callable[[str], None] | None = None,
     config: EstimatorConfig | None = None,
+    esc_only: bool = False,
 ) -> EstimatedState:
     """The estimator for a connected vehicle (:class:`~.session.Session`): its airframe, the
-    TIMESYNC offset and round trip, the cable sensor named by ``--cable-sensor``."""
+    TIMESYNC offset and round trip, the cable sensor named by ``--cable-sensor``;
+    ``esc_only`` for commands that are not rotor speeds (:class:`EstimatedState`)."""
     from quadpayload.sim.plant.model import Plant, hover
 
     say = say or log.info
     config = config or EstimatorConfig()
-    if motor_lag_s:
-        config = dataclasses.replace(config, motor_lag_s=motor_lag_s)
+    if motor_lag_s is None:
+        motor_lag_s = nominal_motor_lag_s()
+    config = dataclasses.replace(config, motor_lag_s=motor_lag_s)
     plant = Plant.from_airframe(session.airframe)
     ts = session.timesync
     clock = VehicleClock(offset_s=None if ts is None else ts.offset_s, on_change=say)
@@ -359,9 +411,12 @@ def for_session(
         plant, h.u0, session.airframe.model_order, cable_sensor, config,
         omega_max_rad_s=session.airframe.omega_max_rad_s,
         clock=clock, command_delay_s=0.0 if ts is None else ts.rtt_s / 2,
-        system_id=session.conn.target_system,
+        system_id=session.conn.target_system, esc_only=esc_only,
         log_path=None if log_dir is None else Path(log_dir) / ESTIMATOR_FILE,
     )  # fmt: skip
+    rotors = "ESC_STATUS alone" if esc_only else "ESC_STATUS where sent, else the commands"
+    if not esc_only:
+        rotors += f", rotor lag {1e3 * motor_lag_s:g} ms"
     say(f"state: estimated (cable sensor: {cable_sensor}, inputs "
-        f"{', '.join(state.inputs)}, ESC_STATUS where sent)")  # fmt: skip
+        f"{', '.join(state.inputs)}; rotor speeds: {rotors})")  # fmt: skip
     return state
