@@ -49,8 +49,8 @@ def fly_case(case: str, tmp: Path, cache: Path) -> dict:
     sim = ["--lockstep", "--realism", realism, "--log", str(truth)]
     if source == "truth":
         sim.append("--truth")
-    extra = ["--design", design[0] if design else "mixed", "--no-resynthesis", "--max-age", "2", "--mission", mission,
-             "--state-source", source]  # fmt: skip
+    extra = ["--design", design[0] if design else "mixed", "--no-resynthesis",
+             "--max-age", "2", "--mission", mission, "--state-source", source]  # fmt: skip
     if output == "rates":
         extra += ["--output", "rates"]
     elif source == "estimate":

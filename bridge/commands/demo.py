@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import argparse
 
-from quadpayload.bridge.control.flight_designs import DEFAULT_FLIGHT_DESIGN, FLIGHT_DESIGNS
+from quadpayload.bridge.commands.flight_args import add_design_argument, add_state_source_argument
 
 #: SIM_MOT_TAU of each realism preset (docs/vehicle.md), s.
 MOTOR_LAG_S = {"ideal": 0.0, "nominal": 0.030, "harsh": 0.050}
@@ -24,14 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="demo_out",
         help="where the logs, figures and report go (default demo_out)",
     )
-    parser.add_argument(
-        "--design",
-        choices=FLIGHT_DESIGNS,
-        default=DEFAULT_FLIGHT_DESIGN,
-        help="flight design (default robust-mixed: the mixed design on the rotor-lag and "
-        "delay model, robust over payload mass, cable length and rotor lag; mixed, hinf, h2 "
-        "and lqr are the paper's nominal designs)",
-    )
+    add_design_argument(parser)
     parser.add_argument(
         "--lockstep",
         action="store_true",
@@ -41,11 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--rate", type=float, default=250.0, metavar="HZ", help="control rate, Hz (default 250)"
     )
     parser.add_argument("--params", metavar="FILE", help=".params file for the vehicle")
-    parser.add_argument(
-        "--state-source",
-        choices=("estimate", "truth"),
-        default="estimate",
-        help="what the bridge flies on (fly --state-source; default estimate; truth runs the "
+    add_state_source_argument(
+        parser,
+        "what the bridge flies on (fly --state-source; default estimate; truth runs the "
         "vehicle with --truth, for comparison)",
     )
     parser.add_argument(

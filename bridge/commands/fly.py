@@ -7,7 +7,7 @@ import math
 
 from quadpayload.bridge.commands.cpu import add_cpu_argument, pin_to_cpus
 from quadpayload.bridge.commands.dds_args import add_dds_arguments
-from quadpayload.bridge.control.flight_designs import DEFAULT_FLIGHT_DESIGN, FLIGHT_DESIGNS
+from quadpayload.bridge.commands.flight_args import add_design_argument, add_state_source_argument
 
 #: Motor outputs on PX4's DDS interface (``--transport dds``).
 DDS_OUTPUTS = ("actuator-motors", "thrust-torque")
@@ -21,14 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="pymavlink connection string (default udpin:127.0.0.1:14540: loopback only; "
         "give udpin:0.0.0.0:14540 to listen on every interface)",
     )
-    parser.add_argument(
-        "--design",
-        choices=FLIGHT_DESIGNS,
-        default=DEFAULT_FLIGHT_DESIGN,
-        help="flight design (default robust-mixed: the mixed design on the rotor-lag and "
-        "delay model, robust over payload mass, cable length and rotor lag; mixed, hinf, h2 "
-        "and lqr are the paper's nominal designs)",
-    )
+    add_design_argument(parser)
     parser.add_argument(
         "--no-prefilter",
         action="store_true",
@@ -148,11 +141,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="keep the gains when a physics parameter changes in flight",
     )
-    parser.add_argument(
-        "--state-source",
-        choices=("estimate", "truth"),
-        default="estimate",
-        help="what the law flies on: the estimator (from PX4's estimate, the IMU, ESCs and the "
+    add_state_source_argument(
+        parser,
+        "what the law flies on: the estimator (from PX4's estimate, the IMU, ESCs and the "
         "cable sensor; the default) or, for comparison, the truth (PAYLOAD_STATE: needs the "
         "vehicle's --truth)",
     )

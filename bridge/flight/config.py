@@ -19,6 +19,9 @@ UNUSED_STREAMS: tuple[str, ...] = (
 )  # fmt: skip
 GAINS_FILE = "gains.json"
 END_ACTIONS = ("hold", "land")
+#: What the law flies on (``fly --state-source``), the default first: the bridge's estimate,
+#: or the vehicle's exact state (PAYLOAD_STATE, sent with ``sim --truth``) for comparison.
+STATE_SOURCES = ("estimate", "truth")
 _MAV_MODE_FLAG_SAFETY_ARMED = 128
 
 

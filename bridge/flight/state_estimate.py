@@ -39,13 +39,11 @@ from quadpayload.bridge.estimation import (
     Reading,
 )
 from quadpayload.bridge.flight import sensor_inputs as si
-from quadpayload.bridge.flight.config import FlightError
+from quadpayload.bridge.flight.config import STATE_SOURCES, FlightError  # noqa: F401 - re-exported
 from quadpayload.bridge.flight.estimator_log import ESTIMATOR_FILE, EstimatorLog
 
 log = logging.getLogger(__name__)
 
-#: State sources of ``fly --state-source``.
-STATE_SOURCES = ("estimate", "truth")
 #: Quad telemetry the estimator fuses (ODOMETRY and ATTITUDE_QUATERNION carry the same PX4
 #: estimate again: fusing both would count it twice).
 DEFAULT_INPUTS: tuple[str, ...] = ("LOCAL_POSITION_NED", "ATTITUDE", "HIGHRES_IMU")
