@@ -30,8 +30,14 @@ def test_demo_flies_both_missions_and_writes_the_report(tmp_path):
     for m in metrics.values():  # how each flight flew, and the estimator's figures (issue 15)
         assert (m["state_source"], m["realism"], m["motor_lag_s"]) == ("estimate", "nominal", 0.03)
         est = m["estimation"]
-        assert {"payload_position_rms_m", "cable_angle_rms_rad", "cable_rate_rms_rad_s",
-                "attitude_rms_rad", "nees_in_band_fraction", "outliers_dropped"} <= set(est)
+        assert {
+            "payload_position_rms_m",
+            "cable_angle_rms_rad",
+            "cable_rate_rms_rad_s",
+            "attitude_rms_rad",
+            "nees_in_band_fraction",
+            "outliers_dropped",
+        } <= set(est)
         assert 0 < est["payload_position_rms_m"] <= 0.02
         assert 0.0 <= est["nees_in_band_fraction"] <= 1.0
     assert "| tracking | value | estimation | value |" in report
