@@ -27,6 +27,7 @@ from quadpayload.firmware_params.validate import check_positive
 from quadpayload.sim.plant.hybrid import HybridIntegrator
 from quadpayload.sim.plant.integrate import Integrator
 from quadpayload.sim.plant.model import Plant
+from quadpayload.sim.plant.sensing.wind import Wind
 from quadpayload.sim.plant.state import (
     N_INPUTS,
     N_STATES,
@@ -35,7 +36,6 @@ from quadpayload.sim.plant.state import (
     PAYLOAD_VELOCITY,
     PHI,
     THETA,
-    ZP,
 )
 
 log = logging.getLogger(__name__)
@@ -321,34 +321,21 @@ def simulate(
 
 
 class _PayloadWind:
-    """Mean wind plus Dryden gusts and the payload's drag, held for a control period.
-
-    The same models and composition as the vehicle's wind: the gusts of
-    :class:`quadpayload.sim.plant.turbulence.DrydenTurbulence` (their own generator, seeded
-    from the run's seed, so the input noise draws do not change), turned into world NWU
-    around the mean wind, and the quadratic drag of the air's velocity relative to the
-    payload, plus the constant ``wind_force_n``.
+    """The run's wind held for a control period: the vehicle's composition
+    (:class:`quadpayload.sim.plant.sensing.wind.Wind`: mean wind plus Dryden gusts, the
+    payload's quadratic drag), with the gusts on their own generator seeded from the run's
+    seed (so the input noise draws do not change), plus the constant ``wind_force_n``.
     """
 
     def __init__(self, config: SimConfig) -> None:
-        from quadpayload.sim.plant import turbulence
-
-        self._t = turbulence
-        self.mean = np.asarray(config.wind_mean_m_s, dtype=float)
-        self.drag_m2 = float(config.payload_drag_m2)
         self.extra = np.asarray(config.wind_force_n, dtype=float)
         rng = np.random.default_rng([int(config.seed), 1])
-        speed = float(np.hypot(self.mean[0], self.mean[1]))
-        self.gusts = turbulence.DrydenTurbulence(config.wind_w20_m_s, speed, rng)
+        self.wind = Wind(config.wind_mean_m_s, config.wind_w20_m_s, config.payload_drag_m2, rng)
 
     def force_n(self, dt_s: float, x: np.ndarray) -> np.ndarray:
         """Advance the gusts ``dt_s`` and return the force on the payload at state x, N."""
-        air = self.mean
-        if self.gusts.w20_m_s > 0.0:
-            self.gusts.set_altitude(float(x[ZP]))
-            air = self.mean + self._t.gust_to_world(self.gusts.step(dt_s), self.mean)
-        rel = air - x[list(PAYLOAD_VELOCITY)]
-        return self.extra + self._t.drag_force_n(self.drag_m2, rel)
+        f = self.wind.payload_force_n(dt_s, x[list(PAYLOAD_POSITION)], x[list(PAYLOAD_VELOCITY)])
+        return self.extra + f
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
 """The closed loop of :func:`quadpayload.bridge.analysis.closed_loop.simulate` as one compiled
 (numba) loop, for runs the law reads the true state in (campaigns).
 
-Same arithmetic, same calls: the law's kernel (:func:`quadpayload.bridge.control.law._law_step`,
+Same arithmetic, same calls: the law's kernel (:func:`quadpayload.bridge.control.law.law_step`,
 what :meth:`TrackingLaw.update` runs), the plant's RK4 kernel
 (:func:`quadpayload.sim.plant.kernels.rk4_steps`, what the integrators run), the same zero-order
 hold, saturation, input noise (drawn up front: numpy's generator gives the same numbers) and
@@ -20,7 +20,7 @@ import math
 import numba
 import numpy as np
 
-from quadpayload.bridge.control.law import _law_step
+from quadpayload.bridge.control.law import LAW_OK, law_step
 from quadpayload.sim.plant import kernels
 from quadpayload.sim.plant.cable_kernels import taut_tension
 from quadpayload.sim.plant.state import PHI, THETA, XP, YP, ZP
@@ -55,8 +55,8 @@ def run(
     for k in range(n):
         out_x[k] = x
         dt = min(t[k] - t_last, max_dt)
-        status, _ = _law_step(K, x, x_d[k], u_d[k], offset, integral, dt, lo, hi, ebar, du, u)
-        if status != 0:
+        status, _ = law_step(K, x, x_d[k], u_d[k], offset, integral, dt, lo, hi, ebar, du, u)
+        if status != LAW_OK:
             return LAW_FAILED, k
         t_last = t[k]
         for i in range(19):

@@ -90,11 +90,15 @@ def state_error(x_d: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 _OK, _NONFINITE = 0, 1
+#: :func:`law_step`'s status for a computed command (anything else: a non-finite input).
+LAW_OK = _OK
 
 
 @numba.njit(cache=True, nogil=True)
-def _law_step(K, x, x_d, u_d, offset, integral, dt, lo, hi, ebar, du, u):
-    """One update of u = u_d + K ebar + offset with conditional integration (in place).
+def law_step(K, x, x_d, u_d, offset, integral, dt, lo, hi, ebar, du, u):
+    """One update of u = u_d + K ebar + offset with conditional integration (in place): the
+    compiled kernel of :meth:`TrackingLaw.update`, public for compiled loops that run the law
+    without its object (:mod:`quadpayload.bridge.analysis.closed_loop_kernel`).
 
     Writes ebar (19), du = K ebar (4) and the unsaturated command u (4); updates the integral
     (3) unless the step would wind a saturated rotor further. Returns (status, integrated).
@@ -341,7 +345,7 @@ class TrackingLaw:
         ebar = np.empty(N_TRACKING)
         du = np.empty(N_INPUTS)
         u = np.empty(N_INPUTS)
-        status, integrated = _law_step(
+        status, integrated = law_step(
             self._K, x, x_d, u_d, offset, integral, dt, lo, hi, ebar, du, u
         )
         if status != _OK:

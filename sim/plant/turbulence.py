@@ -1,7 +1,7 @@
 """Wind: a mean wind plus Dryden turbulence (MIL-F-8785C), and the drag it causes.
 
-Pure math on arrays; the vehicle (:mod:`quadpayload.sim.vehicle.sensors.wind`) owns when it
-runs and where the forces go.
+Pure math on arrays; :class:`quadpayload.sim.plant.sensing.wind.Wind` composes it, and its
+callers (the vehicle, the bridge's closed loop) own when it runs and where the forces go.
 
 Dryden model of MIL-F-8785C (Military Specification, Flying Qualities of Piloted Airplanes,
 1980, section 3.7.2), low altitude (h < 1000 ft), with ``h`` and the scale lengths in feet:

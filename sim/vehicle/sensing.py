@@ -15,12 +15,12 @@ import numpy as np
 
 from quadpayload.firmware_params import Airframe, ParamSet, QuadPayloadError, read_params
 from quadpayload.sim.plant.model import Plant
+from quadpayload.sim.plant.sensing.actuators import quantize_command, rotors_with_error
+from quadpayload.sim.plant.sensing.cable_encoder import CABLE_SENSOR_COMPONENT
+from quadpayload.sim.plant.sensing.realism import apply_realism, realism_of
 from quadpayload.sim.vehicle import streams
 from quadpayload.sim.vehicle import telemetry as tm
 from quadpayload.sim.vehicle.physics import Physics
-from quadpayload.sim.vehicle.sensors.actuators import quantize_command, rotors_with_error
-from quadpayload.sim.vehicle.sensors.cable_encoder import CABLE_SENSOR_COMPONENT
-from quadpayload.sim.vehicle.sensors.realism import apply_realism, realism_of
 from quadpayload.sim.vehicle.sensors.suite import SensorSuite
 from quadpayload.sim.wire.dialect import mavlink as mav
 from quadpayload.sim.wire.tlog import TlogWriter

@@ -1,9 +1,7 @@
-"""What the simulated vehicle measures instead of telling: sensor, actuator and wind models.
+"""The vehicle's sensor suite: :mod:`.suite` runs the realism models for the runtime.
 
-One module per model, each a small class with its parameters (:class:`.realism.Realism`,
-from the ``SIM_*`` parameters) and its own noise stream: :mod:`.estimate` (EKF2-like
-estimate and IMU), :mod:`.cable_encoder` (CABLE_SENSOR), :mod:`.esc` (ESC_STATUS, esc.Status),
-:mod:`.actuators` (command quantization, coefficient error; the rotor lag is the integrator's),
-:mod:`.wind` (mean wind + Dryden turbulence, drag), built on :mod:`.processes` (white noise,
-random walk, rate, latency). :mod:`.suite` ties them together for the runtime.
+The models themselves (estimate, cable encoder, ESC, actuators, wind, and their noise, rate
+and latency processes) are pure math in :mod:`quadpayload.sim.plant.sensing`, where the
+bridge's campaigns fly them too; the modules of the same names here re-export them so the
+vehicle's import paths hold.
 """

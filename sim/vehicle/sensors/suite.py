@@ -10,17 +10,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from quadpayload.sim.plant.state import ALPHA, BETA
-from quadpayload.sim.vehicle.sensors.cable_encoder import (
+from quadpayload.sim.plant.sensing.cable_encoder import (
     CableEncoder,
     CableReading,
     cable_direction_frd,
 )
-from quadpayload.sim.vehicle.sensors.esc import EscReading, EscTelemetry
-from quadpayload.sim.vehicle.sensors.estimate import EstimateModel, EstimateSample, QuadTruth
-from quadpayload.sim.vehicle.sensors.processes import generators
-from quadpayload.sim.vehicle.sensors.realism import Realism
-from quadpayload.sim.vehicle.sensors.wind import Wind, is_calm
+from quadpayload.sim.plant.sensing.esc import EscReading, EscTelemetry
+from quadpayload.sim.plant.sensing.estimate import EstimateModel, EstimateSample, QuadTruth
+from quadpayload.sim.plant.sensing.processes import generators
+from quadpayload.sim.plant.sensing.realism import Realism
+from quadpayload.sim.plant.sensing.wind import Wind, is_calm
+from quadpayload.sim.plant.state import ALPHA, BETA
 from quadpayload.sim.vehicle.telemetry import NOT_YET
 
 _ESTIMATE_FIELDS = (
@@ -55,7 +55,7 @@ class SensorSuite:
         self.cable = CableEncoder(r, g["cable"])
         self.esc = EscTelemetry(r, g["esc"])
         self.esc_exact = r.esc_rate_hz == 0 and r.esc_noise_rpm == 0
-        self.wind = None if is_calm(r) else Wind(r, g["wind"])
+        self.wind = None if is_calm(r) else Wind.from_realism(r, g["wind"])
 
     def wants(self, now_s: float, streams_due: bool) -> tuple[bool, bool, bool]:
         """Which models sample now (estimate, encoder, ESC); a rate of 0 samples whenever a

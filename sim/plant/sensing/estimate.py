@@ -1,0 +1,153 @@
+"""What PX4's estimator would report: the quad's state with noise, wandering biases and
+latency, at the estimator's rate; and the IMU's raw readings with theirs.
+
+The sample time travels with each sample (``time_usec`` / ``time_boot_ms`` of ODOMETRY,
+LOCAL_POSITION_NED, ATTITUDE(_QUATERNION), HIGHRES_IMU say when it was taken, as PX4's
+``timestamp_sample`` does); the telemetry sends the newest sample that is at least the
+latency old.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from quadpayload.sim.plant.kinematics import rotation as _rotation
+from quadpayload.sim.plant.kinematics import wrap_pi
+from quadpayload.sim.plant.sensing.processes import DelayLine, RateSampler
+from quadpayload.sim.plant.sensing.realism import Realism
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class QuadTruth:
+    """The quad's exact state at one instant (MAVLink frames), as the estimate model reads it."""
+
+    time_s: float
+    position_ned_m: Vec3
+    velocity_ned_m_s: Vec3
+    euler_rad: Vec3  # roll, pitch, yaw (MAVLink convention)
+    rates_frd_rad_s: Vec3
+    specific_force_frd_m_s2: Vec3
+
+
+@dataclass(frozen=True)
+class EstimateSample:
+    """One estimator output (MAVLink frames), named as :class:`..telemetry.Snapshot`'s
+    derived quantities so the same message builders serve both.
+
+    Attributes
+    ----------
+    time_s
+        Sample time (vehicle time since boot), s.
+    quad_position_ned, quad_velocity_ned, euler, rates_frd
+        Estimated position (m), velocity (m/s), attitude (rad), body rates (rad/s).
+    imu_accel_frd, imu_gyro_frd
+        The IMU's raw readings (m/s^2, rad/s) with their noise and biases.
+    position_var_m2, velocity_var_m2_s2, attitude_var_rad2
+        The variances the estimator reports (its white-noise levels; the bias it cannot know).
+    """
+
+    time_s: float
+    quad_position_ned: Vec3
+    quad_velocity_ned: Vec3
+    euler: Vec3
+    rates_frd: Vec3
+    imu_accel_frd: Vec3
+    imu_gyro_frd: Vec3
+    position_var_m2: float
+    velocity_var_m2_s2: float
+    attitude_var_rad2: float
+
+    @property
+    def time_usec(self) -> int:
+        return int(round(self.time_s * 1e6))
+
+    @property
+    def time_boot_ms(self) -> int:
+        return int(self.time_s * 1e3) & 0xFFFFFFFF
+
+    @property
+    def _rot(self) -> tuple[float, ...]:
+        r, p, y = self.euler
+        return _rotation(r, -p, -y)
+
+
+class EstimateModel:
+    """Noise, random-walk biases, rate and latency of the estimate and the IMU.
+
+    Parameters
+    ----------
+    realism
+        The ``SIM_*`` values.
+    est_rng, imu_rng
+        Generators of the estimate's and the IMU's noise.
+    """
+
+    def __init__(
+        self, realism: Realism, est_rng: np.random.Generator, imu_rng: np.random.Generator
+    ) -> None:
+        r = realism
+        self.realism = r
+        self.sampler = RateSampler(r.est_rate_hz)
+        self.delay: DelayLine[EstimateSample] = DelayLine(r.est_latency_s)
+        self._est_rng, self._imu_rng = est_rng, imu_rng
+        # Random-walk biases b(t + dt) = b(t) + N sqrt(dt) n per axis; white noise on top.
+        self._pos_bias = [0.0, 0.0, 0.0]
+        self._att_bias = [0.0, 0.0, 0.0]
+        self._gyro_bias = [0.0, 0.0, 0.0]
+        self._accel_bias = [0.0, 0.0, 0.0]
+        self._last_s: float | None = None
+
+    def due(self, now_s: float) -> bool:
+        return self.sampler.due(now_s)
+
+    def sample(self, truth: QuadTruth) -> EstimateSample:
+        """Take the sample of ``truth`` (biases walk on since the last one); it becomes
+        visible ``est_latency_s`` later.
+
+        One draw per generator and sample, in Python floats: this runs at up to 250 Hz inside
+        the vehicle's tick, where numpy's per-call cost on 3-vectors would dominate.
+        """
+        r = self.realism
+        dt = 0.0 if self._last_s is None else max(0.0, truth.time_s - self._last_s)
+        self._last_s = truth.time_s
+        sq = math.sqrt(dt)
+        n = self._est_rng.standard_normal(15).tolist()
+        m = self._imu_rng.standard_normal(12).tolist()
+        pb, ab, gb, accb = self._pos_bias, self._att_bias, self._gyro_bias, self._accel_bias
+        for i in range(3):
+            pb[i] += r.pos_rw_m_sqrt_s * sq * n[9 + i]
+            ab[i] += r.att_rw_rad_sqrt_s * sq * n[12 + i]
+            gb[i] += r.gyro_rw_rad_s_sqrt_s * sq * m[6 + i]
+            accb[i] += r.accel_rw_m_s2_sqrt_s * sq * m[9 + i]
+        p, v, e = truth.position_ned_m, truth.velocity_ned_m_s, truth.euler_rad
+        w, f = truth.rates_frd_rad_s, truth.specific_force_frd_m_s2
+        sp, sv, sa = r.pos_noise_m, r.vel_noise_m_s, r.att_noise_rad
+        sg, sf = r.gyro_noise_rad_s, r.accel_noise_m_s2
+        rates = tuple(w[i] + sg * m[i] for i in range(3))
+        s = EstimateSample(
+            time_s=truth.time_s,
+            quad_position_ned=tuple(p[i] + pb[i] + sp * n[i] for i in range(3)),
+            quad_velocity_ned=tuple(v[i] + sv * n[3 + i] for i in range(3)),
+            euler=(
+                e[0] + ab[0] + sa * n[6],
+                e[1] + ab[1] + sa * n[7],
+                wrap_pi(e[2] + ab[2] + sa * n[8]),
+            ),
+            rates_frd=rates,
+            imu_accel_frd=tuple(f[i] + accb[i] + sf * m[3 + i] for i in range(3)),
+            imu_gyro_frd=tuple(rates[i] + gb[i] for i in range(3)),
+            position_var_m2=sp**2,
+            velocity_var_m2_s2=sv**2,
+            attitude_var_rad2=sa**2,
+        )
+        self.delay.push(truth.time_s, s)
+        return s
+
+    def visible(self, now_s: float) -> EstimateSample | None:
+        """The newest sample at least the latency old (None before the first)."""
+        return self.delay.visible(now_s)
