@@ -156,7 +156,7 @@ def test_default_box_scales_with_the_nominal_airframe(airframe):
         ("payload_mass_kg=-1:0.1", "physical bounds"),
         ("motor_tau_s=a:b", "numbers"),
         ("motor_tau_s", "NAME=LO:HI"),
-        ("sensor_latency_s=0:0.02", "campaigns do not run yet"),
+        ("sensor_noise_scale=2:1", "inverted"),
     ],
 )
 def test_bad_vary_is_refused_with_the_reason(airframe, text, message):
@@ -178,7 +178,7 @@ def test_lhs_puts_one_run_in_every_stratum_of_every_parameter(airframe):
     n = 16
     rows = sampling.plan(box, n, 11, "lhs")
     varied = [(name, lo, hi) for name, lo, hi in box.ranges if hi > lo]
-    assert len(varied) == 9
+    assert len(varied) == 11
     for name, lo, hi in varied:
         strata = sorted(int((p[name] - lo) / (hi - lo) * n) for _, _, p in rows)
         assert strata == list(range(n)), name
@@ -333,7 +333,6 @@ def test_report_summary_replay_and_compare(tmp_path, airframe, gains, capsys):
         ["--vary", "payload_mas_kg=0.01:0.1"],
         ["--vary", "motor_tau_s=0.03:0.03"],
         ["--vary", "motor_tau_s=0.05:0.01"],
-        ["--state-source", "estimate"],
         ["--workers", "0"],
         ["--scheduler", "nowhere"],
     ],

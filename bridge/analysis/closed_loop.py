@@ -17,6 +17,7 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -39,6 +40,9 @@ from quadpayload.sim.plant.state import (
 )
 
 log = logging.getLogger(__name__)
+
+#: Updates between two checks of an observer's health (10: 25 Hz at a 250 Hz law).
+HEALTH_EVERY = 10
 
 
 class SimConfigError(QuadPayloadError, ValueError):
@@ -203,6 +207,7 @@ def simulate(
     x0: np.ndarray | None = None,
     progress: Callable[[float], None] | None = None,
     stop: Callable[[float, np.ndarray, np.ndarray], str | None] | None = None,
+    observer: Any = None,
 ) -> Trajectory:
     """Run the closed loop and return the trajectory at the control rate.
 
@@ -225,6 +230,14 @@ def simulate(
         Called at every update with (t_s, x, x_d) after the law's update; a returned string
         ends the run there (e.g. a safety envelope, as the bridge's flight ends at one): the
         trajectory then stops at that sample and :attr:`Trajectory.stopped` says why.
+    observer
+        What the law reads instead of the true state (e.g.
+        :class:`quadpayload.bridge.analysis.sensed_loop.SensedState`): at every update
+        ``observer.state(t_s, t_apply_s, integrator)`` returns the state the law gets (None:
+        none yet, the rotors hold the hover speeds), ``observer.commanded(t_apply_s, omega)``
+        takes each command and returns what reaches the rotors, and ``observer.health()``
+        (every :data:`HEALTH_EVERY` updates) a reason to end the run ("estimator"), as a
+        flight hands back. The trajectory holds the true states.
 
     Raises
     ------
@@ -274,21 +287,31 @@ def simulate(
     telemetry = config.rotor_telemetry and hasattr(law, "set_rotor_speeds")
     report_every = max(1, n // 10)
     stopped = ""
+    hold = u_d_tab[0].copy()
     for k in range(n):
         x[k] = integ.x
         ref = ReferenceSample(x_d_tab[k], u_d_tab[k])
-        if telemetry:
-            law.set_rotor_speeds(integ.omega.copy(), float(t[k]))
-        cmd[k] = law.update(float(t[k]), x[k], ref)
-        du[k] = law.last_du
-        ebar[k] = law.last_ebar
-        sat[k] = law.saturated
+        x_law = x[k]
+        if observer is not None:
+            t_apply = float(t[k]) + delay_steps * dt_p
+            x_law = observer.state(float(t[k]), t_apply, integ)
+        if x_law is None:  # no estimate yet: the rotors hold the hover speeds
+            cmd[k], du[k], ebar[k], sat[k] = hold, 0.0, 0.0, False
+        else:
+            if telemetry:
+                law.set_rotor_speeds(integ.omega.copy(), float(t[k]))
+            cmd[k] = law.update(float(t[k]), x_law, ref)
+            du[k] = law.last_du
+            ebar[k] = law.last_ebar
+            sat[k] = law.saturated
         u = cmd[k]
         if config.noise_std_rad_s > 0:
             u = u + rng.normal(0.0, config.noise_std_rad_s, N_INPUTS)
         # np.minimum(np.maximum(...)) is np.clip's arithmetic at a third of its call overhead
         # (this runs at every update of every campaign run).
         u = np.minimum(np.maximum(u, 0.0), omega_max)
+        if observer is not None:
+            u = observer.commanded(t_apply, u)
         applied[k] = u
         if k == n - 1:
             break
@@ -297,6 +320,9 @@ def simulate(
             if reason:
                 stopped, n = str(reason), k + 1
                 break
+        if observer is not None and k % HEALTH_EVERY == 0 and observer.health() is not None:
+            stopped, n = "estimator", k + 1
+            break
         if air is not None:
             integ.ext_force_n = air.force_n(1.0 / config.control_rate_hz, x[k])
         try:

@@ -77,9 +77,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "a Dask scheduler (tcp://host:8786)")  # fmt: skip
     parser.add_argument(
         "--state-source",
-        default="truth",
-        choices=("truth", "estimate"),
-        help="what the law reads (estimate needs the estimator, issue 15)",
+        default="estimate",
+        choices=("estimate", "truth"),
+        help="what the law reads: the estimator's state from the vehicle's sensor models "
+        "(default) or the plant's true state (faster)",
     )
     parser.add_argument(
         "--control-rate", type=float, default=250.0, metavar="HZ", help="law rate, Hz (default 250)"

@@ -4,7 +4,9 @@ The controller (gain and law limits) is made on the nominal airframe; the run fl
 true airframe the parameters describe, through the project's closed-loop simulator
 (:func:`bridge.closed_loop.simulate`, hybrid cable) with the rotor lag and loop delay
 they give, from the mission's start state displaced by the initial swing and position
-offset. Nothing here reads a file, a clock or a global: the same inputs give the same row
+offset. The law reads either the estimate (the vehicle's sensor models and the bridge's
+estimator in the loop, :mod:`quadpayload.bridge.analysis.sensed_loop`) or the true state.
+Nothing here reads a file, a clock or a global: the same inputs give the same row
 in any process, on any scheduler.
 """
 
@@ -16,16 +18,19 @@ from typing import Any
 
 import numpy as np
 
+from quadpayload.bridge.analysis import sensed_loop as sl
 from quadpayload.bridge.analysis.campaign.space import CampaignError
 from quadpayload.bridge.analysis.closed_loop import (
     Envelope,
     SimConfig,
     Trajectory,
+    simulate,
     simulate_compiled,
 )
 from quadpayload.bridge.analysis.metrics import cable_angle, settling_time, step_progress
 from quadpayload.bridge.control.flight_designs import make_flight_law
 from quadpayload.bridge.control.law import LawConfig, LawError
+from quadpayload.bridge.estimation import EstimatorError
 from quadpayload.bridge.flight.config import FlightConfig
 from quadpayload.firmware_params import Airframe, ModelError, QuadPayloadError
 from quadpayload.firmware_params.validate import check_positive
@@ -52,6 +57,7 @@ FAILURES: dict[str, str] = {
     "error": "the payload left the safety envelope around the reference",
     "saturation": "a rotor stayed saturated longer than allowed",
     "not_settled": "the payload was not within the tolerance over the final window",
+    "estimator": "the estimator declared its estimate unfit to fly on (the flight hands back)",
 }
 
 
@@ -109,6 +115,11 @@ class Setup:
     prefilter
         Run the law behind the set-point prefilter, as ``fly`` does by default
         (:mod:`quadpayload.bridge.control.prefilter`); off: the paper's set-point jump.
+    state_source
+        What the law reads: ``estimate`` (the vehicle's sensor models and the bridge's
+        estimator, :class:`~quadpayload.bridge.analysis.sensed_loop.SensedState`; what a
+        campaign's :class:`~.session.Definition` defaults to) or ``truth`` (the plant's state,
+        the compiled loop; this object's default, the faster path).
     """
 
     airframe: Airframe
@@ -117,6 +128,7 @@ class Setup:
     sim: SimConfig
     criteria: Criteria = field(default_factory=Criteria)
     prefilter: bool = False
+    state_source: str = "truth"
 
 
 def make_law(setup: Setup, config: LawConfig) -> Any:
@@ -199,8 +211,23 @@ def simulate_run(
     true_plant = Plant.from_airframe(true_airframe(af, params))
     law = make_law(setup, LawConfig(af.omega_max_rad_s))
     envelope = Envelope(setup.criteria.max_tilt_rad, setup.criteria.max_error_m)
-    traj = simulate_compiled(true_plant, law, reference, sim, x0=x0, envelope=envelope)
+    if setup.state_source == "truth":
+        traj = simulate_compiled(true_plant, law, reference, sim, x0=x0, envelope=envelope)
+    else:
+        observer = sensed(nominal_plant, true_plant, params, seed)
+        traj = simulate(true_plant, law, reference, sim, x0=x0, stop=envelope, observer=observer)
     return traj, reference, x0
+
+
+def sensed(nominal_plant: Plant, true_plant: Plant, params: dict[str, float], seed: int):
+    """The sensors and estimator of a run: the vehicle's nominal models with the run's noise
+    scale and latency, seeded from the run's seed; the estimator assumes the nominal rotor
+    lag (``SIM_MOT_TAU``: the bridge does not know the true one)."""
+    base = sl.nominal_realism()
+    realism = sl.scaled_realism(
+        base, params.get("sensor_noise_scale", 1.0), params.get("sensor_latency_s")
+    )
+    return sl.SensedState(nominal_plant, true_plant, realism, seed, motor_lag_s=base.motor_tau_s)
 
 
 def _longest_true_run_s(flags: np.ndarray, dt: float) -> float:
@@ -260,6 +287,10 @@ def fly_traced(
         traj, reference, _ = simulate_run(setup, seed, params)
     except (ModelError, LawError):  # diverged: the state left the model's domain
         row.update({"success": False, "failure": "plant"})
+        row.update({k: math.nan for k in OUTCOMES})
+        return row, None
+    except EstimatorError:  # the estimate itself broke down
+        row.update({"success": False, "failure": "estimator"})
         row.update({k: math.nan for k in OUTCOMES})
         return row, None
     except QuadPayloadError as exc:  # a run the setup cannot fly at all: say which

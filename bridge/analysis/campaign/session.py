@@ -34,7 +34,7 @@ from quadpayload.firmware_params import Airframe, atomic_write_text
 
 log = logging.getLogger(__name__)
 
-STATE_SOURCES = ("truth",)
+STATE_SOURCES = ("estimate", "truth")
 
 Progress = Callable[[int, int], None]
 
@@ -56,7 +56,8 @@ class Definition:
     criteria
         Success criteria.
     state_source
-        What the law reads: ``truth`` (the closed loop does not run the estimator yet).
+        What the law reads: ``estimate`` (the sensor models and the bridge's estimator in the
+        loop, :mod:`quadpayload.bridge.analysis.sensed_loop`) or ``truth`` (the plant's state).
     prefilter
         The law behind the set-point prefilter (``fly``'s default) or not (the paper's jump).
     """
@@ -70,7 +71,7 @@ class Definition:
     control_rate_hz: float = 250.0
     physics_rate_hz: float = 1000.0
     criteria: Criteria = dataclasses.field(default_factory=Criteria)
-    state_source: str = "truth"
+    state_source: str = "estimate"
     prefilter: bool = False
 
     def __post_init__(self) -> None:
@@ -82,8 +83,7 @@ class Definition:
             raise CampaignError(f"unknown sampler {self.sampler!r}; use {', '.join(SAMPLERS)}")
         if self.state_source not in STATE_SOURCES:
             raise CampaignError(
-                f"--state-source {self.state_source}: campaigns do not run the estimator "
-                "(issue 15) in the closed loop yet; use --state-source truth"
+                f"unknown --state-source {self.state_source!r}; use {', '.join(STATE_SOURCES)}"
             )
         # Rates are checked the way the closed loop checks them.
         self.sim_config()
@@ -203,7 +203,7 @@ class Campaign:
     def setup(self) -> Setup:
         d = self.definition
         return Setup(self.airframe, self.gains, d.mission, d.sim_config(), d.criteria,
-                     d.prefilter)  # fmt: skip
+                     d.prefilter, d.state_source)  # fmt: skip
 
     def rows(self) -> list[dict[str, Any]]:
         return store.read_runs(self.out_dir, self.cols)

@@ -7,9 +7,10 @@ offset). Ranges are overridable per campaign (``--vary NAME=LO:HI``); a range is
 interval ``LO < HI`` within the parameter's physical bounds.
 
 The controller is always designed on the nominal airframe; only the flown plant changes.
-Parameters of models that are not part of this tree yet (wind, sensor noise and latency:
-the sensing and estimator work) are listed in :data:`PENDING` with what they need, so a
-campaign asked for them refuses with one line instead of flying without them.
+The sensors (noise and latency) act when the law reads the estimate (``--state-source
+estimate``, the default); with ``truth`` they are sampled but have no effect. Parameters of
+models a campaign cannot run are listed in :data:`PENDING` with what they need, so a campaign
+asked for them refuses with one line instead of flying without them (none at present).
 """
 
 from __future__ import annotations
@@ -88,13 +89,17 @@ PARAMETERS: tuple[Parameter, ...] = (
               "MIL-F-8785C turbulence: wind speed at 20 ft (SIM_WIND_W20), m/s"),
     Parameter("payload_drag_m2", 0.005, 0.005, 0.0, 10.0,
               "payload drag area C_d A (SIM_DRAG_PAY; harsh preset 0.005), m^2"),
+    # The vehicle's nominal sensors (the SIM_* defaults) with their noise scaled and their
+    # latency set: from half to twice nominal noise, from the encoder's to 3x the estimate's
+    # nominal latency.
+    Parameter("sensor_noise_scale", 0.5, 2.0, 0.0, 100.0,
+              "every sensor white noise and bias random walk times this (nominal SIM_* = 1)"),
+    Parameter("sensor_latency_s", 0.005, 0.03, 0.0, 0.5,
+              "latency of the estimate and the cable encoder (SIM_EST_LAT, SIM_CBL_LAT), s"),
 )  # fmt: skip
 
-#: Parameters whose models the closed loop does not run yet -> what they need.
-PENDING: dict[str, str] = {
-    "sensor_noise_scale": "the sensor models and the estimator (issues 14, 15) in the closed loop",
-    "sensor_latency_s": "the sensor models and the estimator (issues 14, 15) in the closed loop",
-}
+#: Parameters whose models the closed loop does not run -> what they need (none at present).
+PENDING: dict[str, str] = {}
 
 BY_NAME: dict[str, Parameter] = {p.name: p for p in PARAMETERS}
 
