@@ -1,23 +1,28 @@
 """Throughput of ``quadpayload campaign``: runs per second on 1 and 2 workers, the per-run
-cost against one bare closed-loop simulation, and how it grows with the run's length.
+cost against one bare closed-loop simulation, and how it grows with the run's length, for
+both state sources.
 
-Step runs of 20 s simulated, 1 kHz physics, 250 Hz law, the mixed gain, the default box
-(truth state). Prints the machine's load average and CPU steal beside every figure: the
-machine is shared, so a figure is only as good as the share of it the benchmark had.
+Step runs of 20 s simulated, 1 kHz physics, 250 Hz law, the mixed gain, the default box.
+``estimate`` (the campaign's default): the vehicle's sensor models and the bridge's estimator
+in the loop; ``truth``: the law on the plant's state (the compiled loop). Prints the
+machine's load average and CPU steal beside every figure: the machine is shared, so a wall
+time is only as good as the share of it the benchmark had; the CPU times hardly depend on it.
 
 - bare: the paper's 20 s step through the closed loop alone, hybrid cable and envelope, no
-  campaign machinery: :func:`simulate` (the Python loop) and :func:`simulate_compiled` (the
-  compiled loop campaigns use; the same trajectory bitwise), median of ``--repeat``.
-- per run: ``campaign.run.fly`` in this process on plan entries (plant, law and reference
-  built per run, the hybrid cable, the envelope check, the outcomes); runs that
-  leave the envelope end early, so the box's mix matters; ``nominal`` is the same per-run
-  path on the unperturbed sample (always the full 20 s).
+  campaign machinery: :func:`simulate` (the Python loop), :func:`simulate_compiled` (the
+  compiled loop truth campaigns use; the same trajectory bitwise) and, for ``estimate``,
+  :func:`simulate` with the sensors and the estimator as its observer; median of ``--repeat``.
+- per run: ``campaign.run.fly`` in this process on plan entries (plant, law, reference,
+  sensors and estimator built per run, the hybrid cable, the envelope check, the outcomes);
+  runs that leave the envelope end early, so the box's mix matters; ``nominal`` is the same
+  per-run path on the unperturbed sample (always the full 20 s).
 - campaign: ``campaign.execute`` into a temporary directory (process start-up, scheduling,
   streaming rows to disk and the summary included, the report left out), for
   each worker count; runs/s, CPU per run (workers and parent) and the time 1,000 runs take
   at that rate and with whole CPUs.
 
-Usage: ``.venv/bin/python benchmarks/campaign.py [--runs N] [--workers 1 2] [--repeat R]``
+Usage: ``.venv/bin/python benchmarks/campaign.py [--state-source estimate truth] [--runs N]
+[--estimate-runs N] [--workers 1 2] [--repeat R]``
 """
 
 from __future__ import annotations
@@ -37,7 +42,9 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks.machine import cpu_steal_jiffies, steal_fraction  # noqa: E402
 
-GOAL_RUNS, GOAL_S = 1000, 120.0
+GOAL_RUNS = 1000
+#: Wall time goals of 1,000 runs per state source, s (issue 17).
+GOALS_S = {"estimate": 300.0, "truth": 120.0}
 
 
 def _machine(before) -> str:
@@ -64,11 +71,24 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=200, help="runs per campaign (default 200)")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--repeat", type=int, default=3, help="bare / per-run repeats")
+    parser.add_argument(
+        "--state-source", nargs="+", default=["estimate", "truth"], choices=("estimate", "truth")
+    )
+    parser.add_argument(
+        "--estimate-runs",
+        type=int,
+        default=40,
+        help="runs per campaign with the estimator (default 40)",
+    )
+    parser.add_argument(
+        "--sample-runs",
+        type=int,
+        default=20,
+        help="box samples flown in-process for the per-run mean (default 20)",
+    )
     args = parser.parse_args()
 
-    from quadpayload.bridge.analysis.campaign import Definition, build_box, create, execute
-    from quadpayload.bridge.analysis.campaign.run import Setup, fly
-    from quadpayload.bridge.analysis.campaign.sampling import plan
+    from quadpayload.bridge.analysis.campaign import build_box
     from quadpayload.bridge.analysis.closed_loop import (
         Envelope,
         SimConfig,
@@ -108,9 +128,47 @@ def main() -> int:
           f"({1e3 * co_c:.0f} ms CPU, {py_c / co_c:.1f}x less); {_machine(before)}")  # fmt: skip
 
     box = build_box(af)
-    setup = Setup(af, gains, mission, SimConfig())
+    for source in args.state_source:
+        _bench_source(args, source, af, gains, plant, ref, env, cfg, box, mission, co_c)
+    return 0
+
+
+def _bench_source(args, source, af, gains, plant, ref, env, cfg, box, mission, co_c) -> None:
+    """The per-run, run-length and campaign figures of one state source."""
+    from quadpayload.bridge.analysis.campaign import Definition, create, execute
+    from quadpayload.bridge.analysis.campaign.run import Setup, fly, sensed
+    from quadpayload.bridge.analysis.campaign.sampling import plan
+    from quadpayload.bridge.analysis.closed_loop import SimConfig, simulate
+    from quadpayload.bridge.control.law import LawConfig, TrackingLaw
+
+    runs = args.runs if source == "truth" else args.estimate_runs
+    goal_s = GOALS_S[source]
+    print(f"-- state source {source}: {runs} runs per campaign")
+    setup = Setup(af, gains, mission, SimConfig(), state_source=source)
+    if source == "truth":
+        bare_c = co_c
+    else:  # the bare loop with the sensors and the estimator: simulate with the observer
+
+        def bare():
+            law = TrackingLaw(gains.K, LawConfig(af.omega_max_rad_s))
+            obs = sensed(plant, plant, {}, 1)
+            simulate(plant, law, ref, cfg, stop=env, observer=obs)
+
+        bare()
+        before = cpu_steal_jiffies()
+        runs_b = [_timed(bare) for _ in range(args.repeat)]
+        bare_w = statistics.median(r[0] for r in runs_b)
+        bare_c = statistics.median(r[1] for r in runs_b)
+        print(f"bare closed loop with sensors + estimator, 20 s step (median of {args.repeat}): "
+              f"{1e3 * bare_w:.0f} ms ({1e3 * bare_c:.0f} ms CPU, {bare_c / co_c:.1f}x the "
+              f"compiled truth loop); {_machine(before)}")  # fmt: skip
+
+    def median_of(fn, *a, **kw) -> tuple[float, float]:
+        runs_ = [_timed(fn, *a, **kw) for _ in range(args.repeat)]
+        return statistics.median(r[0] for r in runs_), statistics.median(r[1] for r in runs_)
+
     # The campaign's own first samples, so the mean compares with its CPU per run.
-    entries = plan(box, args.runs, 0, "lhs")[: max(20, args.repeat)]
+    entries = plan(box, runs, 0, "lhs")[: max(args.sample_runs, args.repeat)]
     fly(setup, *entries[0])
     nominal = {"payload_mass_kg": af.payload_mass_kg}
     before = cpu_steal_jiffies()
@@ -121,7 +179,7 @@ def main() -> int:
     box_w = (time.perf_counter() - w0) / len(entries)
     box_c = (time.process_time() - c0) / len(entries)
     print(f"per run in-process: nominal sample {1e3 * nom_w:.0f} ms ({1e3 * nom_c:.0f} ms CPU, "
-          f"{nom_c / co_c:.2f}x the bare compiled loop), default box {1e3 * box_w:.0f} ms "
+          f"{nom_c / bare_c:.2f}x the bare loop), default box {1e3 * box_w:.0f} ms "
           f"({1e3 * box_c:.0f} ms CPU, mean of {len(entries)}: runs that leave the envelope "
           f"end early); {_machine(before)}")  # fmt: skip
 
@@ -131,8 +189,8 @@ def main() -> int:
         w, c = _timed(fly, s, 0, 1, nominal)
         print(f"  nominal run of {length:4.0f} s: {1e3 * w:.0f} ms ({1e3 * c:.0f} ms CPU)")
 
-    definition = Definition(label="mixed", runs=args.runs, seed=0, sampler="lhs", box=box,
-                            mission=mission)  # fmt: skip
+    definition = Definition(label="mixed", runs=runs, seed=0, sampler="lhs", box=box,
+                            mission=mission, state_source=source)  # fmt: skip
     rates = {}
     cpu_per_run = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -166,11 +224,10 @@ def main() -> int:
         print(f"scaling {lo} -> {hi} workers: {rates[hi] / rates[lo]:.2f}x runs/s")
     best = max(rates.values())
     w_max = max(rates)
-    verdict = "met" if GOAL_RUNS / best <= GOAL_S else "NOT met"
-    print(f"goal {GOAL_RUNS} runs in <= {GOAL_S:.0f} s (truth state): {verdict} at the measured "
+    verdict = "met" if GOAL_RUNS / best <= goal_s else "NOT met"
+    print(f"goal {GOAL_RUNS} runs in <= {goal_s:.0f} s ({source} state): {verdict} at the measured "
           f"rate ({GOAL_RUNS / best:.0f} s); with {w_max} whole CPUs "
           f"{GOAL_RUNS * cpu_per_run[w_max] / w_max:.0f} s")  # fmt: skip
-    return 0
 
 
 if __name__ == "__main__":
