@@ -15,10 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from quadpayload.bridge.control.design import DesignConfig, DesignConfigError, config_from_dict
 from quadpayload.bridge.control.errors import GainsFileError
+from quadpayload.bridge.control.gains_file import GainsFileIO, checked_config, matrix_field
 from quadpayload.bridge.control.uncertainty import Augmentation
-from quadpayload.firmware_params import QuadPayloadError, atomic_write_text
+from quadpayload.firmware_params import QuadPayloadError
 from quadpayload.sim.plant.state import N_INPUTS
 
 JSON_FORMAT = "quadpayload-gains-augmented/1"
@@ -29,7 +29,7 @@ DESIGN_NAMES = ("h2", "hinf", "mixed", "lqr")
 
 
 @dataclass(frozen=True)
-class AugmentedResult:
+class AugmentedResult(GainsFileIO):
     """A gain designed on an augmented model (and possibly over a box), with certificates.
 
     Attributes
@@ -118,15 +118,10 @@ class AugmentedResult:
         n = len(names)
         if data["design"] not in DESIGN_NAMES:
             raise GainsFileError(f"unknown design {data['design']!r}")
-        K = _matrix(data["K"], (N_INPUTS, n), "K")
-        X = _matrix(data.get("X", np.eye(n).tolist()), (n, n), "X")
+        K = matrix_field(data["K"], (N_INPUTS, n), "K")
+        X = matrix_field(data.get("X", np.eye(n).tolist()), (n, n), "X")
         poles = np.array(data.get("poles", []), dtype=float).reshape(-1, 2)
-        config = data.get("config", {})
-        if config:
-            try:
-                config_from_dict(config)
-            except DesignConfigError as exc:
-                raise GainsFileError(f"config: {exc}") from None
+        config = checked_config(data.get("config", {}))
         return cls(
             design=data["design"],
             K=K,
@@ -145,41 +140,11 @@ class AugmentedResult:
             name=str(data.get("name") or data["design"]),
         )
 
-    def save(self, path: str | Path) -> None:
-        atomic_write_text(path, self.to_json() + "\n")
-
-    @classmethod
-    def load(cls, path: str | Path) -> AugmentedResult:
-        path = Path(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as exc:
-            raise GainsFileError(f"{path}: cannot read: {exc}") from None
-        try:
-            return cls.from_json(text)
-        except GainsFileError as exc:
-            raise GainsFileError(f"{path}: {exc}") from None
-
-    def design_config(self) -> DesignConfig:
-        return config_from_dict(self.config) if self.config else DesignConfig()
-
 
 def _json_default(o: Any) -> Any:
     if isinstance(o, np.generic):
         return o.item()
     raise TypeError(type(o).__name__)
-
-
-def _matrix(value: Any, shape: tuple[int, int], name: str) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise GainsFileError(f"{name} must be a numeric matrix of shape {shape}") from None
-    if arr.shape != shape:
-        raise GainsFileError(f"{name} must have shape {shape[0]}x{shape[1]}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise GainsFileError(f"{name} contains NaN or inf")
-    return arr
 
 
 def load_gains(path: str | Path):

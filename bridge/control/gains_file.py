@@ -28,8 +28,35 @@ DESIGNS: tuple[str, ...] = ("h2", "hinf", "mixed", "lqr")
 JSON_FORMAT = "quadpayload-gains/1"
 
 
+class GainsFileIO:
+    """Reading and writing a gains file, for any result with ``to_json``/``from_json``."""
+
+    config: dict[str, Any]
+
+    def save(self, path: str | Path) -> None:
+        """Write the gains file atomically."""
+        atomic_write_text(path, self.to_json() + "\n")  # type: ignore[attr-defined]
+
+    @classmethod
+    def load(cls, path: str | Path):
+        """Read and validate a gains file (see ``from_json``)."""
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise GainsFileError(f"{path}: cannot read: {exc}") from None
+        try:
+            return cls.from_json(text)  # type: ignore[attr-defined]
+        except GainsFileError as exc:
+            raise GainsFileError(f"{path}: {exc}") from None
+
+    def design_config(self) -> DesignConfig:
+        """The configuration the gain was made with."""
+        return config_from_dict(self.config) if self.config else DesignConfig()
+
+
 @dataclass(frozen=True)
-class DesignResult:
+class DesignResult(GainsFileIO):
     """One synthesized gain with its bounds, certificates and provenance.
 
     Attributes
@@ -133,9 +160,9 @@ class DesignResult:
         design = data["design"]
         if design not in DESIGNS:
             raise GainsFileError(f"unknown design {design!r}; expected one of {', '.join(DESIGNS)}")
-        K = _matrix(data["K"], (N_INPUTS, N_TRACKING), "K")
-        X = _matrix(data.get("X", np.eye(N_TRACKING).tolist()), (N_TRACKING, N_TRACKING), "X")
-        poles_raw = _matrix(data["poles"], (N_TRACKING, 2), "poles")
+        K = matrix_field(data["K"], (N_INPUTS, N_TRACKING), "K")
+        X = matrix_field(data.get("X", np.eye(N_TRACKING).tolist()), (N_TRACKING, N_TRACKING), "X")
+        poles_raw = matrix_field(data["poles"], (N_TRACKING, 2), "poles")
         bounds = _norm_dict(data["bounds"], "bounds", allow_none=True)
         achieved = _norm_dict(data["achieved"], "achieved", allow_none=False)
         if not isinstance(data["airframe_hash"], str):
@@ -143,12 +170,7 @@ class DesignResult:
         gamma = data.get("gamma")
         if gamma is not None and not (isinstance(gamma, int | float) and math.isfinite(gamma)):
             raise GainsFileError("gamma must be a finite number or null")
-        config = data.get("config", {})
-        if config:
-            try:
-                config_from_dict(config)
-            except DesignConfigError as exc:
-                raise GainsFileError(f"config: {exc}") from None
+        config = checked_config(data.get("config", {}))
         margins = data.get("margins", {})
         if not isinstance(margins, dict):
             raise GainsFileError("margins must be an object")
@@ -167,29 +189,9 @@ class DesignResult:
             margins=margins,
         )
 
-    def save(self, path: str | Path) -> None:
-        """Write the gains file atomically."""
-        atomic_write_text(path, self.to_json() + "\n")
 
-    @classmethod
-    def load(cls, path: str | Path) -> DesignResult:
-        """Read and validate a gains file (see :meth:`from_json`)."""
-        path = Path(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as exc:
-            raise GainsFileError(f"{path}: cannot read: {exc}") from None
-        try:
-            return cls.from_json(text)
-        except GainsFileError as exc:
-            raise GainsFileError(f"{path}: {exc}") from None
-
-    def design_config(self) -> DesignConfig:
-        """The configuration the gain was made with."""
-        return config_from_dict(self.config) if self.config else DesignConfig()
-
-
-def _matrix(value: Any, shape: tuple[int, int], name: str) -> np.ndarray:
+def matrix_field(value: Any, shape: tuple[int, int], name: str) -> np.ndarray:
+    """``value`` as a finite float matrix of ``shape``, else :class:`GainsFileError`."""
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
@@ -202,6 +204,16 @@ def _matrix(value: Any, shape: tuple[int, int], name: str) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise GainsFileError(f"{name} contains NaN or inf")
     return arr
+
+
+def checked_config(config: Any) -> dict[str, Any]:
+    """A gains file's ``config`` block, refused unless it is a valid design configuration."""
+    if config:
+        try:
+            config_from_dict(config)
+        except DesignConfigError as exc:
+            raise GainsFileError(f"config: {exc}") from None
+    return config
 
 
 def _norm_dict(value: Any, name: str, *, allow_none: bool) -> dict[str, float | None]:
