@@ -2,7 +2,8 @@
 
 What PX4 does (``ActuatorEffectivenessRotors``, ``ControlAllocationPseudoInverse``,
 ``ControlAllocationSequentialDesaturation`` with ``MC_AIRMODE = 0``, the motors' thrust curve
-``THR_MDL_FAC``), written again from its description, not copied:
+``THR_MDL_FAC``), written again from its description, not copied. The effectiveness and the
+normalized mix are :mod:`quadpayload.sim.wire.px4_mixing`'s, which the bridge shares:
 
 - **Effectiveness** of rotor i (FRD body frame, upward axis a = (0, 0, -1)): thrust
   ``CT_i a`` and moment ``CT_i (r_i x a) - CT_i KM_i a`` per unit of its actuator value.
@@ -31,6 +32,7 @@ import numba
 import numpy as np
 
 from quadpayload.firmware_params import Airframe
+from quadpayload.sim.wire.px4_mixing import effectiveness, normalized_mix
 
 #: Control axes of the 6-vector of setpoints (PX4's order).
 ROLL, PITCH, YAW, THRUST_X, THRUST_Y, THRUST_Z = range(6)
@@ -38,54 +40,7 @@ ROLL, PITCH, YAW, THRUST_X, THRUST_Y, THRUST_Z = range(6)
 DESATURATION_MIN_EFFECTIVENESS = 0.2
 #: Yaw may use this fraction of the output range above the upper limit while desaturating.
 YAW_HEADROOM = 0.15
-#: Mix entries smaller than this are set to zero (PX4).
-MIX_ZERO = 1e-3
 _EPS = 1.1920929e-07  # FLT_EPSILON
-
-
-def effectiveness(airframe: Airframe) -> np.ndarray:
-    """6 x n effectiveness (torque FRD N m, thrust FRD N per actuator unit), PX4 motor order."""
-    axis = np.array([0.0, 0.0, -1.0])
-    cols = []
-    for rotor in airframe.rotors:
-        r = np.asarray(rotor.position_frd_m, dtype=float)
-        ct, km = float(rotor.thrust_coef_n), float(rotor.moment_ratio_m)
-        thrust = ct * axis
-        moment = ct * np.cross(r, axis) - ct * km * axis
-        cols.append(np.concatenate([moment, thrust]))
-    return np.array(cols).T
-
-
-def normalized_mix(E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """PX4's normalized pseudo-inverse of ``E`` and the scale per axis.
-
-    Returns
-    -------
-    mix
-        n x 6: actuator values per normalized setpoint.
-    scale
-        6: normalized setpoint per physical unit (N m or N), i.e. physical = normalized /
-        scale.
-    """
-    mix = np.linalg.pinv(E)
-    n = E.shape[1]
-    scale = np.ones(6)
-    roll_pitch = math.sqrt(
-        max(float(mix[:, ROLL] @ mix[:, ROLL]), float(mix[:, PITCH] @ mix[:, PITCH])) / (n / 2.0)
-    )
-    scale[ROLL] = scale[PITCH] = roll_pitch
-    scale[YAW] = float(np.max(mix[:, YAW]))
-    norms = np.linalg.norm(mix[:, THRUST_X:], axis=1)
-    nonzero = norms > _EPS
-    if np.any(nonzero):
-        scale[THRUST_X:] = float(np.sum(norms) / np.count_nonzero(nonzero))
-    for axis in range(6):
-        if scale[axis] > _EPS:
-            mix[:, axis] /= scale[axis]
-        else:
-            scale[axis] = 1.0
-    mix[np.abs(mix) < MIX_ZERO] = 0.0
-    return mix, scale
 
 
 def thrust_curve(t: np.ndarray, factor: float) -> np.ndarray:
