@@ -214,8 +214,11 @@ def kill_fly_trial(tmp: Path, rng: random.Random, i: int):
 
     port = free_udp_port()
     log_dir = tmp / f"fly{i}"
-    with vehicle([port], log_path=tmp / "sim.log"):
-        proc = start_fly(port, log_dir, _gains_cache(), "--design", "mixed", "--no-resynthesis")
+    # On the truth, as tests/test_bridge_flight.py's lost-link test: the subject is the log
+    # of a killed bridge, and real time on the estimate is load-sensitive
+    with vehicle([port], "--truth", log_path=tmp / "sim.log"):
+        proc = start_fly(port, log_dir, _gains_cache(), "--design", "mixed", "--no-resynthesis",
+                         "--state-source", "truth")  # fmt: skip
         try:
             end = time.monotonic() + 60
             engaged = False

@@ -311,13 +311,13 @@ class EstimatedState:
     def not_ready(self) -> str | None:
         """Why the flight may not engage yet (None: converged)."""
         est = self.estimator
+        if self.esc_only and self.esc_samples == 0:
+            return ("waiting for ESC_STATUS: with rate setpoints the rotor speeds come from the "
+                    "ESCs alone")  # fmt: skip
         if not est.initialized:
             missing = [n for n in est.required if n not in est.sensors]
             return ("waiting for " + ", ".join(missing) + " readings") if missing else (
                 "waiting for consistent first readings")  # fmt: skip
-        if self.esc_only and self.esc_samples == 0:
-            return ("waiting for ESC_STATUS: with rate setpoints the rotor speeds come from the "
-                    "ESCs alone")  # fmt: skip
         return est.convergence()
 
     def health(self) -> str | None:
