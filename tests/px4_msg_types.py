@@ -58,6 +58,18 @@ MSG_TEXT = {
         uint16 target_component
         bool from_external
     """,
+    "SensorCombined": """
+        uint64 timestamp
+        float32[3] gyro_rad
+        uint32 gyro_integral_dt
+        int32 accelerometer_timestamp_relative
+        float32[3] accelerometer_m_s2
+        uint32 accelerometer_integral_dt
+        uint8 accelerometer_clipping
+        uint8 gyro_clipping
+        uint8 accel_calibration_count
+        uint8 gyro_calibration_count
+    """,
     "VehicleOdometry": """
         uint64 timestamp
         uint64 timestamp_sample
@@ -118,9 +130,9 @@ MSG_TEXT = {
     """,
 }
 
-#: DDS domains for the tests of one process: 8 per process, all below 100 (Cyclone DDS's ports
+#: DDS domains for the tests of one process: 16 per process, all below 100 (Cyclone DDS's ports
 #: are 7400 + 250 * domain + ..., so these stay below the ephemeral range free ports come from).
-_DOMAINS = itertools.count(1 + (os.getpid() % 12) * 8)
+_DOMAINS = itertools.count(1 + (os.getpid() % 6) * 16)
 
 
 def next_domain() -> int:

@@ -189,14 +189,22 @@ def test_px4_v1_16_status_is_on_the_versioned_topic_in_the_v1_16_layout():
         assert got[-1].system_id == 1 and got[-1].pre_flight_checks_pass
 
 
-def _lockstep_step(c: Companion, t_prev_us: int, timeout_s: float = 30.0) -> int:
-    """Wait for the odometry of the next lockstep step; return its vehicle time, us."""
+def _lockstep_step(c: Companion, t_prev_us: int, hover: float, timeout_s: float = 30.0) -> int:
+    """Wait for the odometry of the next lockstep step; return its vehicle time, us.
+
+    Odometry starts once the estimate model has a sample old enough (as EKF2's): until the
+    first, a setpoint stamped 0 (PX4 reads it as "now") steps the vehicle on, every 0.1 s.
+    """
     deadline = time.monotonic() + timeout_s
+    resend = time.monotonic() + 0.1
     while time.monotonic() < deadline:
         newest = [s.timestamp for s in c.odometry.take(N=50)]
         c.take()
         if newest and max(newest) > t_prev_us:
             return max(newest)
+        if t_prev_us == 0 and time.monotonic() > resend:
+            c.publish_setpoint(hover, 0)
+            resend = time.monotonic() + 0.1
         time.sleep(0.0002)
     raise AssertionError(f"no odometry after vehicle time {t_prev_us} us")
 
@@ -219,14 +227,14 @@ def test_stopping_the_offboard_stream_fails_safe_within_com_of_loss_t():
         c.publish_setpoint(hover, 0)
         t_us = 0
         for _ in range(300):  # 1.2 s of vehicle time in HOLD: streamed, not used
-            t_us = _lockstep_step(c, t_us)
+            t_us = _lockstep_step(c, t_us, hover)
             c.publish_setpoint(hover, t_us)
         assert rt.fc.applied_motor_commands == 0
         assert rt.dds.counters["actuator_motors_unused"] == 0  # the signal was there ...
         c.send_command(DO_SET_MODE, 1.0, 6.0)
         assert c.wait_ack(DO_SET_MODE) == 0  # ... so OFFBOARD is accepted
         for _ in range(50):
-            t_us = _lockstep_step(c, t_us)
+            t_us = _lockstep_step(c, t_us, hover)
             c.publish_setpoint(hover, t_us)
         t_last_mode_us = t_us
         applied = rt.fc.applied_motor_commands
@@ -234,7 +242,7 @@ def test_stopping_the_offboard_stream_fails_safe_within_com_of_loss_t():
         c.statuses.clear()
         failsafe = None
         for _ in range(int((loss_s + 0.5) / 0.004)):
-            t_us = _lockstep_step(c, t_us)
+            t_us = _lockstep_step(c, t_us, hover)
             c.publish_setpoint(hover, t_us, mode=False)  # the OffboardControlMode stream stops
             failsafe = next((s for s in c.statuses if s.failsafe), None)
             if failsafe is not None:
@@ -246,7 +254,7 @@ def test_stopping_the_offboard_stream_fails_safe_within_com_of_loss_t():
         # In HOLD the ActuatorMotors that still arrive are not applied.
         before = rt.fc.applied_motor_commands
         for _ in range(20):
-            t_us = _lockstep_step(c, t_us)
+            t_us = _lockstep_step(c, t_us, hover)
             c.publish_setpoint(0.0, t_us, mode=False)
         assert rt.fc.applied_motor_commands == before
         assert rt.fc.mode.name == "HOLD"

@@ -294,14 +294,22 @@ def run(args: argparse.Namespace) -> int:
         from quadpayload.bridge.flight.state_estimate import for_session
 
         estimated = for_session(session, args.cable_sensor, args.motor_lag, log_dir, say)
+    conn = session.conn
+    if transport is not None and estimated is not None:  # the state over DDS too
+        from quadpayload.bridge.flight import dds_state
+
+        conn = dds_state.attach(session, transport, estimated, say)
     try:
-        flight = Flight(session.conn, session.params, gains, mission, output, config,
+        flight = Flight(conn, session.params, gains, mission, output, config,
                                log_dir, cache, say,
                                resynthesize=not args.no_resynthesis,
                                executor=executor, commander=commander,
                                estimated=estimated)  # fmt: skip
         if transport is not None:
-            output.sample_time_us = lambda: int(round((flight.vehicle_t_s or 0.0) * 1e6))
+            if conn is not session.conn:  # the readings' time back on the DDS stamps' clock
+                output.sample_time_us = lambda: conn.stamp_us(flight.vehicle_t_s)
+            else:
+                output.sample_time_us = lambda: int(round((flight.vehicle_t_s or 0.0) * 1e6))
         outcome = flight.run()
         if transport is not None:
             counts = ", ".join(f"{n} {c}" for n, c in transport.counts.items())

@@ -1,8 +1,9 @@
 """The bridge's uXRCE-DDS transport: motor commands, offboard signal and commands on DDS.
 
 Against PX4 >= v1.14 direct motor control is DDS only (DESIGN.md). With ``--transport dds``
-the bridge keeps its MAVLink link for what PX4 serves there (heartbeat, parameters, the
-telemetry its state comes from, the cable sensor) and moves onto PX4's ROS 2 topics:
+the bridge keeps its MAVLink link for what PX4 serves there (heartbeat, parameters, TIMESYNC,
+the cable sensor; PAYLOAD_STATE on ``--state-source truth``) and moves onto PX4's ROS 2
+topics; on the estimate its state comes over DDS too (:mod:`.dds_state`):
 
 - **OffboardControlMode**, written from the control loop with every command (PX4 wants
   it at more than 2 Hz; a lockstep vehicle's clock may run faster than the wall clock, so
@@ -18,14 +19,21 @@ telemetry its state comes from, the cable sensor) and moves onto PX4's ROS 2 top
 
 It subscribes VehicleOdometry, VehicleStatus, VehicleLocalPosition, VehicleAttitude,
 SensorCombined, VehicleCommandAck and EscStatus; the newest of each is kept with a count
-(:meth:`DdsTransport.poll`), VehicleStatus and the acks drive the commands.
+(:meth:`DdsTransport.poll`), VehicleStatus and the acks drive the commands; with
+:attr:`DdsTransport.keep_samples` every sample is queued in arrival order for the state.
+
+Time: ``timestamp`` fields are written on the companion's system clock (what a ROS 2 node
+stamps with, :func:`companion_clock_us`); PX4's client maps them to its own clock with the
+offset of its time sync with the agent (UXRCE_DDS_SYNCT), or takes them as "now" without.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+import socket
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -53,6 +61,14 @@ _NAV_STATE = {
 }
 #: MAV_COMP_ID_ONBOARD_COMPUTER
 _COMPANION_COMPONENT = 191
+#: Samples kept for the state at most (older ones are dropped when nobody takes them).
+MAX_PENDING = 4096
+
+
+def companion_clock_us() -> int:
+    """The companion's system time, us: the clock ROS 2 nodes stamp px4_msgs with and a
+    MicroXRCEAgent on this computer synchronizes PX4's client to."""
+    return time.time_ns() // 1000
 
 
 class DdsTransport:
@@ -66,8 +82,8 @@ class DdsTransport:
     target_system, target_component
         The flight controller's ids (VehicleCommand targets).
     clock_us
-        Our microsecond clock for message ``timestamp`` fields (PX4's client maps the
-        companion's time with its timesync).
+        Our microsecond clock for message ``timestamp`` fields (default: the system clock,
+        :func:`companion_clock_us`; PX4's client maps it with its time sync).
     """
 
     def __init__(
@@ -79,22 +95,29 @@ class DdsTransport:
         target_component: int = 1,
         clock_us: Callable[[], int] | None = None,
     ) -> None:
+        from cyclonedds.core import Listener
         from cyclonedds.pub import DataWriter
         from cyclonedds.sub import DataReader
         from cyclonedds.topic import Topic
 
         self.release = release
         self.target = (target_system, target_component)
-        t0 = time.monotonic()
-        self.clock_us = clock_us or (lambda: int((time.monotonic() - t0) * 1e6))
+        self.clock_us = clock_us or companion_clock_us
         self.participant = px4.open_participant(domain_id)
+        # Cyclone DDS's listener thread pokes this socket pair when a sample arrives, so a
+        # loop can sleep on it beside the MAVLink socket (fileno).
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._wake_w.setblocking(False)
+        listener = Listener(on_data_available=self._poke)
         self._readers = {}
         self._writers = {}
         for name in SUBSCRIPTIONS:
             topic = Topic(self.participant, px4.topic_name(name, release, namespace),
                           px4.topic_type(name, release))  # fmt: skip
             self._readers[name] = DataReader(self.participant, topic,
-                                             qos=px4.companion_reader_qos())  # fmt: skip
+                                             qos=px4.companion_reader_qos(),
+                                             listener=listener)  # fmt: skip
         for name in PUBLICATIONS:
             topic = Topic(self.participant, px4.topic_name(name, release, namespace),
                           px4.topic_type(name, release))  # fmt: skip
@@ -103,9 +126,29 @@ class DdsTransport:
         self.latest: dict[str, Any] = {}
         self.counts: dict[str, int] = {name: 0 for name in SUBSCRIPTIONS}
         self.acks: list[px4.VehicleCommandAck] = []
+        #: Queue every sample in :attr:`pending` (the state over DDS takes them from there).
+        self.keep_samples = False
+        self.pending: deque[tuple[str, Any]] = deque(maxlen=MAX_PENDING)
+
+    def _poke(self, _reader: Any) -> None:
+        try:
+            self._wake_w.send(b"\x00")
+        except (BlockingIOError, OSError):
+            pass  # already poked (the buffer is full) or closing
+
+    def fileno(self) -> int:
+        """A descriptor that becomes readable when a sample arrives."""
+        return self._wake_r.fileno()
 
     def poll(self) -> None:
-        """Take what arrived: the newest sample of each topic, every command ack."""
+        """Take what arrived: the newest sample of each topic, every command ack; with
+        :attr:`keep_samples` every sample into :attr:`pending`, in the order written."""
+        try:
+            while self._wake_r.recv(4096):
+                pass
+        except (BlockingIOError, OSError):
+            pass
+        new: list[tuple[int, str, Any]] = []
         for name, reader in self._readers.items():
             for sample in reader.take(N=64):
                 info = getattr(sample, "sample_info", None)
@@ -115,6 +158,10 @@ class DdsTransport:
                 self.counts[name] += 1
                 if name == "vehicle_command_ack":
                     self.acks.append(sample)
+                elif self.keep_samples:
+                    new.append((info.source_timestamp if info is not None else 0, name, sample))
+        new.sort(key=lambda item: item[0])
+        self.pending.extend((name, sample) for _, name, sample in new)
 
     def wait_matched(self, timeout_s: float) -> None:
         """Wait until the vehicle's readers have matched our writers (DDS discovery): a
@@ -194,6 +241,8 @@ class DdsTransport:
         self._readers.clear()
         self._writers.clear()
         self.participant = None
+        self._wake_r.close()
+        self._wake_w.close()
 
 
 class DdsCommander:

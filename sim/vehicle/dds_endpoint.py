@@ -10,8 +10,17 @@ MAVLink links:
   with PX4's mixing, :mod:`quadpayload.sim.wire.px4_mixing`), VehicleCommand (arm,
   DO_SET_MODE, land, takeoff, hold, termination; answered with VehicleCommandAck);
 - written at PX4's rates (:data:`.dds_telemetry.RATES_HZ`, vehicle time): VehicleOdometry,
-  VehicleLocalPosition, VehicleAttitude, SensorCombined, EscStatus, VehicleStatus (and at
-  once when it changes).
+  VehicleLocalPosition, VehicleAttitude, SensorCombined, EscStatus (from the sensor models,
+  as the MAVLink telemetry), VehicleStatus (and at once when it changes).
+
+Time, as PX4's uxrce_dds_client handles it (UXRCE_DDS_SYNCT): with time sync on, the client
+measures the offset between the agent's clock and PX4's boot time (its session's time sync,
+once a second) and adds it to every ``timestamp`` / ``timestamp_sample`` it writes; what it
+reads becomes ``min(stamp - offset, now)`` (0: now). Here the agent's clock is this
+computer's system clock (``time.time``), as a MicroXRCEAgent's is. A lockstep vehicle does not
+sync (offset 0, boot time on the wire): its clock does not run with the agent's, which is why
+PX4's documentation turns UXRCE_DDS_SYNCT off in simulation; nor does a vehicle that serves
+UXRCE_DDS_SYNCT = 0.
 
 Samples are taken on the vehicle's thread (:meth:`DdsVehicle.poll`), in the order they were
 written; a socket pair poked by Cyclone DDS's listener thread lets the lockstep loop sleep
@@ -23,6 +32,7 @@ from __future__ import annotations
 import logging
 import math
 import socket
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -62,6 +72,22 @@ DDS_COMMANDS = frozenset((
 ))  # fmt: skip
 #: VehicleStatus goes out at once on a change, but at most this often, s (vehicle time).
 STATUS_MIN_INTERVAL_S = 0.004
+#: PX4's client re-measures the time offset this often, s (uxrce_dds_client.cpp).
+TIMESYNC_PERIOD_S = 1.0
+
+
+def agent_clock_us() -> int:
+    """The agent's clock: this computer's system time, us (what ROS 2 nodes stamp with)."""
+    return time.time_ns() // 1000
+
+
+def inbound_stamp_us(stamp_us: int, offset_us: int, now_us: int) -> int:
+    """A ``timestamp`` field as PX4's deserializer maps it: 0 is now, else
+    ``min(stamp - offset, now)`` (never in PX4's future)."""
+    stamp_us = int(stamp_us)
+    if stamp_us == 0:
+        return now_us
+    return min(stamp_us - offset_us, now_us)
 
 
 @dataclass(frozen=True)
@@ -112,6 +138,9 @@ class DdsVehicle:
     every_call
         Topics written at every :meth:`publish_due` call instead of at PX4's rate (lockstep:
         the odometry of every step, as the MAVLink side sends ATTITUDE of every step).
+    time_sync
+        Offset the timestamps to the agent's clock as PX4's client does (see the module
+        docstring); False: PX4's boot time on the wire.
 
     Raises
     ------
@@ -134,8 +163,14 @@ class DdsVehicle:
         release: str = px4.DEFAULT_RELEASE,
         namespace: str = "",
         every_call: tuple[str, ...] = (),
+        time_sync: bool = False,
     ) -> None:
         self.fc = fc
+        self.time_sync = time_sync
+        #: Agent clock minus vehicle boot time, us (PX4's session time offset).
+        self.time_offset_us = 0
+        self._next_sync_s = 0.0
+        self._now_us = 0
         self.motor_command = motor_command
         self.every_call = frozenset(every_call)
         self.run_command = run_command
@@ -243,7 +278,10 @@ class DdsVehicle:
             self.counters["actuator_motors_refused"] += 1
             self.fc.refused_motor_commands += 1
             return False
-        return self.motor_command(signals, int(msg.timestamp), "dds", signal=False)
+        return self.motor_command(signals, self._inbound(msg.timestamp), "dds", signal=False)
+
+    def _inbound(self, stamp_us: int) -> int:
+        return inbound_stamp_us(stamp_us, self.time_offset_us, self._now_us)
 
     def _on_torque_setpoint(
         self, msg: px4.VehicleTorqueSetpoint, now_s: float, params: Any
@@ -266,7 +304,7 @@ class DdsVehicle:
             self._mix = (airframe, normalized_mix(effectiveness(airframe))[0])
         thrusts = thrusts_from_setpoints(torque, self._thrust, self._mix[1])
         signals = signal_from_thrust(thrusts, float(params["THR_MDL_FAC"]))
-        return self.motor_command(signals, int(msg.timestamp), "dds", signal=False)
+        return self.motor_command(signals, self._inbound(msg.timestamp), "dds", signal=False)
 
     def _on_vehicle_command(self, cmd: px4.VehicleCommand) -> None:
         if cmd.target_system not in (0, self.sys_id) or cmd.target_component not in (
@@ -285,7 +323,7 @@ class DdsVehicle:
             except (ValueError, OverflowError):  # NaN/inf where an integer is needed
                 result = mav.MAV_RESULT_DENIED
         self._write("vehicle_command_ack", px4.VehicleCommandAck(
-            timestamp=0, command=command, result=int(result),
+            timestamp=self._now_us + self.time_offset_us, command=command, result=int(result),
             target_system=int(cmd.source_system), target_component=int(cmd.source_component),
             from_external=False,
         ))  # fmt: skip
@@ -300,7 +338,11 @@ class DdsVehicle:
     ) -> None:
         """Write every topic due at ``now_s`` (vehicle time); ``snapshot()`` is built once,
         only if one is due."""
-        now_us = int(round(now_s * 1e6))
+        now_us = self._now_us = int(round(now_s * 1e6))
+        if self.time_sync and now_s >= self._next_sync_s:
+            self._next_sync_s = now_s + TIMESYNC_PERIOD_S
+            self.time_offset_us = agent_clock_us() - now_us
+        off = self.time_offset_us
         fc = self.fc
         self._track_status(now_us)
         snap = None
@@ -314,16 +356,17 @@ class DdsVehicle:
             if snap is None:
                 snap = snapshot()
             if name == "vehicle_odometry":
-                msg = dt.vehicle_odometry(snap)
+                msg = dt.vehicle_odometry(snap, off)
             elif name == "vehicle_local_position":
-                msg = dt.vehicle_local_position(snap, self.release)
+                msg = dt.vehicle_local_position(snap, self.release, off)
             elif name == "vehicle_attitude":
-                msg = dt.vehicle_attitude(snap)
+                msg = dt.vehicle_attitude(snap, off)
             elif name == "sensor_combined":
-                msg = dt.sensor_combined(snap, int(1e6 / hz))
+                msg = dt.sensor_combined(snap, int(1e6 / hz), off)
             else:
-                msg = dt.esc_status(snap, omega_max_rad_s, fc.armed)
-            self._write(name, msg)
+                msg = dt.esc_status(snap, omega_max_rad_s, fc.armed, off)
+            if msg is not None:  # None: no estimate sample old enough yet (as over MAVLink)
+                self._write(name, msg)
         key = (fc.armed, self._nav_state, fc.failsafe)
         due = now_s - self._status_sent_s >= 1.0 / dt.RATES_HZ["vehicle_status"] - 1e-9
         changed = key != self._status_key and now_s - self._status_sent_s >= STATUS_MIN_INTERVAL_S
@@ -332,7 +375,7 @@ class DdsVehicle:
             self._status_sent_s = now_s
             state = dt.CommanderState(fc.armed, self._nav_state, fc.failsafe, self._nav_state_us,
                                       self._armed_us, self.sys_id, self.comp_id)  # fmt: skip
-            self._write("vehicle_status", dt.vehicle_status(now_us, state, self.release))
+            self._write("vehicle_status", dt.vehicle_status(now_us, state, self.release, off))
 
     def _track_status(self, now_us: int) -> None:
         nav = nav_state_of(self.fc.mode, self.fc.terminated)
@@ -377,6 +420,8 @@ def open_dds_endpoint(
             release=config.dds_release,
             namespace=config.dds_namespace,
             every_call=("vehicle_odometry",) if config.lockstep else (),
+            time_sync=not config.lockstep
+            and float(runtime.params.params.get("UXRCE_DDS_SYNCT", 1.0)) != 0.0,
         )
     except QuadPayloadError:
         runtime.close()

@@ -525,12 +525,12 @@ class VehicleRuntime:
         """Sample the sensor models that are due, send the encoder readings that became
         visible, log the truth, and send the streams that are due (PAYLOAD_STATE last)."""
         now = self.now_s
-        if self.dds is not None:
-            self.dds.publish_due(now, self.snapshot, self.airframe.omega_max_rad_s)
         due = {link: sched.due(now) for link, sched in self.schedules.items()}
         streams = any(due.values())
         truth = self.sensing.sample(now, streams, self.truth_snapshot, self._omega_px4,
                                     self.links.links)  # fmt: skip
+        if self.dds is not None:  # after the models' samples (and CABLE_SENSOR), as MAVLink's
+            self.dds.publish_due(now, self.snapshot, self.airframe.omega_max_rad_s)
         if truth is None or not streams:
             return
         if self._tick % 1000 == 0:
