@@ -1,12 +1,13 @@
 """Loop latency over PX4's DDS interface beside MAVLink (two processes, loopback).
 
-A lockstep vehicle (``quadpayload sim --lockstep``, with ``--dds`` for the DDS run) and the
-bridge (``quadpayload fly``) fly the step; the vehicle measures, for every step, the wall
-time from its telemetry of that step leaving to the motor command answering it arriving
-(MAVLink: SET_ACTUATOR_CONTROL_TARGET; DDS: OffboardControlMode + ActuatorMotors). The same
-measurement on both transports; the telemetry the bridge's state comes from is MAVLink in
-both (the DDS run moves the commands to DDS). Prints median and p99 per transport, and the
-bridge's own compute latency (telemetry arrival to command sent, from ``internals.csv``).
+A lockstep vehicle (``quadpayload sim --lockstep``, default realism, with ``--dds`` for the
+DDS run) and the bridge (``quadpayload fly --state-source estimate``) fly the step; the
+vehicle measures, for every step, the wall time from its telemetry of that step leaving to
+the motor command answering it arriving. MAVLink: ATTITUDE / LOCAL_POSITION_NED / HIGHRES_IMU
+/ ESC_STATUS in, SET_ACTUATOR_CONTROL_TARGET out; DDS: VehicleOdometry / SensorCombined /
+EscStatus / VehicleStatus in, OffboardControlMode + ActuatorMotors out (the cable sensor's
+CABLE_SENSOR is MAVLink in both). Prints median and p99 per transport with the load average,
+and the bridge's own compute latency (telemetry arrival to command sent, ``internals.csv``).
 
 Usage::
 
@@ -42,16 +43,16 @@ def run_once(transport: str, work: Path, domain: int, cpu: str | None) -> dict:
     dds_fly = (["--transport", "dds", "--output", "actuator-motors", "--dds-domain", str(domain)]
                if transport == "dds" else [])  # fmt: skip
     sim = subprocess.Popen(
-        # --truth: the bridge reads PAYLOAD_STATE until its estimator lands (issue 15).
-        cli("sim", "--spawn", "hover", "--lockstep", "--truth", "--link",
-            f"udpout:127.0.0.1:{port}", "--stats-json", str(stats), *dds_sim, *pin),
+        cli("sim", "--spawn", "hover", "--lockstep", "--link", f"udpout:127.0.0.1:{port}",
+            "--stats-json", str(stats), *dds_sim, *pin),
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT,
     )  # fmt: skip
     try:
         res = subprocess.run(
             cli("fly", "--connect", f"udpin:127.0.0.1:{port}", "--mission", "step",
                 "--no-resynthesis", "--max-age", "2", "--heartbeat-timeout", "60", "--log",
-                str(log_dir), *dds_fly, *pin),
+                str(log_dir), "--state-source", "estimate", "--cable-sensor", "mavlink",
+                "--motor-lag", "0.03", *dds_fly, *pin),
             capture_output=True, text=True, timeout=300, cwd=ROOT,
         )  # fmt: skip
         sim.send_signal(signal.SIGINT)
@@ -80,7 +81,8 @@ def main() -> None:
                 f"{transport:8s} telemetry sample -> motor command at the vehicle: median "
                 f"{rep['median'] * 1e3:.3f} ms, p99 {rep['p99'] * 1e3:.3f} ms, max "
                 f"{rep['max'] * 1e3:.2f} ms ({rep['n']} steps); bridge compute median "
-                f"{r['bridge_median'] * 1e3:.3f} ms, p99 {r['bridge_p99'] * 1e3:.3f} ms"
+                f"{r['bridge_median'] * 1e3:.3f} ms, p99 {r['bridge_p99'] * 1e3:.3f} ms "
+                f"(load average {os.getloadavg()[0]:.2f})"
             )
 
 

@@ -304,15 +304,18 @@ class DdsStateLink:
         """The next message: a DDS sample's view or a MAVLink message (None on timeout)."""
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
-            if not self._queue:
-                self._fill()
-            if self._queue:
-                return self._queue.pop(0)
+            # MAVLink first: what waits in its socket came before the DDS samples still to be
+            # taken (the vehicle sends a step's CABLE_SENSOR before its DDS topics); read
+            # after them, a cable reading would reach the estimator a step late.
             msg = self._conn.recv_match(blocking=False)
             if msg is not None:
                 if self._keep(msg):
                     return msg
                 continue
+            if not self._queue:
+                self._fill()
+            if self._queue:
+                return self._queue.pop(0)
             if not blocking:
                 return None
             wait = 0.05 if deadline is None else deadline - time.monotonic()
