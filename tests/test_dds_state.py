@@ -122,8 +122,9 @@ def test_synced_stamps_are_read_relative_to_the_companion_clock_and_written_back
 
 def test_the_link_hands_out_dds_samples_and_keeps_mavlink_for_the_rest():
     """Real DDS participants and a MAVLink socket: the odometry comes as the tick, the
-    vehicle's MAVLink ATTITUDE and HEARTBEAT (replaced by DDS) are dropped, CABLE_SENSOR and
-    PARAM_VALUE are not."""
+    vehicle's MAVLink ATTITUDE and HEARTBEAT (replaced by DDS) are dropped, PARAM_VALUE is
+    not, nor CABLE_SENSOR once the first DDS stamp has told which clock it is on (boot time
+    here: taken as it is; before, it cannot be placed and is dropped)."""
     from cyclonedds.pub import DataWriter
     from cyclonedds.topic import Topic
 
@@ -161,6 +162,12 @@ def test_the_link_hands_out_dds_samples_and_keeps_mavlink_for_the_rest():
         )
         got = []
         deadline = time.monotonic() + 30.0
+        while len(got) < 4 and time.monotonic() < deadline:
+            msg = state.recv_match(blocking=True, timeout=0.5)
+            if msg is not None:
+                got.append(msg)
+        assert state.unplaced == 1  # the CABLE_SENSOR read before any DDS stamp
+        sensor_mav.mav.cable_sensor_send(2000, 0.01, -0.02, 7, -13, 4096, 0, 1)
         while len(got) < 5 and time.monotonic() < deadline:
             msg = state.recv_match(blocking=True, timeout=0.5)
             if msg is not None:
@@ -168,6 +175,7 @@ def test_the_link_hands_out_dds_samples_and_keeps_mavlink_for_the_rest():
         kinds = [m.get_type() for m in got]
         assert sorted(kinds) == sorted(["LOCAL_POSITION_NED", "ATTITUDE", "HEARTBEAT",
                                         "CABLE_SENSOR", "PARAM_VALUE"]), kinds  # fmt: skip
+        assert got[kinds.index("CABLE_SENSOR")].time_usec == 2000
         att = next(m for m in got if m.get_type() == "ATTITUDE")
         assert isinstance(att, type(got[kinds.index("LOCAL_POSITION_NED")]))  # a DDS view
         assert att.time_usec == 1_240_000 and att.roll == pytest.approx(0.1)
@@ -181,4 +189,73 @@ def test_the_link_hands_out_dds_samples_and_keeps_mavlink_for_the_rest():
     finally:
         transport.close()
         for c in (conn, vehicle_mav, sensor_mav):
+            c.close()
+
+
+def test_synced_stamps_place_the_cable_sensor_on_their_clock_and_acks_supersede_old_status():
+    """PX4 syncing its stamps to the system clock: a CABLE_SENSOR stamped "now" on the
+    vehicle's boot clock lands at "now" on the DDS stamps' clock (through the TIMESYNC
+    offset); a VehicleStatus written before the newest VehicleCommandAck is not handed out."""
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.topic import Topic
+
+    from quadpayload.bridge.flight.dds_transport import DdsTransport
+
+    link.project_dialect()
+    domain = next_domain()
+    port = free_udp_port()
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="quadpayload")
+    sensor_mav = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1,
+                                            source_component=158,
+                                            dialect="quadpayload")  # fmt: skip
+    conn.target_system, conn.target_component = 1, 1
+    boot_offset_s = 1234.5  # the vehicle's boot clock minus our monotonic clock
+    transport = DdsTransport(domain_id=domain)
+    dp = px4.open_participant(domain)
+    names = ("vehicle_odometry", "vehicle_status", "vehicle_command_ack")
+    writers = {n: DataWriter(dp, Topic(dp, px4.topic_name(n), px4.topic_type(n)),
+                             qos=px4.px4_writer_qos()) for n in names}  # fmt: skip
+    try:
+        state = DdsStateLink(conn, transport, mavlink_offset_s=boot_offset_s)
+        deadline = time.monotonic() + 30.0
+        while not all(w.get_matched_subscriptions() for w in writers.values()):
+            assert time.monotonic() < deadline, "the bridge's DDS readers were not discovered"
+            time.sleep(0.01)
+        now_unix_us, t_written = time.time_ns() // 1000, time.monotonic()
+        odom = _odometry()
+        odom.timestamp = odom.timestamp_sample = now_unix_us
+        writers["vehicle_odometry"].write(odom)
+        status = px4.topic_type("vehicle_status")
+        writers["vehicle_command_ack"].write(px4.VehicleCommandAck(timestamp=now_unix_us))
+        writers["vehicle_status"].write(status(timestamp=now_unix_us - 1000, nav_state=4))
+        writers["vehicle_status"].write(status(timestamp=now_unix_us + 1000, nav_state=14))
+        got: list = []
+        deadline = time.monotonic() + 30.0
+        while len(got) < 3 and time.monotonic() < deadline:
+            msg = state.recv_match(blocking=True, timeout=0.5)
+            if msg is not None:
+                got.append(msg)
+        t_cable = time.monotonic()
+        boot_now_us = int((t_cable + boot_offset_s) * 1e6)
+        sensor_mav.mav.cable_sensor_send(boot_now_us, 0.01, -0.02, 7, -13, 4096, 0, 1)
+        while len(got) < 4 and time.monotonic() < deadline:
+            msg = state.recv_match(blocking=True, timeout=0.5)
+            if msg is not None:
+                got.append(msg)
+        kinds = [m.get_type() for m in got]
+        assert sorted(kinds) == ["ATTITUDE", "CABLE_SENSOR", "HEARTBEAT", "LOCAL_POSITION_NED"]
+        assert state.time_base.synced
+        hb = got[kinds.index("HEARTBEAT")]
+        assert link.mode_name(hb) == "offboard"  # the status before the ack was dropped
+        cable = got[kinds.index("CABLE_SENSOR")]
+        att = got[kinds.index("ATTITUDE")]
+        # both stamped "now" on their own clocks: apart by the time between the two stamps
+        elapsed_us = (t_cable - t_written) * 1e6
+        assert abs(cable.time_usec - att.time_usec - elapsed_us) < 20_000
+        assert cable.angle_x == pytest.approx(0.01) and cable.get_srcComponent() == 158
+        r = si.cable_reading(cable, NOISE)
+        assert r.valid and r.t_s == pytest.approx(cable.time_usec * 1e-6)
+    finally:
+        transport.close()
+        for c in (conn, sensor_mav):
             c.close()

@@ -80,7 +80,8 @@ RELATIVE_TIMESTAMP_INVALID = 0x7FFFFFFF
 
 
 class DdsView:
-    """A DDS sample seen as a MAVLink message (``get_type``, source ids, the fields)."""
+    """A DDS sample seen as a MAVLink message (``get_type``, source ids, the fields); also a
+    MAVLink message moved onto the DDS stamps' clock."""
 
     def __init__(self, kind: str, system: int, component: int, **fields: Any) -> None:
         self._kind, self._system, self._component = kind, system, component
@@ -229,6 +230,11 @@ class DdsStateLink:
         The DDS stamps' base (:class:`DdsTimeBase`).
     on_time_base
         Called once with the time base when the first stamp has fixed it.
+    mavlink_offset_s
+        The vehicle's MAVLink clock minus the companion's monotonic clock (TIMESYNC), s, or
+        None: moves CABLE_SENSOR's stamps (the vehicle's boot time, as the simulated encoder
+        and the MAVLink path take them) onto the DDS stamps' clock when PX4 syncs those to
+        the system clock; without it such readings cannot be placed and are dropped.
     """
 
     def __init__(
@@ -237,8 +243,13 @@ class DdsStateLink:
         transport: Any,
         time_base: DdsTimeBase | None = None,
         on_time_base: Callable[[DdsTimeBase], None] | None = None,
+        mavlink_offset_s: float | None = None,
     ) -> None:
         self._conn = conn
+        self.mavlink_offset_s = mavlink_offset_s
+        #: Added to a CABLE_SENSOR stamp to put it on the DDS stamps' clock, us (None: unknown).
+        self.cable_shift_us: int | None = None
+        self.unplaced = 0
         self.transport = transport
         self.time_base = time_base or DdsTimeBase()
         self._on_time_base = on_time_base
@@ -272,6 +283,8 @@ class DdsStateLink:
                 view = esc_view(sample, tb.reading_us(sample.timestamp), sys_id, comp)
                 out = [] if view is None else [view]
             elif name == "vehicle_status":
+                if int(sample.timestamp) < self.transport.newest_ack_us:
+                    return []  # written before the command just acknowledged: superseded
                 out = [heartbeat_view(sample, sys_id, comp)]
             else:  # local position, attitude: the odometry's estimate again
                 return []
@@ -279,9 +292,30 @@ class DdsStateLink:
             out = []
         if not out and name != "vehicle_status":
             self.refused += 1
-        if not fixed and tb.synced is not None and self._on_time_base is not None:
-            self._on_time_base(tb)
+        if not fixed and tb.synced is not None:
+            self._time_base_fixed(tb)
         return out
+
+    def _time_base_fixed(self, tb: DdsTimeBase) -> None:
+        if not tb.synced:
+            self.cable_shift_us = 0  # both on PX4's boot time
+        elif self.mavlink_offset_s is not None:
+            # boot -> companion monotonic (TIMESYNC) -> the DDS stamps' base
+            self.cable_shift_us = int(round((tb.offset_s() - self.mavlink_offset_s) * 1e6))
+        if self._on_time_base is not None:
+            self._on_time_base(tb)
+
+    def _placed(self, msg: Any) -> Any:
+        """A CABLE_SENSOR on the DDS stamps' clock (None: not placeable yet)."""
+        shift = self.cable_shift_us
+        if shift is None:
+            self.unplaced += 1
+            return None
+        if shift == 0:
+            return msg
+        fields = {k: v for k, v in msg.to_dict().items() if k != "mavpackettype"}
+        fields["time_usec"] = int(msg.time_usec) + shift
+        return DdsView(msg.get_type(), msg.get_srcSystem(), msg.get_srcComponent(), **fields)
 
     def _fill(self) -> None:
         tr = self.transport
@@ -309,7 +343,9 @@ class DdsStateLink:
             # after them, a cable reading would reach the estimator a step late.
             msg = self._conn.recv_match(blocking=False)
             if msg is not None:
-                if self._keep(msg):
+                if msg.get_type() == "CABLE_SENSOR":
+                    msg = self._placed(msg)
+                if msg is not None and self._keep(msg):
                     return msg
                 continue
             if not self._queue:
@@ -345,14 +381,22 @@ def attach(session: Any, transport: Any, estimated: Any, say: Callable[[str], No
         if msg_id is not None:
             link.set_message_interval(conn, msg_id, 0.0)
 
+    ts = session.timesync
+    mavlink_offset_s = None if ts is None else ts.offset_s
+
     def on_time_base(tb: DdsTimeBase) -> None:
         if tb.synced:
             estimated.clock.offset_s = tb.offset_s()
             say("DDS stamps on this computer's clock (PX4's uXRCE-DDS time sync): offset 0")
+            if mavlink_offset_s is None:
+                say("no TIMESYNC offset: CABLE_SENSOR readings (the vehicle's clock) cannot be "
+                    "placed on it and are dropped")  # fmt: skip
         else:
             say("DDS stamps in PX4's boot time (no uXRCE-DDS time sync): the MAVLink "
                 "TIMESYNC offset applies")  # fmt: skip
 
     say("state over DDS: VehicleOdometry, SensorCombined, EscStatus, VehicleStatus (cable "
         f"sensor: {estimated.cable.name})")  # fmt: skip
-    return DdsStateLink(conn, transport, on_time_base=on_time_base)
+    return DdsStateLink(
+        conn, transport, on_time_base=on_time_base, mavlink_offset_s=mavlink_offset_s
+    )

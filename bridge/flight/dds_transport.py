@@ -128,6 +128,8 @@ class DdsTransport:
         self.acks: list[px4.VehicleCommandAck] = []
         #: Queue every sample in :attr:`pending` (the state over DDS takes them from there).
         self.keep_samples = False
+        #: The newest VehicleCommandAck's ``timestamp`` (PX4's stamps), us.
+        self.newest_ack_us = 0
         self.pending: deque[tuple[str, Any]] = deque(maxlen=MAX_PENDING)
 
     def _poke(self, _reader: Any) -> None:
@@ -143,11 +145,16 @@ class DdsTransport:
     def poll(self) -> None:
         """Take what arrived: the newest sample of each topic, every command ack; with
         :attr:`keep_samples` every sample into :attr:`pending`, in the order written."""
+        # Only when Cyclone DDS has poked: a take on seven empty readers costs more than the
+        # control step's own work (the flight loop polls between every two messages).
+        poked = False
         try:
             while self._wake_r.recv(4096):
-                pass
+                poked = True
         except (BlockingIOError, OSError):
             pass
+        if not poked:
+            return
         new: list[tuple[int, str, Any]] = []
         for name, reader in self._readers.items():
             for sample in reader.take(N=64):
@@ -158,6 +165,7 @@ class DdsTransport:
                 self.counts[name] += 1
                 if name == "vehicle_command_ack":
                     self.acks.append(sample)
+                    self.newest_ack_us = max(self.newest_ack_us, int(sample.timestamp))
                 elif self.keep_samples:
                     new.append((info.source_timestamp if info is not None else 0, name, sample))
         new.sort(key=lambda item: item[0])

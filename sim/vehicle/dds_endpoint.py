@@ -15,12 +15,14 @@ MAVLink links:
 
 Time, as PX4's uxrce_dds_client handles it (UXRCE_DDS_SYNCT): with time sync on, the client
 measures the offset between the agent's clock and PX4's boot time (its session's time sync,
-once a second) and adds it to every ``timestamp`` / ``timestamp_sample`` it writes; what it
-reads becomes ``min(stamp - offset, now)`` (0: now). Here the agent's clock is this
-computer's system clock (``time.time``), as a MicroXRCEAgent's is. A lockstep vehicle does not
-sync (offset 0, boot time on the wire): its clock does not run with the agent's, which is why
-PX4's documentation turns UXRCE_DDS_SYNCT off in simulation; nor does a vehicle that serves
-UXRCE_DDS_SYNCT = 0.
+once a second) and adds it to every ``timestamp`` / ``timestamp_sample`` it writes (and maps
+what it reads back with ``min(stamp - offset, now)``). Here the agent's clock is this
+computer's system clock (``time.time``), as a MicroXRCEAgent's is. What it reads is timed by
+arrival (the offboard signal) and ordered by the sender's own stamps (a duplicated or
+reordered motor command is dropped), so the offset is not applied on input. A lockstep
+vehicle does not sync (offset 0, boot time on the wire): its clock does not run with the
+agent's, which is why PX4's documentation turns UXRCE_DDS_SYNCT off in simulation; nor does a
+vehicle that serves UXRCE_DDS_SYNCT = 0.
 
 Samples are taken on the vehicle's thread (:meth:`DdsVehicle.poll`), in the order they were
 written; a socket pair poked by Cyclone DDS's listener thread lets the lockstep loop sleep
@@ -79,15 +81,6 @@ TIMESYNC_PERIOD_S = 1.0
 def agent_clock_us() -> int:
     """The agent's clock: this computer's system time, us (what ROS 2 nodes stamp with)."""
     return time.time_ns() // 1000
-
-
-def inbound_stamp_us(stamp_us: int, offset_us: int, now_us: int) -> int:
-    """A ``timestamp`` field as PX4's deserializer maps it: 0 is now, else
-    ``min(stamp - offset, now)`` (never in PX4's future)."""
-    stamp_us = int(stamp_us)
-    if stamp_us == 0:
-        return now_us
-    return min(stamp_us - offset_us, now_us)
 
 
 @dataclass(frozen=True)
@@ -278,10 +271,7 @@ class DdsVehicle:
             self.counters["actuator_motors_refused"] += 1
             self.fc.refused_motor_commands += 1
             return False
-        return self.motor_command(signals, self._inbound(msg.timestamp), "dds", signal=False)
-
-    def _inbound(self, stamp_us: int) -> int:
-        return inbound_stamp_us(stamp_us, self.time_offset_us, self._now_us)
+        return self.motor_command(signals, int(msg.timestamp), "dds", signal=False)
 
     def _on_torque_setpoint(
         self, msg: px4.VehicleTorqueSetpoint, now_s: float, params: Any
@@ -304,7 +294,7 @@ class DdsVehicle:
             self._mix = (airframe, normalized_mix(effectiveness(airframe))[0])
         thrusts = thrusts_from_setpoints(torque, self._thrust, self._mix[1])
         signals = signal_from_thrust(thrusts, float(params["THR_MDL_FAC"]))
-        return self.motor_command(signals, self._inbound(msg.timestamp), "dds", signal=False)
+        return self.motor_command(signals, int(msg.timestamp), "dds", signal=False)
 
     def _on_vehicle_command(self, cmd: px4.VehicleCommand) -> None:
         if cmd.target_system not in (0, self.sys_id) or cmd.target_component not in (
