@@ -217,6 +217,27 @@ def stream_motors(conn: Any, u: list[float], duration_s: float, rate_hz: float =
     return last
 
 
+def stream_for_vehicle_time(
+    conn: Any,
+    vehicle: Any,
+    duration_s: float,
+    u: list[float] | None = None,
+    send: Callable[[], None] | None = None,
+    rate_hz: float = 50.0,
+) -> None:
+    """Send motor commands (``u``, or call ``send``) at ``rate_hz`` until ``duration_s`` of the
+    vehicle's own time has passed: a starved vehicle thread runs its clock slower than the
+    wall clock, so a wall-clock stream may be too short for it (OFFBOARD wants 1 s)."""
+    send = send if send is not None else (lambda: send_motor(conn, u))
+    start = vehicle.now_s
+    deadline = time.monotonic() + 60.0 + duration_s  # bounds a vehicle that stopped
+    while vehicle.now_s - start < duration_s:
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"the vehicle's clock stopped at {vehicle.now_s:.3f} s")
+        send()
+        drain(conn, time.monotonic() + 1.0 / rate_hz)
+
+
 def drain(conn: Any, until: float) -> int:
     """Read and drop input until the monotonic time ``until`` (a client that stops reading
     lets its socket buffer overflow, and then loses the replies it waits for)."""

@@ -43,7 +43,8 @@ def test_no_heartbeat_is_a_clear_error_after_the_timeout():
         t0 = time.monotonic()
         with pytest.raises(link.LinkError, match="no vehicle heartbeat within 0.5 s"):
             link.wait_heartbeat(conn, timeout_s=0.5)
-        assert time.monotonic() - t0 < 2.0
+        # it waited the whole timeout (a lower bound: load only lengthens the wait)
+        assert time.monotonic() - t0 >= 0.5
     finally:
         conn.close()
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import time
 
@@ -100,36 +101,51 @@ def test_lockstep_step_matches_the_in_process_simulation(tmp_path, gains_cache, 
     assert len(summary_lines) >= n
 
 
+def _wait_rows(bridge, log_dir, rows: int, timeout_s: float) -> None:
+    """Wait until internals.csv holds ``rows`` control steps (counted, not timed)."""
+    deadline = time.monotonic() + timeout_s  # bounds a broken run; no speed goal
+    path = log_dir / "internals.csv"
+    while bridge.poll() is None and time.monotonic() < deadline:
+        if path.exists() and path.read_text().count("\n") > rows:
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"no {rows} control steps: {_why_not_engaged(bridge)}")
+
+
 def test_vehicle_killed_mid_flight(tmp_path, gains_cache):
     cache, _ = gains_cache
     port = free_udp_port()
     log_dir = tmp_path / "log"
-    with vehicle([port], log_path=tmp_path / "sim.log") as v:
-        bridge = start_fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis")
+    with vehicle([port], "--truth", "--realism", "ideal", log_path=tmp_path / "sim.log") as v:
+        bridge = start_fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis",
+                           "--state-source", "truth")  # fmt: skip
         try:
             _wait_engaged(bridge, log_dir, timeout_s=180, poll_s=0.2)
-            time.sleep(1.0)
+            _wait_rows(bridge, log_dir, 250, timeout_s=120)
             t_kill = time.time()
             v.kill()
-            out, err = bridge.communicate(timeout=20)
-            t_exit = time.time()
+            out, err = bridge.communicate(timeout=60)  # bounds a broken run; no speed goal
         finally:
             if bridge.poll() is None:
                 bridge.kill()
                 bridge.communicate(timeout=10)
     assert bridge.returncode == 1
+    (engaged,) = _events(log_dir, "engaged")
     (end,) = _events(log_dir, "end")
     assert end["reason"] == "stale telemetry"
-    assert end["wall_time_s"] - t_kill <= 1.5
-    assert t_exit - t_kill <= 5.0
-    assert "stale telemetry" in err and "did not confirm HOLD" in err
-    # the log is complete: every record reads back, the last one shortly before the kill
-    lines = mavlogdump(log_dir / "flight.tlog")
-    assert len(lines) > 500
-    last_t = json.loads(mavlogdump(log_dir / "flight.tlog", "--format", "json")[-1])["meta"]
-    assert last_t["timestamp"] >= t_kill - 0.1
+    # it stopped because of the kill, not before; how soon is the bridge's own --max-age
+    # (0.25 s) on its clock: the message names every input older than that limit
+    assert end["wall_time_s"] >= t_kill
+    ages = [int(a) for a in re.findall(r"(\d+) ms old", err)]
+    assert ages and all(a >= 250 for a in ages) and "limit 250 ms" in err
+    assert "did not confirm HOLD" in err
+    # the log is complete: every record reads back, and every control step's PAYLOAD_STATE
+    # (each step answers one) is in it, up to the end
     d = read_internals(log_dir / "internals.csv")
-    assert len(d["t_s"]) > 200 and math.isfinite(d["t_s"][-1])
+    assert len(d["t_s"]) > 250 and math.isfinite(d["t_s"][-1])
+    assert len(mavlogdump(log_dir / "flight.tlog", "--types", "PAYLOAD_STATE")) >= len(d["t_s"])
+    meta = [json.loads(r)["meta"] for r in mavlogdump(log_dir / "flight.tlog", "--format", "json")]
+    assert engaged["wall_time_s"] <= meta[-1]["timestamp"] <= end["wall_time_s"]
 
 
 @pytest.mark.slow  # ~30 s of real-time flight

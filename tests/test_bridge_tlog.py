@@ -110,6 +110,7 @@ _WRITER = textwrap.dedent(
     deadline = time.monotonic() + 20.0  # bounded even if the parent forgets to kill it
     while time.monotonic() < deadline:
         w.write_packet(common.MAVLink_attitude_message(i, 0, 0, 0, 0, 0, 0).pack(mav))
+        print(i, flush=True)  # reported written: the parent checks each reported one is kept
         i += 1
         time.sleep(0.0005)
     """
@@ -119,7 +120,7 @@ _WRITER = textwrap.dedent(
 @pytest.mark.parametrize(
     "seed", [1, *(pytest.param(s, marks=pytest.mark.slow) for s in (2, 3, 4, 5))]
 )
-def test_sigkill_loses_at_most_the_last_100_ms(tmp_path, seed):
+def test_sigkill_loses_no_record_the_writer_reported_written(tmp_path, seed):
     path = tmp_path / "killed.tlog"
     child = subprocess.Popen(
         [sys.executable, "-c", _WRITER, str(path)],
@@ -129,7 +130,10 @@ def test_sigkill_loses_at_most_the_last_100_ms(tmp_path, seed):
     )
     try:
         assert child.stdout.readline().strip() == "ready"
-        time.sleep(random.Random(seed).uniform(0.2, 0.8))
+        # kill after a random number of records (counted, not timed: load slows the writer)
+        target = random.Random(seed).randint(200, 1600)
+        while int(child.stdout.readline()) < target:
+            pass
         t_kill = time.time()
         child.send_signal(signal.SIGKILL)
         child.wait(timeout=10)
@@ -138,10 +142,16 @@ def test_sigkill_loses_at_most_the_last_100_ms(tmp_path, seed):
             child.kill()
             child.wait(timeout=10)
     assert child.returncode == -signal.SIGKILL
+    # the pipe keeps every line printed before the kill; a torn last line is not a report
+    printed = child.stdout.read().split("\n")[:-1]
+    last_reported = int(printed[-1]) if printed else target
     records = _read_tlog(path)
-    assert len(records) > 100
+    assert len(records) > target
     # no record lost or torn: the counter runs without a gap and the file ends on a record
     assert [m.time_boot_ms for _, m in records] == list(range(len(records)))
-    assert t_kill - records[-1][0] <= 0.1
+    # nothing the writer reported written is lost (judged by the writer's own count, not by
+    # wall time, which a loaded machine stretches); at most the one record after the report
+    assert last_reported + 1 <= len(records) <= last_reported + 2
+    assert records[-1][0] <= t_kill
     lines = _mavlogdump(path, "--types", "ATTITUDE")
     assert len(lines) == len(records)

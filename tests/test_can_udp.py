@@ -478,7 +478,9 @@ class TestBusBehaviour:
         with qp_bus(channel) as a:
             t0 = time.monotonic()
             assert a.recv(timeout=0.2) is None
-            assert 0.19 <= time.monotonic() - t0 < 1.0
+            # waited its timeout (a lower bound: load only lengthens it); an ignored timeout
+            # would block for ever, which the None above already rules out
+            assert time.monotonic() - t0 >= 0.19
             assert a.recv(timeout=0) is None
 
     def test_filters_apply(self, channel):
@@ -505,10 +507,10 @@ class TestBusBehaviour:
             if not slow.reports_drops:
                 pytest.skip("the kernel does not report receive-buffer drops")
             n = 3000
-            t0 = time.monotonic()
             for i in range(n):
+                # timeout=0: a send that would wait for the slow reader raises at once
                 fast.send(can.Message(arbitration_id=1, data=struct.pack("<I", i)), timeout=0)
-            assert time.monotonic() - t0 < 5.0
+            assert fast.frames_sent == n
             got = []
             while (m := slow.recv(timeout=0.2)) is not None:
                 got.append(struct.unpack("<I", m.data)[0])

@@ -24,13 +24,27 @@ def _motor(conn, t_us: int, u: float) -> None:
     conn.mav.set_actuator_control_target_send(t_us, 0, 1, 1, [u] * 4 + [0.0] * 4)
 
 
+def _took(v, u: float) -> bool:
+    return v.fc.last_valid_u is not None and np.allclose(v.fc.last_valid_u, u)
+
+
+def _until(conn, done, what: str) -> None:
+    """Read the link until ``done()`` holds (the vehicle handled what was sent); the deadline
+    only bounds a broken run, it is no speed goal."""
+    deadline = time.monotonic() + 10.0
+    while not done():
+        assert time.monotonic() < deadline, f"the vehicle never {what}"
+        drain(conn, time.monotonic() + 0.01)
+
+
 def test_an_older_motor_command_arriving_late_is_not_applied():
     with running_vehicle() as (v, conn):
         now_us = int(time.monotonic() * 1e6)
         _motor(conn, now_us, 0.71)
-        drain(conn, time.monotonic() + 0.1)
+        _until(conn, lambda: _took(v, 0.71), "took the first command")
+        stale = v.fc.stale_motor_commands
         _motor(conn, now_us - 20_000, 0.72)  # reordered: 20 ms older, arrives after
-        drain(conn, time.monotonic() + 0.1)
+        _until(conn, lambda: v.fc.stale_motor_commands == stale + 1, "judged the late one")
         assert np.allclose(v.fc.last_valid_u, 0.71)
 
 
@@ -38,11 +52,12 @@ def test_a_duplicated_motor_command_is_applied_once():
     with running_vehicle() as (v, conn):
         now_us = int(time.monotonic() * 1e6)
         _motor(conn, now_us, 0.7)
-        drain(conn, time.monotonic() + 0.1)
-        first = v.fc.last_valid_s
-        time.sleep(0.05)
-        _motor(conn, now_us, 0.7)  # the same packet again, 50 ms later
-        drain(conn, time.monotonic() + 0.1)
+        _until(conn, lambda: _took(v, 0.7), "took the command")
+        first, stale = v.fc.last_valid_s, v.fc.stale_motor_commands
+        # 50 ms later on the vehicle's clock, so that applying it again would show
+        _until(conn, lambda: v.now_s >= first + 0.05, "ran 50 ms on")
+        _motor(conn, now_us, 0.7)  # the same packet again
+        _until(conn, lambda: v.fc.stale_motor_commands == stale + 1, "judged the duplicate")
         assert v.fc.last_valid_s == first
 
 

@@ -13,7 +13,15 @@ import pytest
 from quadpayload.bridge.flight.outputs_can import CanMotorOutput
 from quadpayload.sim.vehicle.runtime import VehicleConfig, VehicleRuntime
 from quadpayload.sim.wire.dialect import mavlink as qp
-from tests.vehicle_support import HOVER, client, drain, free_udp_port, recv, set_mode
+from tests.vehicle_support import (
+    HOVER,
+    client,
+    drain,
+    free_udp_port,
+    recv,
+    set_mode,
+    stream_for_vehicle_time,
+)
 
 
 def test_can_raw_commands_drive_the_rotors_and_esc_status_reports_them(airframe):
@@ -34,10 +42,7 @@ def test_can_raw_commands_drive_the_rotors_and_esc_status_reports_them(airframe)
     try:
         assert recv(conn, "HEARTBEAT", 5.0) is not None
         u = np.array([0.72, 0.70, 0.69, 0.70])
-        end = time.monotonic() + 1.5
-        while time.monotonic() < end:
-            out.send([0.7] * 4)
-            drain(conn, time.monotonic() + 0.02)
+        stream_for_vehicle_time(conn, vehicle, 1.5, send=lambda: out.send([0.7] * 4))
         out.send([0.7] * 4)
         assert set_mode(conn, 6).result == qp.MAV_RESULT_ACCEPTED
         for _ in range(10):
@@ -86,12 +91,13 @@ def test_esc_status_on_can_carries_the_measured_speed(tmp_path, airframe, noise_
     seen = []
     try:
         assert recv(conn, "HEARTBEAT", 5.0) is not None
-        end = time.monotonic() + 1.5
-        while time.monotonic() < end:  # HOLD: the rotors stay near hover
-            s = out.status()
-            if s is not None:
+
+        def note_status():  # HOLD: the rotors stay near hover
+            if (s := out.status()) is not None:
                 seen.append(s)
-            drain(conn, time.monotonic() + 0.02)
+
+        # 1.5 s of the vehicle's time (its ESCs report on its clock), read every 20 ms
+        stream_for_vehicle_time(conn, vehicle, 1.5, send=note_status)
     finally:
         out.close()
         vehicle.stop()

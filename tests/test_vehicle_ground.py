@@ -21,7 +21,7 @@ from tests.vehicle_support import (
     running_vehicle,
     send_motor,
     set_mode,
-    stream_motors,
+    stream_for_vehicle_time,
 )
 
 #: Exact kinematics are checked below (the quad on its gear to 1 cm, from LOCAL_POSITION_NED):
@@ -64,7 +64,7 @@ def test_arm_takeoff_hold_land_and_disarm_by_itself():
         lift_off_s = None
         peak_swing = 0.0
         hold_seen = None
-        deadline = time.monotonic() + 20.0
+        deadline = time.monotonic() + 60.0  # bounds a broken run (20 s of vehicle time)
         while time.monotonic() < deadline:
             m = conn.recv_match(
                 type=["PAYLOAD_STATE", "EXTENDED_SYS_STATE", "HEARTBEAT"],
@@ -84,7 +84,7 @@ def test_arm_takeoff_hold_land_and_disarm_by_itself():
             elif t == "HEARTBEAT" and m.custom_mode == HOLD_CUSTOM_MODE:
                 hold_seen = time.monotonic()
                 break
-        assert hold_seen is not None, "takeoff did not end in Hold within 20 s"
+        assert hold_seen is not None, "takeoff did not end in Hold"
         assert lift_off_s is not None, "the payload never left the ground"
         assert peak_swing < SWING_BOUND_RAD
         pos = recv(conn, "GLOBAL_POSITION_INT", 2.0)
@@ -101,7 +101,7 @@ def test_arm_takeoff_hold_land_and_disarm_by_itself():
         assert -pay.z == pytest.approx(1.5, abs=0.15)
         assert command(conn, qp.MAV_CMD_NAV_LAND).result == qp.MAV_RESULT_ACCEPTED
         disarmed = None
-        deadline = time.monotonic() + 20.0
+        deadline = time.monotonic() + 60.0  # bounds a broken run (20 s of vehicle time)
         while time.monotonic() < deadline:
             m = conn.recv_match(
                 type=["EXTENDED_SYS_STATE", "STATUSTEXT"], blocking=True, timeout=0.2
@@ -113,7 +113,7 @@ def test_arm_takeoff_hold_land_and_disarm_by_itself():
             elif m.get_type() == "STATUSTEXT" and "Disarmed by landing" in m.text:
                 disarmed = m
                 break
-        assert disarmed is not None, "no automatic disarm within 20 s of the land command"
+        assert disarmed is not None, "no automatic disarm after the land command"
         assert states == [
             qp.MAV_LANDED_STATE_TAKEOFF,
             qp.MAV_LANDED_STATE_IN_AIR,
@@ -142,9 +142,9 @@ def test_arming_refused_in_the_air_and_disarm_in_the_air_refused_unless_forced()
 
 
 def test_arming_refused_in_offboard_without_a_signal_and_takeoff_below_the_cable_refused():
-    with running_vehicle(LANDED) as (_, conn):
+    with running_vehicle(LANDED) as (vehicle, conn):
         # OFFBOARD entered on the ground with a command stream, then the stream stops.
-        stream_motors(conn, [0.0] * 4, 1.5)
+        stream_for_vehicle_time(conn, vehicle, 1.5, [0.0] * 4)
         send_motor(conn, [0.0] * 4)
         assert set_mode(conn, 6).result == qp.MAV_RESULT_ACCEPTED
         drain(conn, time.monotonic() + 1.0)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import threading
-import time
 
 import numpy as np
 
@@ -73,9 +72,7 @@ def test_two_runs_of_the_same_commands_give_identical_telemetry():
     rng = np.random.default_rng(3)
     n = 400  # 1.6 s of vehicle time
     commands = [list(0.7 + 0.01 * rng.standard_normal(4)) for _ in range(n)]
-    t0 = time.monotonic()
     first = _fly(commands, offboard_after=300)
-    elapsed = time.monotonic() - t0
     second = _fly(commands, offboard_after=300)
     assert len(first) > n
     assert first == second
@@ -84,7 +81,7 @@ def test_two_runs_of_the_same_commands_give_identical_telemetry():
     assert ACK_RESULTS == [qp.MAV_RESULT_ACCEPTED] * 2  # OFFBOARD accepted in both runs
     kinds = {t for t, _ in first}
     assert {"PAYLOAD_STATE", "ATTITUDE", "SYS_STATUS", "ODOMETRY"} <= kinds
-    assert elapsed < 60.0
+    # its speed is benchmarks/vehicle_lockstep.py's business
 
 
 def test_lockstep_waits_for_the_command():

@@ -138,7 +138,7 @@ class TestStreams:
         recv(conn, "ATTITUDE", 1.0)
         # Count by the vehicle's own timestamps: the rate on the vehicle's clock.
         stamps = []
-        deadline = time.monotonic() + 3.0
+        deadline = time.monotonic() + 30.0  # bounds a broken run; the rate is judged below
         while time.monotonic() < deadline and len(stamps) < 60:
             m = recv(conn, "ATTITUDE", 1.0)
             if m is not None:

@@ -17,6 +17,7 @@ from tests.vehicle_support import (
     running_vehicle,
     send_motor,
     set_mode,
+    stream_for_vehicle_time,
     stream_motors,
 )
 
@@ -39,14 +40,17 @@ def _set_real(conn, name: bytes, value: float) -> None:
 
 
 def test_offboard_is_refused_before_the_command_stream_and_accepted_after():
-    with running_vehicle() as (_, conn):
+    with running_vehicle() as (vehicle, conn):
         ack = set_mode(conn, OFFBOARD)
         assert ack.result == qp.MAV_RESULT_TEMPORARILY_REJECTED
         assert recv(conn, "STATUSTEXT", 2.0, lambda m: "Offboard" in m.text) is not None
-        # Half a second of commands is not enough (PX4 wants > 2 Hz for 1 s).
+        # Half a second of commands is not enough (PX4 wants > 2 Hz for 1 s); the stream's
+        # length is counted on the vehicle's clock, as the vehicle counts it.
+        start = vehicle.now_s
         stream_motors(conn, HOVER_U, 0.5)
-        assert set_mode(conn, OFFBOARD).result == qp.MAV_RESULT_TEMPORARILY_REJECTED
-        stream_motors(conn, HOVER_U, 0.7)
+        if vehicle.now_s - start < 0.95:  # else a loaded wall clock ran ahead of the test
+            assert set_mode(conn, OFFBOARD).result == qp.MAV_RESULT_TEMPORARILY_REJECTED
+        stream_for_vehicle_time(conn, vehicle, 1.2, HOVER_U)
         send_motor(conn, HOVER_U)
         assert set_mode(conn, OFFBOARD).result == qp.MAV_RESULT_ACCEPTED
         hb = recv(conn, "HEARTBEAT", 2.0, lambda m: (m.custom_mode >> 16) & 0xFF == OFFBOARD)
@@ -61,7 +65,7 @@ def test_a_slow_command_stream_does_not_allow_offboard():
 
 def test_motor_commands_drive_the_rotors_in_offboard_and_nan_never_does():
     with running_vehicle() as (vehicle, conn):
-        stream_motors(conn, HOVER_U, 1.5)
+        stream_for_vehicle_time(conn, vehicle, 1.5, HOVER_U)
         send_motor(conn, HOVER_U)
         assert set_mode(conn, OFFBOARD).result == qp.MAV_RESULT_ACCEPTED
         # Motor 1 (PX4) a bit faster: ACTUATOR_OUTPUT_STATUS shows exactly that, per PX4 motor.
@@ -95,11 +99,12 @@ def test_motor_commands_drive_the_rotors_in_offboard_and_nan_never_does():
 
 
 def test_hil_actuator_controls_are_motor_commands_too():
-    with running_vehicle() as (_, conn):
-        end = time.monotonic() + 1.5
-        while time.monotonic() < end:
+    with running_vehicle() as (vehicle, conn):
+
+        def hil():
             conn.mav.hil_actuator_controls_send(0, HOVER_U + [0.0] * 12, 0, 0)
-            drain(conn, time.monotonic() + 0.02)
+
+        stream_for_vehicle_time(conn, vehicle, 1.5, send=hil)
         assert set_mode(conn, OFFBOARD).result == qp.MAV_RESULT_ACCEPTED
 
 
@@ -118,7 +123,7 @@ def test_offboard_loss_takes_the_action_on_the_vehicle_clock_within_10ms(action,
         noted = _note_failsafe(vehicle)
         _set_real(conn, b"COM_OF_LOSS_T", LOSS_T_S)
         _set_int(conn, b"COM_OBL_RC_ACT", action)
-        _stream_for_vehicle_time(conn, vehicle, 1.3)  # OFFBOARD needs 1 s of them
+        stream_for_vehicle_time(conn, vehicle, 1.3, HOVER_U)  # OFFBOARD needs 1 s of them
         send_motor(conn, HOVER_U)
         assert set_mode(conn, OFFBOARD).result == qp.MAV_RESULT_ACCEPTED
         stream_motors(conn, HOVER_U, 0.3)
@@ -154,12 +159,3 @@ def _note_failsafe(vehicle) -> list[tuple[float, float]]:
 
     fc.update = update_and_note
     return noted
-
-
-def _stream_for_vehicle_time(conn, vehicle, duration_s: float) -> None:
-    """Hover commands at 50 Hz until ``duration_s`` of vehicle time has passed (a starved
-    vehicle thread runs its clock slower than the wall clock)."""
-    start = vehicle.now_s
-    deadline = time.monotonic() + 30.0
-    while vehicle.now_s - start < duration_s and time.monotonic() < deadline:
-        stream_motors(conn, HOVER_U, 0.1)

@@ -20,6 +20,7 @@ from tests.vehicle_support import (
     running_vehicle,
     send_motor,
     set_mode,
+    stream_for_vehicle_time,
     stream_motors,
 )
 
@@ -55,7 +56,7 @@ class TestSigning:
             assert vehicle.fc.last_valid_u is None
             # Right key: applied.
             _sign(conn, KEY, link_id=4)
-            stream_motors(conn, [0.7] * 4, 1.5)
+            stream_for_vehicle_time(conn, vehicle, 1.5, [0.7] * 4)
             send_motor(conn, [0.7] * 4)
             assert set_mode(conn, 6).result == qp.MAV_RESULT_ACCEPTED
             u = [0.71, 0.7, 0.7, 0.7]
@@ -135,9 +136,8 @@ class TestGarbage:
                     sent += 1
                 drain(conn, time.monotonic() + 0.01)
             beats = 0
-            deadline = time.monotonic() + 2.5
-            while time.monotonic() < deadline and beats < 2:
-                hb = recv(conn, "HEARTBEAT", 1.5)
+            while beats < 2:  # 1 Hz: a generous wait for each, so load does not fail it
+                hb = recv(conn, "HEARTBEAT", 5.0)
                 assert hb is not None, "heartbeats stopped"
                 beats += 1
                 assert hb.base_mode == hb0.base_mode and hb.custom_mode == hb0.custom_mode

@@ -17,5 +17,6 @@ from benchmarks._support import (  # noqa: F401 - re-exported for the tests
     running_vehicle,
     send_motor,
     set_mode,
+    stream_for_vehicle_time,
     stream_motors,
 )
