@@ -234,11 +234,49 @@ def encode_param_value(value: float | int, ptype: int) -> float:
 
     An int32 whose bytes form a signalling NaN (0x7F800001..0x7FBFFFFF and the negative
     counterparts) cannot pass through a Python float: the conversion to double sets its quiet
-    bit. No parameter of the schema comes near those values.
+    bit. No parameter of the schema comes near those values; :func:`send_param_set` sends
+    every int32 exactly.
     """
     if ptype == ParamType.INT32:
         return struct.unpack("<f", struct.pack("<i", int(value)))[0]
     return float(value)
+
+
+def param_set_message(
+    mav: Any,
+    target_system: int,
+    target_component: int,
+    name: str,
+    value: float | int,
+    ptype: int,
+) -> Any:
+    """A PARAM_SET for ``name`` whose value field holds the exact bytes (INT32 byte-wise).
+
+    Unlike :func:`encode_param_value`, every int32 survives, also those whose bytes form a
+    float32 signalling NaN: pymavlink packs the field from a Python float, which would set
+    the NaN's quiet bit, so the payload of an INT32 is packed here from the int's bytes.
+    ``mav`` is the connection's ``MAVLink`` object (``conn.mav``); send with ``mav.send``.
+    """
+    msg = mav.param_set_encode(target_system, target_component, name.encode(),
+                               encode_param_value(value, ptype), ptype)  # fmt: skip
+    if ptype == ParamType.INT32:
+        raw = struct.pack("<i", int(value))
+
+        class ExactParamSet(type(msg)):  # type: ignore[misc]
+            def pack(self, mav: Any, force_mavlink1: bool = False) -> bytes:
+                rest = self.unpacker.pack(0.0, self.target_system, self.target_component,
+                                          self._param_id_raw, self.param_type)[4:]  # fmt: skip
+                return self._pack(mav, self.crc_extra, raw + rest, force_mavlink1=force_mavlink1)
+
+        msg.__class__ = ExactParamSet
+    return msg
+
+
+def send_param_set(conn: Any, name: str, value: float | int, ptype: int) -> None:
+    """Send PARAM_SET ``name = value`` (MAV_PARAM_TYPE ``ptype``) to the connection's target,
+    byte-exact (see :func:`param_set_message`)."""
+    conn.mav.send(param_set_message(conn.mav, conn.target_system, conn.target_component,
+                                    name, value, ptype))  # fmt: skip
 
 
 @dataclass(frozen=True)
