@@ -1,4 +1,5 @@
-"""How a flight ends when it does not end as planned, and how it starts on a disarmed vehicle:
+"""How a flight ends when it does not end as planned, and how it starts on a disarmed vehicle
+or a refusing one:
 ``quadpayload fly`` against ``quadpayload sim``, two processes over loopback UDP, with a
 ground-station link on the vehicle (its own port) to act and to watch as a GCS would.
 
@@ -6,6 +7,8 @@ ground-station link on the vehicle (its own port) to act and to watch as a GCS w
   OFFBOARD") and sends no more motor commands;
 - the tilt limit (``--max-tilt``) in flight, with ``--end land``: hand-back to Land;
 - a vehicle spawned landed and disarmed: the bridge arms it after OFFBOARD.
+- a vehicle that refuses OFFBOARD (flight termination active): three requests, a pre-stream
+  before each retry, then the vehicle's answer.
 
 Every flight is on the truth state (``--state-source truth``, the vehicle's ``--truth``) of
 an ideal lockstep vehicle (``--realism ideal --lockstep``: a loaded machine delays the
@@ -81,6 +84,12 @@ def _finish(bridge) -> str:
             bridge.communicate(timeout=10)
 
 
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    """One gains cache for the module's flights: the default design is made once."""
+    return tmp_path_factory.mktemp("gains")
+
+
 @pytest.fixture
 def rig(tmp_path):
     """(vehicle port, ground-station link, log dir, sim log path)."""
@@ -103,12 +112,12 @@ def _gcs_mode(gcs, timeout_s: float = 30.0):
 
 
 @pytest.mark.slow  # ~12 s: one flight
-def test_a_ground_station_taking_over_mid_mission_stops_the_bridge(rig, tmp_path):
+def test_a_ground_station_taking_over_mid_mission_stops_the_bridge(rig, cache, tmp_path):
     port, gcs_port, gcs, log_dir = rig
     with vehicle(
         [port, gcs_port], "--realism", "ideal", "--lockstep", log_path=tmp_path / "sim.log"
     ):
-        bridge = start_fly(port, log_dir, tmp_path / "cache", *COMMON)
+        bridge = start_fly(port, log_dir, cache, *COMMON)
         try:
             _wait_event(bridge, log_dir, "engaged")
             wait_heartbeat(gcs, 30)  # the GCS answers the address it heard the vehicle from
@@ -137,13 +146,13 @@ def test_a_ground_station_taking_over_mid_mission_stops_the_bridge(rig, tmp_path
 
 
 @pytest.mark.slow  # ~12 s: one flight
-def test_the_tilt_limit_hands_back_and_end_land_lands(rig, tmp_path):
+def test_the_tilt_limit_hands_back_and_end_land_lands(rig, cache, tmp_path):
     port, gcs_port, gcs, log_dir = rig
     limit_deg = 2.0  # the 1 m step tilts the quad more than that
     with vehicle(
         [port, gcs_port], "--realism", "ideal", "--lockstep", log_path=tmp_path / "sim.log"
     ):
-        bridge = start_fly(port, log_dir, tmp_path / "cache", *COMMON,
+        bridge = start_fly(port, log_dir, cache, *COMMON,
                            "--max-tilt", str(limit_deg), "--end", "land")  # fmt: skip
         err = _finish(bridge)
         assert _gcs_mode(gcs)[0] == MODES["land"]
@@ -162,13 +171,13 @@ def test_the_tilt_limit_hands_back_and_end_land_lands(rig, tmp_path):
 
 
 @pytest.mark.slow  # ~12 s: one flight
-def test_the_bridge_arms_a_vehicle_spawned_landed_and_disarmed(rig, tmp_path):
+def test_the_bridge_arms_a_vehicle_spawned_landed_and_disarmed(rig, cache, tmp_path):
     port, gcs_port, gcs, log_dir = rig
     # the harness spawns hovering; a later --spawn wins
     with vehicle([port, gcs_port], "--realism", "ideal", "--lockstep", "--spawn", "landed",
                  log_path=tmp_path / "sim.log"):  # fmt: skip
         assert _gcs_mode(gcs)[1] is False, "the vehicle must start disarmed"
-        bridge = start_fly(port, log_dir, tmp_path / "cache", *COMMON)
+        bridge = start_fly(port, log_dir, cache, *COMMON)
         try:
             _wait_event(bridge, log_dir, "armed")
             # as a ground station sees it: armed, in OFFBOARD
@@ -191,3 +200,44 @@ def test_the_bridge_arms_a_vehicle_spawned_landed_and_disarmed(rig, tmp_path):
     texts = [m.text for m in msgs[mode_ack[0] :] if m.get_type() == "STATUSTEXT"]
     assert "Armed by external command" in texts, texts
     assert "Traceback" not in err
+
+
+@pytest.mark.slow  # ~15 s: three OFFBOARD requests, a pre-stream before each
+def test_an_offboard_refusal_is_retried_after_another_pre_stream_then_given_up(
+    rig, cache, tmp_path
+):
+    """A vehicle whose flight termination is active denies every mode change: the bridge
+    asks three times, streaming hover for a pre-stream period (1.2 s of vehicle time) before
+    each new request, then gives up with the vehicle's answer."""
+    port, gcs_port, gcs, log_dir = rig
+    with vehicle([port, gcs_port], "--realism", "ideal", "--lockstep",
+                 log_path=tmp_path / "sim.log"):  # fmt: skip
+        wait_heartbeat(gcs, 30)
+        # ready first: a booting vehicle (MAV_STATE_BOOT) refuses commands for now
+        ready = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=BOUND_S,
+                               condition="HEARTBEAT.system_status != 1")  # fmt: skip
+        assert ready is not None
+        gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_FLIGHTTERMINATION, 0,
+                                  1, 0, 0, 0, 0, 0, 0)  # fmt: skip
+        ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=30)
+        assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED
+        bridge = start_fly(port, log_dir, cache, *COMMON)
+        err = _finish(bridge)
+    assert bridge.returncode != 0 and "Traceback" not in err, err
+    refused = _events(log_dir, "mode_refused")
+    assert [e["attempt"] for e in refused] == [1, 2]
+    assert all(e["mode"] == "offboard" for e in refused)
+    assert not _events(log_dir, "engaged")
+    # the three DENIED answers, each after 1.2 s more of hover on the vehicle's clock
+    msgs = _tlog(log_dir / "flight.tlog")
+    t_us, at = None, []
+    for m in msgs:
+        if m.get_type() == "PAYLOAD_STATE":
+            t_us = m.time_usec
+        elif m.get_type() == "COMMAND_ACK" and m.command == mavutil.mavlink.MAV_CMD_DO_SET_MODE:
+            at.append((t_us, m.result))
+    # (the fourth: the hand-back to Hold the bridge tries at its end, denied as well)
+    assert [r for _, r in at] == [mavutil.mavlink.MAV_RESULT_DENIED] * 4
+    gaps_s = np.diff([t for t, _ in at[:3]]) * 1e-6
+    assert np.all(gaps_s >= 1.2), gaps_s
+    assert "vehicle refused mode OFFBOARD (MAV_RESULT 2)" in err, err
