@@ -10,7 +10,8 @@ Sections: ``fuzz`` (100,000 packets into the vehicle, 100,000 into the bridge), 
 reordering proxy, counted by time_usec as the vehicle applies them), ``failsafe`` (20 trials
 each of link cut, SIGKILL, SIGSTOP; 3 land trials), ``logs`` (50 SIGKILLs of the vehicle and of
 a bridge tlog writer, 5 of a flying ``quadpayload fly``), ``curve`` (the mixed step through the
-proxy at loss 0-50 % and jitter 0-50 ms). Each prints a table; ``--json`` keeps every figure.
+proxy at loss 0-50 % and jitter 0-50 ms, ``--repeats`` flights per point, default 3, with their
+spread). Each prints a table; ``--json`` keeps every figure.
 """
 
 from __future__ import annotations
@@ -215,7 +216,8 @@ def kill_fly_trial(tmp: Path, rng: random.Random, i: int):
     port = free_udp_port()
     log_dir = tmp / f"fly{i}"
     with vehicle([port], log_path=tmp / "sim.log"):
-        proc = start_fly(port, log_dir, _gains_cache(), "--design", "mixed", "--no-resynthesis")
+        proc = start_fly(port, log_dir, _gains_cache(), "--design", "mixed", "--no-resynthesis",
+                         "--state-source", "truth")  # fmt: skip
         try:
             end = time.monotonic() + 60
             engaged = False
@@ -233,41 +235,63 @@ def kill_fly_trial(tmp: Path, rng: random.Random, i: int):
     return read_tlog(log_dir / "flight.tlog", t_kill)
 
 
-def curve() -> dict:
+def curve(repeats: int = 3, points: list[tuple[float, float]] | None = None) -> dict:
+    """The mixed step through the proxy: ``repeats`` flights per (loss, jitter) point, each
+    with its own fault schedule (seed), so a point shows the spread and not one draw."""
+    import os
+
     from benchmarks.trials_faults import STEP_TOLERANCE_M, fly_through_proxy
     from quadpayload.bridge.tools.proxy import FaultSpec
 
     cache = _gains_cache()
-    points = [(loss, 0.0) for loss in (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)]
-    points += [(0.0, j) for j in (0.01, 0.02, 0.03, 0.04, 0.05)]
-    rows = [["loss", "jitter ms", "outcome", "end error, cm", "max error after 8 s, cm",
-             "within 5 cm"]]  # fmt: skip
+    if points is None:
+        points = [(loss, 0.0) for loss in (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)]
+        points += [(0.0, j) for j in (0.01, 0.02, 0.03, 0.04, 0.05)]
+    rows = [["loss", "jitter ms", "flights", "completed", "within 5 cm",
+             "end error cm (median, min-max)", "max error after 8 s cm (median, max)",
+             "load"]]  # fmt: skip
     out = []
     with tempfile.TemporaryDirectory() as d:
         for loss, jitter in points:
-            r = fly_through_proxy(Path(d), cache, FaultSpec(loss=loss, jitter_s=jitter, seed=50))
-            ok = r.returncode == 0 and r.end_error_m < STEP_TOLERANCE_M
-            rows.append([f"{loss:.0%}", f"{jitter * 1e3:.0f}", r.reason,
-                         f"{r.end_error_m * 100:.2f}", f"{r.max_error_after_settle_m * 100:.2f}",
-                         "yes" if ok else "no"])  # fmt: skip
-            out.append(asdict(r))
+            runs = []
+            for k in range(repeats):
+                tmp = Path(d) / f"r{k}"
+                tmp.mkdir(exist_ok=True)
+                spec = FaultSpec(loss=loss, jitter_s=jitter, seed=50 + k)
+                runs.append((fly_through_proxy(tmp, cache, spec), os.getloadavg()[0]))
+            ok = [r.returncode == 0 and r.end_error_m < STEP_TOLERANCE_M for r, _ in runs]
+            end = np.array([r.end_error_m for r, _ in runs]) * 100
+            late = np.array([r.max_error_after_settle_m for r, _ in runs]) * 100
+            rows.append([f"{loss:.0%}", f"{jitter * 1e3:.0f}", str(repeats),
+                         str(sum(r.returncode == 0 for r, _ in runs)), f"{sum(ok)}/{repeats}",
+                         f"{np.nanmedian(end):.2f} ({np.nanmin(end):.2f}-{np.nanmax(end):.2f})",
+                         f"{np.nanmedian(late):.2f}, {np.nanmax(late):.2f}",
+                         f"{np.mean([ld for _, ld in runs]):.1f}"])  # fmt: skip
+            out.append({"loss": loss, "jitter_s": jitter, "within": sum(ok),
+                        "flights": [{**asdict(r), "load_1min": ld} for r, ld in runs]})  # fmt: skip
             print(rows[-1], flush=True)
     print(_table(rows))
-    return {"points": out}
+    print(f"(load: 1-minute load average after each flight, mean over the point's flights, "
+          f"{os.cpu_count()} CPUs)")  # fmt: skip
+    return {"repeats": repeats, "points": out}
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", nargs="+", choices=SECTIONS, default=list(SECTIONS))
     ap.add_argument("--json", metavar="FILE", help="write every figure here (after each section)")
+    ap.add_argument("--repeats", type=int, default=3, help="curve: flights per point (3)")
     args = ap.parse_args()
+    if args.repeats < 1:
+        ap.error("--repeats must be >= 1")
     results: dict = {}
     t_all = time.monotonic()
     for name in args.only:
         print(f"\n== {name}", flush=True)
         t0 = time.monotonic()
         try:
-            results[name] = globals()[name]()
+            kwargs = {"repeats": args.repeats} if name == "curve" else {}
+            results[name] = globals()[name](**kwargs)
         except Exception as exc:  # noqa: BLE001 - a failed section is a figure too
             results[name] = {"error": f"{type(exc).__name__}: {exc}"}
             print(f"{name} FAILED: {type(exc).__name__}: {exc}", flush=True)

@@ -389,7 +389,7 @@ def fly_through_proxy(tmp_path: Path, cache: Path, spec: FaultSpec) -> FlightRes
         # the paper's mixed gain: no margin for the nominal preset's 30 ms rotor lag
         with vehicle([p.listen_address[1]], "--realism", "ideal", log_path=tmp_path / "sim.log"):
             res = fly(bridge_port, log_dir, cache, "--design", "mixed", "--no-resynthesis",
-                      timeout_s=240)  # fmt: skip
+                      "--state-source", "truth", timeout_s=240)  # fmt: skip
     end_err, settle_err, reason = float("nan"), float("nan"), "no log"
     try:
         d = read_internals(log_dir / "internals.csv")

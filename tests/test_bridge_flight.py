@@ -299,11 +299,15 @@ def test_ctrl_c_hands_back_to_hold_and_says_so(tmp_path, gains_cache):
     log_dir = tmp_path / "log"
     gcs = open_link(f"udpin:127.0.0.1:{gcs_port}", source_system=250, source_component=190)
     try:
-        with vehicle([port, gcs_port], log_path=tmp_path / "sim.log"):
-            bridge = start_fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis")
+        # ideal: the mixed design has no margin for the nominal rotors' 30 ms lag, and would
+        # hit the tilt limit before the Ctrl-C
+        with vehicle([port, gcs_port], "--truth", "--realism", "ideal",
+                     log_path=tmp_path / "sim.log"):  # fmt: skip
+            bridge = start_fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis",
+                               "--state-source", "truth")  # fmt: skip
             try:
                 _wait_engaged(bridge, log_dir, timeout_s=180, poll_s=0.2)
-                time.sleep(1.0)
+                _wait_rows(bridge, log_dir, 100, timeout_s=120)  # flying: steps, not seconds
                 bridge.send_signal(signal.SIGINT)
                 out, err = bridge.communicate(timeout=20)
             finally:
