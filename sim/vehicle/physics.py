@@ -131,6 +131,8 @@ def warm_up_kernels(plant: Plant, x0: np.ndarray, dt_s: float, period_ticks: int
         physics.step(u0 * 1.2, period_ticks)
         physics.accelerations()
         physics.contact()
-    physics.step(u0 * 1.2, 300)  # the ground spawn on through lift-off (slack flight)
+    # the ground spawn on through lift-off (slack flight) and the payload's pickup (taut again,
+    # about 0.4 s in): its kernels load here, not in the first real-time pickup
+    physics.step(u0 * 1.2, 1000)
     accelerations(plant, x0, u0)
     accelerations(plant, x0, u0, np.zeros(3))
