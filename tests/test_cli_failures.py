@@ -67,6 +67,7 @@ def test_the_bridge_stops_with_one_line_when_its_tlog_cannot_be_written(tmp_path
     assert "No space left" in line
 
 
+@pytest.mark.slow  # ~8-15 s: fly connects and loads its gains before it opens the bus
 def test_fly_with_a_can_channel_it_cannot_open_is_one_line(tmp_path):
     port = free_udp_port()
     with vehicle([port], "--realism", "ideal", log_path=tmp_path / "sim.log"):
