@@ -116,7 +116,10 @@ def test_vehicle_killed_mid_flight(tmp_path, gains_cache):
     cache, _ = gains_cache
     port = free_udp_port()
     log_dir = tmp_path / "log"
-    with vehicle([port], "--truth", "--realism", "ideal", log_path=tmp_path / "sim.log") as v:
+    # lockstep: the flight (ideal, truth) is the same however loaded the machine; a real-time
+    # mixed step can leave the envelope under load before the kill
+    with vehicle([port], "--truth", "--realism", "ideal", "--lockstep",
+                 log_path=tmp_path / "sim.log") as v:  # fmt: skip
         bridge = start_fly(port, log_dir, cache, "--design", "mixed", "--no-resynthesis",
                            "--state-source", "truth")  # fmt: skip
         try:
