@@ -87,8 +87,9 @@ def test_lockstep_step_with_dds_commands_and_the_truth_over_mavlink(tmp_path, ga
     port = free_udp_port()
     log_dir = tmp_path / "log"
     stats = tmp_path / "sim.json"
-    with vehicle([port], "--lockstep", "--realism", "ideal", "--dds", "--dds-domain", domain,
-                 "--stats-json", str(stats), log_path=tmp_path / "sim.log") as v:  # fmt: skip
+    with vehicle([port], "--lockstep", "--realism", "ideal", "--truth", "--dds",
+                 "--dds-domain", domain, "--stats-json", str(stats),
+                 log_path=tmp_path / "sim.log") as v:  # fmt: skip
         res = fly(port, log_dir, gains_cache, "--transport", "dds", "--output",
                   "actuator-motors", "--mission", "step", "--dds-domain", domain,
                   "--no-resynthesis", "--max-age", "2", "--state-source", "truth",
