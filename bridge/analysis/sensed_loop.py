@@ -5,9 +5,11 @@ bridge's estimator, the law on the estimate.
 simulate`. At every control update it samples the true plant with the models the simulated
 vehicle runs (:mod:`quadpayload.sim.plant.sensing`: PX4's estimate with its noise, biases and
 latency, the IMU, the cable encoder, the ESC telemetry; each on its own stream of the run's
-seed), turns the samples that became visible into the messages' fields the vehicle would send
-(LOCAL_POSITION_NED, ATTITUDE, HIGHRES_IMU, CABLE_SENSOR, ESC_STATUS) and those into readings
-with the flight's own converters (:mod:`quadpayload.bridge.flight.sensor_inputs`), feeds
+seed), turns the samples that became visible into the fields of the messages a flight on the
+estimate gets (ATTITUDE at the law's rate, LOCAL_POSITION_NED and HIGHRES_IMU at 50 Hz,
+ESC_STATUS at 100 Hz: :data:`STREAM_RATES_HZ`; CABLE_SENSOR per encoder reading) and those
+into readings with the flight's own converters
+(:mod:`quadpayload.bridge.flight.sensor_inputs`), feeds
 them to :class:`~quadpayload.bridge.estimation.PayloadEstimator`, and gives the law the
 estimate propagated to the instant its command applies, as ``fly --state-source estimate``
 does. The commands it is told go to the estimator's rotor model and through the ESCs'
@@ -23,7 +25,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
 
 import numpy as np
 
@@ -36,10 +37,23 @@ from quadpayload.sim.plant.sensing.actuators import quantize_command
 from quadpayload.sim.plant.sensing.cable_encoder import CableEncoder, cable_direction_frd
 from quadpayload.sim.plant.sensing.esc import EscTelemetry
 from quadpayload.sim.plant.sensing.estimate import EstimateModel
-from quadpayload.sim.plant.sensing.processes import generators
+from quadpayload.sim.plant.sensing.processes import RateSampler, generators
 from quadpayload.sim.plant.sensing.realism import Realism
 from quadpayload.sim.plant.sensing.truth import quad_truth
 from quadpayload.sim.plant.state import ALPHA, BETA, PHI, PSI, THETA
+
+#: The streams a flight on the estimate asks the vehicle for, Hz at a 250 Hz law (what
+#: :func:`quadpayload.bridge.flight.session.connect` sets with SET_MESSAGE_INTERVAL:
+#: ATTITUDE at the law's rate, LOCAL_POSITION_NED and HIGHRES_IMU at up to 50 Hz, ESC_STATUS
+#: at up to 100 Hz); each carries the newest estimate sample visible when it is due, a
+#: sample already sent on a stream is not fused again. CABLE_SENSOR goes out as each
+#: encoder reading becomes visible.
+STREAM_RATES_HZ: dict[str, float] = {
+    "ATTITUDE": 250.0,
+    "LOCAL_POSITION_NED": 50.0,
+    "HIGHRES_IMU": 50.0,
+    "ESC_STATUS": 100.0,
+}
 
 #: The white-noise and random-walk intensities ``noise_scale`` multiplies.
 NOISE_FIELDS: tuple[str, ...] = (
@@ -82,6 +96,8 @@ class SensedState:
         The rotor lag the estimator assumes, s.
     config
         The estimator's configuration (default: the flight's).
+    control_period_s
+        The law's period, s (the streams run at most at its rate, as a flight asks for them).
     """
 
     def __init__(
@@ -92,6 +108,7 @@ class SensedState:
         seed: int,
         motor_lag_s: float = 0.0,
         config: EstimatorConfig | None = None,
+        control_period_s: float = 0.004,
     ) -> None:
         config = config or EstimatorConfig()
         if motor_lag_s:
@@ -107,7 +124,10 @@ class SensedState:
         self._cable_m = true_plant.airframe.cable_length_m
         self._g = true_plant.airframe.gravity_m_s2
         self._omega_cmd_max = nominal_plant.omega_max_rad_s
-        self._last_est_t = -math.inf
+        rate = 1.0 / control_period_s
+        self._streams = {
+            name: (RateSampler(min(hz, rate)), -math.inf) for name, hz in STREAM_RATES_HZ.items()
+        }
         self.readings = 0
 
     # ------------------------------------------------------------------ the observer
@@ -123,9 +143,12 @@ class SensedState:
                 qdd = accelerations(self._true, x, integ.omega, integ.ext_force_n)
             em.sample(quad_truth(t_s, x, qdd, self._cable_m, self._g))
         e = em.visible(t_s)
-        if e is not None and e.time_s != self._last_est_t:
-            self._last_est_t = e.time_s
-            self._fuse_estimate(e)
+        for name, (sampler, last_t) in self._streams.items():
+            if name == "ESC_STATUS" or not sampler.due(t_s) or e is None or e.time_s == last_t:
+                continue
+            self._streams[name] = (sampler, e.time_s)
+            self.estimator.add(si.CONVERTERS[name](_message(name, e), self.noise))
+            self.readings += 1
         if self.cable.due(t_s):
             xl = x.tolist()
             rot = rotation(xl[PHI], xl[THETA], xl[PSI])
@@ -137,27 +160,16 @@ class SensedState:
             est.add(si.cable_reading(msg, self.noise))
             self.readings += 1
         if self.esc.due(t_s):
-            reading = self.esc.sample(t_s, integ.omega)
+            self.esc.sample(t_s, integ.omega)
+        esc_stream, esc_last = self._streams["ESC_STATUS"]
+        reading = self.esc.latest
+        if esc_stream.due(t_s) and reading is not None and reading.time_s != esc_last:
+            self._streams["ESC_STATUS"] = (esc_stream, reading.time_s)
             est.rotor_speeds_measured(reading.time_usec * 1e-6, reading.omega_rad_s)
         est.advance(t_s)
         if not est.initialized:
             return None
         return est.estimate(t_apply_s, with_covariance=False).x
-
-    def _fuse_estimate(self, e) -> None:
-        ms, p, v = e.time_boot_ms, e.quad_position_ned, e.quad_velocity_ned
-        (roll, pitch, yaw), w, f = e.euler, e.rates_frd, e.imu_accel_frd
-        msgs: tuple[tuple[str, Mapping], ...] = (
-            ("LOCAL_POSITION_NED", {"time_boot_ms": ms, "x": p[0], "y": p[1], "z": p[2],
-                                    "vx": v[0], "vy": v[1], "vz": v[2]}),
-            ("ATTITUDE", {"time_boot_ms": ms, "roll": roll, "pitch": pitch, "yaw": yaw,
-                          "rollspeed": w[0], "pitchspeed": w[1], "yawspeed": w[2]}),
-            ("HIGHRES_IMU", {"time_usec": e.time_usec, "xacc": f[0], "yacc": f[1],
-                             "zacc": f[2]}),
-        )  # fmt: skip
-        for name, msg in msgs:
-            self.estimator.add(si.CONVERTERS[name](msg, self.noise))
-            self.readings += 1
 
     def commanded(self, t_apply_s: float, omega_rad_s: np.ndarray) -> np.ndarray:
         """A command leaves for the rotors (applies from ``t_apply_s``): the estimator's rotor
@@ -171,3 +183,17 @@ class SensedState:
     def health(self) -> str | None:
         """Why the estimate may no longer be flown on (the flight hands back), or None."""
         return self.estimator.health() if self.estimator.initialized else None
+
+
+def _message(name: str, e) -> dict[str, float]:
+    """The fields of stream ``name`` the vehicle builds from estimate sample ``e``."""
+    if name == "LOCAL_POSITION_NED":
+        (x, y, z), (vx, vy, vz) = e.quad_position_ned, e.quad_velocity_ned
+        return {"time_boot_ms": e.time_boot_ms, "x": x, "y": y, "z": z,
+                "vx": vx, "vy": vy, "vz": vz}  # fmt: skip
+    if name == "ATTITUDE":
+        (roll, pitch, yaw), (p, q, r) = e.euler, e.rates_frd
+        return {"time_boot_ms": e.time_boot_ms, "roll": roll, "pitch": pitch, "yaw": yaw,
+                "rollspeed": p, "pitchspeed": q, "yawspeed": r}  # fmt: skip
+    ax, ay, az = e.imu_accel_frd  # HIGHRES_IMU
+    return {"time_usec": e.time_usec, "xacc": ax, "yacc": ay, "zacc": az}

@@ -214,12 +214,18 @@ def simulate_run(
     if setup.state_source == "truth":
         traj = simulate_compiled(true_plant, law, reference, sim, x0=x0, envelope=envelope)
     else:
-        observer = sensed(nominal_plant, true_plant, params, seed)
+        observer = sensed(nominal_plant, true_plant, params, seed, 1.0 / sim.control_rate_hz)
         traj = simulate(true_plant, law, reference, sim, x0=x0, stop=envelope, observer=observer)
     return traj, reference, x0
 
 
-def sensed(nominal_plant: Plant, true_plant: Plant, params: dict[str, float], seed: int):
+def sensed(
+    nominal_plant: Plant,
+    true_plant: Plant,
+    params: dict[str, float],
+    seed: int,
+    control_period_s: float = 0.004,
+):
     """The sensors and estimator of a run: the vehicle's nominal models with the run's noise
     scale and latency, seeded from the run's seed; the estimator assumes the nominal rotor
     lag (``SIM_MOT_TAU``: the bridge does not know the true one)."""
@@ -227,7 +233,8 @@ def sensed(nominal_plant: Plant, true_plant: Plant, params: dict[str, float], se
     realism = sl.scaled_realism(
         base, params.get("sensor_noise_scale", 1.0), params.get("sensor_latency_s")
     )
-    return sl.SensedState(nominal_plant, true_plant, realism, seed, motor_lag_s=base.motor_tau_s)
+    return sl.SensedState(nominal_plant, true_plant, realism, seed, motor_lag_s=base.motor_tau_s,
+                          control_period_s=control_period_s)  # fmt: skip
 
 
 def _longest_true_run_s(flags: np.ndarray, dt: float) -> float:
