@@ -233,8 +233,9 @@ def test_same_table_on_one_and_two_workers(tmp_path, airframe, gains):
     r2 = execute(tmp_path / "w2", "local", 2, write_report=False)
     assert r1.done == r2.done == 6
     assert _table(tmp_path / "w1") == _table(tmp_path / "w2")
-    rows = session.Campaign.open(tmp_path / "w1").rows()
-    assert [r["run_id"] for r in rows] == list(range(6))
+    camp = session.Campaign.open(tmp_path / "w1")
+    assert [r["run_id"] for r in camp.rows()] == list(range(6))
+    assert camp.setup().state_source == "estimate"  # the sensors and the estimator flew
 
 
 @pytest.mark.slow  # a LocalCluster's worker processes take ~20 s to start on this machine
@@ -459,3 +460,9 @@ def test_the_robust_design_flies_through_its_augmented_law_where_mixed_fails(air
     row = run.fly(robust, 0, 1, hard)
     assert row["success"], row
     assert not run.fly(run.Setup(airframe, gains, mission, SimConfig()), 0, 1, hard)["success"]
+
+
+def test_the_state_source_defaults_to_the_estimate_and_an_unknown_one_is_refused(airframe):
+    assert _definition(airframe).state_source == "estimate"
+    with pytest.raises(CampaignError, match="unknown --state-source 'guess'"):
+        dataclasses.replace(_definition(airframe), state_source="guess")
