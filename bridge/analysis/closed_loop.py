@@ -233,9 +233,10 @@ def simulate(
     observer
         What the law reads instead of the true state (e.g.
         :class:`quadpayload.bridge.analysis.sensed_loop.SensedState`): at every update
-        ``observer.state(t_s, t_apply_s, integrator)`` returns the state the law gets (None:
-        none yet, the rotors hold the hover speeds), ``observer.commanded(t_apply_s, omega)``
-        takes each command and returns what reaches the rotors, and ``observer.health()``
+        ``observer.state(t_s, integrator)`` returns the state the law gets (None: none yet,
+        the rotors hold the hover speeds), ``observer.commanded(t_s, omega)`` takes each
+        command and returns what reaches the rotors (the loop delay later: a delay the
+        observer is not told of), and ``observer.health()``
         (every :data:`HEALTH_EVERY` updates) a reason to end the run ("estimator"), as a
         flight hands back. The trajectory holds the true states.
 
@@ -293,8 +294,7 @@ def simulate(
         ref = ReferenceSample(x_d_tab[k], u_d_tab[k])
         x_law = x[k]
         if observer is not None:
-            t_apply = float(t[k]) + delay_steps * dt_p
-            x_law = observer.state(float(t[k]), t_apply, integ)
+            x_law = observer.state(float(t[k]), integ)
         if x_law is None:  # no estimate yet: the rotors hold the hover speeds
             cmd[k], du[k], ebar[k], sat[k] = hold, 0.0, 0.0, False
         else:
@@ -311,7 +311,7 @@ def simulate(
         # (this runs at every update of every campaign run).
         u = np.minimum(np.maximum(u, 0.0), omega_max)
         if observer is not None:
-            u = observer.commanded(t_apply, u)
+            u = observer.commanded(float(t[k]), u)
         applied[k] = u
         if k == n - 1:
             break

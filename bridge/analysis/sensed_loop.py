@@ -11,8 +11,8 @@ ESC_STATUS at 100 Hz: :data:`STREAM_RATES_HZ`; CABLE_SENSOR per encoder reading)
 into readings with the flight's own converters
 (:mod:`quadpayload.bridge.flight.sensor_inputs`), feeds
 them to :class:`~quadpayload.bridge.estimation.PayloadEstimator`, and gives the law the
-estimate propagated to the instant its command applies, as ``fly --state-source estimate``
-does. The commands it is told go to the estimator's rotor model and through the ESCs'
+estimate propagated to the instant it believes the command applies, as ``fly --state-source
+estimate`` does. The commands it is told go to the estimator's rotor model and through the ESCs'
 command quantization (:func:`quadpayload.sim.plant.sensing.actuators.quantize_command`).
 
 What differs from a flight: the values are float64 (the wire's float32 rounding is not
@@ -98,6 +98,11 @@ class SensedState:
         The estimator's configuration (default: the flight's).
     control_period_s
         The law's period, s (the streams run at most at its rate, as a flight asks for them).
+    command_delay_s
+        The delay from a state sample to its command at the rotors the bridge knows of and
+        predicts over, s (a flight's: half the link's TIMESYNC round trip; 0 in lockstep,
+        where the vehicle waits for the command). A campaign's ``loop_delay_s`` is the delay
+        it does not know of: the default 0 leaves all of it unknown.
     """
 
     def __init__(
@@ -109,6 +114,7 @@ class SensedState:
         motor_lag_s: float = 0.0,
         config: EstimatorConfig | None = None,
         control_period_s: float = 0.004,
+        command_delay_s: float = 0.0,
     ) -> None:
         config = config or EstimatorConfig()
         if motor_lag_s:
@@ -128,12 +134,14 @@ class SensedState:
         self._streams = {
             name: (RateSampler(min(hz, rate)), -math.inf) for name, hz in STREAM_RATES_HZ.items()
         }
+        self.command_delay_s = float(command_delay_s)
         self.readings = 0
 
     # ------------------------------------------------------------------ the observer
-    def state(self, t_s: float, t_apply_s: float, integ) -> np.ndarray | None:
+    def state(self, t_s: float, integ) -> np.ndarray | None:
         """Sample the sensors on ``integ`` (the true plant) at ``t_s``, fuse what became
-        visible, and return the estimate at ``t_apply_s`` (None before the first one)."""
+        visible, and return the estimate at ``t_s + command_delay_s``, when the bridge
+        believes the command will apply (None before the first estimate)."""
         x = integ.x
         est = self.estimator
         em = self.estimate_model
@@ -169,12 +177,12 @@ class SensedState:
         est.advance(t_s)
         if not est.initialized:
             return None
-        return est.estimate(t_apply_s, with_covariance=False).x
+        return est.estimate(t_s + self.command_delay_s, with_covariance=False).x
 
-    def commanded(self, t_apply_s: float, omega_rad_s: np.ndarray) -> np.ndarray:
-        """A command leaves for the rotors (applies from ``t_apply_s``): the estimator's rotor
-        model takes it; returns what the ESCs make of it (quantized)."""
-        self.estimator.command(t_apply_s, omega_rad_s)
+    def commanded(self, t_s: float, omega_rad_s: np.ndarray) -> np.ndarray:
+        """A command leaves at ``t_s``: the estimator's rotor model takes it as applying
+        ``command_delay_s`` later; returns what the ESCs make of it (quantized)."""
+        self.estimator.command(t_s + self.command_delay_s, omega_rad_s)
         steps = self.realism.motor_steps
         if steps == 0:
             return omega_rad_s
