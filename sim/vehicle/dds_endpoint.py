@@ -10,8 +10,19 @@ MAVLink links:
   with PX4's mixing, :mod:`quadpayload.sim.wire.px4_mixing`), VehicleCommand (arm,
   DO_SET_MODE, land, takeoff, hold, termination; answered with VehicleCommandAck);
 - written at PX4's rates (:data:`.dds_telemetry.RATES_HZ`, vehicle time): VehicleOdometry,
-  VehicleLocalPosition, VehicleAttitude, SensorCombined, EscStatus, VehicleStatus (and at
-  once when it changes).
+  VehicleLocalPosition, VehicleAttitude, SensorCombined, EscStatus (from the sensor models,
+  as the MAVLink telemetry), VehicleStatus (and at once when it changes).
+
+Time, as PX4's uxrce_dds_client handles it (UXRCE_DDS_SYNCT): with time sync on, the client
+measures the offset between the agent's clock and PX4's boot time (its session's time sync,
+once a second) and adds it to every ``timestamp`` / ``timestamp_sample`` it writes (and maps
+what it reads back with ``min(stamp - offset, now)``). Here the agent's clock is this
+computer's system clock (``time.time``), as a MicroXRCEAgent's is. What it reads is timed by
+arrival (the offboard signal) and ordered by the sender's own stamps (a duplicated or
+reordered motor command is dropped), so the offset is not applied on input. A lockstep
+vehicle does not sync (offset 0, boot time on the wire): its clock does not run with the
+agent's, which is why PX4's documentation turns UXRCE_DDS_SYNCT off in simulation; nor does a
+vehicle that serves UXRCE_DDS_SYNCT = 0.
 
 Samples are taken on the vehicle's thread (:meth:`DdsVehicle.poll`), in the order they were
 written; a socket pair poked by Cyclone DDS's listener thread lets the lockstep loop sleep
@@ -23,6 +34,7 @@ from __future__ import annotations
 import logging
 import math
 import socket
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -62,6 +74,13 @@ DDS_COMMANDS = frozenset((
 ))  # fmt: skip
 #: VehicleStatus goes out at once on a change, but at most this often, s (vehicle time).
 STATUS_MIN_INTERVAL_S = 0.004
+#: PX4's client re-measures the time offset this often, s (uxrce_dds_client.cpp).
+TIMESYNC_PERIOD_S = 1.0
+
+
+def agent_clock_us() -> int:
+    """The agent's clock: this computer's system time, us (what ROS 2 nodes stamp with)."""
+    return time.time_ns() // 1000
 
 
 @dataclass(frozen=True)
@@ -112,6 +131,9 @@ class DdsVehicle:
     every_call
         Topics written at every :meth:`publish_due` call instead of at PX4's rate (lockstep:
         the odometry of every step, as the MAVLink side sends ATTITUDE of every step).
+    time_sync
+        Offset the timestamps to the agent's clock as PX4's client does (see the module
+        docstring); False: PX4's boot time on the wire.
 
     Raises
     ------
@@ -134,8 +156,14 @@ class DdsVehicle:
         release: str = px4.DEFAULT_RELEASE,
         namespace: str = "",
         every_call: tuple[str, ...] = (),
+        time_sync: bool = False,
     ) -> None:
         self.fc = fc
+        self.time_sync = time_sync
+        #: Agent clock minus vehicle boot time, us (PX4's session time offset).
+        self.time_offset_us = 0
+        self._next_sync_s = 0.0
+        self._now_us = 0
         self.motor_command = motor_command
         self.every_call = frozenset(every_call)
         self.run_command = run_command
@@ -285,7 +313,7 @@ class DdsVehicle:
             except (ValueError, OverflowError):  # NaN/inf where an integer is needed
                 result = mav.MAV_RESULT_DENIED
         self._write("vehicle_command_ack", px4.VehicleCommandAck(
-            timestamp=0, command=command, result=int(result),
+            timestamp=self._now_us + self.time_offset_us, command=command, result=int(result),
             target_system=int(cmd.source_system), target_component=int(cmd.source_component),
             from_external=False,
         ))  # fmt: skip
@@ -300,7 +328,11 @@ class DdsVehicle:
     ) -> None:
         """Write every topic due at ``now_s`` (vehicle time); ``snapshot()`` is built once,
         only if one is due."""
-        now_us = int(round(now_s * 1e6))
+        now_us = self._now_us = int(round(now_s * 1e6))
+        if self.time_sync and now_s >= self._next_sync_s:
+            self._next_sync_s = now_s + TIMESYNC_PERIOD_S
+            self.time_offset_us = agent_clock_us() - now_us
+        off = self.time_offset_us
         fc = self.fc
         self._track_status(now_us)
         snap = None
@@ -314,16 +346,17 @@ class DdsVehicle:
             if snap is None:
                 snap = snapshot()
             if name == "vehicle_odometry":
-                msg = dt.vehicle_odometry(snap)
+                msg = dt.vehicle_odometry(snap, off)
             elif name == "vehicle_local_position":
-                msg = dt.vehicle_local_position(snap, self.release)
+                msg = dt.vehicle_local_position(snap, self.release, off)
             elif name == "vehicle_attitude":
-                msg = dt.vehicle_attitude(snap)
+                msg = dt.vehicle_attitude(snap, off)
             elif name == "sensor_combined":
-                msg = dt.sensor_combined(snap, int(1e6 / hz))
+                msg = dt.sensor_combined(snap, int(1e6 / hz), off)
             else:
-                msg = dt.esc_status(snap, omega_max_rad_s, fc.armed)
-            self._write(name, msg)
+                msg = dt.esc_status(snap, omega_max_rad_s, fc.armed, off)
+            if msg is not None:  # None: no estimate sample old enough yet (as over MAVLink)
+                self._write(name, msg)
         key = (fc.armed, self._nav_state, fc.failsafe)
         due = now_s - self._status_sent_s >= 1.0 / dt.RATES_HZ["vehicle_status"] - 1e-9
         changed = key != self._status_key and now_s - self._status_sent_s >= STATUS_MIN_INTERVAL_S
@@ -332,7 +365,7 @@ class DdsVehicle:
             self._status_sent_s = now_s
             state = dt.CommanderState(fc.armed, self._nav_state, fc.failsafe, self._nav_state_us,
                                       self._armed_us, self.sys_id, self.comp_id)  # fmt: skip
-            self._write("vehicle_status", dt.vehicle_status(now_us, state, self.release))
+            self._write("vehicle_status", dt.vehicle_status(now_us, state, self.release, off))
 
     def _track_status(self, now_us: int) -> None:
         nav = nav_state_of(self.fc.mode, self.fc.terminated)
@@ -377,6 +410,8 @@ def open_dds_endpoint(
             release=config.dds_release,
             namespace=config.dds_namespace,
             every_call=("vehicle_odometry",) if config.lockstep else (),
+            time_sync=not config.lockstep
+            and float(runtime.params.params.get("UXRCE_DDS_SYNCT", 1.0)) != 0.0,
         )
     except QuadPayloadError:
         runtime.close()
