@@ -1,7 +1,7 @@
 """MAVLink links of the simulated vehicle: UDP (out/in), TCP (server/client), serial.
 
-Encoding, parsing, CRC and MAVLink 2 signing are pymavlink's (the generated project dialect,
-:mod:`quadpayload.sim.wire.dialect`); this module owns only the sockets. Each peer (a UDP source
+Encoding (unsigned frames: :mod:`.framing`), parsing, CRC and signing are pymavlink's (the
+project dialect, :mod:`quadpayload.sim.wire.dialect`); this module owns only the sockets. Each peer (a UDP source
 address, a TCP connection, a serial device) gets its own :class:`Channel` with its own parser,
 sequence number and signing state, and a reply always leaves through the channel the request came in
 on, as MAVSDK needs. Streams go to every channel of a link.
@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from typing import Any
 from urllib.parse import parse_qs
 
+from quadpayload.sim.vehicle.framing import frame
 from quadpayload.sim.wire.dialect import mavlink as mav
 from quadpayload.sim.wire.signing import (
     LinkError,
@@ -167,7 +168,7 @@ class Channel:
         with its own sequence numbers, as a separate device on the bus would.
         """
         enc = self.mav if src_component is None else self._encoder(src_component)
-        buf = msg.pack(enc)
+        buf = frame(msg, enc)  # msg.pack(enc)'s bytes, the payload packed once per message
         enc.seq = (enc.seq + 1) % 256
         if len(self._out) + len(buf) > MAX_DATAGRAM_BYTES:
             self.flush()
