@@ -35,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from quadpayload.firmware_params import DEFAULT_PARAMS_PATH, read_params, write_params  # noqa: E402
 from quadpayload.sim.vehicle.flight_controller import Spawn  # noqa: E402
 from quadpayload.sim.vehicle.runtime import VehicleConfig, VehicleRuntime  # noqa: E402
-from quadpayload.sim.vehicle.sensors.realism import apply_realism  # noqa: E402
+from quadpayload.sim.vehicle.sensing import served_params  # noqa: E402
 from quadpayload.sim.wire.dialect import mavlink as mav  # noqa: E402
 
 #: Steps in HOLD before OFFBOARD is asked for (PX4 wants 1 s of commands first).
@@ -53,8 +53,9 @@ MODELS: dict[str, tuple[str, tuple[str, ...]]] = {
     "ESC telemetry": ("nominal", ("SIM_ESC_RATE", "SIM_ESC_NOISE")),
     "rotor lag + quantization": ("nominal", ("SIM_MOT_TAU", "SIM_MOT_STEPS", "SIM_CT_ERR",
                                              "SIM_KM_ERR")),
+    "quad drag (calm air)": ("nominal", ("SIM_DRAG_QUAD",)),
     "wind + drag (harsh's)": ("harsh", ("SIM_WIND_N", "SIM_WIND_E", "SIM_WIND_W20",
-                                        "SIM_DRAG_PAY")),
+                                        "SIM_DRAG_PAY", "SIM_DRAG_QUAD")),
 }  # fmt: skip
 
 
@@ -102,8 +103,8 @@ def _load() -> str:
 def _model_params(level: str, names: tuple[str, ...]) -> Path:
     """A .params file: the shipped airframe at ``ideal`` with ``names`` at ``level``'s values."""
     pf = read_params(DEFAULT_PARAMS_PATH)
-    ideal = apply_realism(pf.params, "ideal")
-    source = apply_realism(pf.params, level)
+    ideal = served_params(pf.params, "ideal", None)
+    source = served_params(pf.params, level, None)
     params = ideal.replace(**{n: source[n] for n in names})
     path = Path(tempfile.mkdtemp(prefix="vehicle_step_")) / "model.params"
     write_params(path, dataclasses.replace(pf, params=params))

@@ -512,6 +512,14 @@ _SIM_SPECS: list[ParamSpec] = [
         "turbulence (MIL-F-8785C Dryden): wind speed at 20 ft",
     ),
     _sim("SIM_DRAG_PAY", 0.0, 0.0, 10.0, "m^2", "payload drag area C_d A"),
+    _sim(
+        "SIM_DRAG_QUAD",
+        0.09,
+        0.0,
+        100.0,
+        "N/(m/s)",
+        "quad drag, linear in air-relative velocity (PX4 SIH_KDV)",
+    ),
 ]
 
 _SPECS += _SIM_SPECS

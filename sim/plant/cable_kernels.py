@@ -32,6 +32,7 @@ import numpy as np
 
 from quadpayload.sim.plant import kernels
 from quadpayload.sim.plant import state as layout
+from quadpayload.sim.plant.body_kernels import body_power, quad_rates, rotate, rotor_power
 from quadpayload.sim.plant.state import (
     ALPHA,
     BETA,
@@ -62,15 +63,19 @@ F_QG, F_PG, F_LANDED = range(3)
 #: Indices into the float status array ``st``.
 S_SINCE, S_WORK, S_TENSION, S_QLIFT, S_PLIFT = range(5)
 N_ST = 5
-#: Layout of the taut first-stage cache: valid, omega (4), ext (3), x (16), k1 (16).
-C_VALID, C_OMEGA, C_EXT, C_X, C_K1 = 0, 1, 5, 8, 24
-N_CACHE = 40
+#: Layout of the taut first-stage cache: valid, omega (4), ext (6: the payload's force and the
+#: quad's, zeros where ``ext`` has only the payload's), x (16), k1 (16).
+C_VALID, C_OMEGA, C_EXT, C_X, C_K1 = 0, 1, 5, 11, 27
+N_EXT = 6
+N_CACHE = 43
 #: One float work array per integrator (fewer kernel arguments, less call overhead):
 #: ground parameters, flags (as 0.0 / 1.0), status, first-stage cache, previous/next state.
-W_GP, W_FLAGS, W_ST, W_CACHE, W_PREV = 0, 7, 10, 15, 55
+W_GP, W_FLAGS, W_ST, W_CACHE, W_PREV = 0, 7, 10, 15, 58
 N_WS = W_PREV + 18
 
 _njit = numba.njit(cache=True, nogil=True)
+
+ext_at = kernels.ext_at
 
 
 @_njit
@@ -92,33 +97,9 @@ def quad_height(x, p):
 
 
 @_njit
-def rotate(phi, theta, psi, v, out):
-    """out = R(phi, theta, psi) v, Z-Y-X Euler angles, body FLU -> world NWU."""
-    cf, sf = math.cos(phi), math.sin(phi)
-    ct, st = math.cos(theta), math.sin(theta)
-    cp, sp = math.cos(psi), math.sin(psi)
-    out[0] = cp * ct * v[0] + (cp * st * sf - sp * cf) * v[1] + (cp * st * cf + sp * sf) * v[2]
-    out[1] = sp * ct * v[0] + (sp * st * sf + cp * cf) * v[1] + (sp * st * cf - cp * sf) * v[2]
-    out[2] = -st * v[0] + ct * sf * v[1] + ct * cf * v[2]
-
-
-@_njit
-def rotor_power(phi, theta, psi, dphi, dtheta, dpsi, vq0, vq1, vq2, wrench, fw):
-    """Power of the rotor wrench on the quad, W: F_world . v_Q + tau_body . Omega_body."""
-    rotate(phi, theta, psi, wrench, fw)
-    cf, sf = math.cos(phi), math.sin(phi)
-    ct, st = math.cos(theta), math.sin(theta)
-    wx = dphi - st * dpsi
-    wy = cf * dtheta + sf * ct * dpsi
-    wz = -sf * dtheta + cf * ct * dpsi
-    return (
-        fw[0] * vq0 + fw[1] * vq1 + fw[2] * vq2 + wrench[3] * wx + wrench[4] * wy + wrench[5] * wz
-    )
-
-
-@_njit
 def taut_power(x, wrench, ext, p, fw):
-    """Power of rotors and external payload force in the taut state x, W."""
+    """Power of the rotors (``wrench``: theirs alone), the external payload force and the force
+    on the quad's centre (``ext[3:6]``, if there) in the taut state x, W."""
     Lr = p[2]
     sa, ca = math.sin(x[ALPHA]), math.cos(x[ALPHA])
     sb, cb = math.sin(x[BETA]), math.cos(x[BETA])
@@ -129,6 +110,7 @@ def taut_power(x, wrench, ext, p, fw):
     pw = rotor_power(
         x[PHI], x[THETA], x[PSI], x[DPHI], x[DTHETA], x[DPSI], vq0, vq1, vq2, wrench, fw
     )
+    pw += ext_at(ext, 3) * vq0 + ext_at(ext, 4) * vq1 + ext_at(ext, 5) * vq2
     return pw + ext[0] * x[DXP] + ext[1] * x[DYP] + ext[2] * x[DZP]
 
 
@@ -155,8 +137,8 @@ def cached_accelerations(x, omega, ext, ws, qdd):
     for i in range(4):
         if cache[C_OMEGA + i] != omega[i]:
             return False
-    for i in range(3):
-        if cache[C_EXT + i] != ext[i]:
+    for i in range(N_EXT):
+        if cache[C_EXT + i] != ext_at(ext, i):
             return False
     for i in range(16):
         if cache[C_X + i] != x[i]:
@@ -205,6 +187,7 @@ def taut_steps(x, omega_cmd, omega, mixer, ext, p, dt, n_steps, lag_tau, omega_m
     M11 = np.empty((5, 5))
     M22 = np.empty((3, 3))
     omega_next = np.empty(4)
+    rotors = np.empty(6)
     decay = math.exp(-dt / lag_tau) if lag_tau > 0.0 else 0.0
     ground = gp[G_ENABLED] != 0.0
     for step in range(n_steps):
@@ -215,8 +198,8 @@ def taut_steps(x, omega_cmd, omega, mixer, ext, p, dt, n_steps, lag_tau, omega_m
             for i in range(4):
                 if cache[C_OMEGA + i] != omega[i]:
                     valid = False
-            for i in range(3):
-                if cache[C_EXT + i] != ext[i]:
+            for i in range(N_EXT):
+                if cache[C_EXT + i] != ext_at(ext, i):
                     valid = False
             for i in range(n):
                 if cache[C_X + i] != x[i]:
@@ -229,13 +212,13 @@ def taut_steps(x, omega_cmd, omega, mixer, ext, p, dt, n_steps, lag_tau, omega_m
         for i in range(n):
             x_prev[i] = x[i]
         work = 0.0
-        if track:
-            kernels.wrench_from_speeds(omega, mixer, wrench)
-            work += taut_power(x, wrench, ext, p, fw)
+        if track:  # the rotors' wrench alone (the derivative adds the quad's force)
+            kernels.wrench_from_speeds(omega, mixer, rotors)
+            work += taut_power(x, rotors, ext, p, fw)
         for i in range(n):
             xt[i] = x[i] + 0.5 * dt * k1[i]
         if track:
-            work += 2.0 * taut_power(xt, wrench, ext, p, fw)
+            work += 2.0 * taut_power(xt, rotors, ext, p, fw)
         s = kernels.derivative(xt, omega, mixer, ext, p, k2, wrench, qdd, M11, M22)
         if s != OK:
             cache[C_VALID] = 0.0
@@ -243,7 +226,7 @@ def taut_steps(x, omega_cmd, omega, mixer, ext, p, dt, n_steps, lag_tau, omega_m
         for i in range(n):
             xt[i] = x[i] + 0.5 * dt * k2[i]
         if track:
-            work += 2.0 * taut_power(xt, wrench, ext, p, fw)
+            work += 2.0 * taut_power(xt, rotors, ext, p, fw)
         s = kernels.derivative(xt, omega, mixer, ext, p, k3, wrench, qdd, M11, M22)
         if s != OK:
             cache[C_VALID] = 0.0
@@ -251,7 +234,7 @@ def taut_steps(x, omega_cmd, omega, mixer, ext, p, dt, n_steps, lag_tau, omega_m
         for i in range(n):
             xt[i] = x[i] + dt * k3[i]
         if track:
-            work += taut_power(xt, wrench, ext, p, fw)
+            work += taut_power(xt, rotors, ext, p, fw)
         s = kernels.derivative(xt, omega, mixer, ext, p, k4, wrench, qdd, M11, M22)
         if s != OK:
             cache[C_VALID] = 0.0
@@ -275,8 +258,8 @@ def taut_steps(x, omega_cmd, omega, mixer, ext, p, dt, n_steps, lag_tau, omega_m
         cache[C_VALID] = 1.0
         for i in range(4):
             cache[C_OMEGA + i] = omega_next[i]
-        for i in range(3):
-            cache[C_EXT + i] = ext[i]
+        for i in range(N_EXT):
+            cache[C_EXT + i] = ext_at(ext, i)
         for i in range(n):
             cache[C_X + i] = x[i]
         T = tension(x, qdd, ext, p)
@@ -307,26 +290,28 @@ def taut_advance(x, omega, mixer, ext, p, h, out, track):
     if s != OK:
         return s, 0.0
     work = 0.0
+    rotors = np.empty(6)  # the rotors' wrench alone (the derivative adds the quad's force)
     if track:
-        work += taut_power(x, wrench, ext, p, fw)
+        kernels.wrench_from_speeds(omega, mixer, rotors)
+        work += taut_power(x, rotors, ext, p, fw)
     for i in range(n):
         xt[i] = x[i] + 0.5 * h * k1[i]
     if track:
-        work += 2.0 * taut_power(xt, wrench, ext, p, fw)
+        work += 2.0 * taut_power(xt, rotors, ext, p, fw)
     s = kernels.derivative(xt, omega, mixer, ext, p, k2, wrench, qdd, M11, M22)
     if s != OK:
         return s, 0.0
     for i in range(n):
         xt[i] = x[i] + 0.5 * h * k2[i]
     if track:
-        work += 2.0 * taut_power(xt, wrench, ext, p, fw)
+        work += 2.0 * taut_power(xt, rotors, ext, p, fw)
     s = kernels.derivative(xt, omega, mixer, ext, p, k3, wrench, qdd, M11, M22)
     if s != OK:
         return s, 0.0
     for i in range(n):
         xt[i] = x[i] + h * k3[i]
     if track:
-        work += taut_power(xt, wrench, ext, p, fw)
+        work += taut_power(xt, rotors, ext, p, fw)
     s = kernels.derivative(xt, omega, mixer, ext, p, k4, wrench, qdd, M11, M22)
     if s != OK:
         return s, 0.0
@@ -347,31 +332,6 @@ def taut_tension(x, omega, mixer, ext, p):
         x, omega, mixer, ext, p, dx, wrench, qdd, np.empty((5, 5)), np.empty((3, 3))
     )
     return s, tension(x, qdd, ext, p)
-
-
-@_njit
-def _quad_rates(s, wrench, p, ds, x16, zero3, fw, M11, M22, fq):
-    """Derivative of the quad's 12 rigid-body states s = [pos, vel, euler, euler rates]."""
-    mQ, g = p[1], p[3]
-    if abs(math.cos(s[7])) < kernels.SINGULAR_COS:
-        return SINGULAR
-    # The attitude block of M(q) q'' = f does not involve the cable coordinates; evaluate it
-    # with the cable hanging so that the generated code gives M22 and f[5:8] unchanged.
-    x16[6] = 0.5 * math.pi
-    for i in range(6):
-        x16[10 + i] = s[6 + (i // 2) + 3 * (i % 2)]
-    kernels.mass_and_forces(x16, wrench, zero3, p, M11, M22, fq)
-    b = fq[5:8]
-    if not kernels._cholesky_solve(M22, b, 3):
-        return SINGULAR
-    rotate(s[6], s[7], s[8], wrench, fw)
-    for i in range(3):
-        ds[i] = s[3 + i]
-        ds[3 + i] = fw[i] / mQ
-        ds[6 + i] = s[9 + i]
-        ds[9 + i] = b[i]
-    ds[5] -= g
-    return OK
 
 
 @_njit
@@ -406,9 +366,9 @@ def slack_advance(y, omega, mixer, ext, p, gp, flags, h, out, track):
         work += slide(
             y[layout.B_XQ : layout.B_ZQ],
             y[layout.B_VXQ : layout.B_VZQ],
-            fw[0],
-            fw[1],
-            mQ * g - fw[2],
+            fw[0] + ext_at(ext, 3),
+            fw[1] + ext_at(ext, 4),
+            mQ * g - fw[2] - ext_at(ext, 5),
             gp[G_MU_Q],
             mQ,
             h,
@@ -432,39 +392,31 @@ def slack_advance(y, omega, mixer, ext, p, gp, flags, h, out, track):
         k3 = np.empty(12)
         k4 = np.empty(12)
         st = np.empty(12)
-        s = _quad_rates(s0, wrench, p, k1, x16, zero3, fw, M11, M22, fq)
+        s = quad_rates(s0, wrench, p, k1, x16, zero3, fw, M11, M22, fq, ext)
         if s != OK:
             return s, 0.0
         pw = 0.0
         if track:
-            pw += rotor_power(
-                s0[6], s0[7], s0[8], s0[9], s0[10], s0[11], s0[3], s0[4], s0[5], wrench, fw
-            )
+            pw += body_power(s0, wrench, fw, ext)
         for i in range(12):
             st[i] = s0[i] + 0.5 * h * k1[i]
         if track:
-            pw += 2.0 * rotor_power(
-                st[6], st[7], st[8], st[9], st[10], st[11], st[3], st[4], st[5], wrench, fw
-            )
-        s = _quad_rates(st, wrench, p, k2, x16, zero3, fw, M11, M22, fq)
+            pw += 2.0 * body_power(st, wrench, fw, ext)
+        s = quad_rates(st, wrench, p, k2, x16, zero3, fw, M11, M22, fq, ext)
         if s != OK:
             return s, 0.0
         for i in range(12):
             st[i] = s0[i] + 0.5 * h * k2[i]
         if track:
-            pw += 2.0 * rotor_power(
-                st[6], st[7], st[8], st[9], st[10], st[11], st[3], st[4], st[5], wrench, fw
-            )
-        s = _quad_rates(st, wrench, p, k3, x16, zero3, fw, M11, M22, fq)
+            pw += 2.0 * body_power(st, wrench, fw, ext)
+        s = quad_rates(st, wrench, p, k3, x16, zero3, fw, M11, M22, fq, ext)
         if s != OK:
             return s, 0.0
         for i in range(12):
             st[i] = s0[i] + h * k3[i]
         if track:
-            pw += rotor_power(
-                st[6], st[7], st[8], st[9], st[10], st[11], st[3], st[4], st[5], wrench, fw
-            )
-        s = _quad_rates(st, wrench, p, k4, x16, zero3, fw, M11, M22, fq)
+            pw += body_power(st, wrench, fw, ext)
+        s = quad_rates(st, wrench, p, k4, x16, zero3, fw, M11, M22, fq, ext)
         if s != OK:
             return s, 0.0
         for i in range(12):
@@ -535,7 +487,7 @@ def lift_off(y, omega, mixer, ext, p, flags, st, step):
         fw = np.empty(3)
         kernels.wrench_from_speeds(omega, mixer, wrench)
         rotate(y[layout.B_PHI], y[layout.B_THETA], y[layout.B_PSI], wrench, fw)
-        if fw[2] > mQ * g:
+        if fw[2] + ext_at(ext, 5) > mQ * g:
             flags[F_QG] = 0
             st[S_SINCE] = 0.0
             st[S_QLIFT] = step

@@ -217,7 +217,8 @@ class HybridIntegrator:
     t_s
         Initial time, s.
     ext_force_n
-        External force on the payload, N, world frame (held over each :meth:`step` call).
+        External force on the payload, N, world frame (held over each :meth:`step` call);
+        :attr:`quad_force_n` (zero at first) the one on the quad's centre (:mod:`.drag`).
     ground
         Ground parameters; None removes the ground (cable model only).
     track_work
@@ -345,6 +346,7 @@ class HybridIntegrator:
         if self.omega.shape != (layout.N_INPUTS,) or not np.all(np.isfinite(self.omega)):
             raise ModelError("omega must be 4 finite rotor speeds, rad/s")
         self.ext_force_n = np.zeros(3) if ext_force_n is None else np.array(ext_force_n, float)
+        self.quad_force_n = np.zeros(3)
         self.ground = ground
         self.track_work = bool(track_work)
         g = ground if ground is not None else GroundParams()
@@ -410,11 +412,12 @@ class HybridIntegrator:
             becomes singular or non-finite.
         """
         cmd = np.asarray(omega_cmd_rad_s, dtype=float)
-        ext = np.asarray(self.ext_force_n, dtype=float)
-        if cmd.shape != (layout.N_INPUTS,) or ext.shape != (3,):
+        shapes = (cmd.shape, np.shape(self.ext_force_n), np.shape(self.quad_force_n))
+        if shapes != ((layout.N_INPUTS,), (3,), (3,)):
             raise ModelError(
-                f"omega_cmd must have shape (4,) and ext_force_n (3,), got {cmd.shape}, {ext.shape}"
+                f"omega_cmd, ext_force_n, quad_force_n: shapes (4,), (3,), (3,), not {shapes}"
             )
+        ext = self._forces()
         n = int(n_steps)
         if n < 0:
             raise ModelError(f"n_steps must be >= 0, got {n_steps}")
@@ -601,9 +604,7 @@ class HybridIntegrator:
             go_taut = separating and not flags[slack.F_QG] and not flags[slack.F_PG]
         if go_taut:
             x = bodies_to_taut(y, self.plant, self._alpha_ref)
-            status, tension = slack.taut_tension(
-                x, self.omega, self.plant.mixer, np.ascontiguousarray(self.ext_force_n, float), p
-            )
+            status, tension = slack.taut_tension(x, self.omega, self.plant.mixer, self._forces(), p)
             if status == slack.OK and tension >= -gp[slack.G_EPS]:
                 self._alpha_ref = float(x[layout.ALPHA])
                 kinds.append("taut")
@@ -664,6 +665,12 @@ class HybridIntegrator:
                 )
         return y
 
+    def _forces(self) -> np.ndarray:
+        """The kernels' ext: the payload's force, then the quad's unless it is zero."""
+        ext = np.ascontiguousarray(self.ext_force_n, dtype=float)
+        quad = np.asarray(self.quad_force_n, dtype=float)
+        return np.concatenate((ext, quad)) if quad.any() else ext
+
     def _log(self, t_s: float, kind: str, lost_j: float) -> None:
         self._events.append(Event(float(t_s), kind, float(lost_j)))
         log.debug("t = %.6f s: %s (%.3g J removed)", t_s, kind, lost_j)
@@ -673,7 +680,7 @@ class HybridIntegrator:
             self._x,
             self.omega,
             self.plant.mixer,
-            np.ascontiguousarray(self.ext_force_n, float),
+            self._forces(),
             self.plant.params,
         )
         return float(tension) if status == slack.OK else math.nan
@@ -714,8 +721,7 @@ class HybridIntegrator:
         if not self._taut:
             return None
         out = np.empty(8)
-        ext = np.asarray(self.ext_force_n, dtype=float)
-        if slack.cached_accelerations(self._x, self.omega, ext, self._ws, out):
+        if slack.cached_accelerations(self._x, self.omega, self._forces(), self._ws, out):
             return out
         return None
 

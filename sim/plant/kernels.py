@@ -8,6 +8,12 @@ is, with no build step and no compiler at install time, and caches the machine c
 
 Status codes: 0 ok, 1 singular M(q) (cos beta = 0 or cos theta = 0), 2 non-finite state
 after a step, 3 non-finite input.
+
+External forces ``ext``: the payload's (world, 3), optionally followed by a force on the quad's
+centre (world, 3 more: its drag, :mod:`quadpayload.sim.plant.drag`). The quad's force enters as
+the body force R^T F added to the rotors' wrench, which is how the generated model's
+generalized forces take a force at the quad's centre; a 3-entry ``ext`` is the payload's
+alone, as before.
 """
 
 from __future__ import annotations
@@ -18,7 +24,7 @@ import numba
 import numpy as np
 
 from quadpayload.sim.plant import _dynamics_generated as gen
-from quadpayload.sim.plant.state import BETA, COORDINATES, N_COORDINATES, RATES, THETA
+from quadpayload.sim.plant.state import BETA, COORDINATES, N_COORDINATES, PHI, PSI, RATES, THETA
 
 OK, SINGULAR, NONFINITE, NONFINITE_INPUT = 0, 1, 2, 3
 SINGULAR_COS = 1e-9
@@ -70,6 +76,27 @@ def wrench_from_speeds(omega, mixer, wrench):
 
 
 @_njit
+def ext_at(ext, i):
+    """Entry i of the external forces (payload 0-2, quad 3-5); 0 beyond a 3-entry ``ext``."""
+    return ext[i] if i < ext.shape[0] else 0.0
+
+
+@_njit
+def add_quad_force(phi, theta, psi, ext, wrench):
+    """wrench[0:3] += R(phi, theta, psi)^T ext[3:6]: a world force on the quad's centre in the
+    body (FLU) force; nothing when ``ext`` holds the payload's force only."""
+    if ext.shape[0] < 6:
+        return
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    sp, cp = math.sin(psi), math.cos(psi)
+    f0, f1, f2 = ext[3], ext[4], ext[5]
+    wrench[0] += cp * ct * f0 + sp * ct * f1 - st * f2
+    wrench[1] += (cp * st * sf - sp * cf) * f0 + (sp * st * sf + cp * cf) * f1 + ct * sf * f2
+    wrench[2] += (cp * st * cf + sp * sf) * f0 + (sp * st * cf - cp * sf) * f1 + ct * cf * f2
+
+
+@_njit
 def accelerations(x, wrench, ext, p, qdd, M11, M22):
     """q'' (8) at state x for a body wrench and payload force; returns a status code."""
     if abs(math.cos(x[BETA])) < SINGULAR_COS or abs(math.cos(x[THETA])) < SINGULAR_COS:
@@ -86,6 +113,7 @@ def accelerations(x, wrench, ext, p, qdd, M11, M22):
 def derivative(x, omega, mixer, ext, p, dx, wrench, qdd, M11, M22):
     """State derivative (paper order) into dx; returns a status code."""
     wrench_from_speeds(omega, mixer, wrench)
+    add_quad_force(x[PHI], x[THETA], x[PSI], ext, wrench)
     status = accelerations(x, wrench, ext, p, qdd, M11, M22)
     for i in range(N_COORDINATES):
         dx[COORDINATES[i]] = x[RATES[i]]
@@ -168,5 +196,6 @@ def checked_accelerations(x, omega, ext, mixer, p):
         return NONFINITE_INPUT, qdd
     wrench = np.empty(6)
     wrench_from_speeds(omega, mixer, wrench)
+    add_quad_force(x[PHI], x[THETA], x[PSI], ext, wrench)
     status = accelerations(x, wrench, ext, p, qdd, np.empty((5, 5)), np.empty((3, 3)))
     return status, qdd

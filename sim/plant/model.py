@@ -108,7 +108,11 @@ def _raise_for(status: int, x: np.ndarray) -> None:
 
 
 def accelerations(
-    plant: Plant, x: np.ndarray, omega: np.ndarray, ext_force_n: np.ndarray | None = None
+    plant: Plant,
+    x: np.ndarray,
+    omega: np.ndarray,
+    ext_force_n: np.ndarray | None = None,
+    quad_force_n: np.ndarray | None = None,
 ) -> np.ndarray:
     """Generalized accelerations q'' (8) = M(q)^-1 f(q, q', omega).
 
@@ -122,6 +126,9 @@ def accelerations(
         Rotor speeds, rad/s (4, model order).
     ext_force_n
         Optional external force on the payload, N, world frame (e.g. wind).
+    quad_force_n
+        Optional force on the quad's centre, N, world frame (its drag,
+        :mod:`quadpayload.sim.plant.drag`).
 
     Raises
     ------
@@ -131,6 +138,8 @@ def accelerations(
     x = _as_vector(x, N_STATES, "state")
     omega = _as_vector(omega, N_INPUTS, "omega")
     ext = _as_vector(ext_force_n, 3, "ext_force_n")
+    if quad_force_n is not None:
+        ext = np.concatenate((ext, _as_vector(quad_force_n, 3, "quad_force_n")))
     status, qdd = kernels.checked_accelerations(x, omega, ext, plant.mixer, plant.params)
     _raise_for(status, x)
     return qdd

@@ -1,10 +1,10 @@
 """MAVLink links of the simulated vehicle: UDP (out/in), TCP (server/client), serial.
 
 Encoding (unsigned frames: :mod:`.framing`), parsing, CRC and signing are pymavlink's (the
-project dialect, :mod:`quadpayload.sim.wire.dialect`); this module owns only the sockets. Each peer (a UDP source
-address, a TCP connection, a serial device) gets its own :class:`Channel` with its own parser,
-sequence number and signing state, and a reply always leaves through the channel the request came in
-on, as MAVSDK needs. Streams go to every channel of a link.
+project dialect, :mod:`quadpayload.sim.wire.dialect`); this module owns only the sockets. Each
+peer (a UDP source address, a TCP connection, a serial device) gets its own :class:`Channel`
+with its own parser, sequence number and signing state, and a reply always leaves through the
+channel the request came in on, as MAVSDK needs. Streams go to every channel of a link.
 
 Link URLs (``?mode=normal`` or ``?mode=onboard`` selects PX4's stream-rate table)::
 

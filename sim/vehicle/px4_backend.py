@@ -341,7 +341,7 @@ class Px4Backend:
             self._poll()
             self.counters["free_steps"] += 1
         n = round(self.config.step_s / self.config.physics_dt_s)
-        self.sensing.payload_force(self.physics, self.config.step_s)
+        self.sensing.air_forces(self.physics, self.config.step_s)
         self.physics.step(self.rotor_cmd_rad_s, n)
         self.steps += 1
 

@@ -455,7 +455,7 @@ class VehicleRuntime:
                 self._rotor_cmd = fc.rotor_command(x, dt * (m if m > 1 else HOLD_DIVIDER), contact)
             elif not fc.armed or fc.terminated:
                 self._rotor_cmd = np.zeros(4)
-            self.sensing.payload_force(self.physics, m * dt)
+            self.sensing.air_forces(self.physics, m * dt)
             cmd = self.sensing.actuated(
                 self._rotor_cmd, self.airframe.omega_max_rad_s, self.physics.plant.omega_max_rad_s
             )

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from quadpayload.firmware_params import Airframe, ParamSet, QuadPayloadError, read_params
+from quadpayload.sim.plant import drag
 from quadpayload.sim.plant.model import Plant
 from quadpayload.sim.vehicle import streams
 from quadpayload.sim.vehicle import telemetry as tm
@@ -30,11 +31,14 @@ def served_params(
     params: ParamSet, realism: str | None, imu_noise_std: tuple[float, float] | None
 ) -> ParamSet:
     """The parameters the vehicle serves: ``--realism``'s preset over the file's ``SIM_*``
-    values (None: the file's), ``--imu-noise`` over the IMU's white noise."""
+    values (None: the file's; the quad's drag from :data:`quadpayload.sim.plant.drag.PRESETS`),
+    ``--imu-noise`` over the IMU's white noise."""
     try:
         params = apply_realism(params, realism)
     except ValueError as exc:
         raise QuadPayloadError(str(exc)) from None
+    if realism is not None:
+        params = params.replace(**{drag.PARAM: drag.PRESETS[realism]})
     if imu_noise_std is not None:
         sa, sg = imu_noise_std
         params = params.replace(SIM_ACC_NOISE=sa, SIM_GYR_NOISE=sg)
@@ -66,6 +70,7 @@ class Sensing:
         path = config.true_params_path
         self.true_params = read_params(path).params if path else None
         self.realism = realism_of(params)
+        self.quad_drag_n_s_m = float(params[drag.PARAM])
         self.suite = SensorSuite(self.realism, config.seed)
         self._tlog = tlog
         self._truth_log: tuple[streams.StreamSchedule, mav.MAVLink] | None = None
@@ -89,10 +94,13 @@ class Sensing:
     def params_changed(self, params: ParamSet, name: str, physics: Physics) -> None:
         """A ``SIM_*`` parameter changed: rebuild the models, retune the physics."""
         self.realism = realism_of(params)
+        self.quad_drag_n_s_m = float(params[drag.PARAM])
         self.suite.configure(self.realism)
         physics.set_motor_lag(self.realism.motor_tau_s)
         if self.suite.wind is None:
             physics.set_payload_force(np.zeros(3))
+        if self.quad_drag_n_s_m == 0.0:
+            physics.set_quad_force(np.zeros(3))
         if name in ("SIM_CT_ERR", "SIM_KM_ERR"):
             physics.set_plant(self.physics_plant(params))
 
@@ -105,14 +113,21 @@ class Sensing:
             return omega_cmd
         return quantize_command(omega_cmd, om_cmd, steps, om_true / om_cmd)
 
-    def payload_force(self, physics: Physics, dt_s: float) -> None:
-        """Advance the wind ``dt_s`` and set its drag on the payload (no-op in calm air)."""
+    def air_forces(self, physics: Physics, dt_s: float) -> None:
+        """Advance the wind ``dt_s``; set its drag on the payload (SIM_DRAG_PAY) and the quad's
+        drag (SIM_DRAG_QUAD, against the gusty air where the wind model runs, else against the
+        mean wind), held over the next ``dt_s``. Nothing to do without either."""
         wind = self.suite.wind
         if wind is not None:
             it = physics.integrator
             physics.set_payload_force(
                 wind.payload_force_n(dt_s, it.payload_position_m, it.payload_velocity_m_s)
             )
+        k = self.quad_drag_n_s_m
+        if k > 0.0:
+            r = self.realism
+            air = wind.air_nwu_m_s if wind is not None else (r.wind_north_m_s, -r.wind_east_m_s, 0)
+            physics.set_quad_force(drag.quad_drag_force_n(k, air, physics.quad_velocity_m_s))
 
     def measured_omega_px4(self, exact: np.ndarray) -> np.ndarray:
         """The ESCs' measured speeds (esc.Status): ``exact`` when the ESC model is exact (or
