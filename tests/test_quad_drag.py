@@ -36,64 +36,64 @@ def _quad_acceleration(x, qdd):
     return np.array([qdd[Q_XP], qdd[Q_YP], qdd[Q_ZP]]) + LR * np.array(r)
 
 
-def test_a_force_on_the_quad_moves_the_whole_system_by_newton():
-    """At hover (level, thrust balancing the weight), a horizontal force F on the quad's centre
-    gives mP aP + mQ aQ = F, all of it on the quad at first (the cable hangs plumb)."""
+def test_the_quad_drag_moves_the_whole_system_by_newton():
+    """At hover (level, at rest, thrust balancing the weight) in a 2 m/s north / -1.5 m/s west
+    air on k = 0.2 N/(m/s): the drag k v_air gives mP aP + mQ aQ = F, all of it on the quad at
+    first (the cable hangs plumb); the same force on the payload goes to the payload alone."""
     h = hover(PLANT)
     x = h.x0.copy()
-    f = np.array([0.4, -0.3, 0.0])
-    qdd = accelerations(PLANT, x, h.u0, None, f)
+    k, air = 0.2, np.array([2.0, -1.5, 0.0])
+    f = k * air
+    qdd = accelerations(PLANT, x, h.u0, None, k, air)
     a_p = np.array([qdd[Q_XP], qdd[Q_YP], qdd[Q_ZP]])
     a_q = _quad_acceleration(x, qdd)
     assert MP * a_p + MQ * a_q == pytest.approx(f, abs=1e-9)
-    # The cable hangs plumb: at first only the quad feels a horizontal force on the quad...
     assert a_q[:2] == pytest.approx(f[:2] / MQ, abs=1e-9)
     assert a_p[:2] == pytest.approx([0.0, 0.0], abs=1e-9)
-    # ... and only the payload one on the payload (the path the payload's drag takes).
     qdd_p = accelerations(PLANT, x, h.u0, f)
     assert qdd_p[[Q_XP, Q_YP]] == pytest.approx(f[:2] / MP, abs=1e-9)
     assert _quad_acceleration(x, qdd_p)[:2] == pytest.approx([0.0, 0.0], abs=1e-9)
-    # No force: today's accelerations, bitwise.
-    assert np.array_equal(accelerations(PLANT, x, h.u0, None, np.zeros(3)),
+    # It is a drag: a quad moving with the air feels none.
+    moving = x.copy()
+    moving[[1, 3]] = air[:2]  # payload (hence quad, cable still) at the air's velocity
+    assert _quad_acceleration(moving, accelerations(PLANT, moving, h.u0, None, k, air))[
+        :2
+    ] == pytest.approx([0.0, 0.0], abs=1e-9)
+    # No drag: today's accelerations, bitwise.
+    assert np.array_equal(accelerations(PLANT, x, h.u0, None, 0.0, air),
                           accelerations(PLANT, x, h.u0))  # fmt: skip
 
 
-def test_the_integrator_carries_the_quad_force_and_its_work():
-    """One second of a constant 0.2 N north on the quad, rotors at hover, taut: the system's
-    momentum grows by F t, and the work tracked (the force's included) is the energy gained."""
+def test_the_integrator_carries_the_drag_and_its_work():
+    """One second at hover in 3 m/s of air on k = 0.2 N/(m/s), taut: the system's north
+    momentum grows by the drag's impulse, between k (w - v_Q(end)) t and k w t; the work
+    tracked (the drag's included) is the energy gained; calm air changes nothing."""
     h = hover(PLANT)
+    k, w = 0.2, 3.0
     it = HybridIntegrator(PLANT, h.x0.copy(), dt_s=1e-3, omega=h.u0, track_work=True)
     calm = HybridIntegrator(PLANT, h.x0.copy(), dt_s=1e-3, omega=h.u0, track_work=True)
-    old = HybridIntegrator(PLANT, h.x0.copy(), dt_s=1e-3, omega=h.u0, track_work=True)
-    it.quad_force_n[:] = (0.2, 0.0, 0.0)
+    it.quad_drag_n_s_m, it.air_nwu_m_s[:] = k, (w, 0.0, 0.0)
+    calm.quad_drag_n_s_m = k
     q0 = _quad_position(it.x)
-    for i in (it, calm, old):
-        i.step(h.u0, 1000)
+    it.step(h.u0, 1000)
+    calm.step(h.u0, 1000)
     x = it.x
     assert it.cable_taut
     v_q = np.array([x[1], x[3], x[5]]) + LR * np.array(
         rho_rate(x[ALPHA], x[BETA], x[DALPHA], x[DBETA])
     )
     momentum = MP * np.array([x[1], x[3], x[5]]) + MQ * v_q
-    assert momentum == pytest.approx([0.2, 0.0, 0.0], abs=1e-4)
+    assert k * (w - v_q[0]) * 1.0 < momentum[0] < k * w * 1.0
+    assert abs(momentum[1]) < 1e-9 and abs(momentum[2]) < 1e-3
     assert _quad_position(x)[0] > q0[0]
-    # The work tracked (rotors and the quad's force) is the energy gained.
     gained = energy(PLANT, x) - energy(PLANT, h.x0)
     assert gained > 0.02
     assert it.input_work_j == pytest.approx(gained, rel=1e-6)
-    assert np.array_equal(calm.x, old.x) and np.allclose(calm.x, h.x0)  # no force: at rest
+    assert np.allclose(calm.x, h.x0, atol=1e-12)  # calm air, quad at rest: no drag
 
 
 def _quad_position(x):
     return np.array([x[0], x[2], x[4]]) + LR * np.array(rho(x[ALPHA], x[BETA]))
-
-
-def test_drag_is_linear_in_the_air_relative_velocity():
-    assert drag.quad_drag_force_n(1.0, (3.0, 0.0, 0.0), (1.0, 0.5, 0.0)) == (2.0, -0.5, 0.0)
-    assert drag.quad_drag_force_n(0.0, (3.0, 0.0, 0.0), (0.0, 0.0, 0.0)) == (0.0, 0.0, 0.0)
-    assert drag.quad_drag_force_n(1.0, (math.nan, 0.0, 0.0), (0.0, 0.0, 0.0)) == (0.0, 0.0, 0.0)
-    with pytest.raises(ValueError):
-        drag.quad_drag_force_n(1.0, (1.0, 0.0), (0.0, 0.0))
 
 
 def test_presets_ideal_has_no_quad_drag_nominal_and_harsh_sihs_default():
@@ -132,10 +132,10 @@ def _quad_north_velocity(ps) -> float:
 
 def test_a_steady_wind_drifts_the_quad_and_payload_downwind_on_the_vehicle_clock():
     """3 m/s of air moving north on SIM_DRAG_QUAD = 1 N/(m/s), rotors at hover, level: nothing
-    but the quad's drag pushes horizontally, held over each 4 ms step from the step's quad
-    velocity, so the system's north momentum grows by the sum of k (w - v_Q) dt, step by step
-    on the vehicle clock; it drifts towards w (1 - exp(-k t / M)). Calm air with the same
-    drag, or wind without it, leaves the vehicle where it is."""
+    but the quad's drag pushes horizontally, so the system's north momentum grows by the
+    integral of k (w - v_Q) dt, step by step on the vehicle clock; it drifts towards
+    w (1 - exp(-k t / M)). Calm air with the same drag, or wind without it, leaves the vehicle
+    where it is."""
     w, k = 3.0, 1.0
     f, states = _drift(w, k)
     modes = [m for _, m in f.seen["COMMAND_ACK"] if m.command == 176]
@@ -143,7 +143,8 @@ def test_a_steady_wind_drifts_the_quad_and_payload_downwind_on_the_vehicle_clock
     mp, mq = AIRFRAME.payload_mass_kg, AIRFRAME.quad_mass_kg
     v_q = np.array([_quad_north_velocity(ps) for ps in states])
     momentum = mp * np.array([ps.vx for ps in states]) + mq * v_q
-    impulse = np.cumsum(k * (w - v_q[:-1]) * PERIOD_S)
+    # The drag's impulse step by step (the trapezoid rule on the 4 ms telemetry).
+    impulse = np.cumsum(k * (w - 0.5 * (v_q[:-1] + v_q[1:])) * PERIOD_S)
     assert momentum[1:] - momentum[0] == pytest.approx(impulse, rel=1e-3, abs=1e-4)
     t = len(states[1:]) * PERIOD_S  # 2 s
     v_cm = momentum[-1] / (mp + mq)

@@ -1,5 +1,5 @@
 """Compiled (numba) kernels of the quad as a free rigid body: its rotation, the power of its
-rotors (and of a force on its centre), and its 12-state derivative while the cable is slack.
+rotors (and of its drag), and its 12-state derivative while the cable is slack.
 
 Split from :mod:`quadpayload.sim.plant.cable_kernels`, which steps the hybrid cable with them.
 """
@@ -11,7 +11,7 @@ import math
 import numba
 
 from quadpayload.sim.plant import kernels
-from quadpayload.sim.plant.kernels import OK, SINGULAR, ext_at
+from quadpayload.sim.plant.kernels import OK, SINGULAR
 
 _njit = numba.njit(cache=True, nogil=True)
 
@@ -44,7 +44,7 @@ def rotor_power(phi, theta, psi, dphi, dtheta, dpsi, vq0, vq1, vq2, wrench, fw):
 @_njit
 def quad_rates(s, wrench, p, ds, x16, zero3, fw, M11, M22, fq, ext):
     """Derivative of the quad's 12 rigid-body states s = [pos, vel, euler, euler rates]
-    (the force on the quad's centre in ``ext[3:6]`` added, if there)."""
+    (the quad's drag added, if ``ext`` has it: :func:`.kernels.quad_force`)."""
     mQ, g = p[1], p[3]
     if abs(math.cos(s[7])) < kernels.SINGULAR_COS:
         return SINGULAR
@@ -58,9 +58,11 @@ def quad_rates(s, wrench, p, ds, x16, zero3, fw, M11, M22, fq, ext):
     if not kernels._cholesky_solve(M22, b, 3):
         return SINGULAR
     rotate(s[6], s[7], s[8], wrench, fw)
-    if ext.shape[0] >= 6:
-        for i in range(3):
-            fw[i] += ext[3 + i]
+    if ext.shape[0] >= 7:
+        f0, f1, f2 = kernels.quad_force(ext, s[3], s[4], s[5])
+        fw[0] += f0
+        fw[1] += f1
+        fw[2] += f2
     for i in range(3):
         ds[i] = s[3 + i]
         ds[3 + i] = fw[i] / mQ
@@ -72,7 +74,8 @@ def quad_rates(s, wrench, p, ds, x16, zero3, fw, M11, M22, fq, ext):
 
 @_njit
 def body_power(s, wrench, fw, ext):
-    """Power of the rotors and of the force on the quad's centre (``ext[3:6]``) on the quad's
-    rigid-body state s = [pos, vel, euler, euler rates], W."""
-    f = ext_at(ext, 3) * s[3] + ext_at(ext, 4) * s[4] + ext_at(ext, 5) * s[5]
+    """Power of the rotors and of the quad's drag (if ``ext`` has it) on the quad's rigid-body
+    state s = [pos, vel, euler, euler rates], W."""
+    f0, f1, f2 = kernels.quad_force(ext, s[3], s[4], s[5])
+    f = f0 * s[3] + f1 * s[4] + f2 * s[5]
     return f + rotor_power(s[6], s[7], s[8], s[9], s[10], s[11], s[3], s[4], s[5], wrench, fw)

@@ -63,14 +63,15 @@ F_QG, F_PG, F_LANDED = range(3)
 #: Indices into the float status array ``st``.
 S_SINCE, S_WORK, S_TENSION, S_QLIFT, S_PLIFT = range(5)
 N_ST = 5
-#: Layout of the taut first-stage cache: valid, omega (4), ext (6: the payload's force and the
-#: quad's, zeros where ``ext`` has only the payload's), x (16), k1 (16).
-C_VALID, C_OMEGA, C_EXT, C_X, C_K1 = 0, 1, 5, 11, 27
-N_EXT = 6
-N_CACHE = 43
+#: Layout of the taut first-stage cache: valid, omega (4), ext (7: the payload's force, the
+#: air's velocity and the quad's drag coefficient, zeros beyond a 3-entry ``ext``), x (16),
+#: k1 (16).
+C_VALID, C_OMEGA, C_EXT, C_X, C_K1 = 0, 1, 5, 12, 28
+N_EXT = 7
+N_CACHE = 44
 #: One float work array per integrator (fewer kernel arguments, less call overhead):
 #: ground parameters, flags (as 0.0 / 1.0), status, first-stage cache, previous/next state.
-W_GP, W_FLAGS, W_ST, W_CACHE, W_PREV = 0, 7, 10, 15, 58
+W_GP, W_FLAGS, W_ST, W_CACHE, W_PREV = 0, 7, 10, 15, 59
 N_WS = W_PREV + 18
 
 _njit = numba.njit(cache=True, nogil=True)
@@ -99,7 +100,7 @@ def quad_height(x, p):
 @_njit
 def taut_power(x, wrench, ext, p, fw):
     """Power of the rotors (``wrench``: theirs alone), the external payload force and the force
-    on the quad's centre (``ext[3:6]``, if there) in the taut state x, W."""
+    on the quad's centre (its drag, if ``ext`` has it) in the taut state x, W."""
     Lr = p[2]
     sa, ca = math.sin(x[ALPHA]), math.cos(x[ALPHA])
     sb, cb = math.sin(x[BETA]), math.cos(x[BETA])
@@ -110,7 +111,8 @@ def taut_power(x, wrench, ext, p, fw):
     pw = rotor_power(
         x[PHI], x[THETA], x[PSI], x[DPHI], x[DTHETA], x[DPSI], vq0, vq1, vq2, wrench, fw
     )
-    pw += ext_at(ext, 3) * vq0 + ext_at(ext, 4) * vq1 + ext_at(ext, 5) * vq2
+    f0, f1, f2 = kernels.quad_force(ext, vq0, vq1, vq2)
+    pw += f0 * vq0 + f1 * vq1 + f2 * vq2
     return pw + ext[0] * x[DXP] + ext[1] * x[DYP] + ext[2] * x[DZP]
 
 
@@ -363,12 +365,13 @@ def slack_advance(y, omega, mixer, ext, p, gp, flags, h, out, track):
     work = 0.0
     if flags[F_QG] != 0:
         rotate(y[layout.B_PHI], y[layout.B_THETA], y[layout.B_PSI], wrench, fw)
+        f0, f1, f2 = kernels.quad_force(ext, y[layout.B_VXQ], y[layout.B_VYQ], y[layout.B_VZQ])
         work += slide(
             y[layout.B_XQ : layout.B_ZQ],
             y[layout.B_VXQ : layout.B_VZQ],
-            fw[0] + ext_at(ext, 3),
-            fw[1] + ext_at(ext, 4),
-            mQ * g - fw[2] - ext_at(ext, 5),
+            fw[0] + f0,
+            fw[1] + f1,
+            mQ * g - fw[2] - f2,
             gp[G_MU_Q],
             mQ,
             h,
@@ -487,7 +490,8 @@ def lift_off(y, omega, mixer, ext, p, flags, st, step):
         fw = np.empty(3)
         kernels.wrench_from_speeds(omega, mixer, wrench)
         rotate(y[layout.B_PHI], y[layout.B_THETA], y[layout.B_PSI], wrench, fw)
-        if fw[2] + ext_at(ext, 5) > mQ * g:
+        fz = kernels.quad_force(ext, y[layout.B_VXQ], y[layout.B_VYQ], y[layout.B_VZQ])[2]
+        if fw[2] + fz > mQ * g:
             flags[F_QG] = 0
             st[S_SINCE] = 0.0
             st[S_QLIFT] = step

@@ -218,7 +218,7 @@ class HybridIntegrator:
         Initial time, s.
     ext_force_n
         External force on the payload, N, world frame (held over each :meth:`step` call);
-        :attr:`quad_force_n` (zero at first) the one on the quad's centre (:mod:`.drag`).
+        the quad's drag: :attr:`quad_drag_n_s_m` (0 at first), :attr:`air_nwu_m_s` (:mod:`.drag`).
     ground
         Ground parameters; None removes the ground (cable model only).
     track_work
@@ -346,7 +346,7 @@ class HybridIntegrator:
         if self.omega.shape != (layout.N_INPUTS,) or not np.all(np.isfinite(self.omega)):
             raise ModelError("omega must be 4 finite rotor speeds, rad/s")
         self.ext_force_n = np.zeros(3) if ext_force_n is None else np.array(ext_force_n, float)
-        self.quad_force_n = np.zeros(3)
+        self.quad_drag_n_s_m, self.air_nwu_m_s = 0.0, np.zeros(3)
         self.ground = ground
         self.track_work = bool(track_work)
         g = ground if ground is not None else GroundParams()
@@ -412,10 +412,10 @@ class HybridIntegrator:
             becomes singular or non-finite.
         """
         cmd = np.asarray(omega_cmd_rad_s, dtype=float)
-        shapes = (cmd.shape, np.shape(self.ext_force_n), np.shape(self.quad_force_n))
+        shapes = (cmd.shape, np.shape(self.ext_force_n), np.shape(self.air_nwu_m_s))
         if shapes != ((layout.N_INPUTS,), (3,), (3,)):
             raise ModelError(
-                f"omega_cmd, ext_force_n, quad_force_n: shapes (4,), (3,), (3,), not {shapes}"
+                f"omega_cmd, ext_force_n, air_nwu_m_s: shapes (4,), (3,), (3,), not {shapes}"
             )
         ext = self._forces()
         n = int(n_steps)
@@ -666,10 +666,9 @@ class HybridIntegrator:
         return y
 
     def _forces(self) -> np.ndarray:
-        """The kernels' ext: the payload's force, then the quad's unless it is zero."""
-        ext = np.ascontiguousarray(self.ext_force_n, dtype=float)
-        quad = np.asarray(self.quad_force_n, dtype=float)
-        return np.concatenate((ext, quad)) if quad.any() else ext
+        """The kernels' ext: the payload's force, then the air and the quad's drag if any."""
+        ext, k = np.ascontiguousarray(self.ext_force_n, dtype=float), self.quad_drag_n_s_m
+        return ext if k == 0.0 else np.concatenate((ext, self.air_nwu_m_s, (k,)), dtype=float)
 
     def _log(self, t_s: float, kind: str, lost_j: float) -> None:
         self._events.append(Event(float(t_s), kind, float(lost_j)))

@@ -9,11 +9,12 @@ is, with no build step and no compiler at install time, and caches the machine c
 Status codes: 0 ok, 1 singular M(q) (cos beta = 0 or cos theta = 0), 2 non-finite state
 after a step, 3 non-finite input.
 
-External forces ``ext``: the payload's (world, 3), optionally followed by a force on the quad's
-centre (world, 3 more: its drag, :mod:`quadpayload.sim.plant.drag`). The quad's force enters as
-the body force R^T F added to the rotors' wrench, which is how the generated model's
-generalized forces take a force at the quad's centre; a 3-entry ``ext`` is the payload's
-alone, as before.
+External inputs ``ext``: the payload's force (world, 3), optionally followed by the air's
+velocity (world, 3) and the quad's linear drag coefficient (1): the quad's drag
+``k (v_air - v_Q)`` (:mod:`quadpayload.sim.plant.drag`) is evaluated at every stage from the
+state's quad velocity and enters as the body force R^T F added to the rotors' wrench, which
+is how the generated model's generalized forces take a force at the quad's centre. A 3-entry
+``ext`` is the payload's force alone, as before.
 """
 
 from __future__ import annotations
@@ -24,7 +25,21 @@ import numba
 import numpy as np
 
 from quadpayload.sim.plant import _dynamics_generated as gen
-from quadpayload.sim.plant.state import BETA, COORDINATES, N_COORDINATES, PHI, PSI, RATES, THETA
+from quadpayload.sim.plant.state import (
+    ALPHA,
+    BETA,
+    COORDINATES,
+    DALPHA,
+    DBETA,
+    DXP,
+    DYP,
+    DZP,
+    N_COORDINATES,
+    PHI,
+    PSI,
+    RATES,
+    THETA,
+)
 
 OK, SINGULAR, NONFINITE, NONFINITE_INPUT = 0, 1, 2, 3
 SINGULAR_COS = 1e-9
@@ -77,20 +92,45 @@ def wrench_from_speeds(omega, mixer, wrench):
 
 @_njit
 def ext_at(ext, i):
-    """Entry i of the external forces (payload 0-2, quad 3-5); 0 beyond a 3-entry ``ext``."""
+    """Entry i of ``ext`` (payload force 0-2, air 3-5, drag coefficient 6); 0 beyond it."""
     return ext[i] if i < ext.shape[0] else 0.0
 
 
 @_njit
-def add_quad_force(phi, theta, psi, ext, wrench):
-    """wrench[0:3] += R(phi, theta, psi)^T ext[3:6]: a world force on the quad's centre in the
-    body (FLU) force; nothing when ``ext`` holds the payload's force only."""
-    if ext.shape[0] < 6:
+def quad_force(ext, v0, v1, v2):
+    """The drag on the quad's centre at its velocity (v0, v1, v2), world NWU, N:
+    ``k (v_air - v)`` with the air's velocity in ext[3:6] and k in ext[6]; zero when ``ext``
+    holds the payload's force only."""
+    if ext.shape[0] < 7:
+        return 0.0, 0.0, 0.0
+    k = ext[6]
+    return k * (ext[3] - v0), k * (ext[4] - v1), k * (ext[5] - v2)
+
+
+@_njit
+def taut_quad_velocity(x, lr):
+    """The quad's velocity (world NWU) in the taut state x: v_P + Lr rho'(alpha, beta)."""
+    sa, ca = math.sin(x[ALPHA]), math.cos(x[ALPHA])
+    sb, cb = math.sin(x[BETA]), math.cos(x[BETA])
+    da, db = x[DALPHA], x[DBETA]
+    return (
+        x[DXP] - lr * cb * db,
+        x[DYP] + lr * (sa * cb * da + ca * sb * db),
+        x[DZP] + lr * (ca * cb * da - sa * sb * db),
+    )
+
+
+@_njit
+def add_quad_force(x, ext, p, wrench):
+    """wrench[0:3] += R^T F: the quad's drag F (:func:`quad_force`, at the taut state x's quad
+    velocity) as a body (FLU) force; nothing when ``ext`` holds the payload's force only."""
+    if ext.shape[0] < 7:
         return
-    sf, cf = math.sin(phi), math.cos(phi)
-    st, ct = math.sin(theta), math.cos(theta)
-    sp, cp = math.sin(psi), math.cos(psi)
-    f0, f1, f2 = ext[3], ext[4], ext[5]
+    v0, v1, v2 = taut_quad_velocity(x, p[2])
+    f0, f1, f2 = quad_force(ext, v0, v1, v2)
+    sf, cf = math.sin(x[PHI]), math.cos(x[PHI])
+    st, ct = math.sin(x[THETA]), math.cos(x[THETA])
+    sp, cp = math.sin(x[PSI]), math.cos(x[PSI])
     wrench[0] += cp * ct * f0 + sp * ct * f1 - st * f2
     wrench[1] += (cp * st * sf - sp * cf) * f0 + (sp * st * sf + cp * cf) * f1 + ct * sf * f2
     wrench[2] += (cp * st * cf + sp * sf) * f0 + (sp * st * cf - cp * sf) * f1 + ct * cf * f2
@@ -113,7 +153,7 @@ def accelerations(x, wrench, ext, p, qdd, M11, M22):
 def derivative(x, omega, mixer, ext, p, dx, wrench, qdd, M11, M22):
     """State derivative (paper order) into dx; returns a status code."""
     wrench_from_speeds(omega, mixer, wrench)
-    add_quad_force(x[PHI], x[THETA], x[PSI], ext, wrench)
+    add_quad_force(x, ext, p, wrench)
     status = accelerations(x, wrench, ext, p, qdd, M11, M22)
     for i in range(N_COORDINATES):
         dx[COORDINATES[i]] = x[RATES[i]]
@@ -196,6 +236,6 @@ def checked_accelerations(x, omega, ext, mixer, p):
         return NONFINITE_INPUT, qdd
     wrench = np.empty(6)
     wrench_from_speeds(omega, mixer, wrench)
-    add_quad_force(x[PHI], x[THETA], x[PSI], ext, wrench)
+    add_quad_force(x, ext, p, wrench)
     status = accelerations(x, wrench, ext, p, qdd, np.empty((5, 5)), np.empty((3, 3)))
     return status, qdd

@@ -112,7 +112,8 @@ def accelerations(
     x: np.ndarray,
     omega: np.ndarray,
     ext_force_n: np.ndarray | None = None,
-    quad_force_n: np.ndarray | None = None,
+    quad_drag_n_s_m: float = 0.0,
+    air_nwu_m_s: np.ndarray | None = None,
 ) -> np.ndarray:
     """Generalized accelerations q'' (8) = M(q)^-1 f(q, q', omega).
 
@@ -126,9 +127,9 @@ def accelerations(
         Rotor speeds, rad/s (4, model order).
     ext_force_n
         Optional external force on the payload, N, world frame (e.g. wind).
-    quad_force_n
-        Optional force on the quad's centre, N, world frame (its drag,
-        :mod:`quadpayload.sim.plant.drag`).
+    quad_drag_n_s_m, air_nwu_m_s
+        The quad's linear drag coefficient, N/(m/s), and the air's velocity, m/s, world frame
+        (:mod:`quadpayload.sim.plant.drag`; 0: none).
 
     Raises
     ------
@@ -138,8 +139,9 @@ def accelerations(
     x = _as_vector(x, N_STATES, "state")
     omega = _as_vector(omega, N_INPUTS, "omega")
     ext = _as_vector(ext_force_n, 3, "ext_force_n")
-    if quad_force_n is not None:
-        ext = np.concatenate((ext, _as_vector(quad_force_n, 3, "quad_force_n")))
+    if quad_drag_n_s_m != 0.0:
+        air = _as_vector(air_nwu_m_s, 3, "air_nwu_m_s")
+        ext = np.concatenate((ext, air, (float(quad_drag_n_s_m),)))
     status, qdd = kernels.checked_accelerations(x, omega, ext, plant.mixer, plant.params)
     _raise_for(status, x)
     return qdd

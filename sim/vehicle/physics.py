@@ -7,21 +7,13 @@ import numpy as np
 from quadpayload.firmware_params import QuadPayloadError
 from quadpayload.sim.plant.hybrid import HybridIntegrator
 from quadpayload.sim.plant.integrate import Integrator
-from quadpayload.sim.plant.kinematics import rho_rate
 from quadpayload.sim.plant.model import Plant, accelerations, hover
 from quadpayload.sim.plant.state import (
-    ALPHA,
-    BETA,
     BODY_EULER_ANGLES,
     BODY_EULER_RATES,
     BODY_PAYLOAD_POSITION,
     BODY_QUAD_POSITION,
     BODY_QUAD_VELOCITY,
-    DALPHA,
-    DBETA,
-    DXP,
-    DYP,
-    DZP,
     PSI,
 )
 from quadpayload.sim.vehicle.flight_controller import Contact, Spawn
@@ -105,21 +97,12 @@ class Physics:
         """External force on the payload (wind drag) from the next step on, N, world NWU."""
         self.integrator.ext_force_n[:] = force_nwu_n
 
-    def set_quad_force(self, force_nwu_n) -> None:
-        """Force on the quad's centre (its drag) from the next step on, N, world NWU."""
-        self.integrator.quad_force_n[:] = force_nwu_n
-
-    @property
-    def quad_velocity_m_s(self) -> tuple[float, float, float]:
-        """The quad's velocity, world NWU, m/s (exact while taut and while slack)."""
+    def set_quad_drag(self, coefficient_n_s_m: float, air_nwu_m_s) -> None:
+        """The quad's linear drag coefficient, N/(m/s), and the air's velocity, m/s, world NWU,
+        from the next step on (the drag itself is evaluated inside the integrator)."""
         it = self.integrator
-        if not it.cable_taut:
-            return tuple(it._body_array()[BODY_QUAD_VELOCITY].tolist())
-        # v_Q = v_P + Lr rho' in Python floats: numpy's per-call cost on 3-vectors is more.
-        x = it.x.tolist()
-        lr = float(it.plant.params[2])
-        r0, r1, r2 = rho_rate(x[ALPHA], x[BETA], x[DALPHA], x[DBETA])
-        return x[DXP] + lr * r0, x[DYP] + lr * r1, x[DZP] + lr * r2
+        it.quad_drag_n_s_m = float(coefficient_n_s_m)
+        it.air_nwu_m_s[:] = air_nwu_m_s
 
     def step(self, omega_cmd: np.ndarray, n_steps: int = 1) -> None:
         self.integrator.step(omega_cmd, n_steps)
@@ -133,9 +116,10 @@ class Physics:
         qdd = it.cached_accelerations()
         if qdd is not None:
             return qdd
-        quad = it.quad_force_n if it.quad_force_n.any() else None
         try:
-            return accelerations(self.plant, self.x, self.omega, it.ext_force_n, quad)
+            return accelerations(
+                self.plant, self.x, self.omega, it.ext_force_n, it.quad_drag_n_s_m, it.air_nwu_m_s
+            )
         except QuadPayloadError:
             return np.zeros(8)
 

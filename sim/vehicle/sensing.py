@@ -100,7 +100,7 @@ class Sensing:
         if self.suite.wind is None:
             physics.set_payload_force(np.zeros(3))
         if self.quad_drag_n_s_m == 0.0:
-            physics.set_quad_force(np.zeros(3))
+            physics.set_quad_drag(0.0, np.zeros(3))
         if name in ("SIM_CT_ERR", "SIM_KM_ERR"):
             physics.set_plant(self.physics_plant(params))
 
@@ -114,9 +114,9 @@ class Sensing:
         return quantize_command(omega_cmd, om_cmd, steps, om_true / om_cmd)
 
     def air_forces(self, physics: Physics, dt_s: float) -> None:
-        """Advance the wind ``dt_s``; set its drag on the payload (SIM_DRAG_PAY) and the quad's
-        drag (SIM_DRAG_QUAD, against the gusty air where the wind model runs, else against the
-        mean wind), held over the next ``dt_s``. Nothing to do without either."""
+        """Advance the wind ``dt_s``; set its drag on the payload (SIM_DRAG_PAY, held over the
+        next ``dt_s``) and the air the quad's drag (SIM_DRAG_QUAD, evaluated by the integrator
+        at every stage) meets: the gusty air where the wind model runs, else the mean wind."""
         wind = self.suite.wind
         if wind is not None:
             it = physics.integrator
@@ -127,7 +127,7 @@ class Sensing:
         if k > 0.0:
             r = self.realism
             air = wind.air_nwu_m_s if wind is not None else (r.wind_north_m_s, -r.wind_east_m_s, 0)
-            physics.set_quad_force(drag.quad_drag_force_n(k, air, physics.quad_velocity_m_s))
+            physics.set_quad_drag(k, air)
 
     def measured_omega_px4(self, exact: np.ndarray) -> np.ndarray:
         """The ESCs' measured speeds (esc.Status): ``exact`` when the ESC model is exact (or
