@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from quadpayload.firmware_params import QuadPayloadError
+from quadpayload.sim.plant import kernels
 from quadpayload.sim.plant.hybrid import HybridIntegrator
 from quadpayload.sim.plant.integrate import Integrator
 from quadpayload.sim.plant.model import Plant, accelerations, hover
@@ -113,15 +113,18 @@ class Physics:
         it = self.integrator
         if it.quad_on_ground:
             return np.zeros(8)
-        qdd = it.cached_accelerations()
-        if qdd is not None:
-            return qdd
-        try:
-            return accelerations(
-                self.plant, self.x, self.omega, it.ext_force_n, it.quad_drag_n_s_m, it.air_nwu_m_s
-            )
-        except QuadPayloadError:
-            return np.zeros(8)
+        # The step's cached stage holds the speeds of the next tick: with a rotor lag it almost
+        # never matches the current ones, so the lookup is skipped (it gives bitwise the
+        # kernel's value when it does match).
+        if it.motor_lag_s == 0.0:
+            qdd = it.cached_accelerations()
+            if qdd is not None:
+                return qdd
+        plant = it.plant
+        status, qdd = kernels.checked_accelerations(
+            it.x, it.omega, it._forces(), plant.mixer, plant.params
+        )
+        return qdd if status == kernels.OK else np.zeros(8)
 
 
 def warm_up_kernels(plant: Plant, x0: np.ndarray, dt_s: float, period_ticks: int) -> None:
