@@ -2,8 +2,8 @@
 
 The turbulence is :class:`quadpayload.sim.plant.turbulence.DrydenTurbulence`; the force goes
 into the integrator's external payload force (``ext_force_n``, world NWU), the existing path
-of the plant kernels. The quad's own drag is not applied: the kernels take an external force
-on the payload only (docs/vehicle.md, known limitations). The vehicle
+of the plant kernels. The quad's own drag against this air (``SIM_DRAG_QUAD``,
+:mod:`quadpayload.sim.plant.drag`) is the integrator's, from :attr:`Wind.air_nwu_m_s`. The vehicle
 (:mod:`quadpayload.sim.vehicle.sensing`) and the bridge's closed loop
 (:mod:`quadpayload.bridge.analysis.closed_loop`) both compose their wind with :class:`Wind`.
 """
