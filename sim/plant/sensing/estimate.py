@@ -76,6 +76,27 @@ class EstimateSample:
         return _rotation(r, -p, -y)
 
 
+class _NoiseRows:
+    """Rows of ``width`` standard normals, drawn ``block`` rows at a time.
+
+    The generator fills a block element by element, so row k equals the k-th call of
+    ``rng.standard_normal(width)``: the same stream, for a seed, as one draw per sample.
+    """
+
+    def __init__(self, rng: np.random.Generator, width: int, block: int = 256) -> None:
+        self._rng, self._width, self._block = rng, width, block
+        self._rows: list[list[float]] = []
+        self._next = 0
+
+    def next(self) -> list[float]:
+        if self._next == len(self._rows):
+            self._rows = self._rng.standard_normal((self._block, self._width)).tolist()
+            self._next = 0
+        row = self._rows[self._next]
+        self._next += 1
+        return row
+
+
 class EstimateModel:
     """Noise, random-walk biases, rate and latency of the estimate and the IMU.
 
@@ -94,13 +115,14 @@ class EstimateModel:
         self.realism = r
         self.sampler = RateSampler(r.est_rate_hz)
         self.delay: DelayLine[EstimateSample] = DelayLine(r.est_latency_s)
-        self._est_rng, self._imu_rng = est_rng, imu_rng
         # Random-walk biases b(t + dt) = b(t) + N sqrt(dt) n per axis; white noise on top.
         self._pos_bias = [0.0, 0.0, 0.0]
         self._att_bias = [0.0, 0.0, 0.0]
         self._gyro_bias = [0.0, 0.0, 0.0]
         self._accel_bias = [0.0, 0.0, 0.0]
         self._last_s: float | None = None
+        self._est_noise = _NoiseRows(est_rng, 15)
+        self._imu_noise = _NoiseRows(imu_rng, 12)
 
     def due(self, now_s: float) -> bool:
         return self.sampler.due(now_s)
@@ -109,15 +131,15 @@ class EstimateModel:
         """Take the sample of ``truth`` (biases walk on since the last one); it becomes
         visible ``est_latency_s`` later.
 
-        One draw per generator and sample, in Python floats: this runs at up to 250 Hz inside
+        In Python floats, with the noise drawn in blocks: this runs at up to 250 Hz inside
         the vehicle's tick, where numpy's per-call cost on 3-vectors would dominate.
         """
         r = self.realism
         dt = 0.0 if self._last_s is None else max(0.0, truth.time_s - self._last_s)
         self._last_s = truth.time_s
         sq = math.sqrt(dt)
-        n = self._est_rng.standard_normal(15).tolist()
-        m = self._imu_rng.standard_normal(12).tolist()
+        n = self._est_noise.next()
+        m = self._imu_noise.next()
         pb, ab, gb, accb = self._pos_bias, self._att_bias, self._gyro_bias, self._accel_bias
         for i in range(3):
             pb[i] += r.pos_rw_m_sqrt_s * sq * n[9 + i]
@@ -128,22 +150,22 @@ class EstimateModel:
         w, f = truth.rates_frd_rad_s, truth.specific_force_frd_m_s2
         sp, sv, sa = r.pos_noise_m, r.vel_noise_m_s, r.att_noise_rad
         sg, sf = r.gyro_noise_rad_s, r.accel_noise_m_s2
-        rates = tuple(w[i] + sg * m[i] for i in range(3))
+        rates = (w[0] + sg * m[0], w[1] + sg * m[1], w[2] + sg * m[2])
         s = EstimateSample(
-            time_s=truth.time_s,
-            quad_position_ned=tuple(p[i] + pb[i] + sp * n[i] for i in range(3)),
-            quad_velocity_ned=tuple(v[i] + sv * n[3 + i] for i in range(3)),
-            euler=(
+            truth.time_s,
+            (p[0] + pb[0] + sp * n[0], p[1] + pb[1] + sp * n[1], p[2] + pb[2] + sp * n[2]),
+            (v[0] + sv * n[3], v[1] + sv * n[4], v[2] + sv * n[5]),
+            (
                 e[0] + ab[0] + sa * n[6],
                 e[1] + ab[1] + sa * n[7],
                 wrap_pi(e[2] + ab[2] + sa * n[8]),
             ),
-            rates_frd=rates,
-            imu_accel_frd=tuple(f[i] + accb[i] + sf * m[3 + i] for i in range(3)),
-            imu_gyro_frd=tuple(rates[i] + gb[i] for i in range(3)),
-            position_var_m2=sp**2,
-            velocity_var_m2_s2=sv**2,
-            attitude_var_rad2=sa**2,
+            rates,
+            (f[0] + accb[0] + sf * m[3], f[1] + accb[1] + sf * m[4], f[2] + accb[2] + sf * m[5]),
+            (rates[0] + gb[0], rates[1] + gb[1], rates[2] + gb[2]),
+            sp * sp,
+            sv * sv,
+            sa * sa,
         )
         self.delay.push(truth.time_s, s)
         return s
