@@ -9,6 +9,7 @@ their sample times, as the bridge does. The oracle is the known truth at every i
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -136,14 +137,22 @@ def fly(
     wind_n: tuple[float, float, float] = (0.0, 0.0, 0.0),
     esc_rate_hz: float = 50.0,
     esc_latency_s: float = 0.005,
+    mass_scale: float = 1.0,
+    cable_scale: float = 1.0,
 ) -> Flight:
-    """Fly the hover controller through a setpoint step; record truth and readings."""
+    """Fly the hover controller through a setpoint step; record truth and readings.
+
+    ``mass_scale`` and ``cable_scale`` scale the payload mass and cable length the physics
+    flies; the flight's ``plant`` (what the estimator and controller are told) keeps the
+    airframe's.
+    """
     rng = np.random.default_rng(seed)
     plant = Plant.from_airframe(Airframe.paper())
-    af = plant.airframe
+    true_plant = _scaled(plant, mass_scale, cable_scale)
+    af = true_plant.airframe
     L, g = af.cable_length_m, af.gravity_m_s2
-    h = hover(plant, (0.0, 0.0, 1.0))
-    integ = Integrator(plant, h.x0, dt_s=1e-3, motor_lag_s=motor_lag_s, omega=h.u0,
+    h = hover(true_plant, (0.0, 0.0, 1.0))
+    integ = Integrator(true_plant, h.x0, dt_s=1e-3, motor_lag_s=motor_lag_s, omega=h.u0,
                        ext_force_n=np.array(wind_n))  # fmt: skip
     ctrl = HoldController(design_hold_gain(plant), af.omega_max_rad_s,
                           h.x0[list(PAYLOAD_POSITION)], 0.0)  # fmt: skip
@@ -170,7 +179,7 @@ def fly(
             if i % periods[s.name]:
                 continue
             if qdd is None:
-                qdd = accelerations(plant, x, integ.omega, np.array(wind_n))
+                qdd = accelerations(true_plant, x, integ.omega, np.array(wind_n))
             z = truth_values(s.name, x, qdd, L, g) + rng.normal(0.0, s.std)
             if s.name == "cable":
                 q = 2 * math.pi / cable_counts_per_rev
@@ -186,6 +195,15 @@ def fly(
     readings.sort(key=lambda e: e[0])
     esc.sort(key=lambda e: e[0])
     return Flight(plant, np.arange(n + 1) * 1e-3, xs, om, commands, esc, readings)
+
+
+def _scaled(plant: Plant, mass_scale: float, cable_scale: float) -> Plant:
+    if mass_scale == 1.0 and cable_scale == 1.0:
+        return plant
+    af = plant.airframe
+    return Plant.from_airframe(dataclasses.replace(
+        af, payload_mass_kg=af.payload_mass_kg * mass_scale,
+        cable_length_m=af.cable_length_m * cable_scale))  # fmt: skip
 
 
 @dataclass

@@ -241,8 +241,10 @@ class TestFaults:
         for t0 in (2.5, 3.2, 3.4, 3.6):
             i = int(np.searchsorted(r.t_s, t0))
             stds.append(math.sqrt(r.P[i, ALPHA, ALPHA]))
-        assert stds[1] > 1.5 * stds[0]
+        # the encoder's information gone, the angle's std grows with the process noise
+        assert stds[1] > 1.3 * stds[0]
         assert stds[1] < stds[2] < stds[3]
+        assert stds[3] > 1.6 * stds[0]
         reason = est.health()
         assert reason is not None and "cable" in reason
 

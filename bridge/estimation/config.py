@@ -74,13 +74,18 @@ class ProcessNoise:
         Random walk of the bias of the quad position the autopilot reports (an EKF2-like
         estimate drifts; unobservable here, so it widens the payload position's covariance
         as it would widen the true error).
+    cable_length_m2_s, payload_mass_kg2_s
+        Random walks of the cable length and the payload mass (slowly varying: a cable
+        stretching, a payload picked up; 1 mm and 1 g per sqrt(s)).
     """
 
-    payload_m2_s3: float = 0.05
-    cable_rad2_s3: float = 0.001
-    attitude_rad2_s3: float = 0.5
+    payload_m2_s3: float = 0.005
+    cable_rad2_s3: float = 0.0002
+    attitude_rad2_s3: float = 0.05
     cable_offset_rad2_s: float = 1e-8
     position_bias_m2_s: float = 1.7e-6
+    cable_length_m2_s: float = 1e-6
+    payload_mass_kg2_s: float = 1e-6
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -130,6 +135,14 @@ class EstimatorConfig:
         with the state (weakly observable; the uncertainty keeps the covariance honest).
     position_bias_std_m
         Prior standard deviation of the reported quad position's bias per axis, m.
+    cable_length_std_m, payload_mass_std_kg
+        Prior standard deviations of the cable length and payload mass about the airframe's
+        values, estimated with the state (0: taken as known). None (the default): 15 % of
+        the cable length and 25 % of the payload mass, so that two standard deviations
+        cover the robust design's box (0.7-1.3x cable, 0.5-1.5x payload). The cable length
+        is observable only while the cable swings (the pendulum's dynamics); the mass
+        through the thrust the ESC speeds give against the quad's acceleration, hover
+        included.
     esc_weight
         Share of an ESC sample's difference from the rotor model that is believed (0..1].
     """
@@ -154,6 +167,8 @@ class EstimatorConfig:
     esc_weight: float = 0.5
     cable_offset_std_rad: float = 0.005
     position_bias_std_m: float = 0.002
+    cable_length_std_m: float | None = None
+    payload_mass_std_kg: float | None = None
 
     def __post_init__(self) -> None:
         if not (0.5 < self.gate_probability < 1.0):
@@ -170,6 +185,14 @@ class EstimatorConfig:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise EstimatorConfigError(f"{name} must be a finite number >= 0, got {value!r}")
+        for name in ("cable_length_std_m", "payload_mass_std_kg"):
+            value = getattr(self, name)
+            if value is not None and not (
+                isinstance(value, int | float) and math.isfinite(value) and value >= 0
+            ):
+                raise EstimatorConfigError(
+                    f"{name} must be None or a finite number >= 0, got {value!r}"
+                )
         if not (isinstance(self.esc_weight, int | float) and 0.0 < self.esc_weight <= 1.0):
             raise EstimatorConfigError(f"esc_weight must be within (0, 1], got {self.esc_weight!r}")
         if self.max_fusion_delay_s >= self.history_s:

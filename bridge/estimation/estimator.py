@@ -37,6 +37,7 @@ from quadpayload.bridge.estimation import kernels as k
 from quadpayload.bridge.estimation.config import EstimatorConfig
 from quadpayload.bridge.estimation.initial import initial_state
 from quadpayload.bridge.estimation.readings import (
+    ACCEL,
     ATTITUDE,
     BODY_RATES,
     CABLE,
@@ -51,6 +52,8 @@ from quadpayload.bridge.estimation.readings import (
 )
 from quadpayload.bridge.estimation.rotors import RotorSpeeds
 from quadpayload.sim.plant.state import (
+    ALPHA,
+    BETA,
     CABLE_ANGLES,
     N_STATES,
     PAYLOAD_POSITION,
@@ -63,6 +66,10 @@ _CABLE_ANGLES = list(CABLE_ANGLES)
 #: Instants closer than this are one for the filter (no prediction between them), s: the
 #: readings of one vehicle tick then share one prediction step.
 _SAME_INSTANT_S = 2.5e-4
+#: While readings stream in, the fused state rests at the newest reading's instant (the
+#: estimate is propagated from there); a gap this long with nothing to fuse is predicted
+#: over, so the covariance grows while the sensors are silent, s.
+_IDLE_PREDICT_S = 0.01
 #: Flight is refused while a required sensor's mean NIS per degree of freedom exceeds this
 #: (consistent noise gives 1): readings the filter keeps disagreeing with mean a noise model
 #: that does not fit, and an estimate that only its own covariance calls converged.
@@ -113,10 +120,22 @@ class PayloadEstimator:
         self._mixer = np.ascontiguousarray(plant.mixer, dtype=float)
         self._params = np.ascontiguousarray(plant.params, dtype=float)
         self.cable_length_m = float(self._params[2])
+        self.payload_mass_kg = float(self._params[0])
         pn = config.process_noise
         self._q = np.array([pn.payload_m2_s3] * 3 + [pn.cable_rad2_s3] * 2
                            + [pn.attitude_rad2_s3] * 3 + [pn.cable_offset_rad2_s]
-                           + [pn.position_bias_m2_s])  # fmt: skip
+                           + [pn.position_bias_m2_s] + [pn.cable_length_m2_s]
+                           + [pn.payload_mass_kg2_s])  # fmt: skip
+        self._param_std = np.array([
+            0.15 * self.cable_length_m if config.cable_length_std_m is None
+            else config.cable_length_std_m,
+            0.25 * self.payload_mass_kg if config.payload_mass_std_kg is None
+            else config.payload_mass_std_kg,
+        ])  # fmt: skip
+        # A parameter taken as known gets no random walk either.
+        for i, std in zip((10, 11), self._param_std, strict=True):
+            if std == 0.0:
+                self._q[i] = 0.0
         self.rotors = RotorSpeeds(hover_rad_s, config.motor_lag_s, 2 * config.history_s,
                                   config.esc_weight)  # fmt: skip
         self.counters = Counters()
@@ -140,6 +159,7 @@ class PayloadEstimator:
         self.clock_fault: str | None = None
         self.fault: str | None = None
         self.last_step_nis: dict[str, float] = {}
+        self._parameters_released = False
 
     # ---------------------------------------------------------------- inputs
     def command(self, t_apply_s: float, omega_rad_s: np.ndarray) -> None:
@@ -230,13 +250,17 @@ class PayloadEstimator:
             return
         horizon = now_s - self.fusion_delay_s
         self.last_step_nis = {}
+        if not self._parameters_released and self.t_s - self.initialized_s >= (
+            self.config.converge_min_s
+        ):
+            self._release_parameters()
         while self._pending and self._pending[0][0] <= horizon:
             t, _, item = heapq.heappop(self._pending)
             self._predict_to(t)
             self._fuse(item)
-        if horizon - self.t_s > _SAME_INSTANT_S:
+        if horizon - self.t_s > _IDLE_PREDICT_S:
             self._predict_to(horizon)
-            self._snapshots.append(_Snapshot(self.t_s, self.x.copy(), self.P.copy()))
+            self._snapshot()
         self._prune()
 
     def _predict_to(self, t_s: float) -> None:
@@ -268,8 +292,8 @@ class PayloadEstimator:
         m = r.z.shape[0]
         y = np.empty(m)
         nis = np.empty(1)
-        if abs(item.t_s - self._omega_t) <= _SAME_INSTANT_S:
-            omega = self._omega
+        if ACCEL not in r.kinds or abs(item.t_s - self._omega_t) <= _SAME_INSTANT_S:
+            omega = self._omega  # only the specific force depends on the rotor speeds
         else:
             omega = self.rotors.speed(item.t_s)
         status = k.update(r.kinds, r.z, r.std, self.x, self.P, omega, self._mixer,
@@ -284,10 +308,15 @@ class PayloadEstimator:
         if outcome == "fused":
             st.last_fused_s = max(st.last_fused_s, item.t_s)
             st.first_gated_s = None
-            self._snapshots.append(_Snapshot(self.t_s, self.x.copy(), self.P.copy()))
+            # A snapshot at most every prediction step (a rollback re-fuses what followed).
+            if self.t_s - self._snapshots[-1].t_s >= self.config.max_step_s - 1e-9:
+                self._snapshot()
         elif outcome == "gated" and st.first_gated_s is None:
             st.first_gated_s = item.t_s
         self._fused.append(item)
+
+    def _snapshot(self) -> None:
+        self._snapshots.append(_Snapshot(self.t_s, self.x.copy(), self.P.copy()))
 
     def _count(self, item: _Fused, outcome: str) -> None:
         """Count a fusion's outcome once per reading (a re-fusion after a rollback replaces
@@ -380,7 +409,11 @@ class PayloadEstimator:
             self.config.cable_offset_std_rad**2)  # fmt: skip
         for i in (k.BIAS_X, k.BIAS_Y, k.BIAS_Z):
             P[i, i] = self.config.position_bias_std_m**2
+        # The parameters at the airframe's values; the payload hangs L along the cable from
+        # the quad, so its position's prior carries the length's: d p_P / d L = -r.
+        x[k.CABLE_LENGTH], x[k.PAYLOAD_MASS] = self.cable_length_m, self.payload_mass_kg
         self.x, self.P, self.t_s = x, P, t0
+        self._parameters_released = False
         self.initialized_s = t0
         for st in self.sensors.values():
             st.last_fused_s = t0
@@ -391,12 +424,59 @@ class PayloadEstimator:
         self._snapshots.append(_Snapshot(t0, x.copy(), P.copy()))
         return True
 
+    def _release_parameters(self) -> None:
+        """Give the cable length and payload mass their prior uncertainty, once the plant
+        states have settled (``converge_min_s`` after the start). From the start, the
+        first updates (cable rates and velocities still uncertain by tenths) would move the
+        parameters on the products of those uncertainties (the quad's velocity is
+        v_P + L rho'), which are not information about them. The payload then hangs L along
+        the cable from the quad, so its position takes the length's uncertainty with it:
+        d p_P / d L = -r, r the cable's unit vector from payload to quad."""
+        self._parameters_released = True
+        var_l, var_m = self._param_std**2
+        x, P = self.x, self.P
+        P[k.PAYLOAD_MASS, k.PAYLOAD_MASS] += var_m
+        a, b = x[ALPHA], x[BETA]
+        r = np.array([-math.sin(b), -math.cos(a) * math.cos(b), math.sin(a) * math.cos(b)])
+        # p_P = p_Q - L r: the new uncertainty of L, carried into p_P and its covariances.
+        J = np.zeros(k.NF)
+        J[_PAYLOAD_POS] = -r
+        J[k.CABLE_LENGTH] = 1.0
+        P += var_l * np.outer(J, J)
+
     # ---------------------------------------------------------------- outputs
     @property
     def cable_offsets_rad(self) -> tuple[np.ndarray, np.ndarray]:
         """The encoder's mounting offsets (angle_x, angle_y) as estimated, and their stds."""
         i = [k.OFFSET_X, k.OFFSET_Y]
         return self.x[i].copy(), np.sqrt(np.diag(self.P)[i])
+
+    def parameters(self) -> dict[str, float]:
+        """The cable length (m) and payload mass (kg) as estimated, with their stds."""
+        d = np.sqrt(np.clip(np.diag(self.P), 0.0, None))
+        i, j = k.CABLE_LENGTH, k.PAYLOAD_MASS
+        return {
+            "cable_length_m": float(self.x[i]),
+            "cable_length_std_m": float(d[i]),
+            "payload_mass_kg": float(self.x[j]),
+            "payload_mass_std_kg": float(d[j]),
+        }
+
+    def _std_given_parameters(self) -> np.ndarray:
+        """Standard deviations of the plant states were the cable length and payload mass
+        known (the covariance conditioned on them). In hover the cable length is not
+        observable (nothing swings): the payload's height is then as uncertain as the length,
+        and stays so until the flight's first motion swings the cable. Convergence is judged
+        on what the readings can settle; the length's share is reported apart."""
+        P = self.P
+        par = [i for i in (k.CABLE_LENGTH, k.PAYLOAD_MASS) if P[i, i] > 0.0]
+        if not par:
+            return np.sqrt(np.clip(np.diag(P)[:N_STATES], 0.0, None))
+        Pxp = P[:N_STATES, par]
+        cond = np.diag(P)[:N_STATES] - np.einsum(
+            "ij,ji->i", Pxp, np.linalg.solve(P[np.ix_(par, par)], Pxp.T)
+        )
+        return np.sqrt(np.clip(cond, 0.0, None))
 
     @property
     def initialized(self) -> bool:
@@ -427,9 +507,7 @@ class PayloadEstimator:
                 x = self.x.copy()
             if with_covariance:
                 P = self.P.copy()
-                if k.predict(self.x.copy(), P, self._A, omegas[0], self._mixer,
-                             self._params, self._q, span, False) != 0:  # fmt: skip
-                    P = self.P
+                k.propagate_covariance(P, self._A, self._q, span)
         return Estimate(t, x[:N_STATES].copy(), P[:N_STATES, :N_STATES].copy(), self.t_s)
 
     def convergence(self) -> str | None:
@@ -449,7 +527,7 @@ class PayloadEstimator:
                 return (f"{name} readings disagree with the estimate (mean NIS {st.nis_ratio:.1f}"
                         f" x their dof, at most {_MAX_NIS_RATIO:g}): is the noise configured for "
                         "them too small?")  # fmt: skip
-        d = np.sqrt(np.diag(self.P))
+        d = self._std_given_parameters()
         pos, ang = float(d[_PAYLOAD_POS].max()), float(d[_CABLE_ANGLES].max())
         if pos > cfg.converged_position_std_m or ang > cfg.converged_angle_std_rad:
             return (f"payload position std {pos * 100:.1f} cm (needs <= "

@@ -60,12 +60,42 @@ FUSED, GATED, SINGULAR, NONFINITE = 0, 1, 2, 3
 N = N_STATES
 #: The filter's state: the plant's 16, then the cable encoder's mounting offsets (angle_x,
 #: angle_y; rad), constant unknowns that every encoder reading carries, then the bias of the
-#: quad position the autopilot reports (NWU, m), a random walk (PX4's estimate drifts).
+#: quad position the autopilot reports (NWU, m), a random walk (PX4's estimate drifts), then
+#: the cable length (m) and the payload mass (kg) the physics flies, slowly varying unknowns
+#: (the airframe file's values are only their prior means).
 OFFSET_X, OFFSET_Y = N, N + 1
 BIAS_X, BIAS_Y, BIAS_Z = N + 2, N + 3, N + 4
-NF = N + 5
+CABLE_LENGTH, PAYLOAD_MASS = N + 5, N + 6
+NF = N + 7
 #: Entries of the plant's parameter vector (:class:`~quadpayload.sim.plant.model.Plant`).
-_LR, _G = 2, 3
+_MP, _LR, _G = 0, 2, 3
+#: Smallest cable length and payload mass the model is evaluated at (the estimate of either
+#: may wander below during a transient; the plant's mass matrix needs them positive).
+MIN_CABLE_M, MIN_MASS_KG = 0.05, 1e-3
+#: Plant states the dynamics depend on (the payload position does not: no position-dependent
+#: force), then the parameters: the columns of the dynamics Jacobian worth differencing.
+_DYNAMIC_COLUMNS = np.array([DXP, DYP, DZP, ALPHA, DALPHA, BETA, DBETA, PHI, DPHI, THETA,
+                             DTHETA, PSI, DPSI, CABLE_LENGTH, PAYLOAD_MASS])  # fmt: skip
+#: Where each state beyond the plant's finds its random walk's density in ``q_accel``.
+_WALK_INDEX = np.array([8, 8, 9, 9, 9, 10, 11])
+
+
+def _kind_columns() -> np.ndarray:
+    """KIND_COLUMNS[kind, j]: whether h of ``kind`` can depend on filter state j (the
+    measurement Jacobian is differenced over these columns only; the rest are zero)."""
+    cols = np.zeros((len(KIND_SIZES), NF), dtype=np.bool_)
+    cols[QUAD_POS, [XP, YP, ZP, ALPHA, BETA, BIAS_X, BIAS_Y, BIAS_Z, CABLE_LENGTH]] = True
+    cols[QUAD_VEL, [DXP, DYP, DZP, ALPHA, DALPHA, BETA, DBETA, CABLE_LENGTH]] = True
+    cols[ATTITUDE, [PHI, THETA, PSI]] = True
+    cols[BODY_RATES, [PHI, DPHI, THETA, DTHETA, DPSI]] = True
+    cols[CABLE, [ALPHA, BETA, PHI, THETA, PSI, OFFSET_X, OFFSET_Y]] = True
+    # the specific force goes through the dynamics: every state they depend on
+    cols[ACCEL, [DXP, DYP, DZP, ALPHA, DALPHA, BETA, DBETA, PHI, DPHI, THETA, DTHETA, PSI,
+                 DPSI, CABLE_LENGTH, PAYLOAD_MASS]] = True  # fmt: skip
+    return cols
+
+
+KIND_COLUMNS = _kind_columns()
 _njit = numba.njit(cache=True, nogil=True)
 
 
@@ -75,13 +105,43 @@ def _wrap(a):
 
 
 @_njit
-def _derivative(x, omega, mixer, p, dx):
-    """x' of the filter state (the plant's; constant offsets beyond it)."""
-    ext = np.zeros(3)
+def _cable_length(x, p):
+    """The cable length the model uses: the filter's estimate where it carries one, m."""
+    if x.shape[0] > CABLE_LENGTH:
+        return max(x[CABLE_LENGTH], MIN_CABLE_M)
+    return p[_LR]
+
+
+#: Length of the scratch array :func:`_derivative` works in (external force, wrench, q'',
+#: M11, M22, parameters): allocated once per kernel call, not once per evaluation.
+WORK = 3 + 6 + 8 + 25 + 9 + 7
+
+
+@_njit
+def _derivative(x, omega, mixer, p, dx, ws):
+    """x' of the filter state (the plant's; the parameters and offsets beyond it are
+    constant: their random walks are the process noise's); ``ws`` is scratch (WORK)."""
+    ext = ws[0:3]
+    ext[:] = 0.0
     for i in range(N, x.shape[0]):
         dx[i] = 0.0
+    if x.shape[0] > PAYLOAD_MASS:
+        pe = ws[51:58]
+        pe[:] = p
+        pe[_LR] = max(x[CABLE_LENGTH], MIN_CABLE_M)
+        pe[_MP] = max(x[PAYLOAD_MASS], MIN_MASS_KG)
+        p = pe
     return plant_kernels.derivative(
-        x, omega, mixer, ext, p, dx, np.empty(6), np.empty(8), np.empty((5, 5)), np.empty((3, 3))
+        x,
+        omega,
+        mixer,
+        ext,
+        p,
+        dx,
+        ws[3:9],
+        ws[9:17],
+        ws[17:42].reshape((5, 5)),
+        ws[42:51].reshape((3, 3)),
     )
 
 
@@ -105,7 +165,7 @@ def _rotation(phi, theta, psi, R):
 @_njit
 def measure(kind, x, omega, mixer, p, out):
     """h(x, omega) of ``kind`` into ``out``; returns a plant status code (0 ok)."""
-    L = p[_LR]
+    L = _cable_length(x, p)
     a, da, b, db = x[ALPHA], x[DALPHA], x[BETA], x[DBETA]
     sa, ca, sb, cb = math.sin(a), math.cos(a), math.sin(b), math.cos(b)
     if kind == QUAD_POS:
@@ -152,7 +212,7 @@ def measure(kind, x, omega, mixer, p, out):
         return 0
     # ACCEL: a_Q = p_P'' + L rho'', rho'' from the model's q''.
     dxv = np.empty(x.shape[0])
-    status = _derivative(x, omega, mixer, p, dxv)
+    status = _derivative(x, omega, mixer, p, dxv, np.empty(WORK))
     if status != 0:
         return status
     dda, ddb = dxv[DALPHA], dxv[DBETA]
@@ -180,32 +240,34 @@ def dynamics_jacobian(x, f0, omega, mixer, p, A):
     n = x.shape[0]
     xp = x.copy()
     fp = np.empty(n)
-    for j in range(N):
+    ws = np.empty(WORK)
+    A[:, :] = 0.0  # nothing depends on the payload position, offsets or biases
+    for jj in range(_DYNAMIC_COLUMNS.shape[0]):
+        j = _DYNAMIC_COLUMNS[jj]
+        if j >= n:
+            continue
         h = _step_size(x[j])
         xp[j] = x[j] + h
-        s = _derivative(xp, omega, mixer, p, fp)
+        s = _derivative(xp, omega, mixer, p, fp, ws)
         xp[j] = x[j]
         if s != 0:
             return s
         for i in range(n):
             A[i, j] = (fp[i] - f0[i]) / h
-    for j in range(N, n):  # nothing depends on the offsets
-        for i in range(n):
-            A[i, j] = 0.0
     return 0
 
 
 @_njit
-def _rk4(x, omega, mixer, p, dt):
+def _rk4(x, omega, mixer, p, dt, ws):
     k1 = np.empty(x.shape[0])
-    s = _derivative(x, omega, mixer, p, k1)
+    s = _derivative(x, omega, mixer, p, k1, ws)
     if s != 0:
         return s
-    return _rk4_from(x, k1, omega, mixer, p, dt)
+    return _rk4_from(x, k1, omega, mixer, p, dt, ws)
 
 
 @_njit
-def _rk4_from(x, k1, omega, mixer, p, dt):
+def _rk4_from(x, k1, omega, mixer, p, dt, ws):
     """One RK4 step of x (in place) given k1 = x'(x)."""
     n = x.shape[0]
     k2 = np.empty(n)
@@ -215,13 +277,13 @@ def _rk4_from(x, k1, omega, mixer, p, dt):
     s = 0
     for i in range(n):
         xt[i] = x[i] + 0.5 * dt * k1[i]
-    s |= _derivative(xt, omega, mixer, p, k2)
+    s |= _derivative(xt, omega, mixer, p, k2, ws)
     for i in range(n):
         xt[i] = x[i] + 0.5 * dt * k2[i]
-    s |= _derivative(xt, omega, mixer, p, k3)
+    s |= _derivative(xt, omega, mixer, p, k3, ws)
     for i in range(n):
         xt[i] = x[i] + dt * k3[i]
-    s |= _derivative(xt, omega, mixer, p, k4)
+    s |= _derivative(xt, omega, mixer, p, k4, ws)
     if s != 0:
         return s
     for i in range(n):
@@ -235,8 +297,9 @@ def propagate_state(x, omegas, dts, mixer, p):
 
     The state-only prediction from the fusion horizon to the instant a command applies.
     """
+    ws = np.empty(WORK)
     for k in range(dts.shape[0]):
-        s = _rk4(x, omegas[k], mixer, p, dts[k])
+        s = _rk4(x, omegas[k], mixer, p, dts[k], ws)
         if s != 0:
             return s
     for i in range(N):
@@ -263,16 +326,27 @@ def predict(x, P, A, omega, mixer, p, q_accel, dt, relinearize):
         return 0
     n = x.shape[0]
     f0 = np.empty(n)
-    if _derivative(x, omega, mixer, p, f0) != 0:
+    ws = np.empty(WORK)
+    if _derivative(x, omega, mixer, p, f0, ws) != 0:
         return SINGULAR
     if relinearize and dynamics_jacobian(x, f0, omega, mixer, p, A) != 0:
         return SINGULAR
     xn = x.copy()
-    if _rk4_from(xn, f0, omega, mixer, p, dt) != 0:
+    if _rk4_from(xn, f0, omega, mixer, p, dt, ws) != 0:
         return SINGULAR
     for i in range(N):
         if not math.isfinite(xn[i]):
             return NONFINITE
+    x[:] = xn
+    propagate_covariance(P, A, q_accel, dt)
+    return 0
+
+
+@_njit
+def propagate_covariance(P, A, q_accel, dt):
+    """P <- Phi P Phi' + Q over dt (in place), Phi = I + A dt + (A dt)^2 / 2 (see
+    :func:`predict` for Q)."""
+    n = P.shape[0]
     Ah = A * dt
     Phi = np.eye(n) + Ah + 0.5 * (Ah @ Ah)
     Pn = Phi @ P @ Phi.T
@@ -284,10 +358,12 @@ def predict(x, P, A, omega, mixer, p, q_accel, dt, relinearize):
         Pn[j, i] += q * dt * dt / 2.0
         Pn[j, j] += q * dt
     for i in range(N, n):
-        Pn[i, i] += q_accel[8 if i <= OFFSET_Y else 9] * dt
-    x[:] = xn
-    P[:, :] = 0.5 * (Pn + Pn.T)
-    return 0
+        Pn[i, i] += q_accel[_WALK_INDEX[i - N]] * dt
+    for i in range(n):
+        for j in range(i, n):
+            v = 0.5 * (Pn[i, j] + Pn[j, i])
+            P[i, j] = v
+            P[j, i] = v
 
 
 @_njit
@@ -321,7 +397,10 @@ def measurement_jacobian(kinds, x, hx, omega, mixer, p, wrap, H):
     m = hx.shape[0]
     xp = x.copy()
     hp = np.empty(m)
-    for j in range(x.shape[0]):
+    H[:, :] = 0.0
+    cols = np.empty(x.shape[0], dtype=np.int64)
+    for c in range(_used_columns(kinds, x.shape[0], cols)):
+        j = cols[c]
         h = _step_size(x[j])
         xp[j] = x[j] + h
         s = measure_stack(kinds, xp, omega, mixer, p, hp)
@@ -334,6 +413,54 @@ def measurement_jacobian(kinds, x, hx, omega, mixer, p, wrap, H):
                 d = _wrap(d)
             H[i, j] = d / h
     return 0
+
+
+@_njit
+def _used_columns(kinds, n, cols):
+    """The filter states any of ``kinds`` depends on, into ``cols``; returns their count."""
+    nc = 0
+    for j in range(n):
+        used = j >= KIND_COLUMNS.shape[1]
+        for kind in kinds:
+            used |= KIND_COLUMNS[kind, j]
+        if used:
+            cols[nc] = j
+            nc += 1
+    return nc
+
+
+@_njit
+def _cholesky(S, m):
+    """S = L L' in place (L in the lower triangle) for a small SPD S; False if it is not."""
+    for j in range(m):
+        d = S[j, j]
+        for q in range(j):
+            d -= S[j, q] * S[j, q]
+        if not (d > 0.0):
+            return False
+        d = math.sqrt(d)
+        S[j, j] = d
+        for i in range(j + 1, m):
+            t = S[i, j]
+            for q in range(j):
+                t -= S[i, q] * S[j, q]
+            S[i, j] = t / d
+    return True
+
+
+@_njit
+def _cholesky_solve(L, b, m):
+    """b <- (L L')^-1 b, L from :func:`_cholesky`."""
+    for i in range(m):
+        t = b[i]
+        for q in range(i):
+            t -= L[i, q] * b[q]
+        b[i] = t / L[i, i]
+    for i in range(m - 1, -1, -1):
+        t = b[i]
+        for q in range(i + 1, m):
+            t -= L[q, i] * b[q]
+        b[i] = t / L[i, i]
 
 
 @_njit
@@ -376,37 +503,67 @@ def update(kinds, z, std, x, P, omega, mixer, p, gate, y, nis_out):
     H = np.empty((m, n))
     if measurement_jacobian(kinds, x, hx, omega, mixer, p, wrap, H) != 0:
         return SINGULAR
-    R = np.zeros((m, m))
-    for i in range(m):
-        R[i, i] = std[i] * std[i]
-    PHt = P @ H.T
-    S = H @ PHt + R
-    for i in range(m):
-        if not (S[i, i] > 0.0):
-            return SINGULAR
-    Sinv_y = np.linalg.solve(S, y)
+    # H is sparse (a kind depends on a few states): the products run over its used columns.
+    cols = np.empty(n, dtype=np.int64)
+    nc = _used_columns(kinds, n, cols)
+    PHt = np.zeros((n, m))
+    for i in range(n):
+        for c in range(nc):
+            j = cols[c]
+            pij = P[i, j]
+            for r in range(m):
+                PHt[i, r] += pij * H[r, j]
+    S = np.empty((m, m))
+    for r in range(m):
+        for q in range(m):
+            acc = 0.0
+            for c in range(nc):
+                acc += H[r, cols[c]] * PHt[cols[c], q]
+            S[r, q] = acc
+        S[r, r] += std[r] * std[r]
+    for r in range(m):
+        for q in range(r + 1, m):
+            v = 0.5 * (S[r, q] + S[q, r])
+            S[r, q] = v
+            S[q, r] = v
+    if not _cholesky(S, m):
+        return SINGULAR
+    sy = y.copy()
+    _cholesky_solve(S, sy, m)
     nis = 0.0
     for i in range(m):
-        nis += y[i] * Sinv_y[i]
+        nis += y[i] * sy[i]
     nis_out[0] = nis
     if not math.isfinite(nis):
         return NONFINITE
     if nis > gate:
         return GATED
-    K = np.linalg.solve(S, PHt.T).T  # S is symmetric: K = P H' S^-1
-    dx = K @ y
+    # K = P H' S^-1, row by row (S^-1 applied to each row of P H').
+    K = np.empty((n, m))
+    row = np.empty(m)
     for i in range(n):
+        for r in range(m):
+            row[r] = PHt[i, r]
+        _cholesky_solve(S, row, m)
+        for r in range(m):
+            K[i, r] = row[r]
+    dx = np.zeros(n)
+    for i in range(n):
+        for r in range(m):
+            dx[i] += K[i, r] * y[r]
         if not math.isfinite(dx[i]):
             return NONFINITE
     for i in range(n):
         x[i] += dx[i]
-    Pn = P - K @ (H @ P)
+    # P - K H P = P - K (P H')' (P symmetric), symmetric by construction.
     for i in range(n):
-        for j in range(i + 1, n):
-            v = 0.5 * (Pn[i, j] + Pn[j, i])
-            Pn[i, j] = v
-            Pn[j, i] = v
-        if not (Pn[i, i] > 0.0):
-            Pn[i, i] = 1e-12
-    P[:, :] = Pn
+        for j in range(i, n):
+            acc = 0.0
+            for r in range(m):
+                acc += K[i, r] * PHt[j, r]
+            v = 0.5 * (P[i, j] + P[j, i]) - acc
+            P[i, j] = v
+            P[j, i] = v
+        if not (P[i, i] > 0.0):
+            P[i, i] = 1e-12
     return FUSED
