@@ -112,38 +112,35 @@ def test_robust_design_flies_the_step_at_the_box_corners(tmp_path, mass_scale, c
     assert final < 0.03
 
 
-_CABLE_UNKNOWN = pytest.mark.xfail(
-    strict=True,
-    reason="the estimator places the payload with the nominal cable length: 30 % off is "
-    "15 cm (measured true final errors 13.9-16.6 cm at the four corners)",
-)
-
-
-_JUST_OVER = pytest.mark.xfail(
-    strict=True,
-    reason="payload mass alone off: true final errors measured 3.42 cm (0.5x) and 3.38 cm "
-    "(1.5x) on the estimate, just over the 3 cm goal (not yet explained)",
-)
+#: Corners where the true final error is still over 3 cm, measured (lockstep, the default
+#: seed): the estimator learns the cable length (within 0.6 cm) and the payload mass (within
+#: 0.2 g) during the step, and places the payload within 1.2-1.6 cm of the truth at the end,
+#: of which 1.0 cm is the vehicle's position-estimate bias walk (SIM_POS_RW, unobservable to
+#: any estimator: it is in the quad position the autopilot reports). The rest is the law:
+#: at the mission's end (10.5 s) the robust design is still 2.0-3.4 cm from the reference on
+#: its own estimate (mostly in x, still settling; on the truth at nominal it is 2.0 cm off).
+_SHORT = {
+    (0.5, 1.0): "true final error 3.13 cm: the law 2.9 cm from the reference at 10.5 s",
+    (1.5, 1.0): "true final error 3.30 cm: the law 2.6 cm from the reference at 10.5 s",
+    (0.5, 0.7): "true final error 3.9 cm: the law 3.8 cm from the reference at 10.5 s",
+    (1.5, 0.7): "true final error 4.08 cm: the law 3.4 cm from the reference at 10.5 s",
+    (1.5, 1.3): "true final error 3.28 cm: the law 2.3 cm from the reference at 10.5 s",
+}
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    "mass_scale, cable_scale",
-    [
-        pytest.param(0.5, 1.0, marks=_JUST_OVER),
-        pytest.param(1.5, 1.0, marks=_JUST_OVER),
-        pytest.param(0.5, 0.7, marks=_CABLE_UNKNOWN),
-        pytest.param(0.5, 1.3, marks=_CABLE_UNKNOWN),
-        pytest.param(1.5, 0.7, marks=_CABLE_UNKNOWN),
-        pytest.param(1.5, 1.3, marks=_CABLE_UNKNOWN),
-    ],
-)
+    "mass_scale, cable_scale", [(0.5, 1.0), (1.5, 1.0), (0.5, 0.7), (0.5, 1.3), (1.5, 0.7),
+                                (1.5, 1.3)],
+)  # fmt: skip
 def test_robust_design_on_the_estimate_at_the_box_corners(tmp_path, mass_scale, cable_scale):
     # The goal: nominal realism, the bridge on its estimator, a corner of the box in
     # the physics only; the oracle is the truth in the vehicle's own .tlog.
     import json
     import subprocess
 
+    from quadpayload.bridge.analysis.estimation_score import read_truth
+    from quadpayload.bridge.flight.estimator_log import read_estimator_log
     from tests.bridge_harness import cli
 
     true = _true_params(tmp_path, mass_scale, cable_scale)
@@ -156,11 +153,25 @@ def test_robust_design_on_the_estimate_at_the_box_corners(tmp_path, mass_scale, 
                   "--state-source", "estimate", "--cable-sensor", "mavlink",
                   "--motor-lag", "0.03")  # fmt: skip
     assert res.returncode == 0, res.stderr
+    # The estimator's part: the payload where it truly hangs at the end (the airframe file's
+    # cable length would put it 15 cm off at the 0.7x and 1.3x corners).
+    est = read_estimator_log(log_dir / "estimator.csv")
+    x_true = read_truth(truth).at(est["t_vehicle_s"][-1:])[0]
+    pos = list(PAYLOAD_POSITION)
+    est_error = float(np.linalg.norm(est["xhat"][-1, pos] - x_true[pos]))
     out = subprocess.run(cli("log", "summary", str(log_dir), "--truth", str(truth), "--json"),
                          capture_output=True, text=True, timeout=120)  # fmt: skip
     assert out.returncode == 0, out.stderr
     s = json.loads(out.stdout)
     assert s["state_source"] == "estimate"
     print(f"corner {mass_scale}x payload {cable_scale}x cable, on the estimate: true final "
-          f"error {s['final_error_m'] * 100:.2f} cm")  # fmt: skip
+          f"error {s['final_error_m'] * 100:.2f} cm, estimate {est_error * 100:.2f} cm off "
+          f"the true payload")  # fmt: skip
+    assert est_error <= 0.02
+    short = _SHORT.get((mass_scale, cable_scale))
+    if short is not None:
+        # a strict expected failure: reaching the goal means the entry must go
+        if s["final_error_m"] <= 0.03:
+            pytest.fail(f"now within 3 cm ({s['final_error_m'] * 100:.2f}): drop it from _SHORT")
+        pytest.xfail(short)
     assert s["final_error_m"] <= 0.03

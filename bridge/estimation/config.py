@@ -151,7 +151,7 @@ class EstimatorConfig:
     process_noise: ProcessNoise = ProcessNoise()
     gate_probability: float = 0.9999
     max_step_s: float = 0.004
-    relinearize_s: float = 0.01
+    relinearize_s: float = 0.02
     history_s: float = 0.3
     max_fusion_delay_s: float = 0.12
     future_tolerance_s: float = 0.05

@@ -70,6 +70,7 @@ _SAME_INSTANT_S = 2.5e-4
 #: estimate is propagated from there); a gap this long with nothing to fuse is predicted
 #: over, so the covariance grows while the sensors are silent, s.
 _IDLE_PREDICT_S = 0.01
+_OUTCOMES = {k.FUSED: "fused", k.GATED: "gated"}
 #: Flight is refused while a required sensor's mean NIS per degree of freedom exceeds this
 #: (consistent noise gives 1): readings the filter keeps disagreeing with mean a noise model
 #: that does not fit, and an estimate that only its own covariance calls converged.
@@ -298,7 +299,7 @@ class PayloadEstimator:
             omega = self.rotors.speed(item.t_s)
         status = k.update(r.kinds, r.z, r.std, self.x, self.P, omega, self._mixer,
                           self._params, self._gate(m), y, nis)  # fmt: skip
-        outcome = {k.FUSED: "fused", k.GATED: "gated"}.get(status, "singular")
+        outcome = _OUTCOMES.get(status, "singular")
         self._count(item, outcome)
         st.last_innovation = y
         st.last_nis = float(nis[0])
@@ -501,7 +502,7 @@ class PayloadEstimator:
             # accurately (RK4), and the speeds are taken at each step's middle.
             n = max(1, math.ceil(span / (2.0 * self.config.max_step_s) - 1e-9))
             h = span / n
-            speed = self.rotors.speed
+            speed = self.rotors.speed_tuple
             omegas = np.array([speed(self.t_s + (i + 0.5) * h) for i in range(n)])
             if k.propagate_state(x, omegas, np.full(n, h), self._mixer, self._params) != 0:
                 x = self.x.copy()

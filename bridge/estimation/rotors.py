@@ -39,7 +39,7 @@ class RotorSpeeds:
         self.lag_s = float(lag_s)
         self.esc_weight = float(esc_weight)
         self.history_s = float(history_s)
-        self._initial = np.array(initial_rad_s, dtype=float)
+        self._initial = tuple(float(v) for v in initial_rad_s)
         self._cmd_t: list[float] = []
         self._cmd: list[np.ndarray] = []
         self._cmd_w: list[np.ndarray] = []  # speed at each command's instant
@@ -56,9 +56,9 @@ class RotorSpeeds:
         t_s = float(t_s)
         if self._cmd_t and t_s < self._cmd_t[-1]:
             t_s = self._cmd_t[-1]
-        w = self._propagate(t_s)
+        w = self._propagate_tuple(t_s)
         self._cmd_t.append(t_s)
-        self._cmd.append(np.array(omega_rad_s, dtype=float))
+        self._cmd.append(tuple(float(v) for v in omega_rad_s))
         self._cmd_w.append(w)
         self._prune()
 
@@ -67,15 +67,16 @@ class RotorSpeeds:
         t_s = float(t_s)
         if self._esc_t and t_s <= self._esc_t[-1]:
             return False
-        measured = np.array(omega_rad_s, dtype=float)
+        measured = tuple(float(v) for v in omega_rad_s)
         if self.esc_weight < 1.0 and (self._esc_t or self._cmd_t):
-            model = self._propagate(t_s)
-            measured = model + self.esc_weight * (measured - model)
+            model = self._propagate_tuple(t_s)
+            a = self.esc_weight
+            measured = tuple(m + a * (v - m) for m, v in zip(model, measured, strict=True))
         self._esc_t.append(t_s)
         self._esc.append(measured)
         # Commands after this sample start from the measured speed.
         for i in range(bisect.bisect_right(self._cmd_t, t_s), len(self._cmd_t)):
-            self._cmd_w[i] = self._propagate(self._cmd_t[i], before=i)
+            self._cmd_w[i] = self._propagate_tuple(self._cmd_t[i], before=i)
         self._prune()
         return True
 
@@ -89,31 +90,41 @@ class RotorSpeeds:
                 for v in lists:
                     del v[: cut - 1]
 
-    def _propagate(self, t_s: float, before: int | None = None) -> np.ndarray:
+    def _propagate_tuple(self, t_s: float, before: int | None = None) -> tuple[float, ...]:
         """Lag-model speed at t_s from the newest known instant before it (a command among
         the first ``before`` ones, or an ESC sample, whichever is later)."""
-        n = bisect.bisect_right(self._cmd_t, t_s) if before is None else before
-        while n > 0 and self._cmd_t[n - 1] > t_s:
+        # Tuples of Python floats: numpy's per-call overhead on 4-vectors costs more than the
+        # arithmetic.
+        cmd_t = self._cmd_t
+        n = bisect.bisect_right(cmd_t, t_s) if before is None else before
+        while n > 0 and cmd_t[n - 1] > t_s:
             n -= 1
-        j = bisect.bisect_right(self._esc_t, t_s) - 1
-        cmd = self._cmd[n - 1] if n > 0 else None
-        t_c = self._cmd_t[n - 1] if n > 0 else -math.inf
-        if j >= 0 and self._esc_t[j] >= t_c:
-            t0, w0 = self._esc_t[j], self._esc[j]
+        esc_t = self._esc_t
+        j = bisect.bisect_right(esc_t, t_s) - 1 if esc_t else -1
+        t_c = cmd_t[n - 1] if n > 0 else -math.inf
+        if j >= 0 and esc_t[j] >= t_c:
+            t0, w0 = esc_t[j], self._esc[j]
         elif n > 0:
             t0, w0 = t_c, self._cmd_w[n - 1]
         else:
             return self._initial
-        if cmd is None:
+        if n == 0:
             return w0
+        cmd = self._cmd[n - 1]
         if self.lag_s <= 0.0:
             return cmd
-        # Python floats: numpy's per-call overhead on 4-vectors costs more than the arithmetic.
         e = math.exp(-(t_s - t0) / self.lag_s)
-        c0, c1, c2, c3 = cmd.tolist()
-        w00, w01, w02, w03 = w0.tolist()
-        return np.array([c0 + (w00 - c0) * e, c1 + (w01 - c1) * e, c2 + (w02 - c2) * e,
-                         c3 + (w03 - c3) * e])  # fmt: skip
+        c0, c1, c2, c3 = cmd
+        w00, w01, w02, w03 = w0
+        return (c0 + (w00 - c0) * e, c1 + (w01 - c1) * e, c2 + (w02 - c2) * e,
+                c3 + (w03 - c3) * e)  # fmt: skip
+
+    def _propagate(self, t_s: float, before: int | None = None) -> np.ndarray:
+        return np.array(self._propagate_tuple(t_s, before))
+
+    def speed_tuple(self, t_s: float) -> tuple[float, ...]:
+        """:meth:`speed` as a tuple of floats (cheaper when several are stacked)."""
+        return self._propagate_tuple(t_s)
 
     def speed(self, t_s: float) -> np.ndarray:
         """Rotor speeds at ``t_s``, rad/s (a shared array: do not modify it)."""
