@@ -6,6 +6,7 @@ simulated vehicle's ``nominal`` realism (docs/estimation.md gives the figures th
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, fields
 
@@ -197,3 +198,44 @@ class EstimatorConfig:
             raise EstimatorConfigError(f"esc_weight must be within (0, 1], got {self.esc_weight!r}")
         if self.max_fusion_delay_s >= self.history_s:
             raise EstimatorConfigError("max_fusion_delay_s must be below history_s")
+
+    @classmethod
+    def for_grade(cls, grade: str, **overrides: object) -> EstimatorConfig:
+        """The configuration for an airframe's sensing grade, the vehicle's ``--realism``
+        presets (docs/vehicle.md gives their sources): ``nominal`` (RTK-grade position,
+        12-bit encoder, calm air: the defaults) or ``harsh`` (plain GNSS smoothed by EKF2,
+        10-bit encoder, a breeze with turbulence on the payload). ``overrides`` replace
+        fields (e.g. ``motor_lag_s``).
+
+        Harsh: the readings' noise is the vehicle's (position 0.3 m, velocity 0.1 m/s,
+        attitude 15 mrad, gyro 8 mrad/s, encoder 5 mrad white plus a 10-bit count's
+        quantization, accelerometer 0.06 m/s^2 plus the rotor-speed error of the specific
+        force's prediction); the wind's drag on the payload (about 0.04 N, 0.8 m/s^2 on the
+        paper's 50 g payload, changing with the gusts) is unmodelled force, so the payload's
+        process noise covers it; the position bias walks 5 cm/sqrt(s); the encoder's mounts
+        are rougher (20 mrad). The cable length and payload mass are taken as known there:
+        the wind's unmodelled force would be read as them. The convergence and hand-back
+        bounds are widened to what such sensing can settle (the payload's position to 10 cm
+        before flight, 0.5 m at most in flight).
+        """
+        if grade == "nominal":
+            return dataclasses.replace(cls(), **overrides)
+        if grade != "harsh":
+            raise EstimatorConfigError(f"unknown sensing grade {grade!r} (nominal or harsh)")
+        quantum = 2.0 * math.pi / 1024
+        base = cls(
+            sensor_noise=SensorNoise(
+                position_m=0.3, velocity_m_s=0.1, attitude_rad=0.015, body_rate_rad_s=0.008,
+                cable_angle_rad=math.hypot(0.005, quantum / math.sqrt(12.0)),
+                specific_force_m_s2=0.3,
+            ),
+            process_noise=ProcessNoise(
+                payload_m2_s3=1.0, cable_rad2_s3=0.05, attitude_rad2_s3=0.5,
+                position_bias_m2_s=0.05**2,
+            ),
+            cable_offset_std_rad=0.03, position_bias_std_m=0.05,
+            converged_position_std_m=0.10, converged_angle_std_rad=math.radians(2.0),
+            max_position_std_m=0.5, max_angle_std_rad=math.radians(8.0),
+            cable_length_std_m=0.0, payload_mass_std_kg=0.0,
+        )  # fmt: skip
+        return dataclasses.replace(base, **overrides)

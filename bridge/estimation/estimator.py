@@ -92,6 +92,17 @@ class _Fused:
     outcome: str = ""
 
 
+def _kind_std(reading: Reading, _z: np.ndarray, kind: int) -> np.ndarray:
+    """The standard deviations of ``kind``'s part of ``reading``."""
+    at = 0
+    for kd in reading.kinds:
+        size = k.KIND_SIZES[kd]
+        if kd == kind:
+            return reading.std[at : at + size]
+        at += size
+    raise EstimatorError(f"{reading.sensor}: no {kind} in the reading")
+
+
 class PayloadEstimator:
     """EKF of the 16-state paper vector from quad pose, rates, cable angles, IMU, rotors.
 
@@ -400,7 +411,8 @@ class PayloadEstimator:
         x16, P16 = initial_state(
             by_kind[QUAD_POS][1], by_kind[QUAD_VEL][1], by_kind[ATTITUDE][1],
             by_kind[BODY_RATES][1], by_kind[CABLE][1] if CABLE in by_kind else None,
-            self.cable_length_m,
+            self.cable_length_m, float(np.max(_kind_std(*by_kind[QUAD_POS], QUAD_POS))),
+            float(np.max(_kind_std(*by_kind[QUAD_VEL], QUAD_VEL))),
         )  # fmt: skip
         x = np.zeros(k.NF)
         x[:N_STATES] = x16

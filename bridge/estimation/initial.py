@@ -34,10 +34,14 @@ def initial_state(
     body_rates: np.ndarray,
     cable: np.ndarray | None,
     cable_length_m: float,
+    position_std_m: float = 0.0,
+    velocity_std_m_s: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(x0, P0) from one reading of each: the cable direction from the encoder angles rotated
     by the attitude (hanging straight down without a sensor), the payload L below along it,
-    cable rates zero; P0 generous enough for the first updates to pull it in."""
+    cable rates zero; P0 generous enough for the first updates to pull it in, and at least
+    as wide as the first position and velocity readings' own noise (``position_std_m``,
+    ``velocity_std_m_s``: a decimetre-grade position must not start a centimetre sure)."""
     phi, theta, psi = (float(v) for v in euler)
     x = np.zeros(N_STATES)
     x[PHI], x[THETA], x[PSI] = phi, theta, psi
@@ -58,8 +62,8 @@ def initial_state(
     x[list(PAYLOAD_VELOCITY)] = np.asarray(quad_vel, dtype=float)
     angle_std = 0.02 if cable is not None else 0.1
     std = np.empty(N_STATES)
-    std[list(PAYLOAD_POSITION)] = 0.05
-    std[list(PAYLOAD_VELOCITY)] = 0.2
+    std[list(PAYLOAD_POSITION)] = max(0.05, 2.0 * position_std_m)
+    std[list(PAYLOAD_VELOCITY)] = max(0.2, 2.0 * velocity_std_m_s)
     std[list(CABLE_ANGLES)] = angle_std
     std[list(CABLE_RATES)] = 0.3
     std[list(EULER_ANGLES)] = (0.02, 0.02, 0.05)
