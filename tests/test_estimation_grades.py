@@ -79,3 +79,14 @@ def test_grades_are_named():
     assert EstimatorConfig.for_grade("harsh").sensor_noise.position_m == 0.3
     with pytest.raises(EstimatorConfigError, match="unknown sensing grade"):
         EstimatorConfig.for_grade("moderate")
+
+
+def test_harsh_grade_estimates_the_winds_force_on_the_payload(harsh_flight):
+    est = PayloadEstimator(harsh_flight.plant, hover(harsh_flight.plant).u0,
+                           EstimatorConfig.for_grade("harsh", motor_lag_s=0.02))  # fmt: skip
+    es.replay(harsh_flight, est)
+    p = est.parameters()
+    # from 0.05 N a priori to about a centimetre's worth of lean: 0.0125 N after 8 s
+    err = np.abs(np.array(p["wind_force_n"]) - (0.03, 0.02, 0.0))
+    assert np.all(err < 3.0 * np.array(p["wind_force_std_n"]))
+    assert max(p["wind_force_std_n"]) < 0.015

@@ -78,6 +78,10 @@ class ProcessNoise:
     cable_length_m2_s, payload_mass_kg2_s
         Random walks of the cable length and the payload mass (slowly varying: a cable
         stretching, a payload picked up; 1 mm and 1 g per sqrt(s)).
+    wind_force_n2_s
+        Random walk of the wind's force on the payload, where it is estimated
+        (:attr:`EstimatorConfig.wind_force_std_n`): gusts of about 0.03 N changing over
+        seconds (the harsh preset's Dryden turbulence on the payload's drag area).
     """
 
     payload_m2_s3: float = 0.005
@@ -87,6 +91,7 @@ class ProcessNoise:
     position_bias_m2_s: float = 1.7e-6
     cable_length_m2_s: float = 1e-6
     payload_mass_kg2_s: float = 1e-6
+    wind_force_n2_s: float = 5e-4
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -144,6 +149,10 @@ class EstimatorConfig:
         is observable only while the cable swings (the pendulum's dynamics); the mass
         through the thrust the ESC speeds give against the quad's acceleration, hover
         included.
+    wind_force_std_n
+        Prior standard deviation of a steady force on the payload per axis, N (wind drag):
+        0 (the default, calm air) leaves it out of the filter; above 0 it is estimated, a
+        random walk (three more states), from the cable's lean against the model's.
     esc_weight
         Share of an ESC sample's difference from the rotor model that is believed (0..1].
     """
@@ -170,6 +179,7 @@ class EstimatorConfig:
     position_bias_std_m: float = 0.002
     cable_length_std_m: float | None = None
     payload_mass_std_kg: float | None = None
+    wind_force_std_n: float = 0.0
 
     def __post_init__(self) -> None:
         if not (0.5 < self.gate_probability < 1.0):
@@ -186,7 +196,7 @@ class EstimatorConfig:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise EstimatorConfigError(f"{name} must be a finite number >= 0, got {value!r}")
-        for name in ("cable_length_std_m", "payload_mass_std_kg"):
+        for name in ("cable_length_std_m", "payload_mass_std_kg", "wind_force_std_n"):
             value = getattr(self, name)
             if value is not None and not (
                 isinstance(value, int | float) and math.isfinite(value) and value >= 0
@@ -211,10 +221,11 @@ class EstimatorConfig:
         attitude 15 mrad, gyro 8 mrad/s, encoder 5 mrad white plus a 10-bit count's
         quantization, accelerometer 0.06 m/s^2 plus the rotor-speed error of the specific
         force's prediction); the wind's drag on the payload (about 0.04 N, 0.8 m/s^2 on the
-        paper's 50 g payload, changing with the gusts) is unmodelled force, so the payload's
-        process noise covers it; the position bias walks 5 cm/sqrt(s); the encoder's mounts
+        paper's 50 g payload, changing with the gusts) is estimated as a force on the
+        payload (a random walk), seen in the cable's steady lean, and the payload's process
+        noise covers the rest; the position bias walks 5 cm/sqrt(s); the encoder's mounts
         are rougher (20 mrad). The cable length and payload mass are taken as known there:
-        the wind's unmodelled force would be read as them. The convergence and hand-back
+        the gusts would be read as them. The convergence and hand-back
         bounds are widened to what such sensing can settle (the payload's position to 10 cm
         before flight, 0.5 m at most in flight).
         """
@@ -236,6 +247,6 @@ class EstimatorConfig:
             cable_offset_std_rad=0.03, position_bias_std_m=0.05,
             converged_position_std_m=0.10, converged_angle_std_rad=math.radians(2.0),
             max_position_std_m=0.5, max_angle_std_rad=math.radians(8.0),
-            cable_length_std_m=0.0, payload_mass_std_kg=0.0,
+            cable_length_std_m=0.0, payload_mass_std_kg=0.0, wind_force_std_n=0.05,
         )  # fmt: skip
         return dataclasses.replace(base, **overrides)

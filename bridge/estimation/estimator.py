@@ -137,7 +137,9 @@ class PayloadEstimator:
         self._q = np.array([pn.payload_m2_s3] * 3 + [pn.cable_rad2_s3] * 2
                            + [pn.attitude_rad2_s3] * 3 + [pn.cable_offset_rad2_s]
                            + [pn.position_bias_m2_s] + [pn.cable_length_m2_s]
-                           + [pn.payload_mass_kg2_s])  # fmt: skip
+                           + [pn.payload_mass_kg2_s] + [pn.wind_force_n2_s])  # fmt: skip
+        #: The filter's size: with the wind's force on the payload where it is estimated.
+        self.n_states = k.NF_WIND if config.wind_force_std_n > 0 else k.NF
         self._param_std = np.array([
             0.15 * self.cable_length_m if config.cable_length_std_m is None
             else config.cable_length_std_m,
@@ -159,9 +161,9 @@ class PayloadEstimator:
         self._snapshots: deque[_Snapshot] = deque()
         self._latest: dict[str, deque[Reading]] = {}
         # The filter's state: the plant's, then the encoder's offsets (kernels.NF).
-        self.x = np.zeros(k.NF)
-        self.P = np.zeros((k.NF, k.NF))
-        self._A = np.zeros((k.NF, k.NF))
+        self.x = np.zeros(self.n_states)
+        self.P = np.zeros((self.n_states, self.n_states))
+        self._A = np.zeros((self.n_states, self.n_states))
         self._A_t = -math.inf
         self._omega_t = -math.inf
         self._omega = np.asarray(hover_rad_s, dtype=float)
@@ -414,9 +416,9 @@ class PayloadEstimator:
             self.cable_length_m, float(np.max(_kind_std(*by_kind[QUAD_POS], QUAD_POS))),
             float(np.max(_kind_std(*by_kind[QUAD_VEL], QUAD_VEL))),
         )  # fmt: skip
-        x = np.zeros(k.NF)
+        x = np.zeros(self.n_states)
         x[:N_STATES] = x16
-        P = np.zeros((k.NF, k.NF))
+        P = np.zeros((self.n_states, self.n_states))
         P[:N_STATES, :N_STATES] = P16
         P[k.OFFSET_X, k.OFFSET_X] = P[k.OFFSET_Y, k.OFFSET_Y] = (
             self.config.cable_offset_std_rad**2)  # fmt: skip
@@ -425,6 +427,8 @@ class PayloadEstimator:
         # The parameters at the airframe's values; the payload hangs L along the cable from
         # the quad, so its position's prior carries the length's: d p_P / d L = -r.
         x[k.CABLE_LENGTH], x[k.PAYLOAD_MASS] = self.cable_length_m, self.payload_mass_kg
+        for i in range(k.NF, self.n_states):  # the wind's force, where estimated
+            P[i, i] = self.config.wind_force_std_n**2
         self.x, self.P, self.t_s = x, P, t0
         self._parameters_released = False
         self.initialized_s = t0
@@ -452,7 +456,7 @@ class PayloadEstimator:
         a, b = x[ALPHA], x[BETA]
         r = np.array([-math.sin(b), -math.cos(a) * math.cos(b), math.sin(a) * math.cos(b)])
         # p_P = p_Q - L r: the new uncertainty of L, carried into p_P and its covariances.
-        J = np.zeros(k.NF)
+        J = np.zeros(self.n_states)
         J[_PAYLOAD_POS] = -r
         J[k.CABLE_LENGTH] = 1.0
         P += var_l * np.outer(J, J)
@@ -465,7 +469,8 @@ class PayloadEstimator:
         return self.x[i].copy(), np.sqrt(np.diag(self.P)[i])
 
     def parameters(self) -> dict[str, float]:
-        """The cable length (m) and payload mass (kg) as estimated, with their stds."""
+        """The cable length (m) and payload mass (kg) as estimated, with their stds (and the
+        wind's force on the payload, N, world NWU, where it is estimated)."""
         d = np.sqrt(np.clip(np.diag(self.P), 0.0, None))
         i, j = k.CABLE_LENGTH, k.PAYLOAD_MASS
         return {
@@ -473,7 +478,12 @@ class PayloadEstimator:
             "cable_length_std_m": float(d[i]),
             "payload_mass_kg": float(self.x[j]),
             "payload_mass_std_kg": float(d[j]),
-        }
+            **(
+                {"wind_force_n": self.x[k.NF : k.NF + 3].tolist(),
+                 "wind_force_std_n": d[k.NF : k.NF + 3].tolist()}
+                if self.n_states > k.NF else {}
+            ),
+        }  # fmt: skip
 
     def _std_given_parameters(self) -> np.ndarray:
         """Standard deviations of the plant states were the cable length and payload mass

@@ -67,6 +67,10 @@ OFFSET_X, OFFSET_Y = N, N + 1
 BIAS_X, BIAS_Y, BIAS_Z = N + 2, N + 3, N + 4
 CABLE_LENGTH, PAYLOAD_MASS = N + 5, N + 6
 NF = N + 7
+#: Optionally (wind), an unmodelled force on the payload (world NWU, N), a random walk: the
+#: plant's external payload force input. A filter state of NF_WIND entries carries it.
+WIND_X, WIND_Y, WIND_Z = NF, NF + 1, NF + 2
+NF_WIND = NF + 3
 #: Entries of the plant's parameter vector (:class:`~quadpayload.sim.plant.model.Plant`).
 _MP, _LR, _G = 0, 2, 3
 #: Smallest cable length and payload mass the model is evaluated at (the estimate of either
@@ -75,15 +79,16 @@ MIN_CABLE_M, MIN_MASS_KG = 0.05, 1e-3
 #: Plant states the dynamics depend on (the payload position does not: no position-dependent
 #: force), then the parameters: the columns of the dynamics Jacobian worth differencing.
 _DYNAMIC_COLUMNS = np.array([DXP, DYP, DZP, ALPHA, DALPHA, BETA, DBETA, PHI, DPHI, THETA,
-                             DTHETA, PSI, DPSI, CABLE_LENGTH, PAYLOAD_MASS])  # fmt: skip
+                             DTHETA, PSI, DPSI, CABLE_LENGTH, PAYLOAD_MASS, WIND_X, WIND_Y,
+                             WIND_Z])  # fmt: skip
 #: Where each state beyond the plant's finds its random walk's density in ``q_accel``.
-_WALK_INDEX = np.array([8, 8, 9, 9, 9, 10, 11])
+_WALK_INDEX = np.array([8, 8, 9, 9, 9, 10, 11, 12, 12, 12])
 
 
 def _kind_columns() -> np.ndarray:
     """KIND_COLUMNS[kind, j]: whether h of ``kind`` can depend on filter state j (the
     measurement Jacobian is differenced over these columns only; the rest are zero)."""
-    cols = np.zeros((len(KIND_SIZES), NF), dtype=np.bool_)
+    cols = np.zeros((len(KIND_SIZES), NF_WIND), dtype=np.bool_)
     cols[QUAD_POS, [XP, YP, ZP, ALPHA, BETA, BIAS_X, BIAS_Y, BIAS_Z, CABLE_LENGTH]] = True
     cols[QUAD_VEL, [DXP, DYP, DZP, ALPHA, DALPHA, BETA, DBETA, CABLE_LENGTH]] = True
     cols[ATTITUDE, [PHI, THETA, PSI]] = True
@@ -91,7 +96,7 @@ def _kind_columns() -> np.ndarray:
     cols[CABLE, [ALPHA, BETA, PHI, THETA, PSI, OFFSET_X, OFFSET_Y]] = True
     # the specific force goes through the dynamics: every state they depend on
     cols[ACCEL, [DXP, DYP, DZP, ALPHA, DALPHA, BETA, DBETA, PHI, DPHI, THETA, DTHETA, PSI,
-                 DPSI, CABLE_LENGTH, PAYLOAD_MASS]] = True  # fmt: skip
+                 DPSI, CABLE_LENGTH, PAYLOAD_MASS, WIND_X, WIND_Y, WIND_Z]] = True  # fmt: skip
     return cols
 
 
@@ -122,7 +127,10 @@ def _derivative(x, omega, mixer, p, dx, ws):
     """x' of the filter state (the plant's; the parameters and offsets beyond it are
     constant: their random walks are the process noise's); ``ws`` is scratch (WORK)."""
     ext = ws[0:3]
-    ext[:] = 0.0
+    if x.shape[0] > WIND_Z:
+        ext[0], ext[1], ext[2] = x[WIND_X], x[WIND_Y], x[WIND_Z]
+    else:
+        ext[:] = 0.0
     for i in range(N, x.shape[0]):
         dx[i] = 0.0
     if x.shape[0] > PAYLOAD_MASS:
