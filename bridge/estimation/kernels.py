@@ -127,10 +127,11 @@ def _derivative(x, omega, mixer, p, dx, ws):
     """x' of the filter state (the plant's; the parameters and offsets beyond it are
     constant: their random walks are the process noise's); ``ws`` is scratch (WORK)."""
     ext = ws[0:3]
+    ext[:] = 0.0
     if x.shape[0] > WIND_Z:
-        ext[0], ext[1], ext[2] = x[WIND_X], x[WIND_Y], x[WIND_Z]
-    else:
-        ext[:] = 0.0
+        ext[0] = x[WIND_X]
+        ext[1] = x[WIND_Y]
+        ext[2] = x[WIND_Z]
     for i in range(N, x.shape[0]):
         dx[i] = 0.0
     if x.shape[0] > PAYLOAD_MASS:
