@@ -272,10 +272,13 @@ def closed_loop(
     motor_lag_s: float = 0.02,
     engage_after_s: float = 1.5,
     cable_counts_per_rev: int = 4096,
+    tamper=None,
 ) -> ClosedLoop:
     """Hover under the vehicle's controller for ``engage_after_s`` (the estimator converging,
     as in the bridge's pre-stream), then fly ``reference`` with ``law`` on the estimate
-    (``estimator`` given) or on the truth. ESC speeds at 50 Hz, 5 ms late."""
+    (``estimator`` given) or on the truth. ESC speeds at 50 Hz, 5 ms late.
+    ``tamper(reading) -> reading | None`` may alter or drop each reading before the
+    estimator gets it."""
     rng = np.random.default_rng(seed)
     plant = Plant.from_airframe(Airframe.paper())
     af = plant.airframe
@@ -314,7 +317,9 @@ def closed_loop(
         if i % 4 == 0:
             if estimator is not None:
                 for e in [e for e in queue if e[0] <= t + 1e-9]:
-                    estimator.add(e[1])
+                    r = e[1] if tamper is None else tamper(e[1])
+                    if r is not None:
+                        estimator.add(r)
                 queue = [e for e in queue if e[0] > t + 1e-9]
                 for e in [e for e in esc_queue if e[0] <= t + 1e-9]:
                     estimator.rotor_speeds_measured(e[1], e[2])
