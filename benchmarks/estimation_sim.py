@@ -25,6 +25,7 @@ from quadpayload.bridge.estimation import (
     Reading,
 )
 from quadpayload.firmware_params import Airframe
+from quadpayload.sim.plant import drag
 from quadpayload.sim.plant.integrate import Integrator
 from quadpayload.sim.plant.model import Plant, accelerations, hover
 from quadpayload.sim.plant.state import (
@@ -139,12 +140,14 @@ def fly(
     esc_latency_s: float = 0.005,
     mass_scale: float = 1.0,
     cable_scale: float = 1.0,
+    quad_drag_n_s_m: float = drag.DEFAULT_N_S_M,
 ) -> Flight:
     """Fly the hover controller through a setpoint step; record truth and readings.
 
     ``mass_scale`` and ``cable_scale`` scale the payload mass and cable length the physics
     flies; the flight's ``plant`` (what the estimator and controller are told) keeps the
-    airframe's.
+    airframe's. The quad meets the still air's linear drag ``quad_drag_n_s_m`` (the vehicle's
+    nominal SIM_DRAG_QUAD by default).
     """
     rng = np.random.default_rng(seed)
     plant = Plant.from_airframe(Airframe.paper())
@@ -153,7 +156,7 @@ def fly(
     L, g = af.cable_length_m, af.gravity_m_s2
     h = hover(true_plant, (0.0, 0.0, 1.0))
     integ = Integrator(true_plant, h.x0, dt_s=1e-3, motor_lag_s=motor_lag_s, omega=h.u0,
-                       ext_force_n=np.array(wind_n))  # fmt: skip
+                       ext_force_n=np.array([*wind_n, 0.0, 0.0, 0.0, quad_drag_n_s_m]))  # fmt: skip
     ctrl = HoldController(design_hold_gain(plant), af.omega_max_rad_s,
                           h.x0[list(PAYLOAD_POSITION)], 0.0)  # fmt: skip
     n = int(round(duration_s * 1000))
@@ -179,7 +182,8 @@ def fly(
             if i % periods[s.name]:
                 continue
             if qdd is None:
-                qdd = accelerations(true_plant, x, integ.omega, np.array(wind_n))
+                qdd = accelerations(true_plant, x, integ.omega, np.array(wind_n),
+                                    quad_drag_n_s_m=quad_drag_n_s_m)  # fmt: skip
             z = truth_values(s.name, x, qdd, L, g) + rng.normal(0.0, s.std)
             if s.name == "cable":
                 q = 2 * math.pi / cable_counts_per_rev
@@ -273,6 +277,7 @@ def closed_loop(
     engage_after_s: float = 1.5,
     cable_counts_per_rev: int = 4096,
     tamper=None,
+    quad_drag_n_s_m: float = drag.DEFAULT_N_S_M,
 ) -> ClosedLoop:
     """Hover under the vehicle's controller for ``engage_after_s`` (the estimator converging,
     as in the bridge's pre-stream), then fly ``reference`` with ``law`` on the estimate
@@ -285,7 +290,8 @@ def closed_loop(
     L, g = af.cable_length_m, af.gravity_m_s2
     start = reference.sample(0.0).x_d
     h = hover(plant, tuple(start[list(PAYLOAD_POSITION)]))
-    integ = Integrator(plant, h.x0, dt_s=1e-3, motor_lag_s=motor_lag_s, omega=h.u0)
+    integ = Integrator(plant, h.x0, dt_s=1e-3, motor_lag_s=motor_lag_s, omega=h.u0,
+                       ext_force_n=np.array([0.0] * 6 + [quad_drag_n_s_m]))  # fmt: skip
     hold = HoldController(design_hold_gain(plant), af.omega_max_rad_s,
                           h.x0[list(PAYLOAD_POSITION)], 0.0)  # fmt: skip
     periods = {s.name: max(1, int(round(1000.0 / s.rate_hz))) for s in sensors}
@@ -304,7 +310,7 @@ def closed_loop(
             if i % periods[s.name]:
                 continue
             if qdd is None:
-                qdd = accelerations(plant, x, integ.omega)
+                qdd = accelerations(plant, x, integ.omega, quad_drag_n_s_m=quad_drag_n_s_m)
             z = truth_values(s.name, x, qdd, L, g)
             if s.name == "cable":
                 q = 2 * math.pi / cable_counts_per_rev

@@ -73,3 +73,18 @@ def test_step_on_the_estimate_without_a_cable_sensor(tmp_path, gains_cache):
     s = _summary(log_dir, truth)
     assert s["final_error_m"] <= 0.03
     assert s["estimation"]["cable_angle_rms_rad"] <= math.radians(3.0)
+
+
+def test_harsh_realism_is_refused_safely_before_offboard(tmp_path, gains_cache):
+    """Decimetre-grade sensing against the default (RTK-grade) noise: the estimator sees
+    every position reading gated, never converges, and the bridge refuses the flight with
+    the estimator's reason before it ever switches to OFFBOARD (never flown, never diverged).
+    ``EstimatorConfig.for_grade("harsh")`` flies it (docs/estimation.md)."""
+    if not _vehicle_has("--realism"):
+        pytest.skip("the vehicle has no --realism")
+    res, _, _ = _fly(tmp_path, gains_cache, ["--realism", "harsh"],
+                     ["--cable-sensor", "mavlink", "--motor-lag", "0.05"])  # fmt: skip
+    assert res.returncode != 0
+    assert "estimator did not converge" in res.stderr
+    assert "never in OFFBOARD" in res.stderr
+    assert "mission complete" not in res.stderr

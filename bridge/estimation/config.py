@@ -153,6 +153,10 @@ class EstimatorConfig:
         Prior standard deviation of a steady force on the payload per axis, N (wind drag):
         0 (the default, calm air) leaves it out of the filter; above 0 it is estimated, a
         random walk (three more states), from the cable's lean against the model's.
+    momentum_drag_1_s
+        The quad's linear drag as an acceleration per airspeed, 1/s, on the airframe's
+        whole mass: PX4 EKF2's propeller momentum drag EKF2_MCOEF (its default 0.15, what
+        the simulated vehicle's SIM_DRAG_QUAD is built from; 0: no drag in the model).
     esc_weight
         Share of an ESC sample's difference from the rotor model that is believed (0..1].
     """
@@ -180,6 +184,7 @@ class EstimatorConfig:
     cable_length_std_m: float | None = None
     payload_mass_std_kg: float | None = None
     wind_force_std_n: float = 0.0
+    momentum_drag_1_s: float = 0.15
 
     def __post_init__(self) -> None:
         if not (0.5 < self.gate_probability < 1.0):
@@ -192,7 +197,7 @@ class EstimatorConfig:
                      "max_position_std_m", "max_angle_std_rad", "max_sensor_age_s",
                      "cable_offset_std_rad", "position_bias_std_m"):  # fmt: skip
             _positive(self, name)
-        for name in ("converge_min_s", "motor_lag_s"):
+        for name in ("converge_min_s", "motor_lag_s", "momentum_drag_1_s"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise EstimatorConfigError(f"{name} must be a finite number >= 0, got {value!r}")

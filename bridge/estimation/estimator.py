@@ -130,7 +130,11 @@ class PayloadEstimator:
         self.config = config
         self.required = tuple(required)
         self._mixer = np.ascontiguousarray(plant.mixer, dtype=float)
-        self._params = np.ascontiguousarray(plant.params, dtype=float)
+        base = np.asarray(plant.params, dtype=float)
+        # The quad's linear drag coefficient after the plant's own parameters (kernels):
+        # EKF2's momentum drag on the airframe's whole mass.
+        drag = config.momentum_drag_1_s * float(base[0] + base[1])
+        self._params = np.ascontiguousarray(np.append(base, drag))
         self.cable_length_m = float(self._params[2])
         self.payload_mass_kg = float(self._params[0])
         pn = config.process_noise

@@ -119,23 +119,29 @@ def _cable_length(x, p):
 
 #: Length of the scratch array :func:`_derivative` works in (external force, wrench, q'',
 #: M11, M22, parameters): allocated once per kernel call, not once per evaluation.
-WORK = 3 + 6 + 8 + 25 + 9 + 7
+WORK = 7 + 6 + 8 + 25 + 9 + 8
+#: The parameter vector's optional eighth entry: the quad's linear drag coefficient k,
+#: N/(m/s): the force k (v_air - v_Q) at its centre (the plant kernels' ``ext[6]``; the air
+#: taken as still: a wind's force on the payload is the wind states').
+QUAD_DRAG = 7
 
 
 @_njit
 def _derivative(x, omega, mixer, p, dx, ws):
     """x' of the filter state (the plant's; the parameters and offsets beyond it are
     constant: their random walks are the process noise's); ``ws`` is scratch (WORK)."""
-    ext = ws[0:3]
+    ext = ws[0:7]
     ext[:] = 0.0
     if x.shape[0] > WIND_Z:
         ext[0] = x[WIND_X]
         ext[1] = x[WIND_Y]
         ext[2] = x[WIND_Z]
+    if p.shape[0] > QUAD_DRAG:
+        ext[6] = p[QUAD_DRAG]
     for i in range(N, x.shape[0]):
         dx[i] = 0.0
     if x.shape[0] > PAYLOAD_MASS:
-        pe = ws[51:58]
+        pe = ws[55 : 55 + p.shape[0]]
         pe[:] = p
         pe[_LR] = max(x[CABLE_LENGTH], MIN_CABLE_M)
         pe[_MP] = max(x[PAYLOAD_MASS], MIN_MASS_KG)
@@ -147,10 +153,10 @@ def _derivative(x, omega, mixer, p, dx, ws):
         ext,
         p,
         dx,
-        ws[3:9],
-        ws[9:17],
-        ws[17:42].reshape((5, 5)),
-        ws[42:51].reshape((3, 3)),
+        ws[7:13],
+        ws[13:21],
+        ws[21:46].reshape((5, 5)),
+        ws[46:55].reshape((3, 3)),
     )
 
 
