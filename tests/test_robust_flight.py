@@ -113,19 +113,16 @@ def test_robust_design_flies_the_step_at_the_box_corners(tmp_path, mass_scale, c
 
 
 #: Corners where the true final error is still over 3 cm, measured (lockstep, the default
-#: seed): the estimator learns the cable length (within 0.6 cm) and the payload mass (within
-#: 0.2 g) during the step, and places the payload within 1.2-1.6 cm of the truth at the end,
-#: of which 1.0 cm is the vehicle's position-estimate bias walk (SIM_POS_RW, unobservable to
-#: any estimator: it is in the quad position the autopilot reports). The rest is the law:
-#: at the mission's end (10.5 s) the robust design is still 2.0-3.4 cm from the reference on
-#: its own estimate (mostly in x, still settling; on the truth at nominal it is 2.0 cm off).
-_SHORT = {
-    (0.5, 1.0): "true final error 3.13 cm: the law 2.9 cm from the reference at 10.5 s",
-    (1.5, 1.0): "true final error 3.30 cm: the law 2.6 cm from the reference at 10.5 s",
-    (0.5, 0.7): "true final error 3.9 cm: the law 3.8 cm from the reference at 10.5 s",
-    (1.5, 0.7): "true final error 4.08 cm: the law 3.4 cm from the reference at 10.5 s",
-    (1.5, 1.3): "true final error 3.28 cm: the law 2.3 cm from the reference at 10.5 s",
-}
+#: seed). The estimator learns the cable length (within 0.6 cm) and the payload mass (within
+#: 0.2 g) during the step and places the payload within 1.0-1.5 cm of the truth at the end, of
+#: which 1.0 cm is the vehicle's position-estimate bias walk (SIM_POS_RW: it is in the quad
+#: position the autopilot reports, unobservable to any estimator). The rest is the law: since
+#: the vehicle's quad drag (SIM_DRAG_QUAD 0.09 N/(m/s) at nominal) the robust design ends the
+#: 10.5 s mission 6-7 cm from the reference on the truth as on its estimate (nominal payload:
+#: 6.4 cm on the truth); before that drag it ended 2-4 cm off (docs/estimation.md).
+_DRAG = "the law ends 6-7.6 cm from the reference at 10.5 s since the quad's drag"
+_SHORT = {corner: _DRAG for corner in ((0.5, 1.0), (1.5, 1.0), (0.5, 0.7), (0.5, 1.3),
+                                       (1.5, 0.7), (1.5, 1.3))}  # fmt: skip
 
 
 @pytest.mark.slow
