@@ -119,38 +119,32 @@ def test_robust_design_flies_the_step_at_the_box_corners(tmp_path, mass_scale, c
     assert final < 0.03
 
 
-_CABLE_UNKNOWN = pytest.mark.xfail(
-    strict=True,
-    reason="the estimator places the payload with the nominal cable length: 30 % off is "
-    "15 cm (measured true final errors 13.9-16.6 cm at the four corners)",
-)
-
-
-_JUST_OVER = pytest.mark.xfail(
-    strict=True,
-    reason="payload mass alone off: true final errors measured 3.42 cm (0.5x) and 3.38 cm "
-    "(1.5x) on the estimate, just over the 3 cm goal (not yet explained)",
-)
+#: Corners where the true final error is still over 3 cm, measured (lockstep, the default
+#: seed). The estimator learns the cable length (within 0.6 cm) and the payload mass (within
+#: 0.2 g) during the step and places the payload within 1.0-1.5 cm of the truth at the end, of
+#: which 1.0 cm is the vehicle's position-estimate bias walk (SIM_POS_RW: it is in the quad
+#: position the autopilot reports, unobservable to any estimator). The rest is the law: since
+#: the vehicle's quad drag (SIM_DRAG_QUAD 0.09 N/(m/s) at nominal) the robust design ends the
+#: 10.5 s mission 6-7 cm from the reference on the truth as on its estimate (nominal payload:
+#: 6.4 cm on the truth); before that drag it ended 2-4 cm off (docs/estimation.md).
+_DRAG = "the law ends 6-7.6 cm from the reference at 10.5 s since the quad's drag"
+_SHORT = {corner: _DRAG for corner in ((0.5, 1.0), (1.5, 1.0), (0.5, 0.7), (0.5, 1.3),
+                                       (1.5, 0.7), (1.5, 1.3))}  # fmt: skip
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    "mass_scale, cable_scale",
-    [
-        pytest.param(0.5, 1.0, marks=_JUST_OVER),
-        pytest.param(1.5, 1.0, marks=_JUST_OVER),
-        pytest.param(0.5, 0.7, marks=_CABLE_UNKNOWN),
-        pytest.param(0.5, 1.3, marks=_CABLE_UNKNOWN),
-        pytest.param(1.5, 0.7, marks=_CABLE_UNKNOWN),
-        pytest.param(1.5, 1.3, marks=_CABLE_UNKNOWN),
-    ],
-)
+    "mass_scale, cable_scale", [(0.5, 1.0), (1.5, 1.0), (0.5, 0.7), (0.5, 1.3), (1.5, 0.7),
+                                (1.5, 1.3)],
+)  # fmt: skip
 def test_robust_design_on_the_estimate_at_the_box_corners(tmp_path, mass_scale, cable_scale):
     # The goal: nominal realism, the bridge on its estimator, a corner of the box in
     # the physics only; the oracle is the truth in the vehicle's own .tlog.
     import json
     import subprocess
 
+    from quadpayload.bridge.analysis.estimation_score import read_truth
+    from quadpayload.bridge.flight.estimator_log import read_estimator_log
     from tests.bridge_harness import cli
 
     true = _true_params(tmp_path, mass_scale, cable_scale)
@@ -163,11 +157,25 @@ def test_robust_design_on_the_estimate_at_the_box_corners(tmp_path, mass_scale, 
                   "--state-source", "estimate", "--cable-sensor", "mavlink",
                   "--motor-lag", "0.03")  # fmt: skip
     assert res.returncode == 0, res.stderr
+    # The estimator's part: the payload where it truly hangs at the end (the airframe file's
+    # cable length would put it 15 cm off at the 0.7x and 1.3x corners).
+    est = read_estimator_log(log_dir / "estimator.csv")
+    x_true = read_truth(truth).at(est["t_vehicle_s"][-1:])[0]
+    pos = list(PAYLOAD_POSITION)
+    est_error = float(np.linalg.norm(est["xhat"][-1, pos] - x_true[pos]))
     out = subprocess.run(cli("log", "summary", str(log_dir), "--truth", str(truth), "--json"),
                          capture_output=True, text=True, timeout=120)  # fmt: skip
     assert out.returncode == 0, out.stderr
     s = json.loads(out.stdout)
     assert s["state_source"] == "estimate"
     print(f"corner {mass_scale}x payload {cable_scale}x cable, on the estimate: true final "
-          f"error {s['final_error_m'] * 100:.2f} cm")  # fmt: skip
+          f"error {s['final_error_m'] * 100:.2f} cm, estimate {est_error * 100:.2f} cm off "
+          f"the true payload")  # fmt: skip
+    assert est_error <= 0.02
+    short = _SHORT.get((mass_scale, cable_scale))
+    if short is not None:
+        # a strict expected failure: reaching the goal means the entry must go
+        if s["final_error_m"] <= 0.03:
+            pytest.fail(f"now within 3 cm ({s['final_error_m'] * 100:.2f}): drop it from _SHORT")
+        pytest.xfail(short)
     assert s["final_error_m"] <= 0.03
