@@ -514,7 +514,7 @@ _SIM_SPECS: list[ParamSpec] = [
     _sim("SIM_DRAG_PAY", 0.0, 0.0, 10.0, "m^2", "payload drag area C_d A"),
     _sim(
         "SIM_DRAG_QUAD",
-        0.09,
+        0.0,
         0.0,
         100.0,
         "N/(m/s)",

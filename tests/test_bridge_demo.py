@@ -11,12 +11,6 @@ from tests.bridge_harness import ROOT, cli
 
 
 @pytest.mark.slow  # ~1.5 min in lockstep: two missions through two processes
-@pytest.mark.xfail(
-    strict=True,
-    reason="main's nominal vehicle since the quad-drag merge (3374353..6008842, 13:50 UTC "
-    "2026-12-17): the mixed star at nominal realism 9.15 cm RMS on the truth, 7.5 cm on the "
-    "estimate (1.37 cm before); the demo's star (2.0 cm RMS before) exceeds its 3 cm",
-)
 def test_demo_flies_both_missions_and_writes_the_report(tmp_path):
     out = tmp_path / "demo"
     res = subprocess.run(cli("demo", "--out", str(out), "--lockstep"), capture_output=True,

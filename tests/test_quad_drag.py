@@ -96,13 +96,15 @@ def _quad_position(x):
     return np.array([x[0], x[2], x[4]]) + LR * np.array(rho(x[ALPHA], x[BETA]))
 
 
-def test_presets_ideal_has_no_quad_drag_nominal_and_harsh_sihs_default():
+def test_presets_ideal_and_nominal_have_no_quad_drag_harsh_ekf2s_momentum_drag():
     base = ParamSet.defaults()
-    # nominal (the schema's default): EKF2_MCOEF on what the shipped rotors carry.
-    assert base[drag.PARAM] == pytest.approx(drag.DEFAULT_N_S_M)
+    # nominal (the schema's default): calm air, no drag, as the payload's SIM_DRAG_PAY.
+    assert base[drag.PARAM] == 0.0 == drag.DEFAULT_N_S_M
+    assert served_params(base.replace(SIM_DRAG_QUAD=3.0), "nominal", None)[drag.PARAM] == 0.0
+    # harsh: EKF2_MCOEF on what the shipped rotors carry.
     af = Airframe.from_file()
     assert drag.AIRFRAME_MASS_KG == pytest.approx(af.quad_mass_kg + af.payload_mass_kg)
-    assert drag.DEFAULT_N_S_M == pytest.approx(0.15 * drag.AIRFRAME_MASS_KG)
+    assert drag.EKF2_DRAG_N_S_M == pytest.approx(0.15 * drag.AIRFRAME_MASS_KG)
     assert served_params(base.replace(SIM_DRAG_QUAD=3.0), "ideal", None)[drag.PARAM] == 0.0
     assert served_params(base, "harsh", None)[drag.PARAM] == pytest.approx(0.09)
     assert served_params(base.replace(SIM_DRAG_QUAD=3.0), None, None)[drag.PARAM] == 3.0

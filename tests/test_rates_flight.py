@@ -30,11 +30,6 @@ STEP = np.array([-1.0, 1.0, 1.0])
 #: 3374353..6008842 merged from sensing): the mixed star at nominal realism measured 9.15 cm
 #: RMS on the truth and 7.5 (motors) / 8.6 cm (rates) on the estimate, 1.37 / 1.33 cm before;
 #: the rates step settled in 5.52 s (1.36 x the motor-level 4.07 s; 4.85 s before).
-_NOMINAL_REGRESSION = (
-    "main's nominal vehicle since the quad-drag merge: star 7-9 cm RMS, truth or estimate"
-)
-
-
 def test_synth_plant_rates_writes_a_certified_gains_file(tmp_path, airframe):
     out = tmp_path / "rates.json"
     res = subprocess.run(cli("synth", "--plant", "rates", "--design", "lqr", "-o", str(out)),
@@ -126,9 +121,7 @@ def _fly_rates(tmp_path, realism, mission, timeout_s=300):
 @pytest.mark.slow
 @pytest.mark.parametrize(
     ("realism", "tolerance_m"),
-    [pytest.param("nominal", 0.03, marks=pytest.mark.xfail(strict=False,
-                                                            reason=_NOMINAL_REGRESSION)),
-     ("ideal", 0.02)],
+    [("nominal", 0.03), ("ideal", 0.02)],
 )  # fmt: skip
 def test_two_process_rates_step_on_the_estimate_ends_on_target(tmp_path, plant, airframe,
                                                                realism, tolerance_m):  # fmt: skip
@@ -168,9 +161,7 @@ def test_two_process_rates_step_on_the_estimate_ends_on_target(tmp_path, plant, 
 @pytest.mark.slow
 @pytest.mark.parametrize(
     ("realism", "tolerance_m"),
-    [pytest.param("nominal", 0.03, marks=pytest.mark.xfail(strict=True,
-                                                            reason=_NOMINAL_REGRESSION)),
-     ("ideal", 0.02)],
+    [("nominal", 0.03), ("ideal", 0.02)],
 )  # fmt: skip
 def test_two_process_rates_star_on_the_estimate_tracks_within_tolerance(tmp_path, realism,
                                                                          tolerance_m):  # fmt: skip

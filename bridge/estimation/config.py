@@ -155,8 +155,9 @@ class EstimatorConfig:
         random walk (three more states), from the cable's lean against the model's.
     momentum_drag_1_s
         The quad's linear drag as an acceleration per airspeed, 1/s, on the airframe's
-        whole mass: PX4 EKF2's propeller momentum drag EKF2_MCOEF (its default 0.15, what
-        the simulated vehicle's SIM_DRAG_QUAD is built from; 0: no drag in the model).
+        whole mass: PX4 EKF2's propeller momentum drag EKF2_MCOEF. 0 (the default: the
+        simulated vehicle's nominal air, no drag) leaves it out; a real airframe's is about
+        PX4's default 0.15, which the ``harsh`` grade and vehicle preset use.
     esc_weight
         Share of an ESC sample's difference from the rotor model that is believed (0..1].
     """
@@ -184,7 +185,7 @@ class EstimatorConfig:
     cable_length_std_m: float | None = None
     payload_mass_std_kg: float | None = None
     wind_force_std_n: float = 0.0
-    momentum_drag_1_s: float = 0.15
+    momentum_drag_1_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not (0.5 < self.gate_probability < 1.0):
@@ -253,5 +254,6 @@ class EstimatorConfig:
             converged_position_std_m=0.10, converged_angle_std_rad=math.radians(2.0),
             max_position_std_m=0.5, max_angle_std_rad=math.radians(8.0),
             cable_length_std_m=0.0, payload_mass_std_kg=0.0, wind_force_std_n=0.05,
+            momentum_drag_1_s=0.15,
         )  # fmt: skip
         return dataclasses.replace(base, **overrides)
