@@ -127,13 +127,13 @@ def test_missing_indices_are_requested_again():
 
 
 class _DeafCommandTaker:
-    """A vehicle end on a link that loses the first ``lost`` SET_MESSAGE_INTERVAL commands
-    (or their acks): it answers from the next one on."""
+    """A vehicle end on a link that loses the first ``lost`` COMMAND_LONGs of ``command``
+    (or their acks): it answers from the next one on, and keeps each one's confirmation."""
 
-    def __init__(self, port, lost):
+    def __init__(self, port, lost, command=mav.MAV_CMD_SET_MESSAGE_INTERVAL):
         self.conn = link.open_link(f"udpout:127.0.0.1:{port}", source_system=1,
                                    source_component=1)  # fmt: skip
-        self.lost, self.seen = lost, 0
+        self.lost, self.seen, self.command, self.confirmations = lost, 0, command, []
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
@@ -143,9 +143,10 @@ class _DeafCommandTaker:
         while not self.stop.is_set() and time.monotonic() < deadline:
             self.conn.mav.heartbeat_send(2, 12, 1, 0, 3)
             msg = self.conn.recv_match(type="COMMAND_LONG", blocking=True, timeout=0.1)
-            if msg is None or msg.command != mav.MAV_CMD_SET_MESSAGE_INTERVAL:
+            if msg is None or msg.command != self.command:
                 continue
             self.seen += 1
+            self.confirmations.append(msg.confirmation)
             if self.seen > self.lost:
                 self.conn.mav.command_ack_send(msg.command, mav.MAV_RESULT_ACCEPTED)
 
@@ -167,3 +168,27 @@ def test_a_stream_request_survives_nine_lost_round_trips():
         taker.close()
         conn.close()
     assert taker.seen == 10
+
+
+@pytest.mark.parametrize(
+    "command, start",
+    [
+        (mav.MAV_CMD_DO_SET_MODE, lambda conn: link.set_mode(conn, "offboard")),
+        (mav.MAV_CMD_COMPONENT_ARM_DISARM, lambda conn: link.arm(conn)),
+    ],
+    ids=["offboard", "arm"],
+)
+def test_start_up_commands_survive_nine_lost_round_trips(command, start):
+    # Setting a mode or arming twice changes nothing, so they are retried as long as the
+    # stream requests: 16 tries, each resend with the next MAVLink confirmation number.
+    port = free_udp_port()
+    conn = link.open_link(f"udpin:127.0.0.1:{port}")
+    taker = _DeafCommandTaker(port, lost=9, command=command)
+    try:
+        link.wait_heartbeat(conn, timeout_s=10)
+        start(conn)  # raises unless accepted
+    finally:
+        taker.close()
+        conn.close()
+    assert taker.seen == 10
+    assert taker.confirmations == list(range(10))

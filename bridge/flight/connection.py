@@ -407,6 +407,12 @@ def fetch_params(
     return VehicleParams(values)
 
 
+#: Tries of a command that changes nothing when repeated (stream requests, mode, arming): at
+#: 50 % loss each way a round trip succeeds one time in four, so 16 tries fail one time in 100
+#: where 8 failed one in 10 (docs/reliability.md, defect 15).
+IDEMPOTENT_TRIES = 16
+
+
 def command_long(
     conn: Any,
     command: int,
@@ -459,7 +465,7 @@ def set_message_interval(
         _MAV_CMD_SET_MESSAGE_INTERVAL,
         (message_id, interval_us),
         timeout_s=8.0,
-        retries=16,
+        retries=IDEMPOTENT_TRIES,
         on_message=on_message,
     )
     if result != _MAV_RESULT_ACCEPTED:
@@ -474,9 +480,12 @@ def set_mode(
     *,
     armed: bool = True,
     on_message: Callable[[Any], None] | None = None,
-    timeout_s: float = 3.0,
+    timeout_s: float = 6.0,
 ) -> None:
     """Switch the PX4 flight mode (``offboard``, ``hold`` or ``land``) with DO_SET_MODE.
+
+    Asking for the mode the vehicle is already in changes nothing, so it is retried as long as
+    a stream request (:data:`IDEMPOTENT_TRIES` of 0.375 s by default).
 
     Raises
     ------
@@ -486,7 +495,12 @@ def set_mode(
     main, sub = MODES[mode]
     base = _MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (_MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
     result = command_long(
-        conn, _MAV_CMD_DO_SET_MODE, (base, main, sub), timeout_s, on_message=on_message
+        conn,
+        _MAV_CMD_DO_SET_MODE,
+        (base, main, sub),
+        timeout_s,
+        IDEMPOTENT_TRIES,
+        on_message=on_message,
     )
     if result != _MAV_RESULT_ACCEPTED:
         raise CommandRefusedError(f"vehicle refused mode {mode.upper()} (MAV_RESULT {result})")
@@ -496,11 +510,12 @@ def arm(
     conn: Any,
     arm: bool = True,
     on_message: Callable[[Any], None] | None = None,
-    timeout_s: float = 3.0,
+    timeout_s: float = 6.0,
 ) -> None:
-    """Arm (or disarm) with COMPONENT_ARM_DISARM."""
+    """Arm (or disarm) with COMPONENT_ARM_DISARM, retried as :func:`set_mode` is (arming an
+    armed vehicle changes nothing)."""
     result = command_long(conn, _MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0,),
-                          timeout_s, on_message=on_message)  # fmt: skip
+                          timeout_s, IDEMPOTENT_TRIES, on_message=on_message)  # fmt: skip
     if result != _MAV_RESULT_ACCEPTED:
         what = "arming" if arm else "disarming"
         raise CommandRefusedError(f"vehicle refused {what} (MAV_RESULT {result})")
