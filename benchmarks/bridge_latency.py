@@ -1,16 +1,19 @@
 """Bridge loop latency against the simulated vehicle (two processes, loopback UDP).
 
-For each control rate the simulated vehicle runs in real time (``quadpayload sim``) and the
-bridge (``quadpayload fly``) flies a short step; the latency of every control step (from the
-arrival of the PAYLOAD_STATE that triggered it to the motor command leaving) is read from the
-bridge's ``internals.csv``. Prints median, p99 and max per rate, whether p99 stays under one
-control period, and the time a live re-synthesis (mixed design, new payload mass) takes in a
-prepared worker process.
+For each state source (``--sources``: the estimate, ``fly``'s default, and the truth) and
+control rate the simulated vehicle runs in real time (``quadpayload sim --realism R``, nominal
+by default) and the bridge (``quadpayload fly --state-source S``) flies a short step; the
+latency of every control step is read from the bridge's ``internals.csv``: from the arrival of
+the telemetry message that triggered the step (ATTITUDE on the estimate, PAYLOAD_STATE on
+the truth) to the motor command leaving, which on the estimate covers the fusion of what
+arrived since the last step and the prediction to the command's instant. Prints median, p99
+and max per source and rate, whether p99 stays under one control period, and the time a live
+re-synthesis (mixed design, new payload mass) takes in a prepared worker process.
 
 Usage::
 
     .venv/bin/python benchmarks/bridge_latency.py [--rates 250 500 1000] [--rt-priority 20]
-        [--duration 4] [--skip-resynthesis]
+        [--duration 4] [--sources estimate truth] [--realism nominal] [--skip-resynthesis]
 
 The machine's load matters (2 shared cores here): the load average is printed with the
 figures.
@@ -37,15 +40,31 @@ from quadpayload.bridge.flight.internals_log import read_internals  # noqa: E402
 
 
 def fly_once(
-    rate_hz: float, duration_s: float, rt_priority: int, work: Path, vehicle_rt: int = 0
+    rate_hz: float,
+    duration_s: float,
+    rt_priority: int,
+    work: Path,
+    vehicle_rt: int = 0,
+    source: str = "estimate",
+    realism: str = "nominal",
 ) -> dict:
-    """One real-time flight at ``rate_hz``; the latency figures of its log."""
+    """One real-time flight at ``rate_hz`` on ``source``; the latency figures of its log."""
     port = free_udp_port()
-    log_dir = work / f"rate{int(rate_hz)}"
+    log_dir = work / f"{source}-rate{int(rate_hz)}"
     mission = work / "mission.json"
     mission.write_text(json.dumps({"kind": "step", "duration_s": duration_s}))
     sim = subprocess.Popen(
-        cli("sim", "--spawn", "hover", "--truth", "--link", f"udpout:127.0.0.1:{port}"),
+        cli(
+            "sim",
+            "--spawn",
+            "hover",
+            "--truth",
+            "--realism",
+            realism,
+            "--link",
+            f"udpout:127.0.0.1:{port}",
+            *(["--rt-priority", str(vehicle_rt)] if vehicle_rt else []),
+        ),  # fmt: skip
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         cwd=ROOT,
@@ -66,6 +85,8 @@ def fly_once(
             "--gains-cache",
             str(work / "cache"),
             "--no-resynthesis",
+            "--state-source",
+            source,
             # Latency is measured here, not tracking: a 4 s step has not settled when it ends.
             "--arrival-tolerance",
             "3",
@@ -76,13 +97,15 @@ def fly_once(
     finally:
         stop_process(sim)
     if res.returncode != 0:
-        return {"rate_hz": rate_hz, "error": res.stderr.strip().splitlines()[-1]}
+        lines = res.stderr.strip().splitlines() or ["(no output)"]
+        return {"rate_hz": rate_hz, "source": source, "error": lines[-1]}
     d = read_internals(log_dir / "internals.csv")
     lat = d["latency_s"][np.isfinite(d["latency_s"])] * 1e3
     period_ms = 1e3 / rate_hz
     dt = np.diff(d["t_s"])
     return {
         "rate_hz": rate_hz,
+        "source": source,
         "steps": int(len(lat)),
         "achieved_rate_hz": float(1.0 / np.median(dt)),
         "median_ms": float(np.median(lat)),
@@ -128,6 +151,10 @@ def main() -> int:
         default=0,
         help="pass --rt-priority N to the simulated vehicle",
     )
+    parser.add_argument(
+        "--sources", nargs="+", choices=("estimate", "truth"), default=["estimate", "truth"]
+    )
+    parser.add_argument("--realism", choices=("ideal", "nominal", "harsh"), default="nominal")
     parser.add_argument("--skip-resynthesis", action="store_true")
     args = parser.parse_args()
     print(
@@ -136,26 +163,29 @@ def main() -> int:
     )
     rows = []
     with tempfile.TemporaryDirectory(prefix="qp-bench-") as work:
-        for rate in args.rates:
+        for source, rate in ((s, r) for s in args.sources for r in args.rates):
             row = fly_once(
-                rate, args.duration, args.rt_priority, Path(work), args.vehicle_rt_priority
-            )
+                rate, args.duration, args.rt_priority, Path(work), args.vehicle_rt_priority,
+                source, args.realism,
+            )  # fmt: skip
             rows.append(row)
             if "error" in row:
-                print(f"{rate:7.0f} Hz  failed: {row['error']}")
+                print(f"{source:8s} {rate:7.0f} Hz  failed: {row['error']}")
                 continue
             print(
-                f"{rate:7.0f} Hz  steps {row['steps']:5d}"
+                f"{source:8s} {rate:7.0f} Hz  steps {row['steps']:5d}"
                 f"  achieved {row['achieved_rate_hz']:7.1f} Hz"
                 f"  latency median {row['median_ms']:.3f} ms  p99 {row['p99_ms']:.3f} ms"
                 f"  max {row['max_ms']:.3f} ms  p99 < period: {row['p99_under_period']}"
+                f"  (realism {args.realism}; load {os.getloadavg()[0]:.2f})"
             )
-    ok = [r["rate_hz"] for r in rows if r.get("p99_under_period")]
-    print(
-        f"highest rate with p99 under one period: {max(ok):g} Hz"
-        if ok
-        else "no rate kept p99 under one period"
-    )
+    for source in args.sources:
+        ok = [r["rate_hz"] for r in rows if r["source"] == source and r.get("p99_under_period")]
+        print(
+            f"{source}: highest rate with p99 under one period: {max(ok):g} Hz"
+            if ok
+            else f"{source}: no rate kept p99 under one period"
+        )
     if not args.skip_resynthesis:
         r = resynthesis_time()
         print(
