@@ -19,6 +19,7 @@ from quadpayload.bridge.estimation import (
     CABLE,
     EstimatorConfig,
     EstimatorConfigError,
+    EstimatorError,
     PayloadEstimator,
     Reading,
 )
@@ -179,6 +180,19 @@ class TestTime:
         rd = Reading("cable", est.now_s + 1.0, (CABLE,), np.zeros(2), np.full(2, 0.004))
         assert est.add(rd) == "future"
         assert est.counters.future == 1
+
+    def test_covariance_alone_is_the_estimates_grown_over_the_prediction(self, flight):
+        est = _estimator()
+        with pytest.raises(EstimatorError, match="not initialized"):
+            est.covariance()
+        es.replay(dataclasses.replace(flight, t_s=flight.t_s[:2001]), est)
+        t = est.now_s + 0.02  # where a command applies, beyond the fusion horizon
+        P = est.covariance(t)
+        np.testing.assert_array_equal(P, est.estimate(t).P)
+        fused = np.diag(est.P)[:16]
+        assert np.all(np.diag(P) >= fused) and np.any(np.diag(P) > 1.01 * fused)
+        assert est.covariance(est.t_s).shape == (16, 16)
+        np.testing.assert_array_equal(est.covariance(est.t_s), est.P[:16, :16])
 
 
 # --------------------------------------------------------------------------- faults

@@ -537,6 +537,25 @@ class PayloadEstimator:
                 k.propagate_covariance(P, self._A, self._q, span)
         return Estimate(t, x[:N_STATES].copy(), P[:N_STATES, :N_STATES].copy(), self.t_s)
 
+    def covariance(self, t_s: float | None = None) -> np.ndarray:
+        """The covariance (16 x 16) of :meth:`estimate` at ``t_s`` (default "now") without
+        propagating the state again (the flight logs it after the law has had the state).
+
+        Raises
+        ------
+        EstimatorError
+            Before initialization.
+        """
+        if self.initialized_s is None:
+            raise EstimatorError("the estimator is not initialized yet")
+        t = self.now_s if t_s is None else float(t_s)
+        P = self.P
+        span = t - self.t_s
+        if span > _SAME_INSTANT_S:
+            P = self.P.copy()
+            k.propagate_covariance(P, self._A, self._q, span)
+        return P[:N_STATES, :N_STATES].copy()
+
     def convergence(self) -> str | None:
         """None once :meth:`converged`, else why not (one line)."""
         if self.initialized_s is None or self.now_s is None:

@@ -332,9 +332,10 @@ class EstimatedState:
     def write_log(self, t_m: float) -> None:
         """Log the step: the estimate the law got, with its covariance at that instant."""
         if self.log is not None and self.last is not None:
-            full = self.estimator.estimate(self.last.t_s)
-            self.log.write(t_m, Estimate(self.last.t_s, self.last.x, full.P, full.horizon_s),
-                           self.estimator)  # fmt: skip
+            # The covariance alone: the state was propagated for the law already.
+            est = self.estimator
+            P = est.covariance(self.last.t_s)
+            self.log.write(t_m, Estimate(self.last.t_s, self.last.x, P, est.t_s), est)
 
     def close(self) -> dict[str, int]:
         """Close the log; returns the final counters."""
