@@ -319,10 +319,10 @@ class PayloadEstimator:
         outcome = _OUTCOMES.get(status, "singular")
         self._count(item, outcome)
         st.last_innovation = y
-        st.last_nis = float(nis[0])
-        ratio = min(float(nis[0]) / m, 100.0)  # bounded: one outlier must not dominate
+        st.last_nis = nis_value = float(nis[0])
+        ratio = min(nis_value / m, 100.0)  # bounded: one outlier must not dominate
         st.nis_ratio = ratio if math.isnan(st.nis_ratio) else 0.98 * st.nis_ratio + 0.02 * ratio
-        self.last_step_nis[r.sensor] = float(nis[0])
+        self.last_step_nis[r.sensor] = nis_value
         if outcome == "fused":
             st.last_fused_s = max(st.last_fused_s, item.t_s)
             st.first_gated_s = None
@@ -530,7 +530,9 @@ class PayloadEstimator:
             h = span / n
             speed = self.rotors.speed_tuple
             omegas = np.array([speed(self.t_s + (i + 0.5) * h) for i in range(n)])
-            if k.propagate_state(x, omegas, np.full(n, h), self._mixer, self._params) != 0:
+            dts = np.empty(n)
+            dts.fill(h)  # np.full's Python costs more than the fill
+            if k.propagate_state(x, omegas, dts, self._mixer, self._params) != 0:
                 x = self.x.copy()
             if with_covariance:
                 P = self.P.copy()

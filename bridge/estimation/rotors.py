@@ -18,6 +18,13 @@ import math
 import numpy as np
 
 
+def _floats(values: object) -> tuple[float, ...]:
+    """``values`` as a tuple of Python floats (an array's ``tolist`` is the cheap way)."""
+    if isinstance(values, np.ndarray):
+        return tuple(values.astype(float, copy=False).ravel().tolist())
+    return tuple(float(v) for v in values)
+
+
 class RotorSpeeds:
     """History of commanded and measured rotor speeds (model rotor order, rad/s).
 
@@ -58,7 +65,7 @@ class RotorSpeeds:
             t_s = self._cmd_t[-1]
         w = self._propagate_tuple(t_s)
         self._cmd_t.append(t_s)
-        self._cmd.append(tuple(float(v) for v in omega_rad_s))
+        self._cmd.append(_floats(omega_rad_s))
         self._cmd_w.append(w)
         self._prune()
 
@@ -67,7 +74,7 @@ class RotorSpeeds:
         t_s = float(t_s)
         if self._esc_t and t_s <= self._esc_t[-1]:
             return False
-        measured = tuple(float(v) for v in omega_rad_s)
+        measured = _floats(omega_rad_s)
         if self.esc_weight < 1.0 and (self._esc_t or self._cmd_t):
             model = self._propagate_tuple(t_s)
             a = self.esc_weight
