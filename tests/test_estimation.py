@@ -281,6 +281,19 @@ class TestFaults:
                                np.full(2, 0.004))) == "out of range"  # fmt: skip
         assert est.counters.invalid == 1 and est.counters.out_of_range == 1
 
+    def test_health_names_the_std_bound_crossed_and_a_nan_variance(self, flight):
+        est = _estimator(required=("position", "attitude"))
+        es.replay(dataclasses.replace(flight, t_s=flight.t_s[:1001]), est)
+        assert est.health() is None
+        good = est.P.copy()
+        est.P[CABLE_ANGLES[1], CABLE_ANGLES[1]] = (1.5 * est.config.max_angle_std_rad) ** 2
+        assert "cable angle std" in est.health()
+        est.P = good.copy()
+        est.P[PAYLOAD_POSITION[2], PAYLOAD_POSITION[2]] = math.nan
+        assert "payload position std nan cm" in est.health()
+        est.P = good
+        assert est.health() is None
+
 
 # --------------------------------------------------------------------- initialization
 class TestInitialization:

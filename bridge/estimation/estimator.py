@@ -103,6 +103,18 @@ def _kind_std(reading: Reading, _z: np.ndarray, kind: int) -> np.ndarray:
     raise EstimatorError(f"{reading.sensor}: no {kind} in the reading")
 
 
+def _max_std(P: np.ndarray, indices: list[int]) -> float:
+    """The largest standard deviation among ``indices`` (negative variances as 0; NaN if
+    any is NaN, so that bounds checked with ``not std <= bound`` fail on it)."""
+    worst = 0.0
+    for i in indices:
+        v = float(P[i, i])
+        if math.isnan(v):
+            return math.nan
+        worst = max(worst, v)
+    return math.sqrt(worst)
+
+
 class PayloadEstimator:
     """EKF of the 16-state paper vector from quad pose, rates, cable angles, IMU, rotors.
 
@@ -608,12 +620,14 @@ class PayloadEstimator:
                        else "silent or refused")  # fmt: skip
                 return (f"{name} sensor not fused for {age:.2f} s ({why}; limit "
                         f"{cfg.max_sensor_age_s:g} s)")  # fmt: skip
-        d = np.sqrt(np.clip(np.diag(self.P), 0.0, None))
-        pos = float(d[_PAYLOAD_POS].max())
+        # Five variances, read one by one: this runs every control step, before the command
+        # leaves, and numpy's whole-diagonal operations cost more than the arithmetic.
+        P = self.P
+        pos = _max_std(P, _PAYLOAD_POS)
         if not pos <= cfg.max_position_std_m:
             return (f"payload position std {pos * 100:.1f} cm beyond "
                     f"{cfg.max_position_std_m * 100:.1f} cm")  # fmt: skip
-        ang = float(d[_CABLE_ANGLES].max())
+        ang = _max_std(P, _CABLE_ANGLES)
         if not ang <= cfg.max_angle_std_rad:
             return (f"cable angle std {math.degrees(ang):.2f} deg beyond "
                     f"{math.degrees(cfg.max_angle_std_rad):.2f} deg")  # fmt: skip
