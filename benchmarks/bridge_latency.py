@@ -13,7 +13,8 @@ re-synthesis (mixed design, new payload mass) takes in a prepared worker process
 Usage::
 
     .venv/bin/python benchmarks/bridge_latency.py [--rates 250 500 1000] [--rt-priority 20]
-        [--duration 4] [--sources estimate truth] [--realism nominal] [--skip-resynthesis]
+        [--duration 4] [--sources estimate truth] [--realism nominal]
+        [--design robust-mixed] [--gains-cache DIR] [--skip-resynthesis]
 
 The machine's load matters (2 shared cores here): the load average is printed with the
 figures.
@@ -47,6 +48,8 @@ def fly_once(
     vehicle_rt: int = 0,
     source: str = "estimate",
     realism: str = "nominal",
+    design: str = "robust-mixed",
+    gains_cache: str | None = None,
 ) -> dict:
     """One real-time flight at ``rate_hz`` on ``source``; the latency figures of its log."""
     port = free_udp_port()
@@ -75,15 +78,13 @@ def fly_once(
             "--connect",
             f"udpin:127.0.0.1:{port}",
             "--design",
-            "lqr",
+            design,
             "--mission",
             str(mission),
             "--rate",
             f"{rate_hz:g}",
             "--log",
             str(log_dir),
-            "--gains-cache",
-            str(work / "cache"),
             "--no-resynthesis",
             "--state-source",
             source,
@@ -91,6 +92,8 @@ def fly_once(
             "--arrival-tolerance",
             "3",
         ]
+        if gains_cache is not None:
+            args += ["--gains-cache", gains_cache]
         if rt_priority:
             args += ["--rt-priority", str(rt_priority)]
         res = subprocess.run(cli(*args), capture_output=True, text=True, timeout=300, cwd=ROOT)
@@ -155,10 +158,20 @@ def main() -> int:
         "--sources", nargs="+", choices=("estimate", "truth"), default=["estimate", "truth"]
     )
     parser.add_argument("--realism", choices=("ideal", "nominal", "harsh"), default="nominal")
+    parser.add_argument(
+        "--design",
+        default="robust-mixed",
+        help="flight design (fly's default; lqr flew the estimate at nominal realism only "
+        "sometimes: its model has no rotor lag)",
+    )
+    parser.add_argument(
+        "--gains-cache", default=None, help="gains cache directory (default: fly's own)"
+    )
     parser.add_argument("--skip-resynthesis", action="store_true")
     args = parser.parse_args()
     print(
-        f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; "
+        f"design {args.design}; load average before: {os.getloadavg()[0]:.2f} on "
+        f"{os.cpu_count()} CPUs; "
         f"bridge priority: {f'SCHED_FIFO {args.rt_priority}' if args.rt_priority else 'normal'}"
     )
     rows = []
@@ -166,7 +179,7 @@ def main() -> int:
         for source, rate in ((s, r) for s in args.sources for r in args.rates):
             row = fly_once(
                 rate, args.duration, args.rt_priority, Path(work), args.vehicle_rt_priority,
-                source, args.realism,
+                source, args.realism, args.design, args.gains_cache,
             )  # fmt: skip
             rows.append(row)
             if "error" in row:
