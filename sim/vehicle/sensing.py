@@ -72,6 +72,7 @@ class Sensing:
         self.realism = realism_of(params)
         self.quad_drag_n_s_m = float(params[drag.PARAM])
         self.suite = SensorSuite(self.realism, config.seed)
+        self._actuated: tuple[tuple, np.ndarray] | None = None  # (command key, ESC output)
         self._tlog = tlog
         self._truth_log: tuple[streams.StreamSchedule, mav.MAVLink] | None = None
         if tlog is not None and not config.truth:
@@ -111,7 +112,14 @@ class Sensing:
         steps = self.realism.motor_steps
         if steps == 0 and om_cmd == om_true:
             return omega_cmd
-        return quantize_command(omega_cmd, om_cmd, steps, om_true / om_cmd)
+        # The command is held over many chunks (OFFBOARD, the hold loop's divider): reuse
+        # the last result while the command and the rotors are the same.
+        key = (omega_cmd.tobytes(), om_cmd, steps, om_true)
+        if self._actuated is not None and self._actuated[0] == key:
+            return self._actuated[1]
+        out = quantize_command(omega_cmd, om_cmd, steps, om_true / om_cmd)
+        self._actuated = (key, out)
+        return out
 
     def air_forces(self, physics: Physics, dt_s: float) -> None:
         """Advance the wind ``dt_s``; set its drag on the payload (SIM_DRAG_PAY, held over the

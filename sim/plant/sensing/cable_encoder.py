@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadpayload.sim.plant.sensing.processes import DelayLine, RateSampler
+from quadpayload.sim.plant.sensing.processes import DelayLine, NoiseRows, RateSampler
 from quadpayload.sim.plant.sensing.realism import Realism
 
 #: MAVLink component id of the encoder (MAV_COMP_ID_PERIPHERAL).
@@ -97,7 +97,7 @@ class CableEncoder:
         self.counts_per_rev = 1 << r.cable_bits
         self.sampler = RateSampler(r.cable_rate_hz)
         self.delay: DelayLine[CableReading] = DelayLine(r.cable_latency_s)
-        self._rng = rng
+        self._noise = NoiseRows(rng, 2)
 
     def due(self, now_s: float) -> bool:
         return self.sampler.due(now_s)
@@ -109,7 +109,7 @@ class CableEncoder:
         ax += r.cable_offset_x_rad
         ay += r.cable_offset_y_rad
         if r.cable_noise_rad > 0:
-            nx, ny = self._rng.standard_normal(2).tolist()
+            nx, ny = self._noise.next()
             ax += r.cable_noise_rad * nx
             ay += r.cable_noise_rad * ny
         cpr = self.counts_per_rev

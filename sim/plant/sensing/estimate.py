@@ -10,13 +10,13 @@ latency old.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from quadpayload.sim.plant.kinematics import rotation as _rotation
 from quadpayload.sim.plant.kinematics import wrap_pi
-from quadpayload.sim.plant.sensing.processes import DelayLine, RateSampler
+from quadpayload.sim.plant.sensing.processes import DelayLine, NoiseRows, RateSampler
 from quadpayload.sim.plant.sensing.realism import Realism
 
 Vec3 = tuple[float, float, float]
@@ -76,25 +76,16 @@ class EstimateSample:
         return _rotation(r, -p, -y)
 
 
-class _NoiseRows:
-    """Rows of ``width`` standard normals, drawn ``block`` rows at a time.
+_SAMPLE_FIELDS = tuple(f.name for f in fields(EstimateSample))
 
-    The generator fills a block element by element, so row k equals the k-th call of
-    ``rng.standard_normal(width)``: the same stream, for a seed, as one draw per sample.
-    """
 
-    def __init__(self, rng: np.random.Generator, width: int, block: int = 256) -> None:
-        self._rng, self._width, self._block = rng, width, block
-        self._rows: list[list[float]] = []
-        self._next = 0
-
-    def next(self) -> list[float]:
-        if self._next == len(self._rows):
-            self._rows = self._rng.standard_normal((self._block, self._width)).tolist()
-            self._next = 0
-        row = self._rows[self._next]
-        self._next += 1
-        return row
+def _new_sample(*values: object) -> EstimateSample:
+    """``EstimateSample(*values)`` without the frozen ``__init__``'s ``object.__setattr__``
+    per field (a third of the model's cost at 250 Hz): the instance dict filled at once, the
+    same object otherwise (equal, frozen, repr)."""
+    obj = object.__new__(EstimateSample)
+    obj.__dict__.update(zip(_SAMPLE_FIELDS, values, strict=True))
+    return obj
 
 
 class EstimateModel:
@@ -121,38 +112,62 @@ class EstimateModel:
         self._gyro_bias = [0.0, 0.0, 0.0]
         self._accel_bias = [0.0, 0.0, 0.0]
         self._last_s: float | None = None
-        self._est_noise = _NoiseRows(est_rng, 15)
-        self._imu_noise = _NoiseRows(imu_rng, 12)
+        self._est_noise = NoiseRows(est_rng, 15)
+        self._imu_noise = NoiseRows(imu_rng, 12)
 
     def due(self, now_s: float) -> bool:
         return self.sampler.due(now_s)
 
     def sample(self, truth: QuadTruth) -> EstimateSample:
         """Take the sample of ``truth`` (biases walk on since the last one); it becomes
-        visible ``est_latency_s`` later.
+        visible ``est_latency_s`` later."""
+        t = truth
+        return self.sample_of(
+            t.time_s,
+            t.position_ned_m,
+            t.velocity_ned_m_s,
+            t.euler_rad,
+            t.rates_frd_rad_s,
+            t.specific_force_frd_m_s2,
+        )
 
-        In Python floats, with the noise drawn in blocks: this runs at up to 250 Hz inside
-        the vehicle's tick, where numpy's per-call cost on 3-vectors would dominate.
+    def sample_of(
+        self, time_s: float, p: Vec3, v: Vec3, e: Vec3, w: Vec3, f: Vec3
+    ) -> EstimateSample:
+        """:meth:`sample` of the :class:`QuadTruth` with these fields, without building it
+        (the vehicle's tick has the values at hand).
+
+        In Python floats, with the noise drawn in blocks and every product grouped as in
+        ``N * sqrt(dt) * n``: this runs at up to 250 Hz inside the vehicle's tick, where
+        numpy's per-call cost on 3-vectors would dominate.
         """
         r = self.realism
-        dt = 0.0 if self._last_s is None else max(0.0, truth.time_s - self._last_s)
-        self._last_s = truth.time_s
+        last = self._last_s
+        dt = 0.0 if last is None else max(0.0, time_s - last)
+        self._last_s = time_s
         sq = math.sqrt(dt)
         n = self._est_noise.next()
         m = self._imu_noise.next()
         pb, ab, gb, accb = self._pos_bias, self._att_bias, self._gyro_bias, self._accel_bias
-        for i in range(3):
-            pb[i] += r.pos_rw_m_sqrt_s * sq * n[9 + i]
-            ab[i] += r.att_rw_rad_sqrt_s * sq * n[12 + i]
-            gb[i] += r.gyro_rw_rad_s_sqrt_s * sq * m[6 + i]
-            accb[i] += r.accel_rw_m_s2_sqrt_s * sq * m[9 + i]
-        p, v, e = truth.position_ned_m, truth.velocity_ned_m_s, truth.euler_rad
-        w, f = truth.rates_frd_rad_s, truth.specific_force_frd_m_s2
+        kp, ka = r.pos_rw_m_sqrt_s * sq, r.att_rw_rad_sqrt_s * sq
+        kg, kf = r.gyro_rw_rad_s_sqrt_s * sq, r.accel_rw_m_s2_sqrt_s * sq
+        pb[0] += kp * n[9]
+        pb[1] += kp * n[10]
+        pb[2] += kp * n[11]
+        ab[0] += ka * n[12]
+        ab[1] += ka * n[13]
+        ab[2] += ka * n[14]
+        gb[0] += kg * m[6]
+        gb[1] += kg * m[7]
+        gb[2] += kg * m[8]
+        accb[0] += kf * m[9]
+        accb[1] += kf * m[10]
+        accb[2] += kf * m[11]
         sp, sv, sa = r.pos_noise_m, r.vel_noise_m_s, r.att_noise_rad
         sg, sf = r.gyro_noise_rad_s, r.accel_noise_m_s2
-        rates = (w[0] + sg * m[0], w[1] + sg * m[1], w[2] + sg * m[2])
-        s = EstimateSample(
-            truth.time_s,
+        r0, r1, r2 = w[0] + sg * m[0], w[1] + sg * m[1], w[2] + sg * m[2]
+        s = _new_sample(
+            time_s,
             (p[0] + pb[0] + sp * n[0], p[1] + pb[1] + sp * n[1], p[2] + pb[2] + sp * n[2]),
             (v[0] + sv * n[3], v[1] + sv * n[4], v[2] + sv * n[5]),
             (
@@ -160,14 +175,14 @@ class EstimateModel:
                 e[1] + ab[1] + sa * n[7],
                 wrap_pi(e[2] + ab[2] + sa * n[8]),
             ),
-            rates,
+            (r0, r1, r2),
             (f[0] + accb[0] + sf * m[3], f[1] + accb[1] + sf * m[4], f[2] + accb[2] + sf * m[5]),
-            (rates[0] + gb[0], rates[1] + gb[1], rates[2] + gb[2]),
+            (r0 + gb[0], r1 + gb[1], r2 + gb[2]),
             sp * sp,
             sv * sv,
             sa * sa,
         )
-        self.delay.push(truth.time_s, s)
+        self.delay.push(time_s, s)
         return s
 
     def visible(self, now_s: float) -> EstimateSample | None:

@@ -1,6 +1,6 @@
 """The building blocks of every sensor model: noise streams, sample rate and latency, all on
 the vehicle's clock. (White noise and random-walk biases are drawn inside each model, in
-Python floats, from one draw per sample.)
+Python floats, from one draw per sample: :class:`NoiseRows`.)
 
 Each model draws from its own generator (:func:`generators`), so a model's noise depends only
 on the seed and on when it samples, never on what the other models do.
@@ -26,6 +26,30 @@ def generators(seed: int) -> dict[str, np.random.Generator]:
     """One independent generator per model in :data:`STREAMS`, from ``seed``."""
     children = np.random.SeedSequence(seed).spawn(len(STREAMS))
     return {name: np.random.default_rng(c) for name, c in zip(STREAMS, children, strict=True)}
+
+
+class NoiseRows:
+    """Rows of ``width`` standard normals, drawn ``block`` rows at a time.
+
+    The generator fills a block element by element, so row k equals the k-th call of
+    ``rng.standard_normal(width)``: the same stream, for a seed, as one draw per sample
+    (a model rebuilt on the same generator, after a ``SIM_*`` change, starts at the next
+    block: still deterministic for a seed). Plain lists: the models use the values one by
+    one in Python floats, where indexing a numpy array costs more than the arithmetic.
+    """
+
+    def __init__(self, rng: np.random.Generator, width: int, block: int = 256) -> None:
+        self._rng, self.width, self._block = rng, width, block
+        self._rows: list[list[float]] = []
+        self._next = 0
+
+    def next(self) -> list[float]:
+        if self._next == len(self._rows):
+            self._rows = self._rng.standard_normal((self._block, self.width)).tolist()
+            self._next = 0
+        row = self._rows[self._next]
+        self._next += 1
+        return row
 
 
 class RateSampler:

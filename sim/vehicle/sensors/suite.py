@@ -16,7 +16,7 @@ from quadpayload.sim.plant.sensing.cable_encoder import (
     cable_direction_frd,
 )
 from quadpayload.sim.plant.sensing.esc import EscReading, EscTelemetry
-from quadpayload.sim.plant.sensing.estimate import EstimateModel, EstimateSample, QuadTruth
+from quadpayload.sim.plant.sensing.estimate import EstimateModel, EstimateSample
 from quadpayload.sim.plant.sensing.processes import generators
 from quadpayload.sim.plant.sensing.realism import Realism
 from quadpayload.sim.plant.sensing.wind import Wind, is_calm
@@ -74,16 +74,14 @@ class SensorSuite:
         """Sample the models that want it from the truth snapshot ``snap``."""
         est, cbl, esc = wants
         t = snap.time_s
-        if est:
-            self.estimate.sample(
-                QuadTruth(
-                    t,
-                    snap.quad_position_ned,
-                    snap.quad_velocity_ned,
-                    snap.euler,
-                    snap.rates_frd,
-                    snap.specific_force_frd,
-                )  # fmt: skip
+        if est:  # the snapshot's fields as they are: no QuadTruth built at 250 Hz
+            self.estimate.sample_of(
+                t,
+                snap.quad_position_ned,
+                snap.quad_velocity_ned,
+                snap.euler,
+                snap.rates_frd,
+                snap.specific_force_frd,
             )
         if cbl:
             x = snap._xl
