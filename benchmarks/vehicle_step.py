@@ -7,13 +7,15 @@ reading and handling it, advancing the physics one period, building and sending 
 telemetry. Prints the median per phase (steps in OFFBOARD, after a HOLD start).
 
 Run: ``.venv/bin/python benchmarks/vehicle_step.py [STEPS] [REALISM ...] [--models]
-[--repeats=N]`` (default 3000 steps, ``ideal`` and ``nominal``, 3 repeats): the phases per
+[--repeats=N] [--wall]`` (default 3000 steps, ``ideal`` and ``nominal``, 3 repeats): the phases per
 realism preset, then what the sensor, actuator and wind models of each preset add per step and
 per 1 kHz physics tick against the first. ``--models`` adds one configuration per new model
 (``ideal`` with only that model's ``SIM_*`` values from ``nominal``; the wind from ``harsh``),
 so each model's own cost per tick is printed. The configurations run interleaved, ``N`` times
 each, and the best median per phase counts: a burst of load on the shared machine then shifts
-all of them alike rather than one. The load average is printed beside the figures. The
+all of them alike rather than one. Phases are timed in the thread's CPU time
+(:func:`time.thread_time`; ``--wall`` for wall time), so a preemption by another process does
+not count. The load average is printed beside the figures. The
 lockstep speed-up itself is benchmarks/vehicle_lockstep.py; this says which part to work on.
 """
 
@@ -37,6 +39,9 @@ from quadpayload.sim.vehicle.flight_controller import Spawn  # noqa: E402
 from quadpayload.sim.vehicle.runtime import VehicleConfig, VehicleRuntime  # noqa: E402
 from quadpayload.sim.vehicle.sensing import served_params  # noqa: E402
 from quadpayload.sim.wire.dialect import mavlink as mav  # noqa: E402
+
+#: Time the phases in the thread's CPU time (``--wall``: perf_counter).
+CPU_CLOCK = "--wall" not in sys.argv
 
 #: Steps in HOLD before OFFBOARD is asked for (PX4 wants 1 s of commands first).
 HOLD_STEPS = 300
@@ -68,7 +73,7 @@ def main() -> int:
     if "--models" in sys.argv:
         configs.update({name: _model_params(*spec) for name, spec in MODELS.items()})
     print(f"load average before: {_load()}; {steps} steps per run, best of {repeats} "
-          "interleaved runs per configuration")  # fmt: skip
+          f"interleaved runs per configuration, {'CPU' if CPU_CLOCK else 'wall'} time")  # fmt: skip
     medians: dict[str, dict[str, float]] = {}
     for r in range(repeats):  # interleaved, so a burst of load hits every configuration alike
         for name, cfg in configs.items():
@@ -141,7 +146,10 @@ def run(steps: int, realism: str | Path, quiet: bool = False, label: str = "") -
     rt._emit_telemetry()
     rt.links.flush()
     times: dict[str, list[float]] = defaultdict(list)
-    clock = time.perf_counter
+    # The thread's CPU time, not wall time: a preemption by another process on the shared
+    # machine does not count against the phase it interrupts (every phase here is CPU work:
+    # the command is already in the socket, the sink is drained without waiting).
+    clock = time.thread_time if CPU_CLOCK else time.perf_counter
     for k in range(HOLD_STEPS + steps):
         if k == HOLD_STEPS:
             offboard = mav.MAVLink_command_long_message(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0)
