@@ -135,13 +135,12 @@ class EstimateModel:
         self, time_s: float, p: Vec3, v: Vec3, e: Vec3, w: Vec3, f: Vec3
     ) -> EstimateSample:
         """:meth:`sample` of the :class:`QuadTruth` with these fields, without building it
-        (the vehicle's tick has the values at hand)."""
-        s = self._build(time_s, (p, v, e, w, f), *self._walk(time_s))
-        self.delay.push(time_s, s)
-        return s
+        (the vehicle's tick has the values at hand).
 
-    def _walk(self, time_s: float) -> tuple[list[float], list[float], tuple[float, ...]]:
-        """Advance the biases to ``time_s``; this sample's noise rows and the biases."""
+        In Python floats, with the noise drawn in blocks, in one function: this runs at up
+        to 250 Hz inside the vehicle's tick, where numpy's per-call cost on 3-vectors (and
+        Python's per call) would dominate.
+        """
         r = self.realism
         last = self._last_s
         dt = 0.0 if last is None else max(0.0, time_s - last)
@@ -150,7 +149,7 @@ class EstimateModel:
         n = self._est_noise.next()
         m = self._imu_noise.next()
         pb, ab, gb, accb = self._pos_bias, self._att_bias, self._gyro_bias, self._accel_bias
-        # grouped as N * sqrt(dt) * n: the products of one draw per axis
+        # grouped as N * sqrt(dt) * n, one draw per axis
         kp, ka = r.pos_rw_m_sqrt_s * sq, r.att_rw_rad_sqrt_s * sq
         kg, kf = r.gyro_rw_rad_s_sqrt_s * sq, r.accel_rw_m_s2_sqrt_s * sq
         pb[0] += kp * n[9]
@@ -165,41 +164,27 @@ class EstimateModel:
         accb[0] += kf * m[9]
         accb[1] += kf * m[10]
         accb[2] += kf * m[11]
-        return n, m, (*pb, *ab, *gb, *accb)
-
-    def _build(
-        self,
-        time_s: float,
-        truth: tuple[Vec3, ...],
-        n: list[float],
-        m: list[float],
-        b: tuple[float, ...],
-    ) -> EstimateSample:
-        """The sample of the truth fields with noise rows ``n``, ``m`` and biases ``b``.
-
-        In Python floats: numpy's per-call cost on 3-vectors would dominate at 250 Hz.
-        """
-        p, v, e, w, f = truth
-        r = self.realism
         sp, sv, sa = r.pos_noise_m, r.vel_noise_m_s, r.att_noise_rad
         sg, sf = r.gyro_noise_rad_s, r.accel_noise_m_s2
         r0, r1, r2 = w[0] + sg * m[0], w[1] + sg * m[1], w[2] + sg * m[2]
-        return _new_sample(
+        s = _new_sample(
             time_s,
-            (p[0] + b[0] + sp * n[0], p[1] + b[1] + sp * n[1], p[2] + b[2] + sp * n[2]),
+            (p[0] + pb[0] + sp * n[0], p[1] + pb[1] + sp * n[1], p[2] + pb[2] + sp * n[2]),
             (v[0] + sv * n[3], v[1] + sv * n[4], v[2] + sv * n[5]),
             (
-                e[0] + b[3] + sa * n[6],
-                e[1] + b[4] + sa * n[7],
-                wrap_pi(e[2] + b[5] + sa * n[8]),
+                e[0] + ab[0] + sa * n[6],
+                e[1] + ab[1] + sa * n[7],
+                wrap_pi(e[2] + ab[2] + sa * n[8]),
             ),
             (r0, r1, r2),
-            (f[0] + b[9] + sf * m[3], f[1] + b[10] + sf * m[4], f[2] + b[11] + sf * m[5]),
-            (r0 + b[6], r1 + b[7], r2 + b[8]),
+            (f[0] + accb[0] + sf * m[3], f[1] + accb[1] + sf * m[4], f[2] + accb[2] + sf * m[5]),
+            (r0 + gb[0], r1 + gb[1], r2 + gb[2]),
             sp * sp,
             sv * sv,
             sa * sa,
         )
+        self.delay.push(time_s, s)
+        return s
 
     def visible(self, now_s: float) -> EstimateSample | None:
         """The newest sample at least the latency old (None before the first)."""
