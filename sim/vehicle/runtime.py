@@ -21,6 +21,7 @@ command sequence give identical telemetry.
 from __future__ import annotations
 
 import dataclasses
+import gc
 import logging
 import threading
 import time
@@ -162,6 +163,19 @@ class VehicleConfig:
     dds_domain: int = 0
     dds_release: str = "1.15"
     dds_namespace: str = ""
+
+
+def _freeze_start_up() -> None:
+    """Collect the start-up's garbage, then move what is left (modules, compiled kernels,
+    the models: ~120 k objects) out of the cyclic collector's sight (:func:`gc.freeze`).
+
+    The loop allocates little that outlives a tick, but now and then its collections reach
+    the oldest generation, and a full collection over the start-up's objects took 5 ms
+    (generation 1) to 140 ms (generation 2) here: tens of ticks late at 1 kHz, whenever one
+    fell in a run. Frozen, they are not scanned; the loop's own garbage is collected as before.
+    """
+    gc.collect()
+    gc.freeze()
 
 
 class VehicleRuntime:
@@ -347,11 +361,14 @@ class VehicleRuntime:
                 serve_until_ready(self)  # a booting PX4 meanwhile (services/boot.py)
             if self._stop.is_set():
                 pass
-            elif self.config.lockstep:
-                self._run_lockstep()
             else:
-                self._run_realtime()
+                _freeze_start_up()
+                if self.config.lockstep:
+                    self._run_lockstep()
+                else:
+                    self._run_realtime()
         finally:
+            gc.unfreeze()  # what start-up left is the collector's again (a test's process)
             self.close()
             self.counters["run_cpu_s"] = time.process_time() - cpu0
             self.counters["run_wall_s"] = time.monotonic() - wall0
