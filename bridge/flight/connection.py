@@ -408,8 +408,7 @@ def fetch_params(
 
 
 #: Tries of a command that changes nothing when repeated (stream requests, mode, arming): at
-#: 50 % loss each way a round trip succeeds one time in four, so 16 tries fail one time in 100
-#: where 8 failed one in 10 (docs/reliability.md, defect 15).
+#: 50 % loss each way 16 fail one time in 100, 8 one in 10 (docs/reliability.md, defect 15).
 IDEMPOTENT_TRIES = 16
 
 
@@ -423,8 +422,7 @@ def command_long(
 ) -> int:
     """Send COMMAND_LONG and wait for its COMMAND_ACK; resend on silence.
 
-    Eight tries of 0.5 s: on a link losing 30 % each way a round trip fails half the time, and
-    three tries left a start-up command unacknowledged one time in eight.
+    ``retries`` tries in ``timeout_s``; 8 by default (30 % loss each way fails half the trips).
 
     Returns the MAV_RESULT (ACCEPTED = 0).
 
@@ -482,10 +480,8 @@ def set_mode(
     on_message: Callable[[Any], None] | None = None,
     timeout_s: float = 6.0,
 ) -> None:
-    """Switch the PX4 flight mode (``offboard``, ``hold`` or ``land``) with DO_SET_MODE.
-
-    Asking for the mode the vehicle is already in changes nothing, so it is retried as long as
-    a stream request (:data:`IDEMPOTENT_TRIES` of 0.375 s by default).
+    """Switch the PX4 flight mode (``offboard``, ``hold`` or ``land``) with DO_SET_MODE,
+    :data:`IDEMPOTENT_TRIES` times (asking for the mode the vehicle is in changes nothing).
 
     Raises
     ------
@@ -512,8 +508,7 @@ def arm(
     on_message: Callable[[Any], None] | None = None,
     timeout_s: float = 6.0,
 ) -> None:
-    """Arm (or disarm) with COMPONENT_ARM_DISARM, retried as :func:`set_mode` is (arming an
-    armed vehicle changes nothing)."""
+    """Arm (or disarm) with COMPONENT_ARM_DISARM, retried as :func:`set_mode`."""
     result = command_long(conn, _MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0,),
                           timeout_s, IDEMPOTENT_TRIES, on_message=on_message)  # fmt: skip
     if result != _MAV_RESULT_ACCEPTED:
