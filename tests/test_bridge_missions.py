@@ -67,3 +67,24 @@ def test_star_starts_where_the_payload_is(plant):
     ref, duration = MissionSpec(kind="star").build(plant, start)
     np.testing.assert_allclose(ref.sample(0.0).x_d[PAYLOAD_POSITION], start, atol=1e-12)
     np.testing.assert_allclose(ref.sample(duration).x_d[PAYLOAD_POSITION], start, atol=1e-9)
+
+
+def test_the_tabulated_star_is_the_star_moved_to_the_start(plant):
+    # The flight samples the star from a table (the star itself costs ~250 us a sample); the
+    # table is the star centred on the origin, translated: within 1e-5 m and 1e-3 rad/s of
+    # the star built at the start point, at any time, and shared between flights of a plant.
+    spec = MissionSpec.from_arg("star")
+    start = np.array([0.3, -0.2, 1.1])
+    table, duration = spec.build(plant, start)
+    star, star_duration = spec.build(plant, start, tabulated=False)
+    assert duration == pytest.approx(star_duration)
+    np.testing.assert_allclose(table.initial_state, star.initial_state, atol=1e-9)
+    for t in np.linspace(0.0, duration, 97):
+        a, b = table.sample(float(t)), star.sample(float(t))
+        np.testing.assert_allclose(a.x_d, b.x_d, atol=1e-5)
+        np.testing.assert_allclose(a.u_d, b.u_d, atol=1e-3)
+    again, _ = spec.build(plant, start + 1.0)
+    assert again.t_s is table.t_s  # the same table, moved
+    np.testing.assert_allclose(
+        again.x_d[:, list(PAYLOAD_POSITION)] - table.x_d[:, list(PAYLOAD_POSITION)], 1.0
+    )

@@ -92,8 +92,16 @@ class MissionSpec:
         except FlightError as exc:
             raise FlightError(f"mission file {path}: {exc}") from None
 
-    def build(self, plant: Any, start_m: np.ndarray) -> tuple[Any, float]:
-        """(reference, duration in s) starting at the payload position ``start_m``."""
+    def build(
+        self, plant: Any, start_m: np.ndarray, *, tabulated: bool = True
+    ) -> tuple[Any, float]:
+        """(reference, duration in s) starting at the payload position ``start_m``.
+
+        The star is served from a table (:func:`star_table`, built once per plant and shape,
+        then translated): sampling the star itself costs about 250 us, a sixteenth of a
+        250 Hz control period, which a real-time loop on the estimator cannot spare.
+        ``tabulated=False`` gives the star itself (no table to build, e.g. mid-flight).
+        """
         from quadpayload.bridge.control.reference import StarReference, StepReference
 
         start = tuple(float(v) for v in start_m)
@@ -104,9 +112,45 @@ class MissionSpec:
             return ref, self.duration_s
         probe = StarReference(plant, (0.0, 0.0, 0.0), self.radius_m, self.segment_s, self.hold_s)
         first = probe.vertices_m[0]
-        center = tuple(s - f for s, f in zip(start, first, strict=True))
-        ref = StarReference(plant, center, self.radius_m, self.segment_s, self.hold_s)
+        center = np.array([s - f for s, f in zip(start, first, strict=True)])
+        if tabulated:
+            table = star_table(plant, self.radius_m, self.segment_s, self.hold_s)
+            return translated(table, center), float(table.duration_s)
+        ref = StarReference(plant, tuple(center), self.radius_m, self.segment_s, self.hold_s)
         return ref, float(ref.duration_s)
+
+
+#: Tables of the star, per plant (by identity) and shape; a flight uses one or two.
+_STAR_TABLES: list[tuple[Any, tuple[float, float, float], Any]] = []
+#: The star's table rate, Hz: linear interpolation is then within 1e-5 m of the star.
+STAR_TABLE_RATE_HZ = 250.0
+
+
+def star_table(plant: Any, radius_m: float, segment_s: float, hold_s: float) -> Any:
+    """The star centred on the origin, tabulated at :data:`STAR_TABLE_RATE_HZ` (cached)."""
+    from quadpayload.bridge.control.reference import StarReference, TabulatedReference
+
+    shape = (radius_m, segment_s, hold_s)
+    for p, sh, table in _STAR_TABLES:
+        if p is plant and sh == shape:
+            return table
+    star = StarReference(plant, (0.0, 0.0, 0.0), radius_m, segment_s, hold_s)
+    table = TabulatedReference.of(star, STAR_TABLE_RATE_HZ)
+    del _STAR_TABLES[:-3]  # a long-lived process does not keep every plant it has flown
+    _STAR_TABLES.append((plant, shape, table))
+    return table
+
+
+def translated(table: Any, offset_m: np.ndarray) -> Any:
+    """``table`` moved by ``offset_m`` (payload position; the dynamics do not depend on it)."""
+    from quadpayload.bridge.control.reference import TabulatedReference
+    from quadpayload.sim.plant.state import N_STATES, PAYLOAD_POSITION
+
+    shift = np.zeros(N_STATES)
+    shift[list(PAYLOAD_POSITION)] = offset_m
+    x_d = table.x_d + shift
+    x_d.setflags(write=False)
+    return TabulatedReference(table.t_s, x_d, table.u_d, table.initial_state + shift)
 
 
 def _is_number(value: Any) -> bool:

@@ -77,7 +77,7 @@ class LiveResynthesis:
         t_m = self.mission_time_s if self._t0 is not None else None
         shift = None
         if self._ref is not None and t_m is not None:
-            new_ref, _ = self.mission.build(plant, self._start_m)
+            new_ref, _ = self.mission.build(plant, self._start_m, tabulated=False)
             shift = new_ref.sample(t_m).u_d - self._ref.sample(t_m).u_d
             self._ref = new_ref
         self.law.set_gains(result.K, t_m, u_d_shift=shift)
