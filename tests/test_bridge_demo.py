@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 
 import pytest
@@ -17,6 +18,12 @@ def test_demo_flies_both_missions_and_writes_the_report(tmp_path):
                          text=True, timeout=900, cwd=ROOT)  # fmt: skip
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == str(out / "report.md")
+    # lockstep: vehicle and bridge pinned to one CPU, the same for both (the fastest hand-over)
+    starts = ("quadpayload demo: starting", "quadpayload demo: flying")
+    lines = [line for line in res.stderr.splitlines() if line.startswith(starts)]
+    assert len(lines) == 3
+    pins = {line.split("--cpu ")[1].split()[0] for line in lines}
+    assert len(pins) == 1 and pins <= {str(c) for c in os.sched_getaffinity(0)}, pins
     report = (out / "report.md").read_text()
     assert "## step (ends in HOLD)" in report and "## star (ends in LAND)" in report
     metrics = json.loads((out / "metrics.json").read_text())

@@ -34,6 +34,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--rate", type=float, default=250.0, metavar="HZ", help="control rate, Hz (default 250)"
     )
     parser.add_argument("--params", metavar="FILE", help=".params file for the vehicle")
+    parser.add_argument(
+        "--cpu",
+        metavar="LIST",
+        help="pin the vehicle and the bridge to these CPUs (sim/fly --cpu); with --lockstep the "
+        "default is one CPU for both (they take turns: the fastest hand-over), 'all' to not pin",
+    )
     add_state_source_argument(
         parser,
         "what the bridge flies on (fly --state-source; default estimate; truth runs the "
@@ -82,6 +88,9 @@ def run(args: argparse.Namespace) -> int:
         sim_cmd += ["--link", f"udpout:127.0.0.1:{gcs_port}"]
     if args.params:
         sim_cmd += ["--params", args.params]
+    cpu = _cpu_choice(args.cpu, args.lockstep)
+    pin = [] if cpu is None else ["--cpu", cpu]
+    sim_cmd += pin
     # The vehicle's own log holds the truth (PAYLOAD_STATE) the flights are scored against.
     truth_log = out / "vehicle.tlog"
     sim_cmd += ["--log", str(truth_log)]
@@ -100,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
             cmd = [*cli, "fly", "--connect", f"udpin:127.0.0.1:{port}", "--design", args.design,
                    "--mission", mission, "--rate", f"{args.rate:g}", "--log", str(log_dir),
                    "--gains-cache", str(out / "gains-cache"), "--end", end,
-                   "--no-resynthesis", "--state-source", args.state_source]  # fmt: skip
+                   "--no-resynthesis", "--state-source", args.state_source, *pin]  # fmt: skip
             if args.state_source == "estimate":
                 cmd += ["--cable-sensor", "mavlink", "--motor-lag", f"{motor_lag_s:g}"]
             if args.lockstep:
@@ -135,6 +144,19 @@ def run(args: argparse.Namespace) -> int:
     say(f"report: {report}")
     print(report)
     return 0
+
+
+def _cpu_choice(cpu: str | None, lockstep: bool) -> str | None:
+    """The ``--cpu`` both processes get: the user's (``all``: none); in lockstep by default one
+    CPU this process may use, the last (docs/vehicle.md, "Lockstep": one core hands over by a
+    context switch, two idle and wake each other)."""
+    import os
+
+    if cpu is not None:
+        return None if cpu == "all" else cpu
+    if not lockstep or not hasattr(os, "sched_getaffinity"):
+        return None
+    return str(max(os.sched_getaffinity(0)))
 
 
 def _json_clean(value):
