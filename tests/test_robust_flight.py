@@ -120,16 +120,16 @@ def test_robust_design_flies_the_step_at_the_box_corners(tmp_path, mass_scale, c
 
 
 #: Corners where the true final error is still over 3 cm, measured (lockstep, the default
-#: seed). The estimator learns the cable length (within 0.6 cm) and the payload mass (within
-#: 0.2 g) during the step and places the payload within 1.0-1.5 cm of the truth at the end, of
-#: which 1.0 cm is the vehicle's position-estimate bias walk (SIM_POS_RW: it is in the quad
-#: position the autopilot reports, unobservable to any estimator). The rest is the law: since
-#: the vehicle's quad drag (SIM_DRAG_QUAD 0.09 N/(m/s) at nominal) the robust design ends the
-#: 10.5 s mission 6-7 cm from the reference on the truth as on its estimate (nominal payload:
-#: 6.4 cm on the truth); before that drag it ended 2-4 cm off (docs/estimation.md).
-_DRAG = "the law ends 6-7.6 cm from the reference at 10.5 s since the quad's drag"
-_SHORT = {corner: _DRAG for corner in ((0.5, 1.0), (1.5, 1.0), (0.5, 0.7), (0.5, 1.3),
-                                       (1.5, 0.7), (1.5, 1.3))}  # fmt: skip
+#: seed, 2026-12-17, nominal realism without quad drag): 3.12 (0.5x payload), 3.31 (1.5x),
+#: 3.91 (0.5x, 0.7x cable), 4.08 (1.5x, 0.7x), 3.26 cm (1.5x, 1.3x); 0.5x/1.3x reaches 2.38 cm.
+#: The estimator learns the cable length (within 0.6 cm) and the payload mass (within 0.2 g)
+#: during the step and places the payload within 1.2-1.5 cm of the truth at the end, of which
+#: 1.0 cm is the vehicle's position-estimate bias walk (SIM_POS_RW: in the quad position the
+#: autopilot reports, unobservable to any estimator on the companion). The rest is the law,
+#: still settling at the mission's end (10.5 s): on the truth the corners end 2.3-2.7 cm off.
+_SETTLING = "the law still settles at 10.5 s (2.3-2.7 cm on the truth) plus 1.2-1.5 cm estimate"
+_SHORT = {corner: _SETTLING for corner in ((0.5, 1.0), (1.5, 1.0), (0.5, 0.7), (1.5, 0.7),
+                                           (1.5, 1.3))}  # fmt: skip
 
 
 @pytest.mark.slow
