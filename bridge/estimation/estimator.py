@@ -51,6 +51,7 @@ from quadpayload.bridge.estimation.readings import (
     SensorStats,
 )
 from quadpayload.bridge.estimation.rotors import RotorSpeeds
+from quadpayload.bridge.estimation.uncertainty import max_std, std_given
 from quadpayload.sim.plant.state import (
     ALPHA,
     BETA,
@@ -90,29 +91,6 @@ class _Fused:
     seq: int
     reading: Reading
     outcome: str = ""
-
-
-def _kind_std(reading: Reading, _z: np.ndarray, kind: int) -> np.ndarray:
-    """The standard deviations of ``kind``'s part of ``reading``."""
-    at = 0
-    for kd in reading.kinds:
-        size = k.KIND_SIZES[kd]
-        if kd == kind:
-            return reading.std[at : at + size]
-        at += size
-    raise EstimatorError(f"{reading.sensor}: no {kind} in the reading")
-
-
-def _max_std(P: np.ndarray, indices: list[int]) -> float:
-    """The largest standard deviation among ``indices`` (negative variances as 0; NaN if
-    any is NaN, so that bounds checked with ``not std <= bound`` fail on it)."""
-    worst = 0.0
-    for i in indices:
-        v = float(P[i, i])
-        if math.isnan(v):
-            return math.nan
-        worst = max(worst, v)
-    return math.sqrt(worst)
 
 
 class PayloadEstimator:
@@ -429,8 +407,8 @@ class PayloadEstimator:
         x16, P16 = initial_state(
             by_kind[QUAD_POS][1], by_kind[QUAD_VEL][1], by_kind[ATTITUDE][1],
             by_kind[BODY_RATES][1], by_kind[CABLE][1] if CABLE in by_kind else None,
-            self.cable_length_m, float(np.max(_kind_std(*by_kind[QUAD_POS], QUAD_POS))),
-            float(np.max(_kind_std(*by_kind[QUAD_VEL], QUAD_VEL))),
+            self.cable_length_m, float(np.max(by_kind[QUAD_POS][0].std_of(QUAD_POS))),
+            float(np.max(by_kind[QUAD_VEL][0].std_of(QUAD_VEL))),
         )  # fmt: skip
         x = np.zeros(self.n_states)
         x[:N_STATES] = x16
@@ -500,22 +478,6 @@ class PayloadEstimator:
                 if self.n_states > k.NF else {}
             ),
         }  # fmt: skip
-
-    def _std_given_parameters(self) -> np.ndarray:
-        """Standard deviations of the plant states were the cable length and payload mass
-        known (the covariance conditioned on them). In hover the cable length is not
-        observable (nothing swings): the payload's height is then as uncertain as the length,
-        and stays so until the flight's first motion swings the cable. Convergence is judged
-        on what the readings can settle; the length's share is reported apart."""
-        P = self.P
-        par = [i for i in (k.CABLE_LENGTH, k.PAYLOAD_MASS) if P[i, i] > 0.0]
-        if not par:
-            return np.sqrt(np.clip(np.diag(P)[:N_STATES], 0.0, None))
-        Pxp = P[:N_STATES, par]
-        cond = np.diag(P)[:N_STATES] - np.einsum(
-            "ij,ji->i", Pxp, np.linalg.solve(P[np.ix_(par, par)], Pxp.T)
-        )
-        return np.sqrt(np.clip(cond, 0.0, None))
 
     @property
     def initialized(self) -> bool:
@@ -587,7 +549,7 @@ class PayloadEstimator:
                 return (f"{name} readings disagree with the estimate (mean NIS {st.nis_ratio:.1f}"
                         f" x their dof, at most {_MAX_NIS_RATIO:g}): is the noise configured for "
                         "them too small?")  # fmt: skip
-        d = self._std_given_parameters()
+        d = std_given(self.P, (k.CABLE_LENGTH, k.PAYLOAD_MASS), N_STATES)
         pos, ang = float(d[_PAYLOAD_POS].max()), float(d[_CABLE_ANGLES].max())
         if pos > cfg.converged_position_std_m or ang > cfg.converged_angle_std_rad:
             return (f"payload position std {pos * 100:.1f} cm (needs <= "
@@ -620,14 +582,12 @@ class PayloadEstimator:
                        else "silent or refused")  # fmt: skip
                 return (f"{name} sensor not fused for {age:.2f} s ({why}; limit "
                         f"{cfg.max_sensor_age_s:g} s)")  # fmt: skip
-        # Five variances, read one by one: this runs every control step, before the command
-        # leaves, and numpy's whole-diagonal operations cost more than the arithmetic.
         P = self.P
-        pos = _max_std(P, _PAYLOAD_POS)
+        pos = max_std(P, _PAYLOAD_POS)
         if not pos <= cfg.max_position_std_m:
             return (f"payload position std {pos * 100:.1f} cm beyond "
                     f"{cfg.max_position_std_m * 100:.1f} cm")  # fmt: skip
-        ang = _max_std(P, _CABLE_ANGLES)
+        ang = max_std(P, _CABLE_ANGLES)
         if not ang <= cfg.max_angle_std_rad:
             return (f"cable angle std {math.degrees(ang):.2f} deg beyond "
                     f"{math.degrees(cfg.max_angle_std_rad):.2f} deg")  # fmt: skip

@@ -72,6 +72,16 @@ class Reading:
         object.__setattr__(self, "std", std)
         object.__setattr__(self, "kinds", kinds)
 
+    def std_of(self, kind: int) -> np.ndarray:
+        """The standard deviations of ``kind``'s part of the reading."""
+        at = 0
+        for kd in self.kinds:
+            size = k.KIND_SIZES[kd]
+            if kd == kind:
+                return self.std[at : at + size]
+            at += size
+        raise EstimatorError(f"{self.sensor}: no {kind} in the reading")
+
 
 @dataclass(frozen=True)
 class Estimate:
