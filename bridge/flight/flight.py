@@ -185,6 +185,9 @@ class Flight(LiveResynthesis):
         self._stop: _Stop | None = None
         self.estimated = estimated
         self._tick_message = "PAYLOAD_STATE" if estimated is None else "ATTITUDE"
+        # On the estimate a truth the vehicle may also send (PAYLOAD_STATE, sim --truth) is
+        # only logged: its age is no reason to stop; the estimator judges its own inputs.
+        self._required = REQUIRED_INPUTS if estimated is None else ("ATTITUDE",)
         self._attitude_since: float | None = None
         self._warm_up()
 
@@ -413,7 +416,7 @@ class Flight(LiveResynthesis):
             self._send(self.hover_px4)
         if self.phase in ("engaged", "engage", "prestream", "offboard"):
             # Inputs not received yet are the start timeout's business, not staleness.
-            present = tuple(n for n in REQUIRED_INPUTS if n in self.telemetry.samples)
+            present = tuple(n for n in self._required if n in self.telemetry.samples)
             try:
                 self.telemetry.check(now, required=present)
             except TelemetryError as exc:
@@ -470,7 +473,22 @@ class Flight(LiveResynthesis):
 
     def run(self) -> FlightOutcome:
         """Fly: pre-stream, OFFBOARD, engage, mission, hand-back. Never raises for a stop;
-        returns the outcome (a :class:`FlightError` before engagement is raised)."""
+        returns the outcome (a :class:`FlightError` before engagement is raised).
+
+        The start-up's objects (modules, kernels, the estimator: over 100 k) are kept out of
+        the cyclic collector's scans while flying (:func:`gc.freeze`), as the vehicle does:
+        a full collection over them pauses a step by tens of ms.
+        """
+        import gc
+
+        gc.collect()
+        gc.freeze()
+        try:
+            return self._run()
+        finally:
+            gc.unfreeze()
+
+    def _run(self) -> FlightOutcome:
         cfg = self.config
         self._drain()
         try:
