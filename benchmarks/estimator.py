@@ -4,7 +4,9 @@ Run: ``.venv/bin/python benchmarks/estimator.py``. Goal (issue 15): median updat
 100 us on this machine. "Update" is the work of one control step at 250 Hz: take the readings
 that arrived since the last step (ATTITUDE at 250 Hz, cable encoder at 100 Hz, position and
 IMU at 50 Hz, ESC at 50 Hz), fuse up to the horizon, and propagate the estimate to the
-instant the command applies, with its covariance. The readings come from the in-process truth
+instant the command applies, with its covariance; then the same without the covariance (the
+flight's control path: the log's covariance is computed after the command has left). The
+readings come from the in-process truth
 of ``benchmarks/estimation_sim.py`` (a swinging step flight), replayed through the filter
 once to warm up and once timed.
 """
@@ -27,7 +29,10 @@ from quadpayload.bridge.estimation import kernels as k  # noqa: E402
 from quadpayload.sim.plant.model import hover  # noqa: E402
 
 
-def _timed_replay(flight: es.Flight) -> list[float]:
+def _timed_replay(flight: es.Flight, with_covariance: bool = True) -> list[float]:
+    """Per control step: the readings in, ``advance``, and the estimate the law gets; with
+    ``with_covariance`` also its covariance at that instant (what the estimator log records,
+    which the flight does after the command has left)."""
     est = PayloadEstimator(flight.plant, hover(flight.plant).u0, EstimatorConfig(motor_lag_s=0.02))
     ri = ei = ci = 0
     costs, cpu = [], []
@@ -45,7 +50,7 @@ def _timed_replay(flight: es.Flight) -> list[float]:
             ci += 1
         est.advance(now)
         if est.initialized:
-            est.estimate(now)
+            est.estimate(now, with_covariance=with_covariance)
             costs.append((time.perf_counter_ns() - t0) * 1e-3)
             cpu.append((time.thread_time_ns() - c0) * 1e-3)
     return costs, cpu
@@ -72,6 +77,13 @@ def main() -> None:
     print(
         f"  CPU time of the update: median {statistics.median(cpu):.1f} us, "
         f"p99 {np.percentile(cpu, 99):.1f} us; load average {os.getloadavg()[0]:.1f}"
+    )
+
+    _, cpu_law = _timed_replay(flight, with_covariance=False)
+    print(
+        f"  the flight's control path (the state for the law, no covariance; the log's "
+        f"covariance follows the command): CPU median {statistics.median(cpu_law):.1f} us, "
+        f"p99 {np.percentile(cpu_law, 99):.1f} us"
     )
 
     plant = flight.plant
