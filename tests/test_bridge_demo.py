@@ -51,3 +51,6 @@ def test_demo_flies_both_missions_and_writes_the_report(tmp_path):
     for mission in ("step", "star"):
         assert (out / mission / "flight.tlog").stat().st_size > 0
         assert (out / mission / "payload_position.png").exists()
+        # the estimate against the truth with its 3-sigma band, shown in the report
+        assert (out / mission / "estimate_cable_angles.png").stat().st_size > 10_000
+        assert f"({mission}/estimate_cable_angles.png)" in report

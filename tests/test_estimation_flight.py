@@ -63,6 +63,22 @@ def test_step_on_the_estimate_at_nominal_realism(tmp_path, gains_cache):
     assert est["cable_angle_rms_rad"] <= math.radians(0.5)
     assert est["cable_rate_rms_rad_s"] <= math.radians(3.0)
     assert est["outliers_dropped"] == 0
+    # log plot --truth: the estimate against the truth with its 3-sigma band, per group
+    out = subprocess.run(cli("log", "plot", str(log_dir), "--truth", str(truth), "--out",
+                             str(tmp_path / "fig")), capture_output=True, text=True,
+                         timeout=300)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    drawn = {p.rsplit("/", 1)[-1] for p in out.stdout.split()}
+    assert {"estimate_payload_position.png", "estimate_cable_angles.png",
+            "estimate_cable_rates.png"} <= drawn  # fmt: skip
+    for name in drawn:
+        assert (tmp_path / "fig" / name).stat().st_size > 10_000
+    band = dict(item.rsplit(" ", 2)[:2] for item in
+                out.stderr.split("band: ")[1].strip().split(", "))  # fmt: skip
+    assert set(band) == {"xP", "yP", "zP", "alpha", "beta", "dalpha", "dbeta"}
+    # a consistent filter's 3-sigma band holds the truth nearly always (the cable's truth is
+    # exact; the payload's carries the autopilot's position bias, which the band covers)
+    assert all(float(v) >= 90.0 for v in band.values()), band
 
 
 def test_step_on_the_estimate_without_a_cable_sensor(tmp_path, gains_cache):

@@ -61,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from quadpayload.bridge.analysis import log_tools
+    from quadpayload.bridge.analysis.estimation_plot import plot_estimate
     from quadpayload.firmware_params import QuadPayloadError
 
     out = Path(args.out)
@@ -126,6 +127,7 @@ def run(args: argparse.Namespace) -> int:
             summary = log_tools.summarize(log_dir, truth_log if truth_log.exists() else None)
             summary.update(realism=args.realism, motor_lag_s=motor_lag_s)
             figures = log_tools.plot(log_dir)
+            figures += plot_estimate(log_dir, truth_log if truth_log.exists() else None)[0]
             flights.append((mission, end, summary, figures))
         if not args.lockstep:
             _wait_disarmed(gcs_port, say)

@@ -20,6 +20,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     plot = sub.add_parser("plot", help="draw the figures of a log directory as PNG files")
     plot.add_argument("dir", metavar="DIR", help="log directory (quadpayload fly --log DIR)")
     plot.add_argument("--out", metavar="OUTDIR", help="where to write them (default: DIR)")
+    plot.add_argument("--truth", metavar="VEHICLE.tlog",
+                      help="for a flight on the estimate: draw the truth of the vehicle's own "
+                      ".tlog beside the estimate and its 3-sigma band")  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
@@ -33,8 +36,16 @@ def run(args: argparse.Namespace) -> int:
         else:
             sys.stdout.write(log_tools.format_table(summary))
         return 0
+    from quadpayload.bridge.analysis.estimation_plot import plot_estimate
+
     for path in log_tools.plot(args.dir, args.out):
         print(path)
+    paths, fractions = plot_estimate(args.dir, args.truth, args.out)
+    for path in paths:
+        print(path)
+    if fractions:
+        inside = ", ".join(f"{name} {100 * f:.1f} %" for name, f in fractions.items())
+        print(f"truth within the 3-sigma band: {inside}", file=sys.stderr)
     return 0
 
 
