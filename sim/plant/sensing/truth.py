@@ -11,11 +11,6 @@ import math
 from collections.abc import Sequence
 
 from quadpayload.sim.plant.kinematics import (
-    rho,
-    rho_accel,
-    rho_rate,
-    rotation,
-    to_body,
     wrap_pi,
 )
 from quadpayload.sim.plant.sensing.estimate import QuadTruth
@@ -41,8 +36,6 @@ from quadpayload.sim.plant.state import (
     XP,
     YP,
     ZP,
-    euler_ned_from_paper,
-    flip3,
 )
 
 
@@ -58,21 +51,54 @@ def quad_truth(
 
     In Python floats: it runs at every sensor sample of every campaign run.
     """
-    x = [float(v) for v in x]
-    q = [float(v) for v in qdd]
-    L = cable_length_m
+    fields = truth_fields([float(v) for v in x], [float(v) for v in qdd], cable_length_m,
+                          gravity_m_s2)  # fmt: skip
+    return QuadTruth(time_s, *fields[:5])
+
+
+def truth_fields(
+    x: list[float], q: list[float], L: float, g: float
+) -> tuple[tuple[float, ...], ...]:
+    """(position NED, velocity NED, Euler, rates FRD, specific force FRD, rotation) of the quad
+    in one pass: the expressions of :mod:`quadpayload.sim.plant.kinematics` (rho and its
+    derivatives, the body-to-world rotation row by row) with each sine computed once.
+
+    ``x`` and ``q`` as Python float lists (16 and 8); ``L`` the cable length, m; ``g``
+    gravity, m/s^2. The vehicle's telemetry snapshot stores these same values
+    (:func:`quadpayload.sim.vehicle.sensors.suite.sensor_truth`).
+    """
     a, b, da, db = x[ALPHA], x[BETA], x[DALPHA], x[DBETA]
-    r0, r1, r2 = rho(a, b)
-    d0, d1, d2 = rho_rate(a, b, da, db)
-    c0, c1, c2 = rho_accel(a, b, da, db, q[Q_ALPHA], q[Q_BETA])
-    pos = flip3(x[XP] + L * r0, x[YP] + L * r1, x[ZP] + L * r2)
-    vel = flip3(x[DXP] + L * d0, x[DYP] + L * d1, x[DZP] + L * d2)
-    roll, pitch, yaw = euler_ned_from_paper(x[PHI], x[THETA], x[PSI])
-    sf, cf = math.sin(x[PHI]), math.cos(x[PHI])
-    st, ct = math.sin(x[THETA]), math.cos(x[THETA])
+    sa, ca, sb, cb = math.sin(a), math.cos(a), math.sin(b), math.cos(b)
+    # rho, rho', rho''
+    r0, r1, r2 = -sb, -ca * cb, sa * cb
+    v0, v1, v2 = -cb * db, sa * cb * da + ca * sb * db, ca * cb * da - sa * sb * db
+    dda, ddb = q[Q_ALPHA], q[Q_BETA]
+    s2 = da * da + db * db
+    c0 = sb * db * db - cb * ddb
+    c1 = ca * cb * s2 - 2.0 * sa * sb * da * db + sa * cb * dda + ca * sb * ddb
+    c2 = -sa * cb * s2 - 2.0 * ca * sb * da * db + ca * cb * dda - sa * sb * ddb
+    pos = (x[XP] + L * r0, -(x[YP] + L * r1), -(x[ZP] + L * r2))
+    vel = (x[DXP] + L * v0, -(x[DYP] + L * v1), -(x[DZP] + L * v2))
+    phi, theta, psi = x[PHI], x[THETA], x[PSI]
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    sp, cp = math.sin(psi), math.cos(psi)
+    euler = (phi, -theta, wrap_pi(-psi))
     dphi, dtheta, dpsi = x[DPHI], x[DTHETA], x[DPSI]
-    rates = flip3(dphi - st * dpsi, cf * dtheta + sf * ct * dpsi, -sf * dtheta + cf * ct * dpsi)
-    rot = rotation(x[PHI], x[THETA], x[PSI])
-    acc = (q[Q_XP] + L * c0, q[Q_YP] + L * c1, q[Q_ZP] + L * c2 + gravity_m_s2)
-    force = flip3(*to_body(rot, acc))
-    return QuadTruth(time_s, pos, vel, (roll, pitch, wrap_pi(yaw)), rates, force)
+    rates = (
+        dphi - st * dpsi,
+        -(cf * dtheta + sf * ct * dpsi),
+        -(-sf * dtheta + cf * ct * dpsi),
+    )
+    rot = (
+        cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf,
+        sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf,
+        -st, ct * sf, ct * cf,
+    )  # fmt: skip
+    w0, w1, w2 = q[Q_XP] + L * c0, q[Q_YP] + L * c1, q[Q_ZP] + L * c2 + g
+    force = (
+        rot[0] * w0 + rot[3] * w1 + rot[6] * w2,
+        -(rot[1] * w0 + rot[4] * w1 + rot[7] * w2),
+        -(rot[2] * w0 + rot[5] * w1 + rot[8] * w2),
+    )
+    return pos, vel, euler, rates, force, rot

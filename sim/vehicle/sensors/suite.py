@@ -8,11 +8,8 @@ ESC reading and the encoder readings that became visible.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from quadpayload.sim.plant.kinematics import wrap_pi
 from quadpayload.sim.plant.sensing.cable_encoder import (
     CableEncoder,
     CableReading,
@@ -22,29 +19,11 @@ from quadpayload.sim.plant.sensing.esc import EscReading, EscTelemetry
 from quadpayload.sim.plant.sensing.estimate import EstimateModel, EstimateSample
 from quadpayload.sim.plant.sensing.processes import generators
 from quadpayload.sim.plant.sensing.realism import Realism
+from quadpayload.sim.plant.sensing.truth import truth_fields
 from quadpayload.sim.plant.sensing.wind import Wind, is_calm
 from quadpayload.sim.plant.state import (
     ALPHA,
     BETA,
-    DALPHA,
-    DBETA,
-    DPHI,
-    DPSI,
-    DTHETA,
-    DXP,
-    DYP,
-    DZP,
-    PHI,
-    PSI,
-    Q_ALPHA,
-    Q_BETA,
-    Q_XP,
-    Q_YP,
-    Q_ZP,
-    THETA,
-    XP,
-    YP,
-    ZP,
 )
 from quadpayload.sim.vehicle.telemetry import NOT_YET, Snapshot
 
@@ -132,7 +111,8 @@ def sensor_truth(snap: Snapshot) -> tuple[tuple[float, float, float], ...]:
     ``rates_frd`` and ``specific_force_frd`` in one pass, each stored in the snapshot as its
     own first access would store it (with ``_xl``, ``_ql``, ``_rot``).
 
-    What the estimate model reads at every sample (250 Hz): the same expressions as the
+    What the estimate model reads at every sample (250 Hz):
+    :func:`quadpayload.sim.plant.sensing.truth.truth_fields`, the same expressions as the
     attributes' (bitwise the same values, tests/test_sensor_streams.py) with the sines
     computed once and no call per attribute.
     """
@@ -140,41 +120,9 @@ def sensor_truth(snap: Snapshot) -> tuple[tuple[float, float, float], ...]:
     if not _SENSOR_NAMES.isdisjoint(d):  # some were read already: theirs, as they are
         return (snap.quad_position_ned, snap.quad_velocity_ned, snap.euler,
                 snap.rates_frd, snap.specific_force_frd)  # fmt: skip
-    x, q, L = snap.x.tolist(), snap.qdd.tolist(), snap.cable_length_m
-    a, b, da, db = x[ALPHA], x[BETA], x[DALPHA], x[DBETA]
-    sa, ca, sb, cb = math.sin(a), math.cos(a), math.sin(b), math.cos(b)
-    # rho, rho', rho'' (sim.plant.kinematics)
-    r0, r1, r2 = -sb, -ca * cb, sa * cb
-    v0, v1, v2 = -cb * db, sa * cb * da + ca * sb * db, ca * cb * da - sa * sb * db
-    dda, ddb = q[Q_ALPHA], q[Q_BETA]
-    s2 = da * da + db * db
-    c0 = sb * db * db - cb * ddb
-    c1 = ca * cb * s2 - 2.0 * sa * sb * da * db + sa * cb * dda + ca * sb * ddb
-    c2 = -sa * cb * s2 - 2.0 * ca * sb * da * db + ca * cb * dda - sa * sb * ddb
-    pos = (x[XP] + L * r0, -(x[YP] + L * r1), -(x[ZP] + L * r2))
-    vel = (x[DXP] + L * v0, -(x[DYP] + L * v1), -(x[DZP] + L * v2))
-    phi, theta, psi = x[PHI], x[THETA], x[PSI]
-    sf, cf = math.sin(phi), math.cos(phi)
-    st, ct = math.sin(theta), math.cos(theta)
-    sp, cp = math.sin(psi), math.cos(psi)
-    euler = (phi, -theta, wrap_pi(-psi))
-    dphi, dtheta, dpsi = x[DPHI], x[DTHETA], x[DPSI]
-    rates = (
-        dphi - st * dpsi,
-        -(cf * dtheta + sf * ct * dpsi),
-        -(-sf * dtheta + cf * ct * dpsi),
-    )
-    rot = (
-        cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf,
-        sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf,
-        -st, ct * sf, ct * cf,
-    )  # fmt: skip
-    w0, w1, w2 = q[Q_XP] + L * c0, q[Q_YP] + L * c1, q[Q_ZP] + L * c2 + snap.gravity_m_s2
-    force = (
-        rot[0] * w0 + rot[3] * w1 + rot[6] * w2,
-        -(rot[1] * w0 + rot[4] * w1 + rot[7] * w2),
-        -(rot[2] * w0 + rot[5] * w1 + rot[8] * w2),
-    )
+    x, q = snap.x.tolist(), snap.qdd.tolist()
+    pos, vel, euler, rates, force, rot = truth_fields(x, q, snap.cable_length_m,
+                                                      snap.gravity_m_s2)  # fmt: skip
     d.update(_xl=x, _ql=q, _rot=rot, quad_position_ned=pos, quad_velocity_ned=vel,
              euler=euler, rates_frd=rates, specific_force_frd=force)  # fmt: skip
     return pos, vel, euler, rates, force
