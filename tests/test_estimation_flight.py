@@ -62,7 +62,10 @@ def test_step_on_the_estimate_at_nominal_realism(tmp_path, gains_cache):
     assert est["payload_position_rms_m"] <= 0.02
     assert est["cable_angle_rms_rad"] <= math.radians(0.5)
     assert est["cable_rate_rms_rad_s"] <= math.radians(3.0)
-    assert est["outliers_dropped"] == 0
+    # No garbage at nominal realism: only the gate's own false alarms, 1 - gate_probability
+    # of the honest readings: about 0.6 expected in this flight's 6,400 (gate probability
+    # 0.9999), 4 or more with a chance of 0.4 %
+    assert est["outliers_dropped"] <= 3
     # log plot --truth: the estimate against the truth with its 3-sigma band, per group
     out = subprocess.run(cli("log", "plot", str(log_dir), "--truth", str(truth), "--out",
                              str(tmp_path / "fig")), capture_output=True, text=True,

@@ -77,6 +77,12 @@ def test_robust_design_flies_the_step_at_nominal_realism(tmp_path, airframe):
     assert np.linalg.norm(pos[-1] - (pos[0] + STEP)) < 0.03
 
 
+def _shipped_payload_kg() -> float:
+    from quadpayload.firmware_params import DEFAULT_PARAMS_PATH, Airframe
+
+    return Airframe.from_file(DEFAULT_PARAMS_PATH).payload_mass_kg
+
+
 def _true_params(tmp_path, mass_scale: float, cable_scale: float):
     """The shipped .params file with another payload mass and cable length (the airframe that
     flies, while the bridge and the parameter server keep the shipped one)."""
@@ -120,16 +126,19 @@ def test_robust_design_flies_the_step_at_the_box_corners(tmp_path, mass_scale, c
 
 
 #: Corners where the true final error is still over 3 cm, measured (lockstep, the default
-#: seed, 2026-12-17, nominal realism without quad drag): 3.12 (0.5x payload), 3.31 (1.5x),
-#: 3.91 (0.5x, 0.7x cable), 4.08 (1.5x, 0.7x), 3.26 cm (1.5x, 1.3x); 0.5x/1.3x reaches 2.38 cm.
-#: The estimator learns the cable length (within 0.6 cm) and the payload mass (within 0.2 g)
-#: during the step and places the payload within 1.2-1.5 cm of the truth at the end, of which
-#: 1.0 cm is the vehicle's position-estimate bias walk (SIM_POS_RW: in the quad position the
-#: autopilot reports, unobservable to any estimator on the companion). The rest is the law,
-#: still settling at the mission's end (10.5 s): on the truth the corners end 2.3-2.7 cm off.
-_SETTLING = "the law still settles at 10.5 s (2.3-2.7 cm on the truth) plus 1.2-1.5 cm estimate"
-_SHORT = {corner: _SETTLING for corner in ((0.5, 1.0), (1.5, 1.0), (0.5, 0.7), (1.5, 0.7),
-                                           (1.5, 1.3))}  # fmt: skip
+#: seed, 2026-12-17, nominal realism without quad drag, the hover and feed-forward trimmed on
+#: the learned payload): 3.04 (0.5x payload), 3.84 (0.5x, 0.7x cable), 3.70 cm (1.5x, 0.7x);
+#: 1.5x reaches 2.79, 0.5x/1.3x 2.73, 1.5x/1.3x 2.56 cm. Before the trim (the airframe file's
+#: hover, the trim carried by the integrators) they ended 3.12, 3.91, 4.08, 3.31, 2.38 and
+#: 3.26 cm. The estimator learns the payload mass in the hover before OFFBOARD (within
+#: 0.1 g) and the cable length only while the cable swings, during the step: the estimate
+#: places the payload within 1.2-1.5 cm of the truth at the end, of which 1.0 cm is the
+#: vehicle's position-estimate bias walk (SIM_POS_RW: in the quad position the autopilot
+#: reports, unobservable to any estimator on the companion). The rest is the law: on the
+#: truth the corners end 2.3-2.7 cm off at 10.5 s (the attitude estimate's noise keeps it
+#: wandering by 1-2 cm).
+_SETTLING = "the law ends 2.3-2.7 cm off on the truth, plus 1.2-1.5 cm of estimate error"
+_SHORT = {corner: _SETTLING for corner in ((0.5, 1.0), (0.5, 0.7), (1.5, 0.7))}
 
 
 @pytest.mark.slow
@@ -168,6 +177,11 @@ def test_robust_design_on_the_estimate_at_the_box_corners(tmp_path, mass_scale, 
     assert out.returncode == 0, out.stderr
     s = json.loads(out.stdout)
     assert s["state_source"] == "estimate"
+    # The trim: the hover and feed-forward for the payload the estimator learned before
+    # OFFBOARD, not the airframe file's.
+    events = [json.loads(line) for line in (log_dir / "events.jsonl").read_text().splitlines()]
+    trim = next(e for e in events if e["event"] == "trim")
+    assert abs(trim["payload_mass_kg"] - mass_scale * _shipped_payload_kg()) < 0.002
     print(f"corner {mass_scale}x payload {cable_scale}x cable, on the estimate: true final "
           f"error {s['final_error_m'] * 100:.2f} cm, estimate {est_error * 100:.2f} cm off "
           f"the true payload")  # fmt: skip

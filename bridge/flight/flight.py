@@ -148,6 +148,9 @@ class Flight(LiveResynthesis):
         self.plant = Plant.from_airframe(self.airframe)
         self.hover_rad_s = hover(self.plant).u0
         self.hover_px4 = px4_command_from_model(self.hover_rad_s, self.airframe)
+        #: The plant the hover command and the mission's feed-forward are made for: the
+        #: airframe's, or on the estimate the payload the estimator has learned.
+        self.trim_plant = self.plant
         self.law = make_flight_law(
             gains,
             LawConfig(omega_max_rad_s=self.airframe.omega_max_rad_s),
@@ -303,10 +306,10 @@ class Flight(LiveResynthesis):
 
         x = self._state()
         start = x[PAYLOAD_POSITION]
-        self._ref, self._duration_s = self.mission.build(self.plant, start)
+        self._ref, self._duration_s = self.mission.build(self.trim_plant, start)
         self._start_m = start
         self._t0 = self.vehicle_t_s
-        self._engage_law(x, hover(self.plant, tuple(float(v) for v in start)))
+        self._engage_law(x, hover(self.trim_plant, tuple(float(v) for v in start)))
         self.phase = "engaged"
         self._event("engaged", start_m=start, mission=self.mission.kind,
                     duration_s=self._duration_s, design=self.gains.design,
@@ -315,6 +318,24 @@ class Flight(LiveResynthesis):
                     **self._engaged_fields())  # fmt: skip
         self.say(f"engaged: flying the {self.mission.kind} mission ({self._duration_s:g} s) "
                  f"with the {self.gains.design} {self.design_label}")  # fmt: skip
+
+    def _trim_on_estimate(self) -> None:
+        """Hover and feed-forward for the payload mass and cable length the estimator has
+        learned: the law's integrators then need not carry the trim of a payload other than
+        the airframe file's (a 1.5x payload took them 6 s to take up), and the vehicle gets
+        that hover from OFFBOARD on, so the take-over at it stays bumpless."""
+        from quadpayload.sim.plant.model import Plant
+
+        airframe, learned = self.estimated.learned_airframe(self.airframe)
+        self.trim_plant = Plant.from_airframe(airframe)
+        self.hover_px4 = self._hover_command(self.trim_plant)
+        self._event("trim", hover_u=self.hover_px4, **learned)
+
+    def _hover_command(self, plant: Any) -> np.ndarray:
+        """The command (PX4 order, normalized) that hovers ``plant``."""
+        from quadpayload.sim.plant.model import hover
+
+        return px4_command_from_model(hover(plant).u0, self.airframe)
 
     def _engage_law(self, x: np.ndarray, h: Any) -> None:
         """Engage the law at state ``x``, holding hover ``h`` (model.hover at the start), from
@@ -503,6 +524,7 @@ class Flight(LiveResynthesis):
                 est, deadline = self.estimated, self.clock() + cfg.start_timeout_s
                 self._pump(lambda: est.converged_by(deadline, self.clock()), math.inf, "")
                 self._event("estimator_converged", **est.counters())
+                self._trim_on_estimate()
             self._event("prestream_done", hover_u=self.hover_px4)
             self.phase = "offboard"
             self._request_offboard()

@@ -64,6 +64,13 @@ class RatesFlight(Flight):
     commands_rotor_speeds = False
     design_label = "rates design"
 
+    def _hover_command(self, plant: Any) -> np.ndarray:
+        """Zero body rates at the hover thrust of ``plant``."""
+        from quadpayload.sim.plant.model import hover
+
+        h = hover(plant)
+        return self._feedforward(h.x0, h.u0)
+
     def _engage_law(self, x: np.ndarray, h: Any) -> None:
         v_d = self._feedforward(h.x0, h.u0)
         self.rates_law.engage(0.0, x, h.x0, v_d, np.asarray(self._last_cmd_px4, dtype=float))

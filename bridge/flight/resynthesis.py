@@ -85,7 +85,7 @@ class LiveResynthesis:
                                               omega_max_rad_s=airframe.omega_max_rad_s)  # fmt: skip
         self.gains = result
         self.airframe = airframe
-        self.plant = plant
+        self.plant = self.trim_plant = plant
         self.hover_rad_s = hover(plant).u0
         self.hover_px4 = px4_command_from_model(self.hover_rad_s, airframe)
         self.gain_version += 1

@@ -41,6 +41,7 @@ from quadpayload.bridge.estimation import (
 from quadpayload.bridge.flight import sensor_inputs as si
 from quadpayload.bridge.flight.config import STATE_SOURCES, FlightError  # noqa: F401 - re-exported
 from quadpayload.bridge.flight.estimator_log import ESTIMATOR_FILE, EstimatorLog
+from quadpayload.firmware_params import QuadPayloadError
 
 log = logging.getLogger(__name__)
 
@@ -307,6 +308,21 @@ class EstimatedState:
 
     def counters(self) -> dict[str, int]:
         return self.estimator.counters.as_dict()
+
+    def learned_airframe(self, airframe: Any) -> tuple[Any, dict[str, float]]:
+        """``airframe`` with the payload mass and cable length the filter has learned (its
+        posterior means: the airframe's own values while nothing was learned), and those
+        values with their stds. An airframe the learned values would make invalid is
+        returned unchanged (the values then say so under ``refused``)."""
+        p = self.estimator.parameters()
+        learned = {k: p[k] for k in ("payload_mass_kg", "payload_mass_std_kg",
+                                     "cable_length_m", "cable_length_std_m")}  # fmt: skip
+        try:
+            new = dataclasses.replace(airframe, payload_mass_kg=p["payload_mass_kg"],
+                                      cable_length_m=p["cable_length_m"])  # fmt: skip
+        except QuadPayloadError as exc:
+            return airframe, {**learned, "refused": str(exc)}
+        return new, learned
 
     def not_ready(self) -> str | None:
         """Why the flight may not engage yet (None: converged)."""
