@@ -26,6 +26,7 @@ from tests.bridge_harness import ROOT, cli, fly, free_udp_port, vehicle
 
 STEP = np.array([-1.0, 1.0, 1.0])
 
+
 #: Main's nominal vehicle since 13:50 UTC 2026-12-17 (the quad-drag and physics commits
 #: 3374353..6008842 merged from sensing): the mixed star at nominal realism measured 9.15 cm
 #: RMS on the truth and 7.5 (motors) / 8.6 cm (rates) on the estimate, 1.37 / 1.33 cm before;
