@@ -107,3 +107,26 @@ def test_harsh_realism_is_refused_safely_before_offboard(tmp_path, gains_cache):
     assert "estimator did not converge" in res.stderr
     assert "never in OFFBOARD" in res.stderr
     assert "mission complete" not in res.stderr
+
+
+def test_harsh_realism_flies_with_the_harsh_sensing_grade(tmp_path, gains_cache):
+    """``fly --sensing-grade harsh``: the estimator configured for plain GNSS, a 10-bit
+    encoder and gusts engages at the harsh preset and follows the true payload through the
+    whole step (the law itself is not made for those gusts: where the step ends is not
+    judged here)."""
+    if not _vehicle_has("--realism"):
+        pytest.skip("the vehicle has no --realism")
+    res, log_dir, truth = _fly(tmp_path, gains_cache, ["--realism", "harsh"],
+                               ["--cable-sensor", "mavlink", "--motor-lag", "0.05",
+                                "--sensing-grade", "harsh"])  # fmt: skip
+    assert "engaged" in res.stderr, res.stderr
+    s = _summary(log_dir, truth)
+    assert s["end_reason"] in ("mission complete", "off target")  # flown to the end
+    assert s["duration_s"] >= 10.0
+    est = s["estimation"]
+    assert est["payload_position_rms_m"] <= 0.10  # the true payload; 0.3 m position noise
+    assert est["cable_angle_rms_rad"] <= math.radians(3.0)
+    # and it knows its error: without the air's velocity in the filter the breeze's drag on
+    # the quad went into the encoder's offsets, the cable angle ended 15 deg off (RMS) with
+    # a claimed 1 deg, and no step's NEES was in the band
+    assert est["nees_in_band_fraction"] >= 0.8

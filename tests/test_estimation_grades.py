@@ -90,3 +90,11 @@ def test_harsh_grade_estimates_the_winds_force_on_the_payload(harsh_flight):
     err = np.abs(np.array(p["wind_force_n"]) - (0.03, 0.02, 0.0))
     assert np.all(err < 3.0 * np.array(p["wind_force_std_n"]))
     assert max(p["wind_force_std_n"]) < 0.015
+
+
+def test_the_air_velocity_needs_the_drag_it_acts_through():
+    assert EstimatorConfig.for_grade("harsh").air_velocity_std_m_s > 0
+    with pytest.raises(EstimatorConfigError, match="needs the drag it acts through"):
+        EstimatorConfig(air_velocity_std_m_s=1.0)  # still air's momentum drag: nothing to see
+    with pytest.raises(EstimatorConfigError, match="air_velocity_std_m_s"):
+        EstimatorConfig(air_velocity_std_m_s=-1.0)

@@ -112,7 +112,8 @@ def run(args: argparse.Namespace) -> int:
                    "--gains-cache", str(out / "gains-cache"), "--end", end,
                    "--no-resynthesis", "--state-source", args.state_source, *pin]  # fmt: skip
             if args.state_source == "estimate":
-                cmd += ["--cable-sensor", "mavlink", "--motor-lag", f"{motor_lag_s:g}"]
+                cmd += ["--cable-sensor", "mavlink", "--motor-lag", f"{motor_lag_s:g}",
+                        "--sensing-grade", "harsh" if args.realism == "harsh" else "nominal"]
             if args.lockstep:
                 # Lockstep has no wall-clock deadline: a loaded machine may pause the vehicle
                 # process for longer than the real-time limit without anything being wrong.

@@ -155,6 +155,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "messages, or none fitted (default mavlink)",
     )
     parser.add_argument(
+        "--sensing-grade",
+        choices=("nominal", "harsh"),
+        default="nominal",
+        help="the airframe's sensing the estimator is configured for, as the vehicle's "
+        "--realism presets: nominal (RTK-grade position, 12-bit encoder, calm air; the "
+        "default) or harsh (plain GNSS, 10-bit encoder, gusts: the wind's force estimated, "
+        "cable length and payload mass taken as known, wider bounds)",
+    )
+    parser.add_argument(
         "--motor-lag",
         type=float,
         default=None,
@@ -315,7 +324,9 @@ def _estimated(args: argparse.Namespace, session, log_dir, say, esc_only: bool =
     """The estimator for ``--state-source estimate`` (None on the truth)."""
     if args.state_source != "estimate":
         return None
+    from quadpayload.bridge.estimation import EstimatorConfig
     from quadpayload.bridge.flight.state_estimate import for_session
 
+    config = EstimatorConfig.for_grade(getattr(args, "sensing_grade", "nominal"))
     return for_session(session, args.cable_sensor, args.motor_lag, log_dir, say,
-                       esc_only=esc_only)  # fmt: skip
+                       config=config, esc_only=esc_only)  # fmt: skip

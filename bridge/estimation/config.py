@@ -82,6 +82,9 @@ class ProcessNoise:
         Random walk of the wind's force on the payload, where it is estimated
         (:attr:`EstimatorConfig.wind_force_std_n`): gusts of about 0.03 N changing over
         seconds (the harsh preset's Dryden turbulence on the payload's drag area).
+    air_velocity_m2_s3
+        Random walk of the air's velocity, where it is estimated
+        (:attr:`EstimatorConfig.air_velocity_std_m_s`): the gusts on the quad's drag.
     """
 
     payload_m2_s3: float = 0.005
@@ -92,6 +95,7 @@ class ProcessNoise:
     cable_length_m2_s: float = 1e-6
     payload_mass_kg2_s: float = 1e-6
     wind_force_n2_s: float = 5e-4
+    air_velocity_m2_s3: float = 1.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -158,6 +162,11 @@ class EstimatorConfig:
         whole mass: PX4 EKF2's propeller momentum drag EKF2_MCOEF. 0 (the default: the
         simulated vehicle's nominal air, no drag) leaves it out; a real airframe's is about
         PX4's default 0.15, which the ``harsh`` grade and vehicle preset use.
+    air_velocity_std_m_s
+        Prior standard deviation of the air's horizontal velocity per axis, m/s: 0 (the
+        default) takes the air as still; above 0 (with the wind's force and the momentum
+        drag, which it acts through) it is estimated, a random walk (two more states), from
+        the quad's drag: in a breeze the drag pushes the quad downwind by k v_air.
     esc_weight
         Share of an ESC sample's difference from the rotor model that is believed (0..1].
     """
@@ -186,6 +195,7 @@ class EstimatorConfig:
     payload_mass_std_kg: float | None = None
     wind_force_std_n: float = 0.0
     momentum_drag_1_s: float = 0.0
+    air_velocity_std_m_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not (0.5 < self.gate_probability < 1.0):
@@ -198,7 +208,7 @@ class EstimatorConfig:
                      "max_position_std_m", "max_angle_std_rad", "max_sensor_age_s",
                      "cable_offset_std_rad", "position_bias_std_m"):  # fmt: skip
             _positive(self, name)
-        for name in ("converge_min_s", "motor_lag_s", "momentum_drag_1_s"):
+        for name in ("converge_min_s", "motor_lag_s", "momentum_drag_1_s", "air_velocity_std_m_s"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise EstimatorConfigError(f"{name} must be a finite number >= 0, got {value!r}")
@@ -210,6 +220,13 @@ class EstimatorConfig:
                 raise EstimatorConfigError(
                     f"{name} must be None or a finite number >= 0, got {value!r}"
                 )
+        if self.air_velocity_std_m_s > 0 and not (
+            self.momentum_drag_1_s > 0 and self.wind_force_std_n
+        ):
+            raise EstimatorConfigError(
+                "air_velocity_std_m_s > 0 needs the drag it acts through "
+                "(momentum_drag_1_s > 0) and the wind's force states (wind_force_std_n > 0)"
+            )
         if not (isinstance(self.esc_weight, int | float) and 0.0 < self.esc_weight <= 1.0):
             raise EstimatorConfigError(f"esc_weight must be within (0, 1], got {self.esc_weight!r}")
         if self.max_fusion_delay_s >= self.history_s:
@@ -254,6 +271,6 @@ class EstimatorConfig:
             converged_position_std_m=0.10, converged_angle_std_rad=math.radians(2.0),
             max_position_std_m=0.5, max_angle_std_rad=math.radians(8.0),
             cable_length_std_m=0.0, payload_mass_std_kg=0.0, wind_force_std_n=0.05,
-            momentum_drag_1_s=0.15,
+            momentum_drag_1_s=0.15, air_velocity_std_m_s=5.0,
         )  # fmt: skip
         return dataclasses.replace(base, **overrides)

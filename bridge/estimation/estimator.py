@@ -131,9 +131,12 @@ class PayloadEstimator:
         self._q = np.array([pn.payload_m2_s3] * 3 + [pn.cable_rad2_s3] * 2
                            + [pn.attitude_rad2_s3] * 3 + [pn.cable_offset_rad2_s]
                            + [pn.position_bias_m2_s] + [pn.cable_length_m2_s]
-                           + [pn.payload_mass_kg2_s] + [pn.wind_force_n2_s])  # fmt: skip
-        #: The filter's size: with the wind's force on the payload where it is estimated.
-        self.n_states = k.NF_WIND if config.wind_force_std_n > 0 else k.NF
+                           + [pn.payload_mass_kg2_s] + [pn.wind_force_n2_s]
+                           + [pn.air_velocity_m2_s3])  # fmt: skip
+        #: The filter's size: with the wind's force on the payload where it is estimated,
+        #: and then the air's velocity the quad's drag acts against.
+        self.n_states = (k.NF_AIR if config.air_velocity_std_m_s > 0
+                         else k.NF_WIND if config.wind_force_std_n > 0 else k.NF)  # fmt: skip
         self._param_std = np.array([
             0.15 * self.cable_length_m if config.cable_length_std_m is None
             else config.cable_length_std_m,
@@ -421,8 +424,10 @@ class PayloadEstimator:
         # The parameters at the airframe's values; the payload hangs L along the cable from
         # the quad, so its position's prior carries the length's: d p_P / d L = -r.
         x[k.CABLE_LENGTH], x[k.PAYLOAD_MASS] = self.cable_length_m, self.payload_mass_kg
-        for i in range(k.NF, self.n_states):  # the wind's force, where estimated
+        for i in range(k.NF, min(self.n_states, k.NF_WIND)):  # the wind's force, where estimated
             P[i, i] = self.config.wind_force_std_n**2
+        for i in range(k.NF_WIND, self.n_states):  # the air's velocity, where estimated
+            P[i, i] = self.config.air_velocity_std_m_s**2
         self.x, self.P, self.t_s = x, P, t0
         self._parameters_released = False
         self.initialized_s = t0
@@ -464,20 +469,20 @@ class PayloadEstimator:
 
     def parameters(self) -> dict[str, float]:
         """The cable length (m) and payload mass (kg) as estimated, with their stds (and the
-        wind's force on the payload, N, world NWU, where it is estimated)."""
+        wind's force on the payload, N, and the air's horizontal velocity, m/s, world NWU, where
+        they are estimated)."""
         d = np.sqrt(np.clip(np.diag(self.P), 0.0, None))
         i, j = k.CABLE_LENGTH, k.PAYLOAD_MASS
-        return {
-            "cable_length_m": float(self.x[i]),
-            "cable_length_std_m": float(d[i]),
-            "payload_mass_kg": float(self.x[j]),
-            "payload_mass_std_kg": float(d[j]),
-            **(
-                {"wind_force_n": self.x[k.NF : k.NF + 3].tolist(),
-                 "wind_force_std_n": d[k.NF : k.NF + 3].tolist()}
-                if self.n_states > k.NF else {}
-            ),
-        }  # fmt: skip
+        # fmt: off
+        out = {"cable_length_m": float(self.x[i]), "cable_length_std_m": float(d[i]),
+               "payload_mass_kg": float(self.x[j]), "payload_mass_std_kg": float(d[j])}
+        for name, unit, a, b in (("wind_force", "n", k.NF, k.NF_WIND),
+                                 ("air_velocity", "m_s", k.NF_WIND, k.NF_AIR)):
+            if self.n_states >= b:
+                out[f"{name}_{unit}"] = self.x[a:b].tolist()
+                out[f"{name}_std_{unit}"] = d[a:b].tolist()
+        # fmt: on
+        return out
 
     @property
     def initialized(self) -> bool:

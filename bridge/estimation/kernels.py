@@ -71,6 +71,14 @@ NF = N + 7
 #: plant's external payload force input. A filter state of NF_WIND entries carries it.
 WIND_X, WIND_Y, WIND_Z = NF, NF + 1, NF + 2
 NF_WIND = NF + 3
+#: Optionally after those (wind and a quad drag), the air's horizontal velocity (world NWU,
+#: m/s), a random walk: the quad's drag is k (v_air - v_Q) (the plant's ext[3:6]); with the air
+#: taken as still, a breeze's steady k v_air on the quad has no state to go to and the filter
+#: puts it into the payload's force and the encoder's offsets, claiming a confidence it does
+#: not have. Horizontal only: a vertical k v_air would be the same to every reading as the
+#: payload force's vertical component.
+AIR_X, AIR_Y = NF_WIND, NF_WIND + 1
+NF_AIR = NF_WIND + 2
 #: Entries of the plant's parameter vector (:class:`~quadpayload.sim.plant.model.Plant`).
 _MP, _LR, _G = 0, 2, 3
 #: Smallest cable length and payload mass the model is evaluated at (the estimate of either
@@ -80,15 +88,15 @@ MIN_CABLE_M, MIN_MASS_KG = 0.05, 1e-3
 #: force), then the parameters: the columns of the dynamics Jacobian worth differencing.
 _DYNAMIC_COLUMNS = np.array([DXP, DYP, DZP, ALPHA, DALPHA, BETA, DBETA, PHI, DPHI, THETA,
                              DTHETA, PSI, DPSI, CABLE_LENGTH, PAYLOAD_MASS, WIND_X, WIND_Y,
-                             WIND_Z])  # fmt: skip
+                             WIND_Z, AIR_X, AIR_Y])  # fmt: skip
 #: Where each state beyond the plant's finds its random walk's density in ``q_accel``.
-_WALK_INDEX = np.array([8, 8, 9, 9, 9, 10, 11, 12, 12, 12])
+_WALK_INDEX = np.array([8, 8, 9, 9, 9, 10, 11, 12, 12, 12, 13, 13])
 
 
 def _kind_columns() -> np.ndarray:
     """KIND_COLUMNS[kind, j]: whether h of ``kind`` can depend on filter state j (the
     measurement Jacobian is differenced over these columns only; the rest are zero)."""
-    cols = np.zeros((len(KIND_SIZES), NF_WIND), dtype=np.bool_)
+    cols = np.zeros((len(KIND_SIZES), NF_AIR), dtype=np.bool_)
     cols[QUAD_POS, [XP, YP, ZP, ALPHA, BETA, BIAS_X, BIAS_Y, BIAS_Z, CABLE_LENGTH]] = True
     cols[QUAD_VEL, [DXP, DYP, DZP, ALPHA, DALPHA, BETA, DBETA, CABLE_LENGTH]] = True
     cols[ATTITUDE, [PHI, THETA, PSI]] = True
@@ -96,7 +104,8 @@ def _kind_columns() -> np.ndarray:
     cols[CABLE, [ALPHA, BETA, PHI, THETA, PSI, OFFSET_X, OFFSET_Y]] = True
     # the specific force goes through the dynamics: every state they depend on
     cols[ACCEL, [DXP, DYP, DZP, ALPHA, DALPHA, BETA, DBETA, PHI, DPHI, THETA, DTHETA, PSI,
-                 DPSI, CABLE_LENGTH, PAYLOAD_MASS, WIND_X, WIND_Y, WIND_Z]] = True  # fmt: skip
+                 DPSI, CABLE_LENGTH, PAYLOAD_MASS, WIND_X, WIND_Y, WIND_Z, AIR_X,
+                 AIR_Y]] = True  # fmt: skip
     return cols
 
 
@@ -121,8 +130,8 @@ def _cable_length(x, p):
 #: M11, M22, parameters): allocated once per kernel call, not once per evaluation.
 WORK = 7 + 6 + 8 + 25 + 9 + 8
 #: The parameter vector's optional eighth entry: the quad's linear drag coefficient k,
-#: N/(m/s): the force k (v_air - v_Q) at its centre (the plant kernels' ``ext[6]``; the air
-#: taken as still: a wind's force on the payload is the wind states').
+#: N/(m/s): the force k (v_air - v_Q) at its centre (the plant kernels' ``ext[6]``; v_air is
+#: the air states' where the filter carries them, else the air is taken as still).
 QUAD_DRAG = 7
 
 
@@ -136,6 +145,9 @@ def _derivative(x, omega, mixer, p, dx, ws):
         ext[0] = x[WIND_X]
         ext[1] = x[WIND_Y]
         ext[2] = x[WIND_Z]
+    if x.shape[0] > AIR_Y:
+        ext[3] = x[AIR_X]
+        ext[4] = x[AIR_Y]
     if p.shape[0] > QUAD_DRAG:
         ext[6] = p[QUAD_DRAG]
     for i in range(N, x.shape[0]):
