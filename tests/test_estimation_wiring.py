@@ -171,6 +171,31 @@ class TestVehicleClock:
         assert np.all(steps > 0), "now must move on every tick"
         assert np.mean(steps) == pytest.approx(0.004, rel=0.1)
 
+    def test_a_companion_stall_does_not_push_now_ahead_of_the_vehicle(self):
+        # Real time, a holding offset: the companion stops reading for 70 ms, then takes the
+        # 18 ticks that queued up at once. "Now" is the vehicle's time throughout: readings
+        # then look as late as they are (the estimator's fusion horizon follows that), not
+        # 70 ms later for the rest of the flight.
+        offset, latency = 100.0, 0.0074  # vehicle minus companion; stamp to arrival
+        clock = VehicleClock(offset_s=offset)
+        companion = 0.0
+        for k in range(100):  # steady: a tick every 4 ms
+            stamp = 0.004 * k
+            companion = stamp - offset + latency + 100.0
+            clock.stamp(stamp + 100.0)
+            clock.now_s(companion, stamp + 100.0)
+        stall_end = companion + 0.070
+        for k in range(100, 118):  # the backlog, all read at the stall's end
+            clock.stamp(0.004 * k + 100.0)
+            clock.now_s(stall_end, 0.004 * k + 100.0)
+        for k in range(118, 200):  # steady again
+            stamp = 0.004 * k + 100.0
+            companion = stamp - 100.0 - offset + latency + 100.0
+            clock.stamp(stamp)
+            now = clock.now_s(companion, stamp)
+            assert now == pytest.approx(companion + offset, abs=1e-6)
+        assert clock.offset_holds
+
     def test_a_stamp_far_ahead_is_not_believed(self):
         clock = VehicleClock()
         clock.stamp(1.0)

@@ -328,6 +328,9 @@ class Flight(LiveResynthesis):
 
         airframe, learned = self.estimated.learned_airframe(self.airframe)
         self.trim_plant = Plant.from_airframe(airframe)
+        # Here, not at the take-over: a star's table for the new plant takes tens of ms to
+        # build, which the first control step must not wait for.
+        self.mission.build(self.trim_plant, np.zeros(3))
         self.hover_px4 = self._hover_command(self.trim_plant)
         self._event("trim", hover_u=self.hover_px4, **learned)
 

@@ -98,11 +98,13 @@ class VehicleClock:
         """
         newest = self.newest_stamp_s
         now = newest
+        from_offset = False
         if self.offset_s is not None and self.offset_holds and math.isfinite(newest):
             now = companion_now_s + self.offset_s
             lead = now - newest
             if -0.01 <= lead <= self.max_lead_s:
                 now = max(now, newest)
+                from_offset = True
             else:
                 self.offset_holds = False
                 now = newest
@@ -121,7 +123,11 @@ class VehicleClock:
                 old = per_tick if self.tick_s is None else self.tick_s
                 self.tick_s = 0.8 * old + 0.2 * per_tick
                 self._ticks = 0
-            if math.isfinite(last_now) and self.tick_s is not None and step >= 0.0:
+            # The floor is for the newest stamp alone: the offset's "now" is the vehicle's
+            # time already, and a floor on it would ratchet it ahead by every backlog of
+            # ticks a companion stall leaves (each one read at the stall's end).
+            if (not from_offset and math.isfinite(last_now) and self.tick_s is not None
+                    and step >= 0.0):  # fmt: skip
                 now = max(now, min(last_now + self.tick_s, newest + self.max_lead_s))
             if step != 0.0 or not math.isfinite(last_tick):
                 last_tick = tick_stamp_s
