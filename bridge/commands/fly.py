@@ -327,6 +327,6 @@ def _estimated(args: argparse.Namespace, session, log_dir, say, esc_only: bool =
     from quadpayload.bridge.estimation import EstimatorConfig
     from quadpayload.bridge.flight.state_estimate import for_session
 
-    config = EstimatorConfig.for_grade(getattr(args, "sensing_grade", "nominal"))
+    config = EstimatorConfig.for_grade(args.sensing_grade)
     return for_session(session, args.cable_sensor, args.motor_lag, log_dir, say,
                        config=config, esc_only=esc_only)  # fmt: skip
