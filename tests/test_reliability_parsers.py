@@ -76,11 +76,16 @@ def test_a_damaged_field_of_the_shipped_file_is_refused_naming_its_line(index, f
         # the damaged line, or a line/parameter it made missing or duplicated
         assert exc.line in (index + 1, None) or "already given" in exc.message
         return
-    # The damaged field happened to be valid (e.g. "1" for "1", " 9" for "9"): then the file
-    # means exactly what the field now says, and nothing else changed.
     name = SHIPPED_LINES[index].split("\t")[2]
     text = junk.strip()
     entries = [e for e in pf.lines if isinstance(e, tuple) and e[2] == name]
+    if field == 0 and text.startswith("#"):
+        # A "#" in front comments the line out (the format's rule, QGC's too): kept as the
+        # comment it now is, the parameter not read from it (a required one is refused above).
+        assert lines[index] in pf.lines and not entries
+        return
+    # The damaged field happened to be valid (e.g. "1" for "1", " 9" for "9"): then the file
+    # means exactly what the field now says, and nothing else changed.
     assert len(entries) == 1, f"line {index + 1} ({name}) accepted but not read"
     entry = entries[0]
     if field in (0, 1):
