@@ -125,20 +125,12 @@ def test_robust_design_flies_the_step_at_the_box_corners(tmp_path, mass_scale, c
     assert final < 0.03
 
 
-#: Corners where the true final error is still over 3 cm, measured (lockstep, the default
-#: seed, 2026-12-17, nominal realism without quad drag, the hover and feed-forward trimmed on
-#: the learned payload): 3.04 (0.5x payload), 3.84 (0.5x, 0.7x cable), 3.70 cm (1.5x, 0.7x);
-#: 1.5x reaches 2.79, 0.5x/1.3x 2.73, 1.5x/1.3x 2.56 cm. Before the trim (the airframe file's
-#: hover, the trim carried by the integrators) they ended 3.12, 3.91, 4.08, 3.31, 2.38 and
-#: 3.26 cm. The estimator learns the payload mass in the hover before OFFBOARD (within
-#: 0.1 g) and the cable length only while the cable swings, during the step: the estimate
-#: places the payload within 1.2-1.5 cm of the truth at the end, of which 1.0 cm is the
-#: vehicle's position-estimate bias walk (SIM_POS_RW: in the quad position the autopilot
-#: reports, unobservable to any estimator on the companion). The rest is the law: on the
-#: truth the corners end 2.3-2.7 cm off at 10.5 s (the attitude estimate's noise keeps it
-#: wandering by 1-2 cm).
-_SETTLING = "the law ends 2.3-2.7 cm off on the truth, plus 1.2-1.5 cm of estimate error"
-_SHORT = {corner: _SETTLING for corner in ((0.5, 1.0), (0.5, 0.7), (1.5, 0.7))}
+#: The paper's step as this project simulates it (``quadpayload paper``, the campaign's
+#: ``step``): 20 s after the set-point jump, after the flight's 0.5 s of hover. The flight's
+#: default step (10.5 s in all) ends 10 s after the jump, while the robust design's slowest
+#: mode (-0.34 +- 0.66j 1/s, on its decay bound) still rings: at 10.5 s the corners on the
+#: estimate end 2.6-3.8 cm off (docs/synthesis.md), at 20.5 s 1.2-1.7 cm.
+PAPER_STEP = {"kind": "step", "step_at_s": 0.5, "duration_s": 20.5}
 
 
 @pytest.mark.slow
@@ -157,6 +149,8 @@ def test_robust_design_on_the_estimate_at_the_box_corners(tmp_path, mass_scale, 
     from tests.bridge_harness import cli
 
     true = _true_params(tmp_path, mass_scale, cable_scale)
+    mission = tmp_path / "paper-step.json"
+    mission.write_text(json.dumps(PAPER_STEP))
     port = free_udp_port()
     truth = tmp_path / "vehicle.tlog"
     log_dir = tmp_path / "log"
@@ -164,7 +158,8 @@ def test_robust_design_on_the_estimate_at_the_box_corners(tmp_path, mass_scale, 
                  "--log", str(truth), log_path=tmp_path / "sim.log"):  # fmt: skip
         res = fly(port, log_dir, tmp_path / "gains", "--no-resynthesis", "--max-age", "2",
                   "--state-source", "estimate", "--cable-sensor", "mavlink",
-                  "--motor-lag", "0.03")  # fmt: skip
+                  "--motor-lag", "0.03", "--mission", str(mission),
+                  timeout_s=300)  # fmt: skip
     assert res.returncode == 0, res.stderr
     # The estimator's part: the payload where it truly hangs at the end (the airframe file's
     # cable length would put it 15 cm off at the 0.7x and 1.3x corners).
@@ -186,10 +181,4 @@ def test_robust_design_on_the_estimate_at_the_box_corners(tmp_path, mass_scale, 
           f"error {s['final_error_m'] * 100:.2f} cm, estimate {est_error * 100:.2f} cm off "
           f"the true payload")  # fmt: skip
     assert est_error <= 0.02
-    short = _SHORT.get((mass_scale, cable_scale))
-    if short is not None:
-        # a strict expected failure: reaching the goal means the entry must go
-        if s["final_error_m"] <= 0.03:
-            pytest.fail(f"now within 3 cm ({s['final_error_m'] * 100:.2f}): drop it from _SHORT")
-        pytest.xfail(short)
     assert s["final_error_m"] <= 0.03
