@@ -78,7 +78,9 @@ def metrics(t, E, omega):
     }
 
 
-def check_paper_claims(m, airframe):
+def check_paper_claims(m, airframe, mixed_settle_s=6.0):
+    """The paper's Section 4 claims (qualitative: it gives no numbers), the final error and
+    the rotor range; and our own bound on the mixed design's 5 % settling time."""
     h2, hinf, mixed = m["h2"], m["hinf"], m["mixed"]
     assert h2["rise_s"] > max(hinf["rise_s"], mixed["rise_s"])
     assert abs(hinf["rise_s"] - mixed["rise_s"]) <= 0.25 * min(hinf["rise_s"], mixed["rise_s"])
@@ -87,7 +89,7 @@ def check_paper_claims(m, airframe):
     for d in m.values():
         assert d["final_m"] < 0.02
         assert 0.0 <= d["omega_min"] and d["omega_max"] <= airframe.omega_max_rad_s
-    assert mixed["settle_s"] <= 6.0
+    assert mixed["settle_s"] <= mixed_settle_s
 
 
 def test_linear_closed_loop_shows_the_papers_behaviour(designs, airframe):
@@ -112,3 +114,42 @@ def test_low_frequency_gain_of_t_zinf_w(designs, airframe):
     assert sigma("mixed") <= 2.0 * sigma("hinf")
     assert sigma("mixed") < sigma("h2")
     assert sigma("hinf") < sigma("h2")
+
+
+#: The issue's lagging, delayed airframe (issue 16): rotor lag 30 ms, loop delay 4 ms, law at
+#: 250 Hz.
+LAG_S, DELAY_S, RATE_HZ = 0.03, 0.004, 250.0
+
+
+def test_designed_on_the_lag_and_delay_model_the_three_designs_keep_the_papers_behaviour(
+    airframe, plant
+):
+    # On that airframe the paper's own H-infinity gain diverges (test_paper.py's strict
+    # xfail); designed on the rotor-lag and delay model (``synth --rotor-lag 0.03 --delay
+    # 0.004``), flown on the nonlinear plant with that lag and delay, without the prefilter,
+    # the three designs order as the paper says.
+    from quadpayload.bridge.analysis.closed_loop import SimConfig, simulate
+    from quadpayload.bridge.control.augment import augment, pad_output
+    from quadpayload.bridge.control.augmented_law import make_law
+    from quadpayload.bridge.control.law import LawConfig
+    from quadpayload.bridge.control.reference import StepReference
+    from quadpayload.bridge.control.robust import synthesize_augmented
+    from quadpayload.bridge.control.uncertainty import Augmentation
+
+    aug = Augmentation(rotor_lag_s=LAG_S, delay_s=DELAY_S, control_rate_hz=RATE_HZ)
+    model = augment(extended_model(airframe), aug)
+    zi = pad_output(weighted_output(DesignConfig().hinf), model.n)
+    m, sigma = {}, {}
+    for design in ("h2", "hinf", "mixed"):
+        K = synthesize_augmented(design, airframe, augmentation=aug).K
+        law = make_law(K, aug, LawConfig(plant.omega_max_rad_s))
+        cfg = SimConfig(duration_s=DURATION_S, motor_lag_s=LAG_S, loop_delay_s=DELAY_S)
+        tr = simulate(plant, law, StepReference(plant, target_m=TARGET_M), cfg)
+        m[design] = metrics(tr.t_s, tr.x_d - tr.x, tr.omega_cmd)
+        sigma[design] = cert.sigma_max(model.closed_loop(K), model.B1, zi.C + zi.D @ K, 0.01)
+    # Measured 2026-12-17: rise h2 1.59, hinf 0.68, mixed 0.67 s; RMS attitude rate 0.040,
+    # 0.152, 0.127 rad/s; swing 0.10, 0.25, 0.25 rad; mixed settles (5 %) in 6.18 s, past
+    # the 6 s that the ideal plant's tests ask: the lag costs it 1.3 s.
+    check_paper_claims(m, airframe, mixed_settle_s=6.5)
+    assert sigma["mixed"] <= 2.0 * sigma["hinf"]
+    assert sigma["mixed"] < sigma["h2"] and sigma["hinf"] < sigma["h2"]
