@@ -179,17 +179,17 @@ class TestVehicleClock:
         offset, latency = 100.0, 0.0074  # vehicle minus companion; stamp to arrival
         clock = VehicleClock(offset_s=offset)
         companion = 0.0
-        for k in range(100):  # steady: a tick every 4 ms
-            stamp = 0.004 * k
+        for tick in range(100):  # steady: a tick every 4 ms
+            stamp = 0.004 * tick
             companion = stamp - offset + latency + 100.0
             clock.stamp(stamp + 100.0)
             clock.now_s(companion, stamp + 100.0)
         stall_end = companion + 0.070
-        for k in range(100, 118):  # the backlog, all read at the stall's end
-            clock.stamp(0.004 * k + 100.0)
-            clock.now_s(stall_end, 0.004 * k + 100.0)
-        for k in range(118, 200):  # steady again
-            stamp = 0.004 * k + 100.0
+        for tick in range(100, 118):  # the backlog, all read at the stall's end
+            clock.stamp(0.004 * tick + 100.0)
+            clock.now_s(stall_end, 0.004 * tick + 100.0)
+        for tick in range(118, 200):  # steady again
+            stamp = 0.004 * tick + 100.0
             companion = stamp - 100.0 - offset + latency + 100.0
             clock.stamp(stamp)
             now = clock.now_s(companion, stamp)

@@ -120,3 +120,58 @@ def test_a_step_whose_time_steps_vary_filters_as_with_exact_transitions():
         t_prev = t
         t += float(rng.uniform(0.0005, 0.02))
     assert checked > 300 and np.abs(d).max() > 1e-3  # the offset was still decaying
+
+
+def _engaged_hold(design: str, perturbation: dict[int, float]):
+    """The robust (augmented) or the paper's mixed law behind the prefilter, engaged at the
+    hover with ``perturbation`` added to the state, the rotors at the hover speeds and the
+    reference a hold at the hover."""
+    from quadpayload.bridge.control.flight_designs import make_flight_law, shipped_gains
+    from quadpayload.bridge.control.law import LawConfig
+    from quadpayload.bridge.control.synthesis import synthesize
+    from quadpayload.sim.plant.model import hover
+
+    gains = shipped_gains(design, AIRFRAME) if design == "robust-mixed" else synthesize(
+        design, AIRFRAME
+    )
+    law = make_flight_law(gains, LawConfig(omega_max_rad_s=AIRFRAME.omega_max_rad_s), AIRFRAME)
+    h = hover(PLANT)
+    x0 = h.x0.copy()
+    for i, v in perturbation.items():
+        x0[i] += v
+    hold = ReferenceSample(h.x0.copy(), h.u0.copy())
+    law.engage(0.0, x0, hold, h.u0.copy())
+    return law, x0, hold, h
+
+
+@pytest.mark.parametrize("design", ["robust-mixed", "mixed"])
+def test_an_engagement_off_the_reference_is_bumpless_and_leaves_the_integrators_at_the_trim(
+    design,
+):
+    # A 5 mrad pitch and 1 cm/s at the take-over (what the vehicle's own hold leaves): the
+    # first command is the rotor speeds in use, and the integrators hold nothing but the trim
+    # (zero here: the rotors are at the hover speeds), since the prefilter's correction of
+    # the feed-forward passes by itself.
+    from quadpayload.sim.plant.state import THETA
+
+    law, x0, hold, h = _engaged_hold(design, {THETA: 0.005, 1: 0.01})
+    assert law.integral_m_s == pytest.approx(np.zeros(3), abs=1e-9)
+    assert law.update(0.0, x0, hold) == pytest.approx(h.u0, abs=1e-6)
+
+
+def test_a_pitch_at_engagement_does_not_wind_the_payload_away():
+    # Before, the integrators took the prefilter's correction on and kept it for their own
+    # slow time: the payload drifted 9.4 cm from a 5 mrad pitch (measured 2026-12-17, the
+    # robust design, 30 ms rotors); the move the reference model itself makes back is 3 cm.
+    from quadpayload.sim.plant.integrate import Integrator
+    from quadpayload.sim.plant.state import THETA
+
+    law, x0, hold, h = _engaged_hold("robust-mixed", {THETA: 0.005})
+    integ = Integrator(PLANT, x0, motor_lag_s=0.03)
+    pos = list(PAYLOAD_POSITION)
+    drift = 0.0
+    for k in range(8 * 250):
+        u = law.update(k * 0.004, integ.x.copy(), hold)
+        integ.step(u, 4)
+        drift = max(drift, float(np.linalg.norm(integ.x[pos] - h.x0[pos])))
+    assert drift < 0.04, f"the payload drifted {drift * 100:.1f} cm"

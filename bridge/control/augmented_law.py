@@ -205,15 +205,33 @@ class AugmentedLaw:
         return self._Kw @ ew + self._Kxi @ self._xi
 
     # -- transfer ------------------------------------------------------------------------
-    def engage(self, t_s: float, x: np.ndarray, ref: object, omega_now_rad_s: np.ndarray) -> None:
+    def engage(
+        self,
+        t_s: float,
+        x: np.ndarray,
+        ref: object,
+        omega_now_rad_s: np.ndarray,
+        transient_rad_s: np.ndarray | None = None,
+    ) -> None:
         """Take over without a jump (see :meth:`.law.TrackingLaw.engage`); the observer
-        starts at ``omega_now_rad_s`` and the delay states at the steady state of it."""
+        starts at ``omega_now_rad_s`` and the delay states at the steady state of it.
+
+        ``transient_rad_s`` (the part of ``omega_now - u_d`` that passes by itself) goes to
+        the decaying offset with what it makes of the rotor and delay states' terms (both
+        are deviations from ``u_d``)."""
         u_d = _checked(ref.u_d, N_IN, "reference u_d")
         omega = _checked(omega_now_rad_s, N_IN, "omega_now")
         self._omega_hat = omega.copy()
         self._xi = omega - u_d
         ew = self._rotor_error(float(t_s), u_d)
-        self._inner.engage(t_s, x, ReferenceSample(ref.x_d, u_d + self._extra(ew)), omega)
+        extra = self._extra(ew)
+        if transient_rad_s is not None:
+            u_steady = u_d + _checked(transient_rad_s, N_IN, "transient")
+            ew_steady = self._rotor_error(float(t_s), u_steady)
+            steady = self._Kw @ ew_steady + self._Kxi @ (omega - u_steady)
+            transient_rad_s = transient_rad_s + (steady - extra)
+        self._inner.engage(t_s, x, ReferenceSample(ref.x_d, u_d + extra), omega,
+                           transient_rad_s)  # fmt: skip
         self._du_applied = omega - u_d
         self._u_d_last = u_d.copy()
         self._t_last = float(t_s)

@@ -250,7 +250,14 @@ class TrackingLaw:
         z, *_ = np.linalg.lstsq(K_i, rhs, rcond=None)
         return z, rhs - K_i @ z
 
-    def engage(self, t_s: float, x: np.ndarray, ref: object, omega_now_rad_s: np.ndarray) -> None:
+    def engage(
+        self,
+        t_s: float,
+        x: np.ndarray,
+        ref: object,
+        omega_now_rad_s: np.ndarray,
+        transient_rad_s: np.ndarray | None = None,
+    ) -> None:
         """Take over without a jump: the first command equals ``omega_now_rad_s``.
 
         Parameters
@@ -263,6 +270,11 @@ class TrackingLaw:
             Reference sample with ``x_d`` (16) and ``u_d`` (4, rad/s).
         omega_now_rad_s
             Rotor speeds being applied now (4, rad/s, model order).
+        transient_rad_s
+            The part of ``omega_now - u_d`` that passes by itself (4, rad/s; e.g. a
+            prefilter's feed-forward correction, which decays with its reference model): it
+            goes to the decaying offset, not to the integrators, which would hold it long
+            after it is gone. Default none.
         """
         t_s = float(t_s)
         if not math.isfinite(t_s):
@@ -271,10 +283,15 @@ class TrackingLaw:
         x_d = _checked(ref.x_d, N_STATES, "reference x_d")
         u_d = _checked(ref.u_d, N_INPUTS, "reference u_d")
         omega_now = _checked(omega_now_rad_s, N_INPUTS, "omega_now")
+        transient = (
+            np.zeros(N_INPUTS)
+            if transient_rad_s is None
+            else _checked(transient_rad_s, N_INPUTS, "transient")
+        )
         e = state_error(x_d, x)
-        z, r = self._match(self._K, e, omega_now - u_d)
+        z, r = self._match(self._K, e, omega_now - u_d - transient)
         self._integral = z
-        self._offset = r
+        self._offset = r + transient
         self._offset_t_s = t_s
         self._t_last = t_s
         self.engaged = True

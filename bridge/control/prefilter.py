@@ -236,8 +236,18 @@ class PrefilteredLaw:
         self.prefilter.reset()
 
     def engage(self, t_s, x, ref, omega_now_rad_s) -> None:
+        """Start the filtered reference at ``x`` and take over without a jump.
+
+        The law's error is then zero, so what its integrators take on is the trim alone
+        (``omega_now - u_d``); the filtered feed-forward's correction ``u_f - u_d`` (the
+        reference model's input that brings the state back, gone as its offset decays) goes
+        to the law's decaying offset instead. In the integrators it would stay for their
+        own, much slower time: a 5 mrad pitch at engagement then drifts the payload 9 cm.
+        """
         self.prefilter.engage(t_s, x, ref)
-        self.law.engage(t_s, x, self.prefilter(t_s, x, ref), omega_now_rad_s)
+        filtered = self.prefilter(t_s, x, ref)
+        transient = np.asarray(ref.u_d, dtype=float) - filtered.u_d
+        self.law.engage(t_s, x, filtered, omega_now_rad_s, transient)
 
     def update(self, t_s, x, ref):
         return self.law.update(t_s, x, self.prefilter(t_s, x, ref))
