@@ -239,9 +239,9 @@ class PrefilteredLaw:
         """Start the filtered reference at ``x`` and take over without a jump.
 
         The law's error is then zero, so what its integrators take on is the trim alone
-        (``omega_now - u_d``); the filtered feed-forward's correction ``u_f - u_d`` (the
-        reference model's input that brings the state back, gone as its offset decays) goes
-        to the law's decaying offset instead. In the integrators it would stay for their
+        (``omega_now - u_d``); the filtered feed-forward's correction (``u_d - u_f = K_r d``:
+        the reference model's input that brings the state back, gone as its offset decays)
+        goes to the law's decaying offset instead. In the integrators it would stay for their
         own, much slower time: a 5 mrad pitch at engagement then drifts the payload 9 cm.
         """
         self.prefilter.engage(t_s, x, ref)
