@@ -11,7 +11,9 @@ time is only as good as the share of it the benchmark had; the CPU times hardly 
 - bare: the paper's 20 s step through the closed loop alone, hybrid cable and envelope, no
   campaign machinery: :func:`simulate` (the Python loop), :func:`simulate_compiled` (the
   compiled loop truth campaigns use; the same trajectory bitwise) and, for ``estimate``,
-  :func:`simulate` with the sensors and the estimator as its observer; median of ``--repeat``.
+  :func:`simulate` with the sensors and the estimator as its observer (``SensedState``) and
+  :func:`simulate_on_estimate` (the compiled loop estimate campaigns use; the same
+  trajectory bitwise); median of ``--repeat``.
 - per run: ``campaign.run.fly`` in this process on plan entries (plant, law, reference,
   sensors and estimator built per run, the hybrid cable, the envelope check, the outcomes);
   runs that leave the envelope end early, so the box's mix matters; ``nominal`` is the same
@@ -37,6 +39,10 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+# As the CLI does (bridge/cli.py): a multi-threaded BLAS spends more on its threads than on
+# the estimator's 23 x 23 products (measured: the compiled loop on the estimate 508 ms CPU
+# per 20 s run with OpenBLAS's default threads, 337 ms with one).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
@@ -136,9 +142,10 @@ def main() -> int:
 def _bench_source(args, source, af, gains, plant, ref, env, cfg, box, mission, co_c) -> None:
     """The per-run, run-length and campaign figures of one state source."""
     from quadpayload.bridge.analysis.campaign import Definition, create, execute
-    from quadpayload.bridge.analysis.campaign.run import Setup, fly, sensed
+    from quadpayload.bridge.analysis.campaign.run import Setup, fly, sensors
     from quadpayload.bridge.analysis.campaign.sampling import plan
-    from quadpayload.bridge.analysis.closed_loop import SimConfig, simulate
+    from quadpayload.bridge.analysis.closed_loop import SimConfig
+    from quadpayload.bridge.analysis.sensed_loop import simulate_on_estimate
     from quadpayload.bridge.control.law import LawConfig, TrackingLaw
 
     runs = args.runs if source == "truth" else args.estimate_runs
@@ -147,21 +154,27 @@ def _bench_source(args, source, af, gains, plant, ref, env, cfg, box, mission, c
     setup = Setup(af, gains, mission, SimConfig(), state_source=source)
     if source == "truth":
         bare_c = co_c
-    else:  # the bare loop with the sensors and the estimator: simulate with the observer
+    else:  # the bare loop with the sensors and the estimator, Python and compiled
+        realism, lag_s = sensors({})
 
-        def bare():
+        def bare(compiled: bool) -> None:
             law = TrackingLaw(gains.K, LawConfig(af.omega_max_rad_s))
-            obs = sensed(plant, plant, {}, 1)
-            simulate(plant, law, ref, cfg, stop=env, observer=obs)
+            simulate_on_estimate(plant, plant, law, ref, cfg, realism, 1, envelope=env,
+                                 motor_lag_s=lag_s, compiled=compiled)  # fmt: skip
 
-        bare()
-        before = cpu_steal_jiffies()
-        runs_b = [_timed(bare) for _ in range(args.repeat)]
-        bare_w = statistics.median(r[0] for r in runs_b)
-        bare_c = statistics.median(r[1] for r in runs_b)
+        bare(True)
+        figures = {}
+        for compiled in (False, True):
+            before = cpu_steal_jiffies()
+            runs_b = [_timed(bare, compiled) for _ in range(args.repeat)]
+            wall = statistics.median(r[0] for r in runs_b)
+            figures[compiled] = (wall, statistics.median(r[1] for r in runs_b), _machine(before))
+        (py_w, py_c, py_m), (bare_w, bare_c, bare_m) = figures[False], figures[True]
         print(f"bare closed loop with sensors + estimator, 20 s step (median of {args.repeat}): "
-              f"{1e3 * bare_w:.0f} ms ({1e3 * bare_c:.0f} ms CPU, {bare_c / co_c:.1f}x the "
-              f"compiled truth loop); {_machine(before)}")  # fmt: skip
+              f"Python loop (simulate with SensedState) {1e3 * py_w:.0f} ms "
+              f"({1e3 * py_c:.0f} ms CPU; {py_m}); compiled loop (simulate_on_estimate) "
+              f"{1e3 * bare_w:.0f} ms ({1e3 * bare_c:.0f} ms CPU, {py_c / bare_c:.1f}x less, "
+              f"{bare_c / co_c:.1f}x the compiled truth loop; {bare_m})")  # fmt: skip
 
     def median_of(fn, *a, **kw) -> tuple[float, float]:
         runs_ = [_timed(fn, *a, **kw) for _ in range(args.repeat)]

@@ -15,6 +15,11 @@ estimate propagated to the instant it believes the command applies, as ``fly --s
 estimate`` does. The commands it is told go to the estimator's rotor model and through the ESCs'
 command quantization (:func:`quadpayload.sim.plant.sensing.actuators.quantize_command`).
 
+:func:`simulate_on_estimate` flies that loop as one compiled (numba) loop
+(:mod:`.sensed_loop_kernel`), bitwise the same trajectory at about a sixth of the CPU time,
+and falls back to it where the compiled loop does not reach: what campaigns on the
+estimate run.
+
 What differs from a flight: the values are float64 (the wire's float32 rounding is not
 applied); the models sample at the control instants (the vehicle's telemetry pass in lockstep
 with a 250 Hz law); before the estimator's first estimate (its first position, attitude and
@@ -27,7 +32,17 @@ import dataclasses
 import math
 
 import numpy as np
+from scipy.stats import chi2
 
+from quadpayload.bridge.analysis.closed_loop import (
+    SLACK_MARGIN,
+    Envelope,
+    SimConfig,
+    Trajectory,
+    simulate,
+)
+from quadpayload.bridge.control.law import TrackingLaw
+from quadpayload.bridge.control.reference import tabulate
 from quadpayload.bridge.estimation import EstimatorConfig, PayloadEstimator
 from quadpayload.bridge.flight import sensor_inputs as si
 from quadpayload.firmware_params import ParamSet
@@ -205,3 +220,158 @@ def _message(name: str, e) -> dict[str, float]:
                 "rollspeed": p, "pitchspeed": q, "yawspeed": r}  # fmt: skip
     ax, ay, az = e.imu_accel_frd  # HIGHRES_IMU
     return {"time_usec": e.time_usec, "xacc": ax, "yacc": ay, "zacc": az}
+
+
+def simulate_on_estimate(
+    nominal_plant: Plant,
+    true_plant: Plant,
+    law: TrackingLaw,
+    reference,
+    config: SimConfig,
+    realism: Realism,
+    seed: int,
+    *,
+    x0: np.ndarray | None = None,
+    envelope: Envelope | None = None,
+    motor_lag_s: float = 0.0,
+    estimator_config: EstimatorConfig | None = None,
+    command_delay_s: float = 0.0,
+    compiled: bool = True,
+) -> Trajectory:
+    """``simulate(true_plant, law, reference, config, x0=x0, stop=envelope,
+    observer=SensedState(nominal_plant, true_plant, realism, seed, ...))``, as one compiled loop
+    (:mod:`.sensed_loop_kernel`) where it can: the same trajectory at about a tenth of the cost.
+
+    The Python path flies what the compiled loop does not cover (a law other than a plain
+    :class:`TrackingLaw`, wind, input noise) and any run it hands back (a reading that would
+    roll the filter back, a cable near slack, a plant, law or filter that refuses a state),
+    so the result is always the Python path's; ``compiled=False`` asks for that path.
+    """
+    from quadpayload.bridge.analysis import sensed_loop_kernel as sk
+
+    period = 1.0 / config.control_rate_hz
+
+    def python() -> Trajectory:
+        observer = SensedState(nominal_plant, true_plant, realism, seed, motor_lag_s,
+                               estimator_config, period, command_delay_s)  # fmt: skip
+        return simulate(true_plant, law, reference, config, x0=x0, stop=envelope,
+                        observer=observer)  # fmt: skip
+
+    if not compiled or type(law) is not TrackingLaw or config.windy or config.noise_std_rad_s > 0:
+        return python()
+    cfg = estimator_config or EstimatorConfig()
+    if motor_lag_s:
+        cfg = dataclasses.replace(cfg, motor_lag_s=motor_lag_s)
+    n = config.n_updates
+    t = np.arange(n) * period
+    x_d_tab, u_d_tab = tabulate(reference, t)
+    x = np.array(getattr(reference, "initial_state", x_d_tab[0]) if x0 is None else x0,
+                 dtype=float)  # fmt: skip
+    if x.shape != (16,) or not np.all(np.isfinite(x)):
+        return python()  # the Python path says what is wrong with it
+    estimator = PayloadEstimator(nominal_plant, hover(nominal_plant).u0, cfg)
+    e_mixer, e_params, e_q, param_std = estimator.model_arrays()
+    noise = generators(seed)
+    rows = n + 1
+    inputs = _kernel_inputs(realism, cfg, command_delay_s, param_std, period, noise, rows)
+    omega = np.array(u_d_tab[0], dtype=float)
+    ext = np.asarray(config.wind_force_n, dtype=float).copy()
+    af = true_plant.airframe
+    tension_min = (SLACK_MARGIN * af.payload_mass_kg * af.gravity_m_s2 if config.hybrid_cable
+                   else -math.inf)  # fmt: skip
+    tilt = envelope.max_tilt_rad if envelope is not None else math.pi
+    err = envelope.max_error_m if envelope is not None else math.inf
+    out = _outputs(n)
+    lc = law.config
+    law.reset()
+    status, k = sk.run(
+        law.K, x, omega, x_d_tab, u_d_tab, t, true_plant.mixer, ext, true_plant.params,
+        1.0 / config.physics_rate_hz, config.substeps, config.delay_steps,
+        float(config.motor_lag_s), true_plant.omega_max_rad_s, lc.omega_min_rad_s,
+        lc.omega_max_rad_s, lc.max_dt_s, math.cos(tilt), err * err, tension_min,
+        af.cable_length_m, af.gravity_m_s2, inputs["realism"], inputs["periods"],
+        inputs["estimate"], inputs["imu"], inputs["cable"], inputs["esc"],
+        e_mixer, e_params, e_q, estimator.n_states, np.array(hover(nominal_plant).u0, dtype=float),
+        inputs["config"], inputs["gates"], inputs["stds"], nominal_plant.omega_max_rad_s,
+        *out,
+    )  # fmt: skip
+    stopped = {sk.DONE: "", sk.STOP_TILT: "tilt", sk.STOP_ERROR: "error",
+               sk.STOP_ESTIMATOR: "estimator"}.get(status)  # fmt: skip
+    if stopped is None:
+        return python()
+    out_x, out_cmd, out_applied, out_du, out_ebar, out_sat = out
+    return Trajectory(t[:k], out_x[:k], x_d_tab[:k], u_d_tab[:k], out_cmd[:k], out_applied[:k],
+                      out_du[:k], out_ebar[:k], out_sat[:k], (), stopped)  # fmt: skip
+
+
+def _outputs(n: int) -> tuple[np.ndarray, ...]:
+    return (np.empty((n, 16)), np.empty((n, 4)), np.empty((n, 4)), np.empty((n, 4)),
+            np.empty((n, 19)), np.empty((n, 4), dtype=bool))  # fmt: skip
+
+
+def _normals(rng: np.random.Generator, width: int, rows: int, block: int = 256) -> np.ndarray:
+    """The rows :class:`~quadpayload.sim.plant.sensing.processes.NoiseRows` would give, up
+    front: whole blocks, so the stream is the same."""
+    blocks = -(-rows // block)
+    return rng.standard_normal((blocks * block, width))
+
+
+def _kernel_inputs(realism: Realism, cfg: EstimatorConfig, command_delay_s: float,
+                   param_std: np.ndarray, period_s: float, generators_: dict,
+                   rows: int) -> dict[str, np.ndarray]:  # fmt: skip
+    """The arrays :func:`.sensed_loop_kernel.run` reads: the models' and the filter's
+    settings, the samplers' periods, the noise of each model's stream."""
+    from quadpayload.bridge.analysis import sensed_filter_kernel as fk
+    from quadpayload.bridge.analysis import sensed_models_kernel as mk
+
+    r = realism
+    rz = np.zeros(mk.N_REALISM)
+    rz[[mk.R_EST_LATENCY, mk.R_POS_NOISE, mk.R_POS_RW, mk.R_VEL_NOISE, mk.R_ATT_NOISE,
+        mk.R_ATT_RW, mk.R_GYRO_NOISE, mk.R_GYRO_RW, mk.R_ACCEL_NOISE, mk.R_ACCEL_RW,
+        mk.R_CABLE_LATENCY, mk.R_CABLE_NOISE, mk.R_CABLE_OFFSET_X, mk.R_CABLE_OFFSET_Y,
+        mk.R_CABLE_CPR, mk.R_ESC_NOISE, mk.R_MOTOR_STEPS]] = [
+        r.est_latency_s, r.pos_noise_m, r.pos_rw_m_sqrt_s, r.vel_noise_m_s, r.att_noise_rad,
+        r.att_rw_rad_sqrt_s, r.gyro_noise_rad_s, r.gyro_rw_rad_s_sqrt_s, r.accel_noise_m_s2,
+        r.accel_rw_m_s2_sqrt_s, r.cable_latency_s, r.cable_noise_rad, r.cable_offset_x_rad,
+        r.cable_offset_y_rad, 1 << r.cable_bits, r.esc_noise_rpm, r.motor_steps,
+    ]  # fmt: skip
+    # The samplers SensedState builds (RateSampler: 0 Hz samples at every call).
+    rates = {mk.S_EST: r.est_rate_hz, mk.S_CABLE: r.cable_rate_hz, mk.S_ESC: r.esc_rate_hz}
+    for name, index in (
+        ("ATTITUDE", mk.S_ATT),
+        ("LOCAL_POSITION_NED", mk.S_LPN),
+        ("HIGHRES_IMU", mk.S_IMU),
+        ("ESC_STATUS", mk.S_ESC_STREAM),
+    ):
+        rates[index] = min(STREAM_RATES_HZ[name], 1.0 / period_s)  # fmt: skip
+    periods = np.zeros(7)
+    for index, hz in rates.items():
+        periods[index] = RateSampler(hz).period_s
+    c = np.zeros(fk.N_CONFIG)
+    var_l, var_m = param_std**2
+    c[[fk.C_MAX_STEP, fk.C_RELIN, fk.C_MAX_FUSION_DELAY, fk.C_FUTURE_TOL, fk.C_INIT_WINDOW,
+       fk.C_CONVERGE_MIN, fk.C_MAX_POS_STD, fk.C_MAX_ANGLE_STD, fk.C_MAX_SENSOR_AGE,
+       fk.C_CABLE_OFFSET_STD, fk.C_POSITION_BIAS_STD, fk.C_WIND_STD, fk.C_AIR_STD,
+       fk.C_VAR_LENGTH, fk.C_VAR_MASS, fk.C_LAG, fk.C_ESC_WEIGHT, fk.C_COMMAND_DELAY]] = [
+        cfg.max_step_s, cfg.relinearize_s, cfg.max_fusion_delay_s, cfg.future_tolerance_s,
+        cfg.init_window_s, cfg.converge_min_s, cfg.max_position_std_m, cfg.max_angle_std_rad,
+        cfg.max_sensor_age_s, cfg.cable_offset_std_rad, cfg.position_bias_std_m,
+        cfg.wind_force_std_n, cfg.air_velocity_std_m_s, var_l, var_m, cfg.motor_lag_s,
+        cfg.esc_weight, command_delay_s,
+    ]  # fmt: skip
+    gates = np.array([math.nan] + [float(chi2.ppf(cfg.gate_probability, m)) for m in range(1, 7)])
+    # The readings' stds as the converters make them (sensor_inputs).
+    noise = cfg.sensor_noise
+    stds = np.zeros((4, 6))
+    stds[fk.POSITION] = [noise.position_m] * 3 + [noise.velocity_m_s] * 3
+    stds[fk.ATTITUDE] = [noise.attitude_rad] * 3 + [noise.body_rate_rad_s] * 3
+    stds[fk.IMU, :3] = noise.specific_force_m_s2
+    q = 2.0 * math.pi / (1 << r.cable_bits)
+    stds[fk.CABLE, :2] = math.hypot(noise.cable_angle_rad, q / math.sqrt(12.0))
+    g = generators_
+    return {
+        "realism": rz, "periods": periods, "config": c, "gates": gates, "stds": stds,
+        "estimate": _normals(g["estimate"], 15, rows), "imu": _normals(g["imu"], 12, rows),
+        "cable": _normals(g["cable"], 2, rows) if r.cable_noise_rad > 0 else np.zeros((0, 2)),
+        "esc": _normals(g["esc"], 4, rows) if r.esc_noise_rpm > 0 else np.zeros((0, 4)),
+    }  # fmt: skip

@@ -26,6 +26,17 @@ def _positive(obj: object, name: str) -> None:
         )
 
 
+#: Instants closer than this are one for the filter (no prediction between them), s: the
+#: readings of one vehicle tick then share one prediction step.
+SAME_INSTANT_S = 2.5e-4
+#: While readings stream in, the fused state rests at the newest reading's instant (the
+#: estimate is propagated from there); a gap this long with nothing to fuse is predicted
+#: over, so the covariance grows while the sensors are silent, s.
+IDLE_PREDICT_S = 0.01
+#: Readings kept per sensor before the first estimate (it starts from the newest ones).
+LATEST_KEPT = 64
+
+
 @dataclass(frozen=True)
 class SensorNoise:
     """Standard deviations of the readings the filter fuses (white noise assumed).

@@ -34,7 +34,12 @@ import numpy as np
 from scipy.stats import chi2
 
 from quadpayload.bridge.estimation import kernels as k
-from quadpayload.bridge.estimation.config import EstimatorConfig
+from quadpayload.bridge.estimation.config import (
+    IDLE_PREDICT_S,
+    LATEST_KEPT,
+    SAME_INSTANT_S,
+    EstimatorConfig,
+)
 from quadpayload.bridge.estimation.initial import initial_state
 from quadpayload.bridge.estimation.readings import (
     ACCEL,
@@ -64,13 +69,6 @@ _PAYLOAD_POS = list(PAYLOAD_POSITION)
 _CABLE_ANGLES = list(CABLE_ANGLES)
 
 
-#: Instants closer than this are one for the filter (no prediction between them), s: the
-#: readings of one vehicle tick then share one prediction step.
-_SAME_INSTANT_S = 2.5e-4
-#: While readings stream in, the fused state rests at the newest reading's instant (the
-#: estimate is propagated from there); a gap this long with nothing to fuse is predicted
-#: over, so the covariance grows while the sensors are silent, s.
-_IDLE_PREDICT_S = 0.01
 _OUTCOMES = {k.FUSED: "fused", k.GATED: "gated"}
 #: Flight is refused while a required sensor's mean NIS per degree of freedom exceeds this
 #: (consistent noise gives 1): readings the filter keeps disagreeing with mean a noise model
@@ -172,6 +170,10 @@ class PayloadEstimator:
         self.last_step_nis: dict[str, float] = {}
         self._parameters_released = False
 
+    def model_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Copies of the kernels' inputs: mixer, parameters + drag, process noise, param stds."""
+        return self._mixer.copy(), self._params.copy(), self._q.copy(), self._param_std.copy()
+
     # ---------------------------------------------------------------- inputs
     def command(self, t_apply_s: float, omega_rad_s: np.ndarray) -> None:
         """The rotor speeds commanded from ``t_apply_s`` on (model order, rad/s)."""
@@ -219,7 +221,7 @@ class PayloadEstimator:
             lag = max(0.0, now - reading.t_s)
             st.latency_s = max(lag, 0.98 * st.latency_s)
         if self.initialized_s is None:
-            self._latest.setdefault(reading.sensor, deque(maxlen=64)).append(reading)
+            self._latest.setdefault(reading.sensor, deque(maxlen=LATEST_KEPT)).append(reading)
             self._push(reading)
             return "queued"
         if reading.t_s < self.t_s:
@@ -269,14 +271,14 @@ class PayloadEstimator:
             t, _, item = heapq.heappop(self._pending)
             self._predict_to(t)
             self._fuse(item)
-        if horizon - self.t_s > _IDLE_PREDICT_S:
+        if horizon - self.t_s > IDLE_PREDICT_S:
             self._predict_to(horizon)
             self._snapshot()
         self._prune()
 
     def _predict_to(self, t_s: float) -> None:
         cfg = self.config
-        while t_s - self.t_s > _SAME_INSTANT_S:
+        while t_s - self.t_s > SAME_INSTANT_S:
             dt = min(cfg.max_step_s, t_s - self.t_s)
             self._omega_t = self.t_s + 0.5 * dt
             omega = self._omega = self.rotors.speed(self._omega_t)
@@ -292,10 +294,9 @@ class PayloadEstimator:
             self.t_s += dt
 
     def _gate(self, m: int) -> float:
-        g = self._gates.get(m)
-        if g is None:
-            g = self._gates[m] = float(chi2.ppf(self.config.gate_probability, m))
-        return g
+        if m not in self._gates:
+            self._gates[m] = float(chi2.ppf(self.config.gate_probability, m))
+        return self._gates[m]
 
     def _fuse(self, item: _Fused) -> None:
         r = item.reading
@@ -303,7 +304,7 @@ class PayloadEstimator:
         m = r.z.shape[0]
         y = np.empty(m)
         nis = np.empty(1)
-        if ACCEL not in r.kinds or abs(item.t_s - self._omega_t) <= _SAME_INSTANT_S:
+        if ACCEL not in r.kinds or abs(item.t_s - self._omega_t) <= SAME_INSTANT_S:
             omega = self._omega  # only the specific force depends on the rotor speeds
         else:
             omega = self.rotors.speed(item.t_s)
@@ -502,7 +503,7 @@ class PayloadEstimator:
         x = self.x.copy()
         P = self.P
         span = t - self.t_s
-        if span > _SAME_INSTANT_S:
+        if span > SAME_INSTANT_S:
             # Steps of up to two prediction steps: the state alone is cheap to predict
             # accurately (RK4), and the speeds are taken at each step's middle.
             n = max(1, math.ceil(span / (2.0 * self.config.max_step_s) - 1e-9))
@@ -532,7 +533,7 @@ class PayloadEstimator:
         t = self.now_s if t_s is None else float(t_s)
         P = self.P
         span = t - self.t_s
-        if span > _SAME_INSTANT_S:
+        if span > SAME_INSTANT_S:
             P = self.P.copy()
             k.propagate_covariance(P, self._A, self._q, span)
         return P[:N_STATES, :N_STATES].copy()

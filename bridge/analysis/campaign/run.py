@@ -24,7 +24,6 @@ from quadpayload.bridge.analysis.closed_loop import (
     Envelope,
     SimConfig,
     Trajectory,
-    simulate,
     simulate_compiled,
 )
 from quadpayload.bridge.analysis.metrics import cable_angle, settling_time, step_progress
@@ -36,6 +35,7 @@ from quadpayload.firmware_params import Airframe, ModelError, QuadPayloadError
 from quadpayload.firmware_params.validate import check_positive
 from quadpayload.sim.plant import state as st
 from quadpayload.sim.plant.model import Plant
+from quadpayload.sim.plant.sensing.realism import Realism
 
 #: Outcome columns of a row, in table order (units in the names).
 OUTCOMES: tuple[str, ...] = (
@@ -214,27 +214,22 @@ def simulate_run(
     if setup.state_source == "truth":
         traj = simulate_compiled(true_plant, law, reference, sim, x0=x0, envelope=envelope)
     else:
-        observer = sensed(nominal_plant, true_plant, params, seed, 1.0 / sim.control_rate_hz)
-        traj = simulate(true_plant, law, reference, sim, x0=x0, stop=envelope, observer=observer)
+        realism, assumed_lag_s = sensors(params)
+        traj = sl.simulate_on_estimate(nominal_plant, true_plant, law, reference, sim, realism,
+                                       seed, x0=x0, envelope=envelope,
+                                       motor_lag_s=assumed_lag_s)  # fmt: skip
     return traj, reference, x0
 
 
-def sensed(
-    nominal_plant: Plant,
-    true_plant: Plant,
-    params: dict[str, float],
-    seed: int,
-    control_period_s: float = 0.004,
-):
-    """The sensors and estimator of a run: the vehicle's nominal models with the run's noise
-    scale and latency, seeded from the run's seed; the estimator assumes the nominal rotor
-    lag (``SIM_MOT_TAU``: the bridge does not know the true one)."""
+def sensors(params: dict[str, float]) -> tuple[Realism, float]:
+    """The sensors of a run and the rotor lag its estimator assumes, s: the vehicle's nominal
+    models with the run's noise scale and latency (seeded from the run's seed by the loop);
+    the lag is the nominal ``SIM_MOT_TAU`` (the bridge does not know the true one)."""
     base = sl.nominal_realism()
     realism = sl.scaled_realism(
         base, params.get("sensor_noise_scale", 1.0), params.get("sensor_latency_s")
     )
-    return sl.SensedState(nominal_plant, true_plant, realism, seed, motor_lag_s=base.motor_tau_s,
-                          control_period_s=control_period_s)  # fmt: skip
+    return realism, base.motor_tau_s
 
 
 def _longest_true_run_s(flags: np.ndarray, dt: float) -> float:
