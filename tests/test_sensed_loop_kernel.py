@@ -143,3 +143,25 @@ def test_other_rates_fly_the_same(gains):
     a, b = _both(gains, {"motor_tau_s": 0.02}, 6, duration_s=1.5, physics_rate_hz=500.0,
                  control_rate_hz=125.0)  # fmt: skip
     _assert_same(a, b)
+
+
+def test_the_robust_design_flies_the_same_on_both_paths(python_runs):
+    """The default flight design (robust mixed, designed on the rotor lag and delay: an
+    ``AugmentedLaw`` with its rotor observer) on three box samples: bitwise the same, flown
+    by the compiled loop."""
+    from quadpayload.bridge.control.augmented_law import AugmentedLaw
+    from quadpayload.bridge.control.flight_designs import synthesize_named
+
+    robust = synthesize_named("robust-mixed", AIRFRAME)
+
+    def law():
+        made = make_flight_law(robust, LawConfig(AIRFRAME.omega_max_rad_s), AIRFRAME,
+                               prefilter=False)  # fmt: skip
+        assert type(made) is AugmentedLaw
+        return made
+
+    entries = plan(build_box(AIRFRAME), 3, 9, "lhs")
+    for _, seed, params in entries:
+        a, b = _both(None, params, seed, law_factory=law)
+        _assert_same(a, b)
+    assert len(python_runs) == len(entries)

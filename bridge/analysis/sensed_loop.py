@@ -41,6 +41,7 @@ from quadpayload.bridge.analysis.closed_loop import (
     Trajectory,
     simulate,
 )
+from quadpayload.bridge.control.augmented_law import AugmentedLaw
 from quadpayload.bridge.control.law import TrackingLaw
 from quadpayload.bridge.control.reference import tabulate
 from quadpayload.bridge.estimation import EstimatorConfig, PayloadEstimator
@@ -225,7 +226,7 @@ def _message(name: str, e) -> dict[str, float]:
 def simulate_on_estimate(
     nominal_plant: Plant,
     true_plant: Plant,
-    law: TrackingLaw,
+    law: TrackingLaw | AugmentedLaw,
     reference,
     config: SimConfig,
     realism: Realism,
@@ -240,11 +241,13 @@ def simulate_on_estimate(
 ) -> Trajectory:
     """``simulate(true_plant, law, reference, config, x0=x0, stop=envelope,
     observer=SensedState(nominal_plant, true_plant, realism, seed, ...))``, as one compiled loop
-    (:mod:`.sensed_loop_kernel`) where it can: the same trajectory at about a tenth of the cost.
+    (:mod:`.sensed_loop_kernel`) where it can: the same trajectory at about a sixth of the
+    cost.
 
     The Python path flies what the compiled loop does not cover (a law other than a plain
-    :class:`TrackingLaw`, wind, input noise) and any run it hands back (a reading that would
-    roll the filter back, a cable near slack, a plant, law or filter that refuses a state),
+    :class:`TrackingLaw` or an :class:`AugmentedLaw` on its own rotor observer, wind, input
+    noise) and any run it hands back (a reading that would roll the filter back, a cable near
+    slack, a plant, law or filter that refuses a state),
     so the result is always the Python path's; ``compiled=False`` asks for that path.
     """
     from quadpayload.bridge.analysis import sensed_loop_kernel as sk
@@ -257,7 +260,9 @@ def simulate_on_estimate(
         return simulate(true_plant, law, reference, config, x0=x0, stop=envelope,
                         observer=observer)  # fmt: skip
 
-    if not compiled or type(law) is not TrackingLaw or config.windy or config.noise_std_rad_s > 0:
+    augmented = type(law) is AugmentedLaw
+    if (not compiled or not (augmented or type(law) is TrackingLaw) or config.windy
+            or config.noise_std_rad_s > 0 or (augmented and config.rotor_telemetry)):  # fmt: skip
         return python()
     cfg = estimator_config or EstimatorConfig()
     if motor_lag_s:
@@ -284,8 +289,15 @@ def simulate_on_estimate(
     out = _outputs(n)
     lc = law.config
     law.reset()
+    if augmented:
+        K, Kw, Kxi, phi = law.loop_arrays(period)
+        aug = law.augmentation
+        law_inputs = (True, Kw, Kxi, phi, round(period, 9), aug.has_rotors)
+    else:
+        K, zero = law.K, np.zeros((4, 4))
+        law_inputs = (False, zero, zero, zero, period, False)
     status, k = sk.run(
-        law.K, x, omega, x_d_tab, u_d_tab, t, true_plant.mixer, ext, true_plant.params,
+        K, x, omega, x_d_tab, u_d_tab, t, true_plant.mixer, ext, true_plant.params,
         1.0 / config.physics_rate_hz, config.substeps, config.delay_steps,
         float(config.motor_lag_s), true_plant.omega_max_rad_s, lc.omega_min_rad_s,
         lc.omega_max_rad_s, lc.max_dt_s, math.cos(tilt), err * err, tension_min,
@@ -293,7 +305,7 @@ def simulate_on_estimate(
         inputs["estimate"], inputs["imu"], inputs["cable"], inputs["esc"],
         e_mixer, e_params, e_q, estimator.n_states, np.array(hover(nominal_plant).u0, dtype=float),
         inputs["config"], inputs["gates"], inputs["stds"], nominal_plant.omega_max_rad_s,
-        *out,
+        *law_inputs, *out,
     )  # fmt: skip
     stopped = {sk.DONE: "", sk.STOP_TILT: "tilt", sk.STOP_ERROR: "error",
                sk.STOP_ESTIMATOR: "estimator"}.get(status)  # fmt: skip

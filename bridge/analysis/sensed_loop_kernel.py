@@ -28,6 +28,7 @@ import numpy as np
 
 from quadpayload.bridge.analysis import sensed_filter_kernel as fk
 from quadpayload.bridge.analysis import sensed_models_kernel as mk
+from quadpayload.bridge.control.augmented_law import extra_feedforward, observer_step
 from quadpayload.bridge.control.law import LAW_OK, law_step
 from quadpayload.bridge.estimation import kernels as ek
 from quadpayload.bridge.estimation.config import IDLE_PREDICT_S, LATEST_KEPT, SAME_INSTANT_S
@@ -50,6 +51,7 @@ def run(
     lo, hi, max_dt, cos_max_tilt, max_error2, tension_min,
     cable_m, gravity, realism, period_s, est_noise, imu_noise, cable_noise, esc_noise,
     e_mixer, e_params, e_q, n_states, hover, cfg, gates, stds, omega_cmd_max,
+    augmented, Kw, Kxi, phi, phi_dt, has_rotors,
     out_x, out_cmd, out_applied, out_du, out_ebar, out_sat,
 ):  # fmt: skip
     """Fly the closed loop on the estimate; fill the out_* arrays row by row. Returns
@@ -60,7 +62,11 @@ def run(
     ``e_mixer``, ``e_params``, ``e_q``, ``n_states``, ``hover``: the estimator's model (its
     mixer, parameters with the drag appended, process noise, size, initial speeds);
     ``gates[m]`` the chi-square gate of m degrees of freedom; ``stds[s]`` the readings' stds
-    per sensor; ``omega_cmd_max`` the ESCs' full-scale command.
+    per sensor; ``omega_cmd_max`` the ESCs' full-scale command. ``augmented``: the law is an
+    :class:`~quadpayload.bridge.control.augmented_law.AugmentedLaw` (``K`` its ebar part,
+    ``Kw``, ``Kxi`` the rotor and delay gains, ``phi`` its observer's transition over
+    ``phi_dt``, ``has_rotors`` whether the gain feeds back rotor speeds), else a
+    ``TrackingLaw`` (those unused).
     """
     n = t.shape[0]
     # ---- the law and the plant (as closed_loop_kernel.run)
@@ -75,6 +81,13 @@ def run(
         first[i] = u_d[0, i]
     engaged = False
     t_last = 0.0
+    ud_law = np.empty(4)
+    omega_hat = np.zeros(4)  # the augmented law's rotor observer and delay states
+    xi = np.zeros(4)
+    ud_last = np.zeros(4)
+    du_applied = np.zeros(4)
+    ew = np.zeros(4)
+    extra = np.zeros(4)
     # ---- the sensor models
     next_s = np.full(7, -math.inf)
     est_last = math.nan
@@ -340,7 +353,23 @@ def run(
             if not engaged:
                 for i in range(3):
                     integral[i] = 0.0
-            status, _ = law_step(K, x_law, x_d[k], u_d[k], offset, integral, dt, lo, hi, ebar,
+            for i in range(4):
+                ud_law[i] = u_d[k, i]
+            if augmented:  # AugmentedLaw.update: the observer, then the extra feed-forward
+                if not engaged:
+                    for i in range(4):
+                        omega_hat[i] = u_d[k, i]
+                        xi[i] = 0.0
+                elif dt > 0.0:
+                    if abs(dt - phi_dt) > 1e-12:
+                        return LAW_FAILED, k  # a period the transition was not made for
+                    observer_step(phi, omega_hat, xi, ud_last, du_applied)
+                for i in range(4):
+                    ew[i] = u_d[k, i] - omega_hat[i] if has_rotors else 0.0
+                extra_feedforward(Kw, Kxi, ew, xi, extra)
+                for i in range(4):
+                    ud_law[i] = u_d[k, i] + extra[i]
+            status, _ = law_step(K, x_law, x_d[k], ud_law, offset, integral, dt, lo, hi, ebar,
                                  du, u)  # fmt: skip
             if status != LAW_OK:
                 return LAW_FAILED, k
@@ -349,9 +378,11 @@ def run(
             for i in range(19):
                 out_ebar[k, i] = ebar[i]
             for i in range(4):
-                out_du[k, i] = du[i]
+                out_du[k, i] = u[i] - u_d[k, i] if augmented else du[i]
                 out_sat[k, i] = u[i] > hi or u[i] < lo
                 out_cmd[k, i] = min(max(u[i], lo), hi)
+                du_applied[i] = out_cmd[k, i] - u_d[k, i]
+                ud_last[i] = u_d[k, i]
         else:
             for i in range(19):
                 out_ebar[k, i] = 0.0

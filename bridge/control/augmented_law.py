@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 import scipy.linalg
 
@@ -32,6 +33,31 @@ from quadpayload.bridge.control.reference import ReferenceSample
 
 N_IN = 4
 N_EBAR = 19
+
+
+@numba.njit(cache=True, nogil=True)
+def observer_step(phi, omega_hat, xi, u_d_last, du_applied):
+    """The rotor observer and delay states over one held period (in place): ``phi`` the
+    period's ZOH transition (:meth:`AugmentedLaw._phi`), inputs the last u_d and correction."""
+    for i in range(N_IN):
+        w, x = omega_hat[i], xi[i]
+        ud, du = u_d_last[i], du_applied[i]
+        omega_hat[i] = phi[0, 0] * w + phi[0, 1] * x + phi[0, 2] * ud + phi[0, 3] * du
+        xi[i] = phi[1, 0] * w + phi[1, 1] * x + phi[1, 2] * ud + phi[1, 3] * du
+
+
+@numba.njit(cache=True, nogil=True)
+def extra_feedforward(Kw, Kxi, ew, xi, out):
+    """``K_w e_w + K_xi xi`` into ``out`` (4, rad/s): what the augmented terms add to the
+    inner law's feed-forward (sums in index order, the same in the compiled campaign loop)."""
+    for i in range(N_IN):
+        a = 0.0
+        for j in range(N_IN):
+            a += Kw[i, j] * ew[j]
+        b = 0.0
+        for j in range(N_IN):
+            b += Kxi[i, j] * xi[j]
+        out[i] = a + b
 
 
 class AugmentedLaw:
@@ -189,10 +215,9 @@ class AugmentedLaw:
         )
         if dt <= 0 or self._omega_hat is None:
             return
-        P = self._phi(dt)
-        w, xi, ud, du = self._omega_hat, self._xi, self._u_d_last, self._du_applied
-        self._omega_hat = P[0, 0] * w + P[0, 1] * xi + P[0, 2] * ud + P[0, 3] * du
-        self._xi = P[1, 0] * w + P[1, 1] * xi + P[1, 2] * ud + P[1, 3] * du
+        w, xi = self._omega_hat.copy(), self._xi.copy()
+        observer_step(self._phi(dt), w, xi, self._u_d_last, self._du_applied)
+        self._omega_hat, self._xi = w, xi
 
     def _rotor_error(self, t_s: float, u_d: np.ndarray) -> np.ndarray:
         if not self.augmentation.has_rotors:
@@ -202,7 +227,15 @@ class AugmentedLaw:
         return u_d - self._omega_hat
 
     def _extra(self, ew: np.ndarray) -> np.ndarray:
-        return self._Kw @ ew + self._Kxi @ self._xi
+        out = np.empty(N_IN)
+        extra_feedforward(self._Kw, self._Kxi, np.asarray(ew, dtype=float), self._xi, out)
+        return out
+
+    def loop_arrays(self, period_s: float) -> tuple[np.ndarray, ...]:
+        """(K of ebar, K_w, K_xi, the transition of one ``period_s``): what a compiled loop
+        that runs this law needs (copies, C order)."""
+        arrays = (self._K[:, :N_EBAR], self._Kw, self._Kxi, self._phi(period_s))
+        return tuple(np.ascontiguousarray(a, dtype=float) for a in arrays)
 
     # -- transfer ------------------------------------------------------------------------
     def engage(
@@ -228,7 +261,8 @@ class AugmentedLaw:
         if transient_rad_s is not None:
             u_steady = u_d + _checked(transient_rad_s, N_IN, "transient")
             ew_steady = self._rotor_error(float(t_s), u_steady)
-            steady = self._Kw @ ew_steady + self._Kxi @ (omega - u_steady)
+            steady = np.empty(N_IN)
+            extra_feedforward(self._Kw, self._Kxi, ew_steady, omega - u_steady, steady)
             transient_rad_s = transient_rad_s + (steady - extra)
         self._inner.engage(t_s, x, ReferenceSample(ref.x_d, u_d + extra), omega,
                            transient_rad_s)  # fmt: skip
