@@ -391,7 +391,7 @@ SLACK_MARGIN = 0.1
 
 def simulate_compiled(
     plant: Plant,
-    law: TrackingLaw,
+    law: Any,
     reference: Reference,
     config: SimConfig,
     x0: np.ndarray | None = None,
@@ -403,13 +403,17 @@ def simulate_compiled(
     Runs whose cable tension comes within :data:`SLACK_MARGIN` of zero (with
     ``hybrid_cable``), or whose plant or law breaks down, are flown again by :func:`simulate`,
     so slack phases, events and errors are exactly its; so is a law other than a plain
-    :class:`TrackingLaw` (e.g. one with an observer or a prefilter of its own) and a windy
-    run (its force follows the payload's motion). The law object is only read (its gain
+    :class:`TrackingLaw` or an :class:`~quadpayload.bridge.control.augmented_law.AugmentedLaw`
+    on its own rotor observer (e.g. one behind a prefilter) and a windy run (its force
+    follows the payload's motion). The law object is only read (its gain
     and limits); it is left reset, not advanced.
     """
     from quadpayload.bridge.analysis import closed_loop_kernel as ck
+    from quadpayload.bridge.control.augmented_law import AugmentedLaw
 
-    if type(law) is not TrackingLaw or config.windy:
+    augmented = type(law) is AugmentedLaw
+    if (not (augmented or type(law) is TrackingLaw) or config.windy
+            or (augmented and config.rotor_telemetry)):  # fmt: skip
         return simulate(plant, law, reference, config, x0=x0, stop=envelope)
 
     n = config.n_updates
@@ -441,12 +445,19 @@ def simulate_compiled(
     out_sat = np.empty((n, N_INPUTS), dtype=np.bool_)
     law.reset()
     lc = law.config
+    period = 1.0 / config.control_rate_hz
+    if augmented:
+        K, Kw, Kxi, phi = law.loop_arrays(period)
+        law_inputs = (True, Kw, Kxi, phi, round(period, 9), law.augmentation.has_rotors)
+    else:
+        K, zero = law.K, np.zeros((4, 4))
+        law_inputs = (False, zero, zero, zero, period, False)
     status, rows = ck.run(
-        law.K, x, omega, x_d_tab, u_d_tab, t, noise, use_noise, plant.mixer, ext, p,
+        K, x, omega, x_d_tab, u_d_tab, t, noise, use_noise, plant.mixer, ext, p,
         1.0 / config.physics_rate_hz, config.substeps, config.delay_steps,
         float(config.motor_lag_s), plant.omega_max_rad_s, lc.omega_min_rad_s,
         lc.omega_max_rad_s, lc.max_dt_s, math.cos(tilt), err * err, tension_min,
-        out_x, out_cmd, out_applied, out_du, out_ebar, out_sat,
+        *law_inputs, out_x, out_cmd, out_applied, out_du, out_ebar, out_sat,
     )  # fmt: skip
     if status not in (ck.DONE, ck.STOP_TILT, ck.STOP_ERROR):
         return simulate(plant, law, reference, config, x0=x0, stop=envelope)

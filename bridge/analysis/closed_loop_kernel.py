@@ -20,6 +20,7 @@ import math
 import numba
 import numpy as np
 
+from quadpayload.bridge.control.augmented_law import extra_feedforward, observer_step
 from quadpayload.bridge.control.law import LAW_OK, law_step
 from quadpayload.sim.plant import kernels
 from quadpayload.sim.plant.cable_kernels import taut_tension
@@ -33,13 +34,17 @@ DONE, STOP_TILT, STOP_ERROR, NEAR_SLACK, LAW_FAILED, PLANT_FAILED = 0, 1, 2, 3, 
 def run(
     K, x, omega, x_d, u_d, t, noise, use_noise, mixer, ext, p, dt_p, substeps, delay, lag_tau,
     omega_max, lo, hi, max_dt, cos_max_tilt, max_error2, tension_min,
+    augmented, Kw, Kxi, phi, phi_dt, has_rotors,
     out_x, out_cmd, out_applied, out_du, out_ebar, out_sat,
 ):  # fmt: skip
     """Fly the closed loop; fill the out_* arrays row by row. Returns (status, rows filled).
 
     x and omega are advanced in place. ``delay`` is in physics steps; the command of update j
     reaches the rotors at physics step j * substeps + delay, the initial rotor speeds hold
-    before the first one arrives (as ``simulate`` does).
+    before the first one arrives (as ``simulate`` does). ``augmented``: the law is an
+    :class:`~quadpayload.bridge.control.augmented_law.AugmentedLaw` on its rotor observer
+    (``K`` its ebar part, ``Kw``, ``Kxi`` its rotor and delay gains, ``phi`` the observer's
+    transition over ``phi_dt``, ``has_rotors`` whether it feeds back rotor speeds).
     """
     n = t.shape[0]
     integral = np.zeros(3)
@@ -52,20 +57,44 @@ def run(
     for i in range(4):
         first[i] = min(max(u_d[0, i], 0.0), omega_max)
     t_last = t[0]
+    ud_law = np.empty(4)
+    omega_hat = np.zeros(4)  # the augmented law's rotor observer and delay states
+    xi = np.zeros(4)
+    ud_last = np.zeros(4)
+    du_applied = np.zeros(4)
+    ew = np.zeros(4)
+    extra = np.zeros(4)
     for k in range(n):
         out_x[k] = x
         dt = min(t[k] - t_last, max_dt)
-        status, _ = law_step(K, x, x_d[k], u_d[k], offset, integral, dt, lo, hi, ebar, du, u)
+        for i in range(4):
+            ud_law[i] = u_d[k, i]
+        if augmented:  # AugmentedLaw.update: the observer, then the extra feed-forward
+            if k == 0:
+                for i in range(4):
+                    omega_hat[i] = u_d[k, i]
+            elif dt > 0.0:
+                if abs(dt - phi_dt) > 1e-12:
+                    return LAW_FAILED, k  # a period the transition was not made for
+                observer_step(phi, omega_hat, xi, ud_last, du_applied)
+            for i in range(4):
+                ew[i] = u_d[k, i] - omega_hat[i] if has_rotors else 0.0
+            extra_feedforward(Kw, Kxi, ew, xi, extra)
+            for i in range(4):
+                ud_law[i] = u_d[k, i] + extra[i]
+        status, _ = law_step(K, x, x_d[k], ud_law, offset, integral, dt, lo, hi, ebar, du, u)
         if status != LAW_OK:
             return LAW_FAILED, k
         t_last = t[k]
         for i in range(19):
             out_ebar[k, i] = ebar[i]
         for i in range(4):
-            out_du[k, i] = du[i]
+            out_du[k, i] = u[i] - u_d[k, i] if augmented else du[i]
             out_sat[k, i] = u[i] > hi or u[i] < lo
             c = min(max(u[i], lo), hi)
             out_cmd[k, i] = c
+            du_applied[i] = c - u_d[k, i]
+            ud_last[i] = u_d[k, i]
             if use_noise:
                 c = c + noise[k, i]
             sent[k, i] = min(max(c, 0.0), omega_max)
