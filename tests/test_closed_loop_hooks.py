@@ -117,9 +117,20 @@ def _assert_same(a, b):
     ],
     ids=["paper", "lag-delay-hybrid", "noise"],
 )
-def test_compiled_loop_is_the_python_loop_bitwise(plant, gain, cfg):
+@pytest.mark.parametrize("kind", ["tracking", "augmented"])
+def test_compiled_loop_is_the_python_loop_bitwise(plant, gain, cfg, kind):
+    """The paper's TrackingLaw, and the robust mixed design's AugmentedLaw (its rotor
+    observer and delay states): bitwise the Python loop's trajectory."""
     ref = _step(plant, cfg.duration_s)
     law = TrackingLaw(gain, LawConfig(plant.omega_max_rad_s))
+    if kind == "augmented":
+        from quadpayload.bridge.control.augmented_law import AugmentedLaw
+        from quadpayload.bridge.control.flight_designs import make_flight_law, synthesize_named
+
+        robust = synthesize_named("robust-mixed", plant.airframe)
+        law = make_flight_law(robust, LawConfig(plant.omega_max_rad_s), plant.airframe,
+                              prefilter=False)  # fmt: skip
+        assert type(law) is AugmentedLaw
     env = Envelope(0.8, 3.0)
     x0 = ref.initial_state
     x0[ALPHA] += 0.1
@@ -186,31 +197,3 @@ def test_gusts_are_seeded_and_move_the_payload(plant, gain):
     a, b, c = run(1), run(1), run(2)
     np.testing.assert_array_equal(a.x, b.x)
     assert not np.array_equal(a.x, c.x)
-
-
-@pytest.mark.parametrize(
-    "cfg",
-    [
-        SimConfig(duration_s=3.0, hybrid_cable=True, motor_lag_s=0.03, loop_delay_s=0.004),
-        SimConfig(duration_s=2.0, noise_std_rad_s=20.0, seed=3, motor_lag_s=0.05),
-    ],
-    ids=["lag-delay-hybrid", "noise"],
-)
-def test_compiled_loop_flies_the_augmented_law_as_the_python_loop(plant, cfg):
-    """The robust mixed design (an AugmentedLaw on its rotor observer and delay states):
-    bitwise the Python loop's trajectory."""
-    from quadpayload.bridge.control.augmented_law import AugmentedLaw
-    from quadpayload.bridge.control.flight_designs import make_flight_law, synthesize_named
-
-    robust = synthesize_named("robust-mixed", plant.airframe)
-    law = make_flight_law(robust, LawConfig(plant.omega_max_rad_s), plant.airframe,
-                          prefilter=False)  # fmt: skip
-    assert type(law) is AugmentedLaw
-    ref = _step(plant, cfg.duration_s)
-    env = Envelope(0.8, 3.0)
-    x0 = ref.initial_state
-    x0[ALPHA] += 0.1
-    _assert_same(
-        simulate_compiled(plant, law, ref, cfg, x0=x0, envelope=env),
-        simulate(plant, law, ref, cfg, x0=x0, stop=env),
-    )

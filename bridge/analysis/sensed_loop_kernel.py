@@ -26,15 +26,13 @@ import math
 import numba
 import numpy as np
 
+from quadpayload.bridge.analysis import closed_loop_kernel as ck
 from quadpayload.bridge.analysis import sensed_filter_kernel as fk
 from quadpayload.bridge.analysis import sensed_models_kernel as mk
-from quadpayload.bridge.control.augmented_law import extra_feedforward, observer_step
-from quadpayload.bridge.control.law import LAW_OK, law_step
 from quadpayload.bridge.estimation import kernels as ek
 from quadpayload.bridge.estimation.config import IDLE_PREDICT_S, LATEST_KEPT, SAME_INSTANT_S
 from quadpayload.sim.plant import kernels
-from quadpayload.sim.plant.cable_kernels import taut_tension
-from quadpayload.sim.plant.state import ALPHA, BETA, PHI, THETA, XP, YP, ZP
+from quadpayload.sim.plant.state import ALPHA, BETA, XP, YP, ZP
 
 #: Status codes of :func:`run` (what ends it): the run ended, the envelope or the estimator
 #: ended it, or (the rest) the Python path must fly it.
@@ -81,13 +79,7 @@ def run(
         first[i] = u_d[0, i]
     engaged = False
     t_last = 0.0
-    ud_law = np.empty(4)
-    omega_hat = np.zeros(4)  # the augmented law's rotor observer and delay states
-    xi = np.zeros(4)
-    ud_last = np.zeros(4)
-    du_applied = np.zeros(4)
-    ew = np.zeros(4)
-    extra = np.zeros(4)
+    aug = np.zeros((7, 4))  # the law's scratch state (closed_loop_kernel.law_update)
     # ---- the sensor models
     next_s = np.full(7, -math.inf)
     est_last = math.nan
@@ -353,36 +345,13 @@ def run(
             if not engaged:
                 for i in range(3):
                     integral[i] = 0.0
-            for i in range(4):
-                ud_law[i] = u_d[k, i]
-            if augmented:  # AugmentedLaw.update: the observer, then the extra feed-forward
-                if not engaged:
-                    for i in range(4):
-                        omega_hat[i] = u_d[k, i]
-                        xi[i] = 0.0
-                elif dt > 0.0:
-                    if abs(dt - phi_dt) > 1e-12:
-                        return LAW_FAILED, k  # a period the transition was not made for
-                    observer_step(phi, omega_hat, xi, ud_last, du_applied)
-                for i in range(4):
-                    ew[i] = u_d[k, i] - omega_hat[i] if has_rotors else 0.0
-                extra_feedforward(Kw, Kxi, ew, xi, extra)
-                for i in range(4):
-                    ud_law[i] = u_d[k, i] + extra[i]
-            status, _ = law_step(K, x_law, x_d[k], ud_law, offset, integral, dt, lo, hi, ebar,
-                                 du, u)  # fmt: skip
-            if status != LAW_OK:
+            if not ck.law_update(K, x_law, x_d[k], u_d[k], offset, integral, dt, lo, hi,
+                                 not engaged, augmented, Kw, Kxi, phi, phi_dt, has_rotors, aug,
+                                 ebar, du, u, out_ebar[k], out_du[k], out_sat[k],
+                                 out_cmd[k]):  # fmt: skip
                 return LAW_FAILED, k
             engaged = True
             t_last = tk
-            for i in range(19):
-                out_ebar[k, i] = ebar[i]
-            for i in range(4):
-                out_du[k, i] = u[i] - u_d[k, i] if augmented else du[i]
-                out_sat[k, i] = u[i] > hi or u[i] < lo
-                out_cmd[k, i] = min(max(u[i], lo), hi)
-                du_applied[i] = out_cmd[k, i] - u_d[k, i]
-                ud_last[i] = u_d[k, i]
         else:
             for i in range(19):
                 out_ebar[k, i] = 0.0
@@ -406,11 +375,9 @@ def run(
             out_applied[k, i] = sent[k, i]
         if k == n - 1:
             break
-        if math.cos(x[PHI]) * math.cos(x[THETA]) < cos_max_tilt:
-            return STOP_TILT, k + 1
-        e2 = (x[XP] - x_d[k, XP]) ** 2 + (x[YP] - x_d[k, YP]) ** 2 + (x[ZP] - x_d[k, ZP]) ** 2
-        if e2 > max_error2:
-            return STOP_ERROR, k + 1
+        outside = ck.outside_envelope(x, x_d[k], cos_max_tilt, max_error2)
+        if outside:
+            return (STOP_TILT if outside == ck.ENVELOPE_TILT else STOP_ERROR), k + 1
         if k % 10 == 0 and initialized:
             # PayloadEstimator.health
             for s in (fk.POSITION, fk.ATTITUDE, fk.CABLE):
@@ -420,13 +387,8 @@ def run(
                 return STOP_ESTIMATOR, k + 1
             if not fk.max_std(Pe, ALPHA, BETA, BETA, 2) <= cfg[fk.C_MAX_ANGLE_STD]:
                 return STOP_ESTIMATOR, k + 1
-        for s_ in range(k * substeps, (k + 1) * substeps):
-            j = (s_ - delay) // substeps
-            cmd = sent[j] if j >= 0 else first
-            status, _ = kernels.rk4_steps(x, cmd, omega, mixer, ext, p, dt_p, 1, lag_tau, omega_max)
-            if status != kernels.OK:
-                return PLANT_FAILED, k + 1
-            status, tension = taut_tension(x, omega, mixer, ext, p)
-            if status != kernels.OK or tension < tension_min:
-                return NEAR_SLACK, k + 1
+        status = ck.plant_period(k, x, omega, sent, first, substeps, delay, mixer, ext, p, dt_p,
+                                 lag_tau, omega_max, tension_min)  # fmt: skip
+        if status:
+            return (PLANT_FAILED if status == ck.PERIOD_PLANT_FAILED else NEAR_SLACK), k + 1
     return DONE, n
