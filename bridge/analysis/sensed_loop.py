@@ -274,7 +274,8 @@ def simulate_on_estimate(
                  dtype=float)  # fmt: skip
     if x.shape != (16,) or not np.all(np.isfinite(x)):
         return python()  # the Python path says what is wrong with it
-    estimator = PayloadEstimator(nominal_plant, hover(nominal_plant).u0, cfg)
+    hover_rad_s = np.array(hover(nominal_plant).u0, dtype=float)
+    estimator = PayloadEstimator(nominal_plant, hover_rad_s, cfg)
     e_mixer, e_params, e_q, param_std = estimator.model_arrays()
     noise = generators(seed)
     rows = n + 1
@@ -303,7 +304,7 @@ def simulate_on_estimate(
         lc.omega_max_rad_s, lc.max_dt_s, math.cos(tilt), err * err, tension_min,
         af.cable_length_m, af.gravity_m_s2, inputs["realism"], inputs["periods"],
         inputs["estimate"], inputs["imu"], inputs["cable"], inputs["esc"],
-        e_mixer, e_params, e_q, estimator.n_states, np.array(hover(nominal_plant).u0, dtype=float),
+        e_mixer, e_params, e_q, estimator.n_states, hover_rad_s,
         inputs["config"], inputs["gates"], inputs["stds"], nominal_plant.omega_max_rad_s,
         *law_inputs, *out,
     )  # fmt: skip
@@ -355,7 +356,7 @@ def _kernel_inputs(realism: Realism, cfg: EstimatorConfig, command_delay_s: floa
         ("HIGHRES_IMU", mk.S_IMU),
         ("ESC_STATUS", mk.S_ESC_STREAM),
     ):
-        rates[index] = min(STREAM_RATES_HZ[name], 1.0 / period_s)  # fmt: skip
+        rates[index] = min(STREAM_RATES_HZ[name], 1.0 / period_s)
     periods = np.zeros(7)
     for index, hz in rates.items():
         periods[index] = RateSampler(hz).period_s

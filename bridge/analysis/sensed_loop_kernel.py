@@ -129,7 +129,6 @@ def run(
     y = np.empty(6)
     nis = np.empty(1)
     xq = np.empty(16)
-    x_law = np.empty(16)
     reading_t = np.empty(8)
     reading_s = np.empty(8, dtype=np.int64)
     reading_z = np.empty((8, 6))
@@ -339,13 +338,11 @@ def run(
                 if ek.propagate_state(xs, omegas, dts, e_mixer, e_params) == 0:
                     for i in range(16):
                         xq[i] = xs[i]
-            for i in range(16):
-                x_law[i] = xq[i]
             dt = 0.0 if not engaged else min(tk - t_last, max_dt)
             if not engaged:
                 for i in range(3):
                     integral[i] = 0.0
-            if not ck.law_update(K, x_law, x_d[k], u_d[k], offset, integral, dt, lo, hi,
+            if not ck.law_update(K, xq, x_d[k], u_d[k], offset, integral, dt, lo, hi,
                                  not engaged, augmented, Kw, Kxi, phi, phi_dt, has_rotors, aug,
                                  ebar, du, u, out_ebar[k], out_du[k], out_sat[k],
                                  out_cmd[k]):  # fmt: skip
